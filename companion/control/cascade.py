@@ -1,0 +1,189 @@
+"""The double closed loop of Fig. 2: position loop with virtual inputs eq. (3)-(6), attitude loop.
+
+Position loop (runs in the companion): three channel laws give the virtual
+inputs U_x, U_y and U_z - g (gravity compensation on z, Section III-B); eq.
+(4)-(6) turn them into the collective thrust U1 and the desired roll and
+pitch.  Optional limits (thrust range, tilt) model what a real vehicle
+allows; the limited values are fed back to the laws (``applied``) so that
+the ESOs see the input the vehicle really got (DESIGN.md section 6).
+
+Attitude loop (runs in the vehicle): three channel laws for phi, theta, psi
+give U2, U3, U4 of eq. (1).
+
+Angles follow the paper frame (x North, y West, z Up; ZYX Euler angles).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+from .eso import design_eso
+from .gpc import GPCDesign, design_gpc
+from .laws import ADRCController, ADRCGPCController, PIDController
+from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams
+
+__all__ = [
+    "GRAVITY", "ThrustLimits", "virtual_inputs", "invert_virtual_inputs", "make_channel",
+    "PositionController", "AttitudeController", "cached_gpc_design",
+]
+
+GRAVITY = 9.8  # Table 1
+
+
+@functools.lru_cache(maxsize=64)
+def cached_gpc_design(T: float, N: int, Nu: int, lam: float, alpha: float) -> GPCDesign:
+    """:func:`design_gpc` for the double integrator, memoized (designs are immutable)."""
+    return design_gpc(T, N, Nu, lam, alpha)
+
+
+def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: PIDGains, T: float):
+    """One channel law of ``kind`` built from a loop's parameters."""
+    if kind == "pid":
+        return PIDController(pid.kp, pid.ki, pid.kd, T)
+    eso = design_eso(loop.eso.omega_o, loop.eso.b0, T, loop.eso.discretization)
+    if kind == "adrc":
+        return ADRCController(eso, loop.adrc.omega_c)
+    if kind == "adrc-gpc":
+        g: GPCParams = loop.gpc
+        return ADRCGPCController(eso, cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha))
+    raise ValueError(f"unknown controller kind {kind!r}")
+
+
+def virtual_inputs(U1: float, phi: float, theta: float, psi: float) -> tuple[float, float, float]:
+    """Eq. (3): (U_x, U_y, U_z) produced by thrust U1 at attitude (phi, theta, psi)."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+    return (U1 * (sth * cphi * cpsi + sphi * spsi),
+            U1 * (sth * cphi * spsi - sphi * cpsi),
+            U1 * cth * cphi)
+
+
+def invert_virtual_inputs(Ux: float, Uy: float, Uz: float, psi: float, exact: bool = False):
+    """Eq. (4)-(6): (U1, phi_d, theta_d) from the virtual inputs at yaw psi.
+
+    The paper's eq. (6) drops a cos(theta) factor: the exact inverse of eq. (3)
+    is phi = arctan(cos(theta) (U_x sin psi - U_y cos psi) / U_z).  ``exact``
+    selects it; the default is the paper's form.
+    """
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+    theta = math.atan((Ux * cpsi + Uy * spsi) / Uz) if Uz != 0.0 else math.copysign(math.pi / 2, Ux * cpsi + Uy * spsi)
+    num = Ux * spsi - Uy * cpsi
+    if exact:
+        num *= math.cos(theta)
+    phi = math.atan(num / Uz) if Uz != 0.0 else math.copysign(math.pi / 2, num)
+    U1 = Uz / (math.cos(phi) * math.cos(theta))
+    return U1, phi, theta
+
+
+@dataclass(frozen=True)
+class ThrustLimits:
+    """What the vehicle accepts: U1 in [u1_min, u1_max] (m/s^2) and tilt <= tilt_max (rad); None = unlimited."""
+
+    u1_min: float | None = None
+    u1_max: float | None = None
+    tilt_max: float | None = None
+
+    @property
+    def unlimited(self) -> bool:
+        return self.u1_min is None and self.u1_max is None and self.tilt_max is None
+
+
+class PositionController:
+    """Position loop: reference (x, y, z) and measured (x, y, z, psi) -> (U1, phi_d, theta_d)."""
+
+    def __init__(self, params: PositionLoopParams, T: float, limits: ThrustLimits = ThrustLimits(),
+                 exact_inversion: bool = False, gravity: float = GRAVITY):
+        self.params = params
+        self.T = float(T)
+        self.limits = limits
+        self.exact = exact_inversion
+        self.g = float(gravity)
+        kind = params.controller
+        self.channels = (make_channel(kind, params, params.pid.x, T),
+                         make_channel(kind, params, params.pid.y, T),
+                         make_channel(kind, params, params.pid.z, T))
+        self.saturated = False
+
+    def reset(self, x: float, y: float, z: float) -> None:
+        for ch, v in zip(self.channels, (x, y, z)):
+            ch.reset(v)
+
+    def step(self, reference, measurement) -> tuple[float, float, float]:
+        rx, ry, rz = reference
+        x, y, z, psi = measurement
+        cx, cy, cz = self.channels
+        ux = cx.step(rx, x)
+        uy = cy.step(ry, y)
+        uz = cz.step(rz, z) + self.g
+        lim = self.limits
+        if lim.unlimited:
+            self.saturated = False
+            return invert_virtual_inputs(ux, uy, uz, psi, self.exact)
+        ax, ay, az = self._limit(ux, uy, uz)
+        self.saturated = (ax, ay, az) != (ux, uy, uz)
+        if self.saturated:
+            cx.applied(ax)
+            cy.applied(ay)
+            cz.applied(az - self.g)
+        return invert_virtual_inputs(ax, ay, az, psi, True)
+
+    def _limit(self, ux: float, uy: float, uz: float) -> tuple[float, float, float]:
+        lim = self.limits
+        lo = lim.u1_min if lim.u1_min is not None else -math.inf
+        hi = lim.u1_max if lim.u1_max is not None else math.inf
+        if lim.tilt_max is not None:
+            # Keep the vertical demand, shrink the horizontal one to the tilt cone.
+            uz = max(uz, 1e-3 * self.g)
+            horiz = math.hypot(ux, uy)
+            cap = uz * math.tan(lim.tilt_max)
+            if horiz > cap:
+                s = cap / horiz
+                ux, uy = ux * s, uy * s
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if norm > hi:
+            # Vertical first: keep altitude authority, give the horizontal axes what is left.
+            uz_c = min(uz, hi)
+            rem = math.sqrt(max(hi * hi - uz_c * uz_c, 0.0))
+            horiz = math.hypot(ux, uy)
+            s = min(1.0, rem / horiz) if horiz > 0 else 1.0
+            ux, uy, uz = ux * s, uy * s, uz_c
+        elif norm < lo and norm > 0:
+            s = lo / norm
+            ux, uy, uz = ux * s, uy * s, uz * s
+        return ux, uy, uz
+
+    def telemetry(self):
+        return tuple(ch.telemetry() for ch in self.channels)
+
+
+class AttitudeController:
+    """Attitude loop: reference (phi, theta, psi) and measured (phi, theta, psi) -> (U2, U3, U4)."""
+
+    def __init__(self, params: AttitudeLoopParams, T: float):
+        self.params = params
+        self.T = float(T)
+        kind = params.controller
+        self.channels = (make_channel(kind, params, params.pid.phi, T),
+                         make_channel(kind, params, params.pid.theta, T),
+                         make_channel(kind, params, params.pid.psi, T))
+
+    def reset(self, phi: float, theta: float, psi: float) -> None:
+        for ch, v in zip(self.channels, (phi, theta, psi)):
+            ch.reset(v)
+
+    def step(self, reference, measurement) -> tuple[float, float, float]:
+        c1, c2, c3 = self.channels
+        return (c1.step(reference[0], measurement[0]),
+                c2.step(reference[1], measurement[1]),
+                c3.step(reference[2], measurement[2]))
+
+    def applied(self, u2: float, u3: float, u4: float) -> None:
+        c1, c2, c3 = self.channels
+        c1.applied(u2)
+        c2.applied(u3)
+        c3.applied(u4)
+
+    def telemetry(self):
+        return tuple(ch.telemetry() for ch in self.channels)

@@ -1,0 +1,226 @@
+"""Generalized predictive control of the ESO-compensated channel, eq. (13)-(28) and (32)-(34).
+
+After ESO compensation, eq. (12)-(13), every channel is the double integrator
+y'' = u0.  Its ZOH model, eq. (16)-(17), is the CARMA model
+
+    A(z^-1) y(k) = B(z^-1) u0(k-1),  A = (1 - z^-1)^2,  B = T^2/2 (1 + z^-1).
+
+Design (done once, :func:`design_gpc`):
+
+* the Diophantine equations (18) are solved for j = 1..N, either for any A, B
+  by polynomial division (:func:`solve_diophantine`) or, for the double
+  integrator, in the closed form of eq. (20) (:func:`double_integrator_diophantine`);
+  the two agree (tested);
+* G (N x Nu, lower-triangular Toeplitz of g_1..g_N), F and H of eq. (22);
+* the gain row h^T = [1 0 ... 0](G^T G + lambda I)^-1 G^T of eq. (27)-(28);
+* the equivalent polynomials of eq. (32): T(z^-1) = 1 + z^-1 h^T H(z^-1),
+  P = h^T Fbar_alpha, Q(z^-1) = h^T (F(z^-1) - F_alpha), and the 2-DOF pair of
+  eq. (34): controller C = Q / T, prefilter F_p = P / Q.
+
+Runtime (:class:`GPCLaw`, O(1) per step): eq. (28) is exactly the difference
+equation T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
+    "GPCDesign", "design_gpc", "GPCLaw",
+]
+
+
+@dataclass(frozen=True)
+class Diophantine:
+    """Solutions of eq. (18) for j = 1..N.
+
+    ``E[j-1]``, ``F[j-1]``, ``H[j-1]`` are coefficient arrays in powers of z^-1;
+    ``g`` holds g_1..g_N (G_j = g_1 + ... + g_j z^-(j-1), the step-response
+    coefficients, identical for every j).
+    """
+
+    E: tuple
+    F: tuple
+    H: tuple
+    g: np.ndarray
+
+
+def _poly_mul(a, b):
+    return np.convolve(np.asarray(a, float), np.asarray(b, float))
+
+
+def solve_diophantine(A, B, N: int) -> Diophantine:
+    """Solve 1 = E_j A + z^-j F_j and E_j B = G_j + z^-j H_j for j = 1..N, for any monic A and any B."""
+    A = np.atleast_1d(np.asarray(A, float))
+    B = np.atleast_1d(np.asarray(B, float))
+    if A.size == 0 or A[0] != 1.0:
+        raise ValueError("A(z^-1) must be monic (A[0] == 1)")
+    if N < 1:
+        raise ValueError(f"N must be >= 1, got {N}")
+    na = A.size - 1
+    # E_j is the first j terms of the power series of 1/A.
+    series = np.zeros(N)
+    for n in range(N):
+        acc = 1.0 if n == 0 else 0.0
+        for i in range(1, min(n, na) + 1):
+            acc -= A[i] * series[n - i]
+        series[n] = acc
+    E, F, H = [], [], []
+    g = None
+    for j in range(1, N + 1):
+        Ej = series[:j].copy()
+        rem = -_poly_mul(Ej, A)
+        rem[0] += 1.0  # 1 - E_j A, whose first j coefficients vanish
+        Fj = np.zeros(max(na, 1))
+        tail = rem[j:]
+        Fj[: tail.size] = tail
+        EB = _poly_mul(Ej, B)
+        Gj = EB[:j]
+        Hj = EB[j:] if EB.size > j else np.zeros(1)
+        E.append(Ej)
+        F.append(Fj)
+        H.append(Hj.copy())
+        g = Gj
+    return Diophantine(E=tuple(E), F=tuple(F), H=tuple(H), g=np.asarray(g, float))
+
+
+def double_integrator_model(T: float):
+    """A(z^-1), B(z^-1) of eq. (17) for sample time T."""
+    return np.array([1.0, -2.0, 1.0]), T * T / 2 * np.array([1.0, 1.0])
+
+
+def double_integrator_diophantine(T: float, N: int) -> Diophantine:
+    """The closed form of eq. (20): e_j = j, F_j = (j+1) - j z^-1, g_j = T^2/2 (2j-1), H_j = j T^2/2."""
+    c = T * T / 2
+    E = tuple(np.arange(1, j + 1, dtype=float) for j in range(1, N + 1))
+    F = tuple(np.array([j + 1.0, -float(j)]) for j in range(1, N + 1))
+    H = tuple(np.array([j * c]) for j in range(1, N + 1))
+    g = c * (2 * np.arange(1, N + 1) - 1.0)
+    return Diophantine(E=E, F=F, H=H, g=g)
+
+
+@dataclass(frozen=True)
+class GPCDesign:
+    """A designed GPC law and its equivalent polynomials (all coefficient tuples in powers of z^-1)."""
+
+    T: float
+    N: int
+    Nu: int
+    lam: float
+    alpha: float
+    h: np.ndarray          # gain row of eq. (28), length N
+    T_poly: tuple          # T(z^-1), T_poly[0] == 1
+    P: float               # P(z^-1) (a constant)
+    Q_poly: tuple          # Q(z^-1)
+
+    @property
+    def C(self) -> tuple[tuple, tuple]:
+        """Feedback controller C(z^-1) = Q / T of eq. (34) as (num, den)."""
+        return tuple(self.Q_poly), tuple(self.T_poly)
+
+    @property
+    def Fp(self) -> tuple[tuple, tuple]:
+        """Prefilter F_p(z^-1) = P / Q of eq. (34), normalized so den[0] == 1."""
+        q0 = self.Q_poly[0]
+        return (self.P / q0,), tuple(q / q0 for q in self.Q_poly)
+
+    def C_factored(self) -> tuple[float, float, float]:
+        """(gain, zero, pole) with C = gain (1 - zero z^-1) / (1 + pole z^-1), the form of eq. (43)."""
+        q = self.Q_poly
+        t = self.T_poly
+        return q[0], -q[1] / q[0] if len(q) > 1 else 0.0, t[1] if len(t) > 1 else 0.0
+
+
+def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=None) -> GPCDesign:
+    """Design GPC for the double integrator of eq. (17) (or any CARMA A, B given explicitly).
+
+    Raises ``ValueError`` naming the parameter when a value is outside its range:
+    T > 0, N >= 1, 1 <= Nu <= N, lam > 0, 0 <= alpha < 1.
+    """
+    if not (T > 0 and math.isfinite(T)):
+        raise ValueError(f"T: value {T!r} out of range; allowed (0, inf)")
+    if int(N) != N or N < 1:
+        raise ValueError(f"N: value {N!r} out of range; allowed integer >= 1")
+    if int(Nu) != Nu or not (1 <= Nu <= N):
+        raise ValueError(f"Nu: value {Nu!r} out of range; allowed integer in [1, N={N}]")
+    if not (lam > 0 and math.isfinite(lam)):
+        raise ValueError(f"lam: value {lam!r} out of range; allowed (0, inf)")
+    if not (0 <= alpha < 1):
+        raise ValueError(f"alpha: value {alpha!r} out of range; allowed [0, 1)")
+    N, Nu = int(N), int(Nu)
+    if A is None and B is None:
+        dio = double_integrator_diophantine(T, N)
+    else:
+        if A is None or B is None:
+            raise ValueError("give both A and B, or neither")
+        dio = solve_diophantine(A, B, N)
+    g = dio.g
+    # G: N x Nu lower-triangular Toeplitz of g_1..g_N.
+    G = np.zeros((N, Nu))
+    for i in range(Nu):
+        G[i:, i] = g[: N - i]
+    M = G.T @ G + lam * np.eye(Nu)
+    # First row of M^-1 G^T: solve M^T x = e1 (M symmetric), then h = G x.
+    e1 = np.zeros(Nu)
+    e1[0] = 1.0
+    x = np.linalg.solve(M, e1)
+    h = G @ x
+    j = np.arange(1, N + 1)
+    a_j = alpha ** j
+    P = float(h @ (1 - a_j))
+    nf = max(f.size for f in dio.F)
+    Fm = np.zeros((N, nf))
+    for r, f in enumerate(dio.F):
+        Fm[r, : f.size] = f
+    Q = h @ Fm
+    Q[0] -= float(h @ a_j)
+    nh = max(hh.size for hh in dio.H)
+    Hm = np.zeros((N, nh))
+    for r, hh in enumerate(dio.H):
+        Hm[r, : hh.size] = hh
+    Tp = np.concatenate([[1.0], h @ Hm])
+    return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
+                     T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q))
+
+
+class GPCLaw:
+    """Runtime GPC law, eq. (28) as T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).  O(deg) per step."""
+
+    __slots__ = ("design", "_P", "_q", "_t", "_y", "_u")
+
+    def __init__(self, design: GPCDesign):
+        self.design = design
+        self._P = design.P
+        self._q = tuple(design.Q_poly)
+        self._t = tuple(design.T_poly[1:])
+        self._y = [0.0] * (len(self._q) - 1)   # y(k-1), y(k-2), ...
+        self._u = [0.0] * len(self._t)         # u0(k-1), u0(k-2), ...
+
+    def reset(self, y0: float = 0.0, u0: float = 0.0) -> None:
+        """Start from rest at output y0: the past outputs equal y0, the past inputs u0."""
+        self._y = [float(y0)] * len(self._y)
+        self._u = [float(u0)] * len(self._u)
+
+    def step(self, reference: float, measurement: float) -> float:
+        q, t = self._q, self._t
+        u = self._P * reference - q[0] * measurement
+        yh, uh = self._y, self._u
+        for i in range(len(yh)):
+            u -= q[i + 1] * yh[i]
+        for i in range(len(uh)):
+            u -= t[i] * uh[i]
+        if yh:
+            yh.insert(0, measurement)
+            yh.pop()
+        if uh:
+            uh.insert(0, u)
+            uh.pop()
+        return u
+
+    def applied(self, u0: float) -> None:
+        """Replace the last u0 in the history (used when the channel input was limited)."""
+        if self._u:
+            self._u[0] = float(u0)

@@ -1,0 +1,102 @@
+"""Controller parameter sets, with the paper's values (Section V) as the defaults.
+
+This is the one place where the paper's controller numbers live.  A loop
+(``position`` or ``attitude``) has one controller kind and the parameters of
+all three laws, so the kind can be switched without losing the others:
+
+    position:                       # x, y, z
+      controller: adrc-gpc          # adrc-gpc | adrc | pid
+      eso: {omega_o: 23.4, b0: 1.0}
+      adrc: {omega_c: 2.8}
+      gpc: {N: 200, Nu: 20, lam: 0.001, alpha: 0.9}
+      pid: {x: {kp: 6, ki: 0, kd: 4}, y: {...}, z: {...}}
+
+A controller parameter file (as written by ``adrc-sitl tune auto``) is a
+mapping with ``position`` and/or ``attitude`` keys of this shape, plus an
+optional ``T``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .eso import DISCRETIZATIONS
+from .schema import ConfigError, field
+
+__all__ = [
+    "CONTROLLER_KINDS", "ESOParams", "ADRCParams", "GPCParams", "PIDGains", "PositionPID", "AttitudePID",
+    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams",
+]
+
+CONTROLLER_KINDS = ("adrc-gpc", "adrc", "pid")
+
+
+@dataclass(frozen=True)
+class ESOParams:
+    omega_o: float = field(23.4, gt=0, doc="ESO bandwidth, rad/s (eq. 11)")
+    b0: float = field(1.0, gt=0, doc="estimated input gain (eq. 7)")
+    discretization: str = field("zoh-current", choices=DISCRETIZATIONS, doc="discrete ESO form")
+
+
+@dataclass(frozen=True)
+class ADRCParams:
+    omega_c: float = field(2.8, gt=0, doc="controller bandwidth, rad/s")
+
+
+@dataclass(frozen=True)
+class GPCParams:
+    N: int = field(200, ge=1, le=5000, doc="prediction horizon")
+    Nu: int = field(20, ge=1, le=2000, doc="control horizon, 1 <= Nu <= N")
+    lam: float = field(0.001, gt=0, doc="control weighting lambda > 0 (eq. 23)")
+    alpha: float = field(0.9, ge=0, lt=1, doc="reference softening factor, 0 <= alpha < 1 (eq. 24)")
+
+    def __post_init__(self):
+        if self.Nu > self.N:
+            raise ConfigError("", "Nu", f"value {self.Nu} out of range; allowed [1, N={self.N}] (Nu <= N)")
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    kp: float = field(0.0, doc="proportional gain")
+    ki: float = field(0.0, doc="integral gain")
+    kd: float = field(0.0, doc="derivative gain")
+
+
+@dataclass(frozen=True)
+class PositionPID:
+    x: PIDGains = field(default_factory=lambda: PIDGains(6.0, 0.0, 4.0))
+    y: PIDGains = field(default_factory=lambda: PIDGains(6.0, 0.0, 4.0))
+    z: PIDGains = field(default_factory=lambda: PIDGains(4.0, 0.5, 4.0))
+
+
+@dataclass(frozen=True)
+class AttitudePID:
+    phi: PIDGains = field(default_factory=lambda: PIDGains(150.0, 200.0, 30.0))
+    theta: PIDGains = field(default_factory=lambda: PIDGains(150.0, 200.0, 20.0))
+    psi: PIDGains = field(default_factory=lambda: PIDGains(150.0, 200.0, 20.0))
+
+
+@dataclass(frozen=True)
+class PositionLoopParams:
+    controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS)
+    eso: ESOParams = field(default_factory=lambda: ESOParams(omega_o=23.4, b0=1.0))
+    adrc: ADRCParams = field(default_factory=lambda: ADRCParams(omega_c=2.8))
+    gpc: GPCParams = field(default_factory=lambda: GPCParams(N=200, Nu=20, lam=0.001, alpha=0.9))
+    pid: PositionPID = field(default_factory=PositionPID)
+
+
+@dataclass(frozen=True)
+class AttitudeLoopParams:
+    controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS)
+    eso: ESOParams = field(default_factory=lambda: ESOParams(omega_o=37.5, b0=1.0))
+    adrc: ADRCParams = field(default_factory=lambda: ADRCParams(omega_c=80.0))
+    gpc: GPCParams = field(default_factory=lambda: GPCParams(N=1000, Nu=200, lam=1e-9, alpha=0.4))
+    pid: AttitudePID = field(default_factory=AttitudePID)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Both loops and the control period; the shape of a controller parameter file."""
+
+    T: float = field(0.005, gt=0, le=1.0, doc="control period, s")
+    position: PositionLoopParams = field(default_factory=PositionLoopParams)
+    attitude: AttitudeLoopParams = field(default_factory=AttitudeLoopParams)

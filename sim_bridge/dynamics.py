@@ -1,0 +1,297 @@
+"""Quadrotor dynamics of eq. (1), allocation eq. (2), disturbances eq. (50), measurement noise.
+
+State (paper frame: x North, y West, z Up; ZYX Euler angles)::
+
+    s = [x, y, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi]
+
+Eq. (1) integrates Euler-angle rates.  Inputs U1 (collective thrust per unit
+mass, m/s^2) and U2..U4 (angular accelerations, rad/s^2) are held constant
+over a control period and integrated with classical RK4 at the physics step
+(default 1 ms).
+
+Parameter perturbation (Section V-B).  The controllers command U; the
+vehicle converts U to rotor voltages with the *nominal* allocation (eq. (2)
+inverted with the nominal m, J, k_a, k_c) and the rotors produce the
+*true* U = M_true V.  A perturbed vehicle therefore sees a different input
+gain b than the b0 the ESO assumes, and different drag and inertia coupling:
+the (b - b0) u and a_1 terms of eq. (7).
+
+Disturbances of eq. (50) act on the three attitude accelerations.  Noise
+"power" follows Simulink's band-limited white noise: variance = power / Ts.
+
+Coupling terms.  Eq. (1) prints theta' psi' in all three attitude equations;
+the usual Euler-Lagrange model has phi' psi' in the pitch equation and
+phi' theta' in the yaw one.  ``coupling: paper`` (default) integrates eq. (1)
+as printed, ``coupling: standard`` the usual form.  With J_x = J_y the yaw
+coupling vanishes either way.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from companion.control.schema import ConfigError, field
+
+__all__ = [
+    "QuadrotorParams", "Perturbation", "DisturbanceParams", "NoiseParams", "allocation_matrix",
+    "voltages_from_inputs", "inputs_from_voltages", "paper_disturbance", "QuadrotorDynamics",
+    "MeasurementNoise", "STATE_NAMES",
+]
+
+STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "dphi", "dtheta", "dpsi")
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Table 1, plus k_a (not given in the paper; chosen so hover needs 4.9 V per rotor)."""
+
+    m: float = field(2.0, gt=0, doc="mass, kg")
+    kf: float = field(0.012, ge=0, doc="air resistance coefficient")
+    Jx: float = field(1.25, gt=0, doc="inertia about x, kg m^2")
+    Jy: float = field(1.25, gt=0, doc="inertia about y, kg m^2")
+    Jz: float = field(2.5, gt=0, doc="inertia about z, kg m^2")
+    g: float = field(9.8, gt=0, doc="gravity, m/s^2")
+    ka: float = field(1.0, gt=0, doc="lift per rotor voltage, N/V (assumption: not in Table 1)")
+    kc: float = field(0.035, gt=0, doc="torque coefficient, N m/V")
+    l: float = field(0.35, gt=0, doc="arm length, m (unused by eq. (1)-(2))")
+    coupling: str = field("paper", choices=("paper", "standard"), doc="gyroscopic coupling terms")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Relative changes of the true vehicle from the nominal one (0.1 = +10 %)."""
+
+    m: float = field(0.0, gt=-1)
+    kf: float = field(0.0, ge=-1)
+    Jx: float = field(0.0, gt=-1)
+    Jy: float = field(0.0, gt=-1)
+    Jz: float = field(0.0, gt=-1)
+    ka: float = field(0.0, gt=-1)
+    kc: float = field(0.0, gt=-1)
+
+    def apply(self, p: QuadrotorParams) -> QuadrotorParams:
+        return replace(p, m=p.m * (1 + self.m), kf=p.kf * (1 + self.kf), Jx=p.Jx * (1 + self.Jx),
+                       Jy=p.Jy * (1 + self.Jy), Jz=p.Jz * (1 + self.Jz), ka=p.ka * (1 + self.ka),
+                       kc=p.kc * (1 + self.kc))
+
+    @property
+    def is_zero(self) -> bool:
+        return all(getattr(self, k) == 0.0 for k in ("m", "kf", "Jx", "Jy", "Jz", "ka", "kc"))
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """External attitude disturbances: ``none`` or ``paper`` (eq. (50)), scaled by ``gain``."""
+
+    kind: str = field("none", choices=("none", "paper"))
+    gain: float = field(1.0, ge=0)
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """Band-limited white measurement noise, Simulink convention: variance = power / sample_time."""
+
+    position_power: float = field(0.0, ge=0, doc="m^2 s")
+    attitude_power: float = field(0.0, ge=0, doc="rad^2 s")
+    sample_time: float = field(0.005, gt=0, doc="noise sample time Ts, s")
+
+    @property
+    def position_sigma(self) -> float:
+        return math.sqrt(self.position_power / self.sample_time)
+
+    @property
+    def attitude_sigma(self) -> float:
+        return math.sqrt(self.attitude_power / self.sample_time)
+
+
+def allocation_matrix(p: QuadrotorParams) -> np.ndarray:
+    """Eq. (2): [U1, U2, U3, U4]^T = M [V1, V2, V3, V4]^T."""
+    a, c = p.ka, p.kc
+    return np.array([
+        [a / p.m, a / p.m, a / p.m, a / p.m],
+        [0.0, -a / p.Jx, 0.0, a / p.Jx],
+        [-a / p.Jy, 0.0, a / p.Jy, 0.0],
+        [c / p.Jz, -c / p.Jz, c / p.Jz, -c / p.Jz],
+    ])
+
+
+def voltages_from_inputs(p: QuadrotorParams, U) -> np.ndarray:
+    """Inverse of eq. (2) (M is invertible for any positive parameters)."""
+    return np.linalg.solve(allocation_matrix(p), np.asarray(U, float))
+
+
+def inputs_from_voltages(p: QuadrotorParams, V) -> np.ndarray:
+    return allocation_matrix(p) @ np.asarray(V, float)
+
+
+def paper_disturbance(t: float) -> tuple[float, float, float]:
+    """Eq. (50): d1, d2, d3 at time t (s)."""
+    s09 = math.sin(0.9 * t)
+    sg09 = (s09 > 0) - (s09 < 0)
+    s05 = math.sin(0.5 * t)
+    sg05 = (s05 > 0) - (s05 < 0)
+    c03 = math.cos(0.3 * t)
+    return (float(sg09), sg09 + c03, 0.5 * sg05 + 2.0 * math.cos(0.9 * t) + c03)
+
+
+class QuadrotorDynamics:
+    """Eq. (1) integrated by RK4; inputs U are the *commanded* (nominal) U1..U4.
+
+    ``voltage_limits`` (V_min, V_max) clips the rotor voltages of eq. (2)
+    (the realistic profile); ``ground_z`` adds a ground plane at that height.
+    """
+
+    def __init__(self, nominal: QuadrotorParams = QuadrotorParams(), perturbation: Perturbation = Perturbation(),
+                 disturbance: DisturbanceParams = DisturbanceParams(), physics_dt: float = 0.001,
+                 voltage_limits: tuple[float, float] | None = None, ground_z: float | None = None):
+        if not (physics_dt > 0):
+            raise ConfigError("", "physics_dt", f"value {physics_dt!r} out of range; allowed (0, inf)")
+        self.nominal = nominal
+        self.true = perturbation.apply(nominal)
+        self.dt = float(physics_dt)
+        self.disturbance = disturbance
+        self.voltage_limits = voltage_limits
+        self.ground_z = ground_z
+        # U_true = M_true M_nom^-1 U_cmd when the voltages are not clipped.
+        self._M_nom_inv = np.linalg.inv(allocation_matrix(nominal))
+        self._M_true = allocation_matrix(self.true)
+        self._input_map = self._M_true @ self._M_nom_inv
+        self._identity_map = perturbation.is_zero and voltage_limits is None
+        p = self.true
+        self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
+                   p.kf / p.Jx, p.kf / p.Jy, p.kf / p.Jz, p.g, p.coupling == "standard")
+        self.t = 0.0
+        self.s = [0.0] * 12
+        self.applied_inputs = (0.0, 0.0, 0.0, 0.0)
+        self.voltages = (0.0, 0.0, 0.0, 0.0)
+        self.on_ground = False
+
+    def reset(self, position=(0.0, 0.0, 0.0), attitude=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
+        self.s = [float(v) for v in (*position, *attitude)] + [0.0] * 6
+        self.t = float(t)
+        self.on_ground = self.ground_z is not None and self.s[2] <= self.ground_z
+
+    def true_inputs(self, U) -> tuple[float, float, float, float]:
+        """The U the rotors really produce for a commanded U (allocation, clipping, perturbation)."""
+        if self._identity_map:
+            self.voltages = tuple(float(v) for v in self._M_nom_inv @ np.asarray(U, float))
+            return tuple(float(u) for u in U)
+        V = self._M_nom_inv @ np.asarray(U, float)
+        if self.voltage_limits is not None:
+            V = np.clip(V, self.voltage_limits[0], self.voltage_limits[1])
+        self.voltages = tuple(float(v) for v in V)
+        Ut = self._M_true @ V
+        return tuple(float(u) for u in Ut)
+
+    def nominal_inputs_from_voltages(self) -> tuple[float, float, float, float]:
+        """The commanded-frame U that the (possibly clipped) voltages correspond to, for ESO feedback."""
+        return tuple(float(u) for u in allocation_matrix(self.nominal) @ np.asarray(self.voltages))
+
+    def advance(self, U, duration: float) -> None:
+        """Hold U for ``duration`` seconds (a whole number of physics steps)."""
+        n = int(round(duration / self.dt))
+        if n < 1 or abs(n * self.dt - duration) > 1e-9:
+            raise ValueError(f"duration {duration} is not a whole number of physics steps of {self.dt}")
+        U1, U2, U3, U4 = self.true_inputs(U)
+        self.applied_inputs = (U1, U2, U3, U4)
+        a, cphi, cth, cpsi, dphi_k, dth_k, dpsi_k, g, standard = self._c
+        dist = self.disturbance
+        dgain = dist.gain if dist.kind == "paper" else 0.0
+        dt = self.dt
+        h2 = dt / 2
+        s = self.s
+        t = self.t
+        sin, cos = math.sin, math.cos
+        ground = self.ground_z
+
+        def deriv(st, tt):
+            ph, th, ps = st[3], st[4], st[5]
+            vx, vy, vz, wp, wt, wy = st[6], st[7], st[8], st[9], st[10], st[11]
+            sph, cph, sth, cthh, sps, cps = sin(ph), cos(ph), sin(th), cos(th), sin(ps), cos(ps)
+            if dgain:
+                d1, d2, d3 = paper_disturbance(tt)
+                d1 *= dgain
+                d2 *= dgain
+                d3 *= dgain
+            else:
+                d1 = d2 = d3 = 0.0
+            if standard:
+                c1, c2, c3 = wt * wy, wp * wy, wp * wt
+            else:
+                c1 = c2 = c3 = wt * wy
+            return (vx, vy, vz, wp, wt, wy,
+                    U1 * (sth * cph * cps + sph * sps) - a * vx,
+                    U1 * (sth * cph * sps - sph * cps) - a * vy,
+                    U1 * (cph * cthh) - g - a * vz,
+                    cphi * c1 - dphi_k * wp + U2 + d1,
+                    cth * c2 - dth_k * wt + U3 + d2,
+                    cpsi * c3 - dpsi_k * wy + U4 + d3)
+
+        for _ in range(n):
+            k1 = deriv(s, t)
+            s2 = [s[i] + h2 * k1[i] for i in range(12)]
+            k2 = deriv(s2, t + h2)
+            s3 = [s[i] + h2 * k2[i] for i in range(12)]
+            k3 = deriv(s3, t + h2)
+            s4 = [s[i] + dt * k3[i] for i in range(12)]
+            k4 = deriv(s4, t + dt)
+            s = [s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(12)]
+            t += dt
+            if ground is not None:
+                s = self._ground_contact(s, ground)
+        self.s = s
+        self.t = t
+
+    def _ground_contact(self, s, ground):
+        if s[2] > ground:
+            self.on_ground = False
+            return s
+        # Resting on the ground: no penetration, no sliding, no spinning; it stays until thrust lifts it.
+        self.on_ground = True
+        s = list(s)
+        s[2] = ground
+        for i in (6, 7, 8, 9, 10, 11):
+            s[i] = 0.0 if i != 8 else max(s[8], 0.0)
+        return s
+
+    @property
+    def position(self):
+        return tuple(self.s[0:3])
+
+    @property
+    def attitude(self):
+        return tuple(self.s[3:6])
+
+    @property
+    def velocity(self):
+        return tuple(self.s[6:9])
+
+    @property
+    def euler_rates(self):
+        return tuple(self.s[9:12])
+
+
+class MeasurementNoise:
+    """Seeded white noise for the six measured outputs (x, y, z, phi, theta, psi)."""
+
+    BATCH = 4096
+
+    def __init__(self, params: NoiseParams, seed: int):
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+        self._sig = np.array([params.position_sigma] * 3 + [params.attitude_sigma] * 3)
+        self._enabled = bool(self._sig.any())
+        self._buf = None
+        self._i = self.BATCH
+
+    def sample(self) -> tuple[float, ...]:
+        if not self._enabled:
+            return (0.0,) * 6
+        if self._i >= self.BATCH:
+            self._buf = (self.rng.standard_normal((self.BATCH, 6)) * self._sig).tolist()
+            self._i = 0
+        row = self._buf[self._i]
+        self._i += 1
+        return tuple(row)
