@@ -1,0 +1,1 @@
+"""The wire contract: MAVLink dialect, PX4 mode encoding, frames and thrust scaling."""

@@ -1,0 +1,99 @@
+"""Frame, attitude and thrust conversions between the paper and MAVLink (DESIGN.md section 5).
+
+Paper frame: world x North, y West, z Up (NWU), body forward-left-up (FLU),
+ZYX Euler angles (phi, theta, psi): R = Rz(psi) Ry(theta) Rx(phi), the
+rotation behind eq. (1).  MAVLink: world NED, body FRD.  The two differ by a
+rotation of pi about x on both sides, so
+
+    (N, E, D) = (x, -y, -z),   roll = phi, pitch = -theta, yaw = -psi,
+    (p, q, r)_FRD = (p, -q, -r)_FLU.
+
+Quaternions are Hamilton, (w, x, y, z), rotating FRD body vectors into NED
+(PX4's ``vehicle_attitude.q``; MAVLink's "from NED to FRD" frame change).
+
+Thrust: U1 (m/s^2) <-> normalized collective thrust U1 / U1_max with
+U1_max = g / MPC_THR_HOVER (the sender scales; PX4 does not rescale).
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "paper_to_ned", "ned_to_paper", "paper_euler_to_ned_euler", "ned_euler_to_paper_euler",
+    "euler_to_quaternion", "quaternion_to_euler", "paper_euler_to_ned_quaternion",
+    "ned_quaternion_to_paper_euler", "quaternion_norm", "thrust_to_normalized", "normalized_to_thrust",
+    "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates",
+]
+
+
+def paper_to_ned(v):
+    """A world vector (position, velocity, acceleration) from NWU to NED."""
+    return (v[0], -v[1], -v[2])
+
+
+ned_to_paper = paper_to_ned  # the map is its own inverse
+
+
+def paper_euler_to_ned_euler(phi: float, theta: float, psi: float):
+    return (phi, -theta, -psi)
+
+
+ned_euler_to_paper_euler = paper_euler_to_ned_euler
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float):
+    """ZYX Euler angles to a unit quaternion (w, x, y, z)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def quaternion_norm(q) -> float:
+    return math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+
+
+def quaternion_to_euler(q):
+    """Unit quaternion (w, x, y, z) to ZYX Euler angles (roll, pitch, yaw); q is normalized first."""
+    n = quaternion_norm(q)
+    if not (n > 0 and math.isfinite(n)):
+        raise ValueError(f"quaternion {tuple(q)} has no direction")
+    w, x, y, z = (c / n for c in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def paper_euler_to_ned_quaternion(phi: float, theta: float, psi: float):
+    return euler_to_quaternion(*paper_euler_to_ned_euler(phi, theta, psi))
+
+
+def ned_quaternion_to_paper_euler(q):
+    return ned_euler_to_paper_euler(*quaternion_to_euler(q))
+
+
+def thrust_to_normalized(U1: float, hover_thrust: float, g: float = 9.8) -> float:
+    """U1 (m/s^2) -> normalized thrust; hover_thrust is MPC_THR_HOVER."""
+    return U1 * hover_thrust / g
+
+
+def normalized_to_thrust(thrust: float, hover_thrust: float, g: float = 9.8) -> float:
+    return thrust * g / hover_thrust
+
+
+def euler_rates_to_body_rates_flu(phi, theta, dphi, dtheta, dpsi):
+    """ZYX Euler-angle rates to body rates (p, q, r) in the paper's FLU body frame."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    return (dphi - dpsi * sth,
+            dtheta * cphi + dpsi * cth * sphi,
+            -dtheta * sphi + dpsi * cth * cphi)
+
+
+def paper_rates_to_frd_body_rates(phi, theta, dphi, dtheta, dpsi):
+    p, q, r = euler_rates_to_body_rates_flu(phi, theta, dphi, dtheta, dpsi)
+    return (p, -q, -r)

@@ -1,0 +1,100 @@
+"""PX4's mode encoding on MAVLink (``px4_custom_mode.h``) and the HEARTBEAT flags it sends.
+
+``custom_mode = main << 16 | sub << 24``; base_mode always has
+CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed and the control-mode flags
+of the mode (DESIGN.md section 9, reference/px4-mavlink-brief.md section 1).
+"""
+from __future__ import annotations
+
+import enum
+
+__all__ = ["MainMode", "AutoSubMode", "PosctlSubMode", "custom_mode", "decode_custom_mode", "mode_name",
+           "mode_from_name", "base_mode_for", "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MODE_NAMES",
+           "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC"]
+
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_PX4 = 12
+BASE_MODE_CUSTOM = 1
+BASE_MODE_ARMED = 128
+_STABILIZE, _GUIDED, _AUTO, _MANUAL = 16, 8, 4, 64
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force
+
+
+class MainMode(enum.IntEnum):
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+    RATTITUDE = 8
+    SIMPLE = 9
+    TERMINATION = 10
+
+
+class AutoSubMode(enum.IntEnum):
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+    FOLLOW_TARGET = 8
+    PRECLAND = 9
+
+
+class PosctlSubMode(enum.IntEnum):
+    POSCTL = 0
+    ORBIT = 1
+    SLOW = 2
+
+
+def custom_mode(main: int, sub: int = 0) -> int:
+    return (int(main) << 16) | (int(sub) << 24)
+
+
+def decode_custom_mode(value: int) -> tuple[int, int]:
+    value = int(value) & 0xFFFFFFFF
+    return (value >> 16) & 0xFF, (value >> 24) & 0xFF
+
+
+MODE_NAMES = {
+    "MANUAL": (MainMode.MANUAL, 0), "ALTCTL": (MainMode.ALTCTL, 0), "POSCTL": (MainMode.POSCTL, 0),
+    "ACRO": (MainMode.ACRO, 0), "OFFBOARD": (MainMode.OFFBOARD, 0), "STABILIZED": (MainMode.STABILIZED, 0),
+    "AUTO_TAKEOFF": (MainMode.AUTO, AutoSubMode.TAKEOFF), "AUTO_LOITER": (MainMode.AUTO, AutoSubMode.LOITER),
+    "AUTO_MISSION": (MainMode.AUTO, AutoSubMode.MISSION), "AUTO_RTL": (MainMode.AUTO, AutoSubMode.RTL),
+    "AUTO_LAND": (MainMode.AUTO, AutoSubMode.LAND), "AUTO_READY": (MainMode.AUTO, AutoSubMode.READY),
+    "TERMINATION": (MainMode.TERMINATION, 0),
+}
+
+
+def mode_name(main: int, sub: int = 0) -> str:
+    for name, (m, s) in MODE_NAMES.items():
+        if m == main and (s == sub or (m != MainMode.AUTO and sub == 0)):
+            return name
+    return f"UNKNOWN({main},{sub})"
+
+
+def mode_from_name(name: str) -> tuple[int, int]:
+    try:
+        m, s = MODE_NAMES[name.upper()]
+    except KeyError:
+        raise ValueError(f"unknown PX4 mode {name!r}; known: {', '.join(MODE_NAMES)}") from None
+    return int(m), int(s)
+
+
+def base_mode_for(main: int, armed: bool) -> int:
+    """base_mode as PX4 sends it for a multicopter in ``main`` mode (brief section 1)."""
+    flags = BASE_MODE_CUSTOM
+    if main in (MainMode.MANUAL, MainMode.ALTCTL, MainMode.POSCTL, MainMode.STABILIZED):
+        flags |= _MANUAL | _STABILIZE
+    elif main == MainMode.ACRO:
+        flags |= _MANUAL
+    elif main == MainMode.AUTO:
+        flags |= _AUTO | _GUIDED | _STABILIZE
+    elif main == MainMode.OFFBOARD:
+        flags |= _STABILIZE  # attitude setpoints: attitude control enabled
+    if armed:
+        flags |= BASE_MODE_ARMED
+    return flags
