@@ -165,7 +165,7 @@ class QuadrotorDynamics:
         self.t = 0.0
         self.s = [0.0] * 12
         self.applied_inputs = (0.0, 0.0, 0.0, 0.0)
-        self.voltages = (0.0, 0.0, 0.0, 0.0)
+        self._V = None
         self.on_ground = False
 
     def reset(self, position=(0.0, 0.0, 0.0), attitude=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
@@ -176,14 +176,20 @@ class QuadrotorDynamics:
     def true_inputs(self, U) -> tuple[float, float, float, float]:
         """The U the rotors really produce for a commanded U (allocation, clipping, perturbation)."""
         if self._identity_map:
-            self.voltages = tuple(float(v) for v in self._M_nom_inv @ np.asarray(U, float))
-            return tuple(float(u) for u in U)
+            self._V = None
+            return tuple(U)
         V = self._M_nom_inv @ np.asarray(U, float)
         if self.voltage_limits is not None:
             V = np.clip(V, self.voltage_limits[0], self.voltage_limits[1])
-        self.voltages = tuple(float(v) for v in V)
-        Ut = self._M_true @ V
-        return tuple(float(u) for u in Ut)
+        self._V = V
+        return tuple((self._M_true @ V).tolist())
+
+    @property
+    def voltages(self) -> tuple[float, float, float, float]:
+        """Rotor voltages of the last period (eq. (2) inverted with the nominal parameters, then clipped)."""
+        if self._V is None:
+            return tuple((self._M_nom_inv @ np.asarray(self.applied_inputs, float)).tolist())
+        return tuple(self._V.tolist())
 
     def nominal_inputs_from_voltages(self) -> tuple[float, float, float, float]:
         """The commanded-frame U that the (possibly clipped) voltages correspond to, for ESO feedback."""
@@ -196,52 +202,72 @@ class QuadrotorDynamics:
             raise ValueError(f"duration {duration} is not a whole number of physics steps of {self.dt}")
         U1, U2, U3, U4 = self.true_inputs(U)
         self.applied_inputs = (U1, U2, U3, U4)
-        a, cphi, cth, cpsi, dphi_k, dth_k, dpsi_k, g, standard = self._c
+        a, cphi, cth, cpsi, kp, kt, ky, g, standard = self._c
         dist = self.disturbance
         dgain = dist.gain if dist.kind == "paper" else 0.0
         dt = self.dt
         h2 = dt / 2
-        s = self.s
-        t = self.t
+        h6 = dt / 6
         sin, cos = math.sin, math.cos
         ground = self.ground_z
+        x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy = self.s
+        t = self.t
 
-        def deriv(st, tt):
-            ph, th, ps = st[3], st[4], st[5]
-            vx, vy, vz, wp, wt, wy = st[6], st[7], st[8], st[9], st[10], st[11]
-            sph, cph, sth, cthh, sps, cps = sin(ph), cos(ph), sin(th), cos(th), sin(ps), cos(ps)
-            if dgain:
-                d1, d2, d3 = paper_disturbance(tt)
-                d1 *= dgain
-                d2 *= dgain
-                d3 *= dgain
-            else:
-                d1 = d2 = d3 = 0.0
-            if standard:
-                c1, c2, c3 = wt * wy, wp * wy, wp * wt
-            else:
-                c1 = c2 = c3 = wt * wy
-            return (vx, vy, vz, wp, wt, wy,
-                    U1 * (sth * cph * cps + sph * sps) - a * vx,
-                    U1 * (sth * cph * sps - sph * cps) - a * vy,
-                    U1 * (cph * cthh) - g - a * vz,
-                    cphi * c1 - dphi_k * wp + U2 + d1,
-                    cth * c2 - dth_k * wt + U3 + d2,
-                    cpsi * c3 - dpsi_k * wy + U4 + d3)
-
+        stages = ((0.0, 1.0, 0), (h2, 2.0, 1), (h2, 2.0, 1), (dt, 1.0, 2))
+        d_at = [(0.0, 0.0, 0.0)] * 3  # disturbance at t, t + dt/2, t + dt
         for _ in range(n):
-            k1 = deriv(s, t)
-            s2 = [s[i] + h2 * k1[i] for i in range(12)]
-            k2 = deriv(s2, t + h2)
-            s3 = [s[i] + h2 * k2[i] for i in range(12)]
-            k3 = deriv(s3, t + h2)
-            s4 = [s[i] + dt * k3[i] for i in range(12)]
-            k4 = deriv(s4, t + dt)
-            s = [s[i] + dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(12)]
+            if dgain:
+                d_at = [tuple(v * dgain for v in paper_disturbance(t + c)) for c in (0.0, h2, dt)]
+            # Classical RK4.  The rate of each position/angle is its velocity/rate state, so a stage
+            # needs only the accelerations of eq. (1) at the stage state.
+            sx = sy = sz = sp = st = sy_ = sax = say = saz = sap = sat = say_ = 0.0
+            kwp = kwt = kwy = kax = kay = kaz = kap = kat = kay_ = 0.0
+            for c, w, di in stages:
+                pv, tv, yv = ph + c * kwp, th + c * kwt, ps + c * kwy
+                vxs, vys, vzs = vx + c * kax, vy + c * kay, vz + c * kaz
+                wps, wts, wys = wp + c * kap, wt + c * kat, wy + c * kay_
+                sph, cph, sth, cthh, sps, cps = sin(pv), cos(pv), sin(tv), cos(tv), sin(yv), cos(yv)
+                if standard:
+                    c1, c2, c3 = wts * wys, wps * wys, wps * wts
+                else:
+                    c1 = c2 = c3 = wts * wys
+                d1, d2, d3 = d_at[di]
+                kwp, kwt, kwy = wps, wts, wys
+                kax = U1 * (sth * cph * cps + sph * sps) - a * vxs
+                kay = U1 * (sth * cph * sps - sph * cps) - a * vys
+                kaz = U1 * (cph * cthh) - g - a * vzs
+                kap = cphi * c1 - kp * wps + U2 + d1
+                kat = cth * c2 - kt * wts + U3 + d2
+                kay_ = cpsi * c3 - ky * wys + U4 + d3
+                sx += w * vxs
+                sy += w * vys
+                sz += w * vzs
+                sp += w * wps
+                st += w * wts
+                sy_ += w * wys
+                sax += w * kax
+                say += w * kay
+                saz += w * kaz
+                sap += w * kap
+                sat += w * kat
+                say_ += w * kay_
+            x += h6 * sx
+            y += h6 * sy
+            z += h6 * sz
+            ph += h6 * sp
+            th += h6 * st
+            ps += h6 * sy_
+            vx += h6 * sax
+            vy += h6 * say
+            vz += h6 * saz
+            wp += h6 * sap
+            wt += h6 * sat
+            wy += h6 * say_
             t += dt
             if ground is not None:
-                s = self._ground_contact(s, ground)
-        self.s = s
+                x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy = self._ground_contact(
+                    [x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy], ground)
+        self.s = [x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy]
         self.t = t
 
     def _ground_contact(self, s, ground):

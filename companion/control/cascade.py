@@ -46,7 +46,7 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
         return ADRCController(eso, loop.adrc.omega_c)
     if kind == "adrc-gpc":
         g: GPCParams = loop.gpc
-        return ADRCGPCController(eso, cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha))
+        return ADRCGPCController(eso, cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha), g.feedback)
     raise ValueError(f"unknown controller kind {kind!r}")
 
 

@@ -21,8 +21,9 @@ eigenvalues of (I - L C) Ad at beta = exp(-wo T), the exact image of the
 continuous poles at -wo; L = [1 - beta^3, 3/(2T)(1-beta)^2(1+beta), (1-beta)^3/T^2].
 It uses y(k) before u(k) is computed, so it adds no sample of delay, and it is
 stable for every wo T > 0.  ``discretization="euler"`` gives the forward-Euler
-form of eq. (9) used in many autopilots; it is kept for comparison and is only
-stable for small wo T (about wo T < 0.6).
+form of eq. (9) used in many autopilots, kept for comparison: its poles sit at
+1 - wo T, so it is stable only for wo T < 2 and accurate only well below that
+(autopilots bound wo T <= 0.5).
 
 The design (matrices) is a frozen :class:`ESODesign`, computed once; the
 per-step update of :class:`ExtendedStateObserver` is scalar arithmetic.

@@ -205,9 +205,14 @@ class GPCLaw:
         self._u = [float(u0)] * len(self._u)
 
     def step(self, reference: float, measurement: float) -> float:
-        q, t = self._q, self._t
+        q, t, yh, uh = self._q, self._t, self._y, self._u
+        if len(yh) == 1 and len(uh) == 1:
+            # The double integrator of eq. (17): Q and T are first order.
+            u = self._P * reference - q[0] * measurement - q[1] * yh[0] - t[0] * uh[0]
+            yh[0] = measurement
+            uh[0] = u
+            return u
         u = self._P * reference - q[0] * measurement
-        yh, uh = self._y, self._u
         for i in range(len(yh)):
             u -= q[i + 1] * yh[i]
         for i in range(len(uh)):

@@ -12,9 +12,18 @@ Every law has the same interface:
   (NaN where a law has none).
 
 ADRC (eq. (9)-(12)):  u0 = wc^2 (r - z1) - 2 wc z2,  u = (u0 - z3) / b0.
-ADRC-GPC (eq. (12), (28)):  u0 from the GPC law on the measured output,
-u = (u0 - z3) / b0.  The ESO update uses y(k) and u(k-1) before u(k) is
-computed (the "current" observer, see :mod:`companion.control.eso`).
+ADRC-GPC (eq. (12), (28)):  u0 from the GPC law, u = (u0 - z3) / b0.  The
+ESO update uses y(k) and u(k-1) before u(k) is computed (the "current"
+observer, see :mod:`companion.control.eso`).
+
+Which output the GPC law feeds back is a choice the paper leaves implicit.
+Eq. (28) writes y(k); but the paper's noise analysis (Fig. 4, eq. (35)) has
+measurement noise reach the loop only through the ESO, which holds when the
+GPC acts on the ESO's output estimate z1.  ``feedback="estimate"`` (default)
+uses z1; ``feedback="measurement"`` uses y(k) as printed.  Noise-free the two
+give the same response to four digits; with the noise of Section V-B the
+measured output passes through the high-frequency gain of C (about 4850 in
+the position loop) and degrades tracking severalfold.
 """
 from __future__ import annotations
 
@@ -75,21 +84,27 @@ class ADRCController(_ObserverBased):
 class ADRCGPCController(_ObserverBased):
     """ADRC-GPC: ESO compensation (eq. (12)) with the GPC law of eq. (28) on the compensated channel."""
 
-    __slots__ = ("gpc",)
+    __slots__ = ("gpc", "feedback", "_use_estimate")
 
-    def __init__(self, eso: ESODesign, gpc: GPCDesign):
+    FEEDBACKS = ("estimate", "measurement")
+
+    def __init__(self, eso: ESODesign, gpc: GPCDesign, feedback: str = "estimate"):
         super().__init__(eso)
         if abs(gpc.T - eso.T) > 1e-12:
             raise ValueError(f"ESO sample time {eso.T} differs from GPC sample time {gpc.T}")
+        if feedback not in self.FEEDBACKS:
+            raise ValueError(f"feedback must be one of {', '.join(self.FEEDBACKS)}, got {feedback!r}")
         self.gpc = GPCLaw(gpc)
+        self.feedback = feedback
+        self._use_estimate = feedback == "estimate"
 
     def reset(self, y0: float = 0.0) -> None:
         super().reset(y0)
         self.gpc.reset(y0)
 
     def step(self, reference: float, measurement: float) -> float:
-        z3 = self.eso.update(measurement, self._u_prev)[2]
-        u0 = self.gpc.step(reference, measurement)
+        z1, _, z3 = self.eso.update(measurement, self._u_prev)
+        u0 = self.gpc.step(reference, z1 if self._use_estimate else measurement)
         u = (u0 - z3) / self.b0
         self._u0 = u0
         self._u_prev = u

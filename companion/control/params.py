@@ -48,6 +48,8 @@ class GPCParams:
     Nu: int = field(20, ge=1, le=2000, doc="control horizon, 1 <= Nu <= N")
     lam: float = field(0.001, gt=0, doc="control weighting lambda > 0 (eq. 23)")
     alpha: float = field(0.9, ge=0, lt=1, doc="reference softening factor, 0 <= alpha < 1 (eq. 24)")
+    feedback: str = field("estimate", choices=("estimate", "measurement"),
+                          doc="output the GPC law feeds back: ESO estimate z1, or the measured y (eq. 28)")
 
     def __post_init__(self):
         if self.Nu > self.N:

@@ -1,0 +1,470 @@
+"""Missions: YAML flight plans for the offboard companion, and their reference timeline.
+
+A mission is a list of segments flown one after the other.  Every segment
+gives the position loop its reference r(t) = (x, y, z, psi) in the paper frame
+(x North, y West, z Up, yaw psi about z Up: Section II of the paper); the
+companion converts to NED on the wire (DESIGN.md section 5).  Positions are
+local (metres from the vehicle's local origin); ``psi`` left out keeps the
+yaw set-point of the segment before (the first segment: the yaw measured when
+the mission starts).
+
+Segment types (``type:`` key; any other key, or a key a type does not have, is
+an error):
+
+=============  ================================================================
+``hold``       hold ``position`` (default: where the segment starts) for ``duration``
+``step``       step the reference to ``position`` and hold it for ``duration``
+``waypoints``  fly ``points`` in order at ``speed`` (straight lines), then ``dwell``
+``circle``     ``center``, ``radius``, angular rate ``omega`` (rad/s, sign = direction),
+               ``phase`` (default: the angle of the start point), for ``duration``
+``figure8``    lemniscate of Gerono about ``center``: x = R sin(w t),
+               y = R/2 sin(2 w t), for ``duration``
+``yaw``        hold the position, yaw set-point ``psi``, for ``duration``
+``takeoff``    climb ``altitude`` above the start point at ``speed``, then ``settle``
+``land``       descend at ``speed`` until the vehicle is on the ground (at most ``timeout``)
+``experiment`` the reference of the mission's paper ``experiment`` (eq. (49) window)
+=============  ================================================================
+
+A mission that is one of the paper's experiments (Section V) names it with
+``experiment:``.  The vehicle conditions (initial state, parameter
+perturbation, noise, disturbance eq. (50), physics step, seed) and the
+controller parameters then come from ``companion/experiments/<name>.yaml``
+and are not repeated in the mission.
+
+``limits`` is the saturation the position loop respects (DESIGN.md section 6):
+normalized thrust range and tilt limit; the ESOs are fed the limited input.
+``limits: null`` is the paper's unlimited loop, eq. (4)-(6) as the experiment
+says (the wire range is then only guarded, never expected to bind).
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass, replace
+from typing import Any, Mapping
+
+from companion.control.params import CONTROLLER_KINDS
+from companion.control.schema import ConfigError, build, field, load_yaml
+from companion.reference import ReferenceParams, reference_at
+
+__all__ = [
+    "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8",
+    "Yaw", "Takeoff", "Land", "ExperimentSegment", "Pose", "Timeline", "mission_path", "load_mission",
+    "build_mission", "mission_experiment", "shipped_missions", "PROFILES",
+]
+
+MISSION_DIR = pathlib.Path(__file__).parent / "missions"
+PROFILES = ("paper", "realistic")
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Reference pose in the paper frame: position (m) and yaw psi (rad)."""
+
+    x: float
+    y: float
+    z: float
+    psi: float
+
+    @property
+    def position(self) -> Vec3:
+        return (self.x, self.y, self.z)
+
+
+def _psi(value: float | None, start: Pose) -> float:
+    return start.psi if value is None else value
+
+
+# --------------------------------------------------------------------------- segments
+# Every segment has duration_from(start) (None: ends on an event), reference(tau, start, ctx)
+# and end(start, ctx) (the pose its reference ends at).
+
+@dataclass(frozen=True)
+class Hold:
+    duration: float = field(gt=0, le=86400, doc="s")
+    position: Vec3 | None = field(None, doc="m; default: where the segment starts")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration
+
+    def reference(self, tau: float, start: Pose, ctx) -> tuple[float, float, float, float]:
+        x, y, z = self.position if self.position is not None else start.position
+        return x, y, z, _psi(self.psi, start)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(0.0, start, ctx))
+
+
+@dataclass(frozen=True)
+class Step:
+    position: Vec3 = field(doc="m")
+    duration: float = field(gt=0, le=86400, doc="s")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration
+
+    def reference(self, tau: float, start: Pose, ctx):
+        x, y, z = self.position
+        return x, y, z, _psi(self.psi, start)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(0.0, start, ctx))
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    points: tuple[Vec3, ...] = field(doc="m, flown in order from where the segment starts")
+    speed: float = field(1.0, gt=0, le=100, doc="m/s along the path")
+    dwell: float = field(0.0, ge=0, le=86400, doc="s to hold the last point")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def __post_init__(self):
+        if not self.points:
+            raise ConfigError("", "points", "needs at least one point")
+
+    def _legs(self, start: Pose):
+        prev = start.position
+        legs = []
+        for p in self.points:
+            legs.append((prev, p, math.dist(prev, p)))
+            prev = p
+        return legs
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        length = sum(d for _, _, d in self._legs(start))
+        return max(length / self.speed + self.dwell, 1e-9)
+
+    def reference(self, tau: float, start: Pose, ctx):
+        s = tau * self.speed
+        psi = _psi(self.psi, start)
+        for a, b, d in self._legs(start):
+            if s <= d and d > 0:
+                f = s / d
+                return a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), psi
+            s -= d
+        x, y, z = self.points[-1]
+        return x, y, z, psi
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.points[-1], _psi(self.psi, start))
+
+
+@dataclass(frozen=True)
+class Circle:
+    center: Vec3 = field(doc="m; the circle lies in the horizontal plane z = center z")
+    radius: float = field(gt=0, le=1e4, doc="m")
+    omega: float = field(doc="rad/s, sign gives the direction (positive: counter-clockwise seen from above)")
+    duration: float = field(gt=0, le=86400, doc="s")
+    phase: float | None = field(None, doc="rad at the segment start; default: the angle of the start point")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def __post_init__(self):
+        if self.omega == 0:
+            raise ConfigError("", "omega", "value 0.0 out of range; allowed nonzero (rad/s)")
+
+    def _ref(self, start: Pose) -> ReferenceParams:
+        phase = self.phase
+        if phase is None:
+            phase = math.atan2(start.y - self.center[1], start.x - self.center[0])
+        return ReferenceParams(kind="circle", position=self.center, psi=_psi(self.psi, start),
+                               radius=self.radius, omega=self.omega, phase=phase)
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration
+
+    def reference(self, tau: float, start: Pose, ctx):
+        return reference_at(self._ref(start), tau)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(self.duration, start, ctx))
+
+
+@dataclass(frozen=True)
+class Figure8:
+    center: Vec3 = field(doc="m")
+    radius: float = field(gt=0, le=1e4, doc="m, half the length of the eight along x")
+    omega: float = field(doc="rad/s, one eight takes 2 pi / |omega|")
+    duration: float = field(gt=0, le=86400, doc="s")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def __post_init__(self):
+        if self.omega == 0:
+            raise ConfigError("", "omega", "value 0.0 out of range; allowed nonzero (rad/s)")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration
+
+    def reference(self, tau: float, start: Pose, ctx):
+        a = self.omega * tau
+        cx, cy, cz = self.center
+        return cx + self.radius * math.sin(a), cy + 0.5 * self.radius * math.sin(2 * a), cz, _psi(self.psi, start)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(self.duration, start, ctx))
+
+
+@dataclass(frozen=True)
+class Yaw:
+    psi: float = field(doc="rad, yaw set-point (paper frame: about z Up)")
+    duration: float = field(gt=0, le=86400, doc="s")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration
+
+    def reference(self, tau: float, start: Pose, ctx):
+        return start.x, start.y, start.z, self.psi
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(start.x, start.y, start.z, self.psi)
+
+
+@dataclass(frozen=True)
+class Takeoff:
+    altitude: float = field(gt=0, le=1000, doc="m above the point where the segment starts")
+    speed: float = field(1.0, gt=0, le=20, doc="climb rate, m/s")
+    settle: float = field(1.0, ge=0, le=600, doc="s to hold at the altitude")
+    psi: float | None = field(None, doc="rad; default: keep")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.altitude / self.speed + self.settle
+
+    def reference(self, tau: float, start: Pose, ctx):
+        return start.x, start.y, start.z + min(self.speed * tau, self.altitude), _psi(self.psi, start)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(start.x, start.y, start.z + self.altitude, _psi(self.psi, start))
+
+
+@dataclass(frozen=True)
+class Land:
+    speed: float = field(0.5, gt=0, le=10, doc="descent rate, m/s")
+    timeout: float = field(10.0, gt=0, le=600, doc="s allowed after the reference reaches the ground")
+    below: float = field(0.2, ge=0, le=5, doc="m the reference ends below the ground, to press the vehicle down")
+
+    def duration_from(self, start: Pose, ctx) -> None:
+        return None  # ends when the vehicle is on the ground
+
+    def max_duration(self, start: Pose, ctx) -> float:
+        return max(start.z - ctx.ground_z, 0.0) / self.speed + self.timeout
+
+    def reference(self, tau: float, start: Pose, ctx):
+        z = max(start.z - self.speed * tau, ctx.ground_z - self.below)
+        return start.x, start.y, z, start.psi
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(start.x, start.y, ctx.ground_z, start.psi)
+
+
+@dataclass(frozen=True)
+class ExperimentSegment:
+    duration: float | None = field(None, gt=0, le=86400, doc="s; default: the experiment's duration")
+
+    def duration_from(self, start: Pose, ctx) -> float:
+        return self.duration if self.duration is not None else ctx.experiment.duration
+
+    def reference(self, tau: float, start: Pose, ctx):
+        return reference_at(ctx.experiment.reference, tau)
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(self.duration_from(start, ctx), start, ctx))
+
+
+SEGMENT_TYPES: dict[str, type] = {
+    "hold": Hold, "step": Step, "waypoints": Waypoints, "circle": Circle, "figure8": Figure8,
+    "yaw": Yaw, "takeoff": Takeoff, "land": Land, "experiment": ExperimentSegment,
+}
+_TYPE_NAMES = {cls: name for name, cls in SEGMENT_TYPES.items()}
+
+
+def segment_type(seg) -> str:
+    return _TYPE_NAMES[type(seg)]
+
+
+# --------------------------------------------------------------------------- mission
+
+@dataclass(frozen=True)
+class Limits:
+    """Saturation of the position loop (DESIGN.md section 6), in the vehicle's normalized thrust."""
+
+    thrust: tuple[float, float] = field((0.0, 1.0), doc="normalized collective thrust range [min, max]")
+    tilt_max: float | None = field(0.6, gt=0, lt=math.pi / 2, doc="rad; null = no tilt limit")
+
+    def __post_init__(self):
+        lo, hi = self.thrust
+        if not (-1.0 <= lo < hi <= 1.0):
+            raise ConfigError("", "thrust", f"value {list(self.thrust)} out of range; allowed -1 <= min < max <= 1")
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str = field("mission")
+    description: str = field("")
+    experiment: str | None = field(None, doc="paper experiment whose vehicle conditions this mission flies")
+    profile: str = field("realistic", choices=PROFILES, doc="the vehicle profile launch starts")
+    controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS, doc="position-loop law (--controller overrides)")
+    limits: Limits | None = field(default_factory=Limits)
+    finish: str = field("disarm", choices=("disarm", "loiter"),
+                        doc="after the last segment (unless it is a land): disarm, or hand over to AUTO_LOITER")
+    segments: tuple[Any, ...] = ()
+
+    @property
+    def lands(self) -> bool:
+        return bool(self.segments) and isinstance(self.segments[-1], Land)
+
+    @property
+    def takes_off(self) -> bool:
+        return bool(self.segments) and isinstance(self.segments[0], Takeoff)
+
+
+def _build_segment(raw: Any, where: str, key: str):
+    if not isinstance(raw, Mapping):
+        raise ConfigError(where, key, f"expected a mapping with a 'type' key, got {raw!r}")
+    if "type" not in raw:
+        raise ConfigError(where, f"{key}.type", f"required key is missing; allowed types: {', '.join(SEGMENT_TYPES)}")
+    kind = raw["type"]
+    cls = SEGMENT_TYPES.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise ConfigError(where, f"{key}.type", f"unknown segment type {kind!r}; allowed: {', '.join(SEGMENT_TYPES)}")
+    return build(cls, {k: v for k, v in raw.items() if k != "type"}, where, prefix=key)
+
+
+def build_mission(data: Any, where: str = "", default_name: str = "mission") -> Mission:
+    """Validate a mission mapping (unknown keys, types, ranges, segment order, the experiment's existence)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(where, "", f"expected a mapping at the top level, got {data!r}")
+    raw_segments = data.get("segments")
+    header = dict(data)
+    header.pop("segments", None)
+    header.setdefault("name", default_name)
+    mission = build(Mission, header, where)
+    if not isinstance(raw_segments, (list, tuple)) or not raw_segments:
+        raise ConfigError(where, "segments", "required: a non-empty list of segments")
+    segs = tuple(_build_segment(s, where, f"segments[{i}]") for i, s in enumerate(raw_segments))
+    for i, s in enumerate(segs):
+        if isinstance(s, Land) and i != len(segs) - 1:
+            raise ConfigError(where, f"segments[{i}].type", "'land' must be the last segment")
+        if isinstance(s, Takeoff) and i != 0:
+            raise ConfigError(where, f"segments[{i}].type", "'takeoff' must be the first segment")
+        if isinstance(s, ExperimentSegment) and mission.experiment is None:
+            raise ConfigError(where, f"segments[{i}].type", "an 'experiment' segment needs the mission key 'experiment'")
+    mission = replace(mission, segments=segs)
+    if mission.experiment is not None:
+        try:
+            mission_experiment(mission)
+        except ConfigError as exc:
+            raise ConfigError(where, "experiment", f"{mission.experiment!r}: {exc}") from None
+    return mission
+
+
+def mission_path(name_or_path: str) -> pathlib.Path:
+    """A shipped mission by name (``setpoint``, ``square``, ...) or a YAML path."""
+    p = pathlib.Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    cand = MISSION_DIR / f"{name_or_path}.yaml"
+    if cand.exists():
+        return cand
+    raise ConfigError(str(name_or_path), "", f"no such mission; shipped: {', '.join(shipped_missions())}, "
+                      "or give a .yaml path")
+
+
+def shipped_missions() -> list[str]:
+    return sorted(q.stem for q in MISSION_DIR.glob("*.yaml"))
+
+
+def load_mission(name_or_path: str) -> Mission:
+    p = mission_path(name_or_path)
+    return build_mission(load_yaml(p), str(p), default_name=p.stem)
+
+
+def mission_experiment(mission: Mission):
+    """The :class:`companion.experiment.ExperimentConfig` the mission flies, or None."""
+    if mission.experiment is None:
+        return None
+    from companion.experiment import load_experiment
+    return load_experiment(mission.experiment)
+
+
+# --------------------------------------------------------------------------- timeline
+
+@dataclass(frozen=True)
+class _Context:
+    ground_z: float
+    experiment: Any
+
+
+class Timeline:
+    """The mission's segments laid out in time from the pose where the mission starts.
+
+    ``at(tau)`` gives (segment index, reference) for mission time tau >= 0.  A
+    segment with an open end (``land``) lasts until :meth:`finish_segment` is
+    called (or its ``max_duration``); the segments after it shift accordingly.
+    """
+
+    def __init__(self, mission: Mission, start: Pose, experiment=None):
+        self.mission = mission
+        self.ctx = _Context(ground_z=start.z, experiment=experiment)
+        self.starts: list[Pose] = []
+        self.t0: list[float] = []
+        self.length: list[float | None] = []
+        pose, t = start, 0.0
+        for seg in mission.segments:
+            self.starts.append(pose)
+            self.t0.append(t)
+            d = seg.duration_from(pose, self.ctx)
+            self.length.append(d)
+            t += d if d is not None else 0.0
+            pose = seg.end(pose, self.ctx)
+        self.end_pose = pose
+
+    @property
+    def segments(self):
+        return self.mission.segments
+
+    def total(self) -> float | None:
+        """Mission length, or None while an open segment has not ended."""
+        if any(d is None for d in self.length):
+            return None
+        return self.t0[-1] + self.length[-1]
+
+    def index_at(self, tau: float) -> int:
+        """The segment flying at mission time tau; len(segments) once the mission is over."""
+        for i, (t0, d) in enumerate(zip(self.t0, self.length)):
+            if d is None or tau < t0 + d:
+                return i
+        return len(self.segments)
+
+    def at(self, tau: float) -> tuple[int, tuple[float, float, float, float]]:
+        i = self.index_at(tau)
+        if i >= len(self.segments):
+            last = len(self.segments) - 1
+            seg = self.segments[last]
+            return i, seg.reference(self.length[last], self.starts[last], self.ctx)
+        return i, self.segments[i].reference(tau - self.t0[i], self.starts[i], self.ctx)
+
+    def max_total(self) -> float:
+        """Mission length with every open segment counted at its maximum duration."""
+        total = 0.0
+        for i, seg in enumerate(self.segments):
+            d = self.length[i]
+            total += d if d is not None else seg.max_duration(self.starts[i], self.ctx)
+        return total
+
+    def open_overrun(self, i: int, tau: float) -> bool:
+        """True when open segment i has run past its maximum duration at time tau."""
+        seg = self.segments[i]
+        return self.length[i] is None and tau - self.t0[i] > seg.max_duration(self.starts[i], self.ctx)
+
+    def finish_segment(self, i: int, tau: float) -> None:
+        """End open segment i at mission time tau (for example: the vehicle has landed)."""
+        if self.length[i] is not None:
+            return
+        self.length[i] = max(tau - self.t0[i], 0.0)
+        shift = self.t0[i] + self.length[i]
+        for j in range(i + 1, len(self.segments)):
+            self.t0[j] = shift
+            shift += self.length[j] if self.length[j] is not None else 0.0

@@ -1,0 +1,84 @@
+"""PNG figures (matplotlib is the optional ``plot`` extra; imported lazily, Agg backend).
+
+:func:`pyplot` is the one place that imports matplotlib; callers catch
+:class:`PlotsUnavailable` and say so instead of failing the run.
+"""
+from __future__ import annotations
+
+import pathlib
+
+__all__ = ["PlotsUnavailable", "pyplot", "plot_experiment"]
+
+
+class PlotsUnavailable(RuntimeError):
+    pass
+
+
+def pyplot():
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise PlotsUnavailable("matplotlib is not installed; install the 'plot' extra "
+                               "(pip install 'adrc-sitl[plot]') for PNG figures") from None
+    return plt
+
+
+def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path]:
+    """Analogues of the paper's Fig. 13-19 for one experiment: position loops, attitude loops, 3D path."""
+    plt = pyplot()
+    out_dir = pathlib.Path(out_dir)
+    written = []
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, (ax, lab) in enumerate(zip(axes, ("x (m)", "y (m)", "z (m)"))):
+        ax.plot(runs[0].t, runs[0].reference[:, i], "k--", lw=1.2, label="reference")
+        for r in runs:
+            ax.plot(r.t, r.state[:, i], lw=1.0, label=r.label)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(f"{name}: position loops (paper frame, z up)")
+    fig.tight_layout()
+    p = out_dir / f"{name}_position.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    written.append(p)
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, (ax, lab) in enumerate(zip(axes, ("phi (rad)", "theta (rad)", "psi (rad)"))):
+        for r in runs:
+            line, = ax.plot(r.t, r.state[:, 3 + i], lw=1.0, label=r.label)
+            if i < 2:
+                ax.plot(r.t, r.command[:, 4 + i], ":", lw=0.8, color=line.get_color())
+        if i == 2:
+            ax.plot(runs[0].t, runs[0].reference[:, 3], "k--", lw=1.2, label="reference")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t (s)  (dotted: desired roll/pitch from eq. (5)-(6))")
+    fig.suptitle(f"{name}: attitude loops")
+    fig.tight_layout()
+    p = out_dir / f"{name}_attitude.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    written.append(p)
+
+    if runs[0].config.reference.kind == "circle":
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        ax.plot(runs[0].reference[:, 0], runs[0].reference[:, 1], runs[0].reference[:, 2], "k--", lw=1.2,
+                label="reference")
+        for r in runs:
+            ax.plot(r.state[:, 0], r.state[:, 1], r.state[:, 2], lw=1.0, label=r.label)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.legend(fontsize=8)
+        fig.suptitle(f"{name}: 3D trajectory")
+        p = out_dir / f"{name}_3d.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    return written

@@ -1,0 +1,35 @@
+<?xml version="1.0"?>
+<!-- The adrc-sitl MAVLink dialect: common.xml plus the attitude-loop observer telemetry.
+     The Python binding mavlink_defs/adrc_sitl.py is generated from this file by
+     pymavlink's mavgen (python -m mavlink_defs.dialect); do not edit the binding by hand.
+     Message ids 54000-54099 are used by this dialect. -->
+<mavlink>
+  <include>common.xml</include>
+  <version>3</version>
+  <dialect>0</dialect>
+  <enums>
+    <enum name="ADRC_ATT_CONTROLLER">
+      <description>Attitude-loop control law of the vehicle (parameter ATT_CTRL).</description>
+      <entry value="0" name="ADRC_ATT_CONTROLLER_ADRC_GPC">
+        <description>ADRC-GPC: ESO compensation, eq. (12), with the GPC law of eq. (28).</description>
+      </entry>
+      <entry value="1" name="ADRC_ATT_CONTROLLER_ADRC">
+        <description>Linear ADRC, eq. (9)-(12).</description>
+      </entry>
+      <entry value="2" name="ADRC_ATT_CONTROLLER_PID">
+        <description>PID on the attitude error (no observer: z1, z2, z3 are NaN).</description>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="54000" name="ADRC_ESO_STATE">
+      <description>Extended state observer of each attitude channel (roll phi, pitch theta, yaw psi of the paper frame, eq. (8)-(11)) and the virtual input u0 of eq. (12), after the control step at time_usec.</description>
+      <field type="uint64_t" name="time_usec" units="us">Simulation time since boot.</field>
+      <field type="float[3]" name="z1" units="rad">ESO output estimate z1 (phi, theta, psi).</field>
+      <field type="float[3]" name="z2" units="rad/s">ESO rate estimate z2 (phi, theta, psi).</field>
+      <field type="float[3]" name="z3" units="rad/s/s">ESO total-disturbance estimate z3 (phi, theta, psi).</field>
+      <field type="float[3]" name="u0" units="rad/s/s">Virtual input u0 of the compensated channel (phi, theta, psi); for PID the law output.</field>
+      <field type="uint8_t" name="controller" enum="ADRC_ATT_CONTROLLER">Attitude-loop control law in use.</field>
+    </message>
+  </messages>
+</mavlink>

@@ -1,0 +1,96 @@
+"""Endpoint URLs and pymavlink connections that speak the project's dialect.
+
+URLs (the pymavlink / MAVProxy forms, MAVLink 2 over UDP):
+
+* ``udpin:HOST:PORT``  - bind HOST:PORT and answer whoever sends to it;
+* ``udpout:HOST:PORT`` - send to HOST:PORT (from an ephemeral local port,
+  or from a given one on the vehicle side).
+
+:func:`parse_url` validates a URL and raises :class:`EndpointError` (a
+``ValueError`` with a one-line message naming the URL) for anything else.
+:func:`connect` opens a ``pymavlink.mavutil`` UDP connection whose parser and
+encoder are the ``adrc_sitl`` binding (:mod:`mavlink_defs.dialect`), so
+ADRC_ESO_STATE decodes and everything in common.xml works as usual; it does
+not change pymavlink's process-wide dialect.
+"""
+from __future__ import annotations
+
+import ipaddress
+import socket
+from dataclasses import dataclass
+
+from . import dialect
+
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "MODES"]
+
+MODES = ("udpin", "udpout")
+
+
+class EndpointError(ValueError):
+    """An endpoint URL that does not parse, or a socket that cannot be opened for it."""
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    mode: str   # "udpin" | "udpout"
+    host: str
+    port: int
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return (self.host, self.port)
+
+    def __str__(self) -> str:
+        return f"{self.mode}:{self.host}:{self.port}"
+
+
+def parse_url(url: str, what: str = "endpoint") -> Endpoint:
+    """``udpin:HOST:PORT`` or ``udpout:HOST:PORT`` -> :class:`Endpoint`; anything else raises."""
+    allowed = "expected udpin:HOST:PORT or udpout:HOST:PORT"
+    if not isinstance(url, str):
+        raise EndpointError(f"{what} {url!r}: {allowed}")
+    parts = url.strip().split(":")
+    if len(parts) != 3:
+        raise EndpointError(f"{what} {url!r}: {allowed}")
+    mode, host, port_s = parts
+    if mode not in MODES:
+        raise EndpointError(f"{what} {url!r}: unknown scheme {mode!r}; {allowed}")
+    if not host:
+        raise EndpointError(f"{what} {url!r}: missing HOST; {allowed}")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise EndpointError(f"{what} {url!r}: port {port_s!r} is not an integer") from None
+    if not 0 < port < 65536 and not (mode == "udpin" and port == 0):
+        raise EndpointError(f"{what} {url!r}: port {port} out of range; allowed 1..65535")
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if host != "localhost" and not all(c.isalnum() or c in "-." for c in host):
+            raise EndpointError(f"{what} {url!r}: host {host!r} is not an address or a host name") from None
+    return Endpoint(mode, host, port)
+
+
+def connect(url: str, source_system: int = 255, source_component: int = 190, what: str = "endpoint"):
+    """A ``mavutil.mavudp`` connection for ``url`` using the adrc_sitl dialect (MAVLink 2).
+
+    ``source_component`` defaults to MAV_COMP_ID_MISSIONPLANNER (190), as a
+    ground station or offboard script would use.  Binding a port that is in
+    use raises :class:`EndpointError` naming the URL.
+    """
+    from pymavlink import mavutil
+
+    ep = parse_url(url, what)
+    mod = dialect.load()
+    try:
+        conn = mavutil.mavudp(f"{ep.host}:{ep.port}", input=(ep.mode == "udpin"),
+                              source_system=source_system, source_component=source_component)
+    except socket.gaierror as exc:
+        raise EndpointError(f"{what} {url}: cannot resolve host: {exc.strerror}") from None
+    except OSError as exc:
+        raise EndpointError(f"{what} {url}: cannot open: {exc.strerror or exc}") from None
+    conn.mav = mod.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    conn.mav.robust_parsing = conn.robust_parsing
+    conn.WIRE_PROTOCOL_VERSION = mod.WIRE_PROTOCOL_VERSION
+    conn.dialect_module = mod
+    return conn

@@ -1,0 +1,137 @@
+"""The project's MAVLink dialect: ``adrc_sitl.xml`` (common.xml plus ADRC_ESO_STATE) and its binding.
+
+The binding ``mavlink_defs/adrc_sitl.py`` is generated from the XML by
+pymavlink's own generator (``pymavlink.generator.mavgen``, Python 3, MAVLink
+2) and committed; it is never edited by hand.  Regenerate it with::
+
+    python -m mavlink_defs.dialect            # rewrite mavlink_defs/adrc_sitl.py
+    python -m mavlink_defs.dialect --check    # exit 1 if the committed file is stale
+
+``common.xml`` (and the files it includes) are taken from the installed
+pymavlink (``pymavlink/dialects/v20``), so the binding always matches the
+pymavlink that parses it on the other end of a link.
+
+:func:`load` returns the binding with a C-speed CRC installed: the generated
+code computes CRC-16/MCRF4XX (the MAVLink X.25 checksum) in a Python loop
+unless the optional ``fastcrc`` package is present; :func:`mcrf4xx` gets the
+same checksum from :func:`binascii.crc_hqx` (the unreflected CCITT CRC) by
+reflecting the bytes and the result.
+"""
+from __future__ import annotations
+
+import argparse
+import binascii
+import contextlib
+import io
+import os
+import pathlib
+import shutil
+import sys
+import tempfile
+
+__all__ = ["XML_PATH", "BINDING_PATH", "DIALECT_NAME", "generate_source", "regenerate", "is_current",
+           "mcrf4xx", "load"]
+
+DIALECT_NAME = "adrc_sitl"
+HERE = pathlib.Path(__file__).resolve().parent
+XML_PATH = HERE / f"{DIALECT_NAME}.xml"
+BINDING_PATH = HERE / f"{DIALECT_NAME}.py"
+
+_REVERSE = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def _rev16(x: int) -> int:
+    return (_REVERSE[x & 0xFF] << 8) | _REVERSE[x >> 8]
+
+
+def mcrf4xx(buf, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``buf`` continuing from ``crc`` (the MAVLink checksum), in C via binascii."""
+    return _rev16(binascii.crc_hqx(bytes(buf).translate(_REVERSE), _rev16(crc)))
+
+
+def _pymavlink_v20_dir() -> pathlib.Path:
+    import pymavlink
+    return pathlib.Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+
+
+def _included_files(xml: pathlib.Path, search: pathlib.Path) -> list[str]:
+    """Names of the XML files ``xml`` includes, transitively, found in ``search``."""
+    import re
+    seen: list[str] = []
+    todo = [xml]
+    while todo:
+        text = todo.pop().read_text(encoding="utf-8")
+        for name in re.findall(r"<include>\s*([^<\s]+)\s*</include>", text):
+            if name not in seen:
+                seen.append(name)
+                todo.append(search / name)
+    return seen
+
+
+def generate_source(xml_path: str | os.PathLike = XML_PATH) -> str:
+    """Run pymavlink's mavgen on the dialect XML and return the generated Python source."""
+    from pymavlink.generator import mavgen, mavparse
+
+    xml_path = pathlib.Path(xml_path)
+    v20 = _pymavlink_v20_dir()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpdir = pathlib.Path(tmp)
+        shutil.copy(xml_path, tmpdir / xml_path.name)
+        for name in _included_files(xml_path, v20):
+            shutil.copy(v20 / name, tmpdir / name)
+        out = tmpdir / f"{xml_path.stem}.py"
+        opts = mavgen.Opts(str(out), wire_protocol=mavparse.PROTOCOL_2_0, language="Python3", validate=False)
+        with contextlib.redirect_stdout(io.StringIO()):
+            ok = mavgen.mavgen(opts, [str(tmpdir / xml_path.name)])
+        if ok is False or not out.exists():
+            raise RuntimeError(f"mavgen failed on {xml_path}")
+        return out.read_text(encoding="utf-8")
+
+
+def regenerate(path: str | os.PathLike = BINDING_PATH) -> pathlib.Path:
+    """Write the generated binding to ``path`` (default: the committed module)."""
+    path = pathlib.Path(path)
+    src = generate_source()
+    tmp = path.with_suffix(".py.tmp")
+    tmp.write_text(src, encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def is_current(path: str | os.PathLike = BINDING_PATH) -> bool:
+    """True if the committed binding equals what the generator produces now."""
+    path = pathlib.Path(path)
+    return path.exists() and path.read_text(encoding="utf-8") == generate_source()
+
+
+_loaded = None
+
+
+def load():
+    """The generated binding module, with the fast CRC installed (idempotent)."""
+    global _loaded
+    if _loaded is None:
+        from . import adrc_sitl as mod
+        if getattr(mod, "mcrf4xx", None) is None:
+            mod.mcrf4xx = mcrf4xx
+            mod.x25crc = mod._x25crc_fast
+        _loaded = mod
+    return _loaded
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mavlink_defs.dialect",
+                                 description="regenerate the adrc_sitl MAVLink binding with pymavlink's mavgen")
+    ap.add_argument("--check", action="store_true", help="only check that the committed binding is current")
+    ap.add_argument("--output", default=str(BINDING_PATH), help="where to write the binding")
+    a = ap.parse_args(argv)
+    if a.check:
+        ok = is_current(a.output)
+        print(f"{a.output}: {'current' if ok else 'STALE: run python -m mavlink_defs.dialect'}")
+        return 0 if ok else 1
+    print(f"wrote {regenerate(a.output)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
