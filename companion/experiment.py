@@ -26,7 +26,7 @@ import numpy as np
 from companion.control.cascade import AttitudeController, PositionController
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import ConfigError, build, field, load_yaml
-from companion.reference import ReferenceParams, reference_at
+from companion.reference import ReferenceParams, reference_series
 from sim_bridge.dynamics import (DisturbanceParams, MeasurementNoise, NoiseParams, Perturbation,
                                  QuadrotorDynamics, QuadrotorParams)
 
@@ -138,28 +138,28 @@ def run_experiment(cfg: ExperimentConfig, controller: str, seed: int | None = No
     pos.reset(*cfg.initial_position)
     att.reset(*cfg.initial_attitude)
     n = int(round(cfg.duration / T))
-    ref_p = cfg.reference
-    rows_r, rows_s, rows_m, rows_c = [], [], [], []
+    t_all = np.arange(n) * T
+    ref_all = reference_series(cfg.reference, t_all)
+    rows_s, rows_mc = [], []
     pos_step, att_step, advance, sample = pos.step, att.step, dyn.advance, noise.sample
-    for k in range(n):
-        t = k * T
+    k = 0
+    for rx, ry, rz, rpsi in ref_all.tolist():
         s = dyn.s
         nz = sample()
         mx, my, mz = s[0] + nz[0], s[1] + nz[1], s[2] + nz[2]
         mphi, mth, mpsi = s[3] + nz[3], s[4] + nz[4], s[5] + nz[5]
-        rx, ry, rz, rpsi = reference_at(ref_p, t)
         U1, phi_d, theta_d = pos_step((rx, ry, rz), (mx, my, mz, mpsi))
         U2, U3, U4 = att_step((phi_d, theta_d, rpsi), (mphi, mth, mpsi))
-        rows_r.append((rx, ry, rz, rpsi))
         rows_s.append(s)
-        rows_m.append((mx, my, mz, mphi, mth, mpsi))
-        rows_c.append((U1, U2, U3, U4, phi_d, theta_d))
+        rows_mc.append((mx, my, mz, mphi, mth, mpsi, U1, U2, U3, U4, phi_d, theta_d))
         advance((U1, U2, U3, U4), T)
-        if not math.isfinite(dyn.s[2]) or abs(dyn.s[2]) > 1e6:
+        k += 1
+        z = dyn.s[2]
+        if not (-1e6 < z < 1e6):   # diverged (also catches NaN)
             break
-    ref = np.asarray(rows_r)
     state = np.asarray(rows_s)
-    out = state[:, [0, 1, 2, 5]]
-    diverged = len(rows_r) < n
-    return RunResult(cfg, controller, np.arange(len(rows_r)) * T, ref, state, np.asarray(rows_m),
-                     np.asarray(rows_c), {a: math.inf for a in AXES} if diverged else iae(T, ref, out))
+    mc = np.asarray(rows_mc)
+    ref = ref_all[:k]
+    diverged = k < n
+    return RunResult(cfg, controller, t_all[:k], ref, state, mc[:, :6], mc[:, 6:],
+                     {a: math.inf for a in AXES} if diverged else iae(T, ref, state[:, [0, 1, 2, 5]]))

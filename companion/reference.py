@@ -8,9 +8,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from companion.control.schema import field
 
-__all__ = ["ReferenceParams", "reference_at"]
+__all__ = ["ReferenceParams", "reference_at", "reference_series"]
 
 
 @dataclass(frozen=True)
@@ -31,3 +33,18 @@ def reference_at(ref: ReferenceParams, t: float) -> tuple[float, float, float, f
         a = ref.omega * t + ref.phase
         return x + ref.radius * math.cos(a), y + ref.radius * math.sin(a), z, ref.psi
     return x, y, z, ref.psi
+
+
+def reference_series(ref: ReferenceParams, t) -> np.ndarray:
+    """:func:`reference_at` over an array of times, as an (n, 4) array."""
+    t = np.asarray(t, float)
+    out = np.empty((t.size, 4))
+    x, y, z = ref.position
+    if ref.kind == "circle":
+        a = ref.omega * t + ref.phase
+        out[:, 0] = x + ref.radius * np.cos(a)
+        out[:, 1] = y + ref.radius * np.sin(a)
+    else:
+        out[:, 0], out[:, 1] = x, y
+    out[:, 2], out[:, 3] = z, ref.psi
+    return out
