@@ -142,7 +142,7 @@ def run_experiment(cfg: ExperimentConfig, controller: str, seed: int | None = No
     ref_all = reference_series(cfg.reference, t_all)
     rows_s, rows_mc = [], []
     pos_step, att_step, advance, sample = pos.step, att.step, dyn.advance, noise.sample
-    k = 0
+    diverged = False
     for rx, ry, rz, rpsi in ref_all.tolist():
         s = dyn.s
         nz = sample()
@@ -152,14 +152,18 @@ def run_experiment(cfg: ExperimentConfig, controller: str, seed: int | None = No
         U2, U3, U4 = att_step((phi_d, theta_d, rpsi), (mphi, mth, mpsi))
         rows_s.append(s)
         rows_mc.append((mx, my, mz, mphi, mth, mpsi, U1, U2, U3, U4, phi_d, theta_d))
-        advance((U1, U2, U3, U4), T)
-        k += 1
-        z = dyn.s[2]
-        if not (-1e6 < z < 1e6):   # diverged (also catches NaN)
+        try:
+            advance((U1, U2, U3, U4), T)
+        except (ValueError, OverflowError):
+            diverged = True   # non-finite commands or state
             break
+        z = dyn.s[2]
+        if not (-1e6 < z < 1e6):   # also catches NaN
+            diverged = True
+            break
+    k = len(rows_s)
     state = np.asarray(rows_s)
     mc = np.asarray(rows_mc)
     ref = ref_all[:k]
-    diverged = k < n
     return RunResult(cfg, controller, t_all[:k], ref, state, mc[:, :6], mc[:, 6:],
                      {a: math.inf for a in AXES} if diverged else iae(T, ref, state[:, [0, 1, 2, 5]]))

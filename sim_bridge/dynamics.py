@@ -200,6 +200,9 @@ class QuadrotorDynamics:
         n = int(round(duration / self.dt))
         if n < 1 or abs(n * self.dt - duration) > 1e-9:
             raise ValueError(f"duration {duration} is not a whole number of physics steps of {self.dt}")
+        U1, U2, U3, U4 = U
+        if not all(-1e9 < u < 1e9 for u in (U1, U2, U3, U4)):  # also rejects NaN
+            raise ValueError(f"input U = {tuple(U)} is not finite or out of any physical range")
         U1, U2, U3, U4 = self.true_inputs(U)
         self.applied_inputs = (U1, U2, U3, U4)
         a, cphi, cth, cpsi, kp, kt, ky, g, standard = self._c

@@ -116,3 +116,13 @@ def test_bad_experiment_yaml_one_line_exit_2_nothing_written(tmp_path, text, nee
     assert len(lines) == 1 and needle in lines[0] and str(f) in lines[0], p.stderr
     assert "Traceback" not in p.stderr
     assert not out.exists()
+
+
+def test_a_diverging_run_reports_infinite_iae_without_crashing():
+    from dataclasses import replace
+    cfg = load_experiment("setpoint")
+    eso = replace(cfg.control.attitude.eso, discretization="euler")
+    cfg = replace(cfg, control=replace(cfg.control, attitude=replace(cfg.control.attitude, eso=eso)))
+    r = run_experiment(cfg, "adrc-gpc")   # the attitude GPC gain (5e4) is too high for the lagging Euler ESO
+    assert all(math.isinf(v) for v in r.iae.values())
+    assert len(r.t) == len(r.state) == len(r.command) < 2000
