@@ -212,4 +212,3 @@ def _non_finite(msg, floats: Iterable[str], nan_ok) -> str | None:
     return None
 
 
-_unused = struct  # struct kept for validators that unpack raw payloads
