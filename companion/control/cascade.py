@@ -127,7 +127,7 @@ class PositionController:
             cx.applied(ax)
             cy.applied(ay)
             cz.applied(az - self.g)
-        return invert_virtual_inputs(ax, ay, az, psi, True)
+        return invert_virtual_inputs(ax, ay, az, psi, self.exact)
 
     def _limit(self, ux: float, uy: float, uz: float) -> tuple[float, float, float]:
         lim = self.limits

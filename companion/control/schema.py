@@ -99,14 +99,13 @@ def _convert(value: Any, tp: Any, where: str, key: str) -> Any:
     if origin is typing.Union or (hasattr(types, "UnionType") and isinstance(tp, types.UnionType)):
         if value is None and type(None) in args:
             return None
-        errors = []
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return _convert(value, arg, where, key)
-            except ConfigError as exc:
-                errors.append(exc.problem)
+            except ConfigError:
+                continue
         raise ConfigError(where, key, f"value {value!r} does not fit {_type_name(tp)}")
     if origin is typing.Literal:
         if value not in args:
