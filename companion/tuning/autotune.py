@@ -1,0 +1,364 @@
+"""Automatic ADRC-GPC tuning by QFT (beyond the paper's hand loop shaping, Section IV-C-3).
+
+The search space is lambda (log10 grid), alpha, the horizons (N, Nu) and,
+when the templates use the design bandwidth (``template_omega_o: design``),
+omega_o inside the admissible interval of eq. (36)-(37).  With the paper's
+template set (``interval``: omega_o is part of the uncertainty) every margin
+is independent of the design omega_o, so omega_o keeps the base value
+(brought inside the interval if it lies outside by more than 1 %).
+
+Every candidate must meet every bound of :func:`companion.tuning.qft.check_design`
+(three bounds at each design frequency, robust stability at the extra ones,
+tracking) and have a stable sampled closed loop over the template.  The QFT
+bounds do not see two things a flight does, so they are capped:
+
+* cost of feedback: the noise gain, max |u / n| from measurement noise to
+  the plant input (sampled loop, GPC loop closed) over the noise band of
+  eq. (37) (Omega_n, up to pi/T) -- without this cap the largest-margin
+  design has four times the paper's controller gain and diverges under the
+  Table 3 measurement noise;
+* speed: the predicted IAE (eq. (49)) of the nominal unit step of Phi,
+  eq. (45), on the exact sampled loop (it reproduces the runner's set-point
+  IAE to 1e-7) -- without it the largest-margin design is 30 % slower,
+  because F_p = P / Q has its pole at C's zero.
+
+Both caps default to the base parameters' values (the paper's, unless
+``--params`` names others).  Objectives (``search.objective``):
+
+* ``margin`` (position default): the largest worst-case margin.  Some
+  margins are the same for every GPC design (|Phi(0)| = |T(0)| = 1 fix the
+  low-frequency tracking and stability slack), so ties are broken
+  lexicographically: sort each design's margins ascending and compare in
+  that order at ``resolution_db`` (max-min, then the next-worst, ...).  The
+  base design competes and wins ties, so the result is never worse than the
+  base; for the paper's position loop it is the paper's design itself (no
+  searched design beats it on margin without more noise gain or a slower step).
+* ``speed`` (attitude default): the smallest predicted step IAE with every
+  margin >= ``min_margin_db``, ties by margin.
+
+Speed: G does not depend on lambda, so one SVD of G per (N, Nu) gives the
+gain rows of every lambda, and alpha only moves the first coefficients of Q
+and P (F_alpha enters eq. (32) linearly) (:func:`gpc_family`); margins, noise
+gains and step responses are evaluated for all candidates at once.  A coarse grid is refined ``refine`` times around the
+best candidates; the winner is re-designed with
+:func:`companion.control.gpc.design_gpc` and checked again.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from companion.control.gpc import GPCDesign, design_gpc, double_integrator_diophantine
+
+from .eso_select import ESOInterval, select_omega_o
+from .models import C_response, phi_polynomials, sampled_geq_tf, step_iae
+from .qft import QFTCheck, SPEC_EQUATION, SPEC_KEY, SPECS, check_design, closed_loop_margins, make_templates, \
+    noise_frequencies, noise_gain, tracking_margins
+
+__all__ = ["TuneResult", "Infeasible", "gpc_family", "rank_margins", "autotune"]
+
+
+class Infeasible(Exception):
+    """No searched parameter set meets every bound: the message names the bound and the frequency."""
+
+    def __init__(self, message: str, worst: tuple = ("", float("nan"), float("nan")), params: dict | None = None):
+        super().__init__(message)
+        self.worst = worst
+        self.params = params or {}
+
+
+def _fmt_params(params: dict) -> str:
+    return ", ".join(f"{k}={v:.4g}" for k, v in params.items())
+
+
+@dataclass
+class TuneResult:
+    loop: str
+    params: object            # the tuned PositionLoopParams / AttitudeLoopParams
+    design: GPCDesign
+    check: QFTCheck
+    interval: ESOInterval
+    candidates: int
+    seconds: float
+
+
+@functools.lru_cache(maxsize=32)
+def _svd(T: float, N: int, Nu: int):
+    """The Diophantine solutions of eq. (20) and the SVD of G (N x Nu lower-triangular Toeplitz of g_j)."""
+    dio = double_integrator_diophantine(T, N)
+    g = dio.g
+    G = np.zeros((N, Nu))
+    for i in range(Nu):
+        G[i:, i] = g[: N - i]
+    U, sv, Vt = np.linalg.svd(G, full_matrices=False)
+    return dio, U, sv, Vt
+
+
+def gpc_family(T: float, N: int, Nu: int, lams, alphas):
+    """(q0, q1, t1, P), each (n_lambda, n_alpha), of eq. (32) for every (lambda, alpha): design_gpc batched.
+
+    Q(z^-1) = h^T (F(z^-1) - F_alpha) and P = h^T (1 - F_alpha), F_alpha = [alpha, ..., alpha^N]: alpha
+    moves only q0 and P.  The same eq. (22)-(28) as :func:`companion.control.gpc.design_gpc` (G, F, H from
+    :func:`companion.control.gpc.double_integrator_diophantine`), with the gain rows of all lambdas from one
+    SVD of G:  h(lambda) = U diag(s / (s^2 + lambda)) V^T e1  (no normal equations, so no squared
+    condition number).  Tested equal to design_gpc.
+    """
+    dio, U, sv, Vt = _svd(float(T), int(N), int(Nu))
+    lams = np.atleast_1d(np.asarray(lams, float))
+    alphas = np.atleast_1d(np.asarray(alphas, float))
+    coef = sv[None, :] / (sv[None, :] ** 2 + lams[:, None]) * Vt[None, :, 0]      # (n_lambda, Nu)
+    H = U @ coef.T                                                               # (N, n_lambda): h(lambda)
+    Fm = np.array(dio.F)                                   # (N, 2): F_j = (j + 1) - j z^-1
+    Hm = np.array(dio.H)[:, 0]                             # (N,): H_j = j T^2 / 2
+    j = np.arange(1, N + 1)
+    Salpha = (alphas[:, None] ** j[None, :]) @ H          # (n_alpha, n_lambda): h^T F_alpha
+    q0 = (Fm[:, 0] @ H)[:, None] - Salpha.T
+    q1 = np.broadcast_to((Fm[:, 1] @ H)[:, None], q0.shape)
+    t1 = np.broadcast_to((Hm @ H)[:, None], q0.shape)
+    P = H.sum(axis=0)[:, None] - Salpha.T
+    return q0, q1, t1, P
+
+
+def _responses(q0, q1, t1, P, w, T):
+    zi = np.exp(-1j * np.asarray(w, float) * T)[None, :]
+    Q = q0[:, None] + q1[:, None] * zi
+    C = Q / (1.0 + t1[:, None] * zi)
+    Fp = P[:, None] / Q
+    return C, Fp
+
+
+def _margin_matrix(templates, qft, C, Fp, mask_all):
+    cl = closed_loop_margins(templates.P, C, qft, templates.omega, templates.Py)
+    cols = [cl["stability"]] + [cl[s][:, mask_all] for s in SPECS[1:]]
+    if qft.tracking:
+        cols.append(tracking_margins(templates.P, C, Fp, qft, templates.omega, templates.Py)[:, mask_all])
+    return np.concatenate(cols, axis=1)
+
+
+def rank_margins(M: np.ndarray, resolution: float) -> np.ndarray:
+    """Indices of the rows of M (candidates x margins) from best to worst (lexicographic max-min)."""
+    S = np.sort(np.where(np.isfinite(M), M, -np.inf), axis=1)
+    Qz = np.floor(S / resolution)
+    keys = [-Qz[:, i] for i in range(S.shape[1] - 1, -1, -1)]
+    return np.lexsort(keys)
+
+
+def _clamp_omega_o(wo: float, iv: ESOInterval) -> float:
+    lo, hi = iv.omega_o_min, iv.omega_o_max
+    if lo * 0.99 <= wo <= hi * 1.01:
+        return wo
+    return min(max(wo, lo), hi)
+
+
+@dataclass
+class _Row:
+    margins: np.ndarray
+    iae: float
+    omega_o: float
+    N: int
+    Nu: int
+    log_lam: float
+    alpha: float
+
+    def params(self) -> dict:
+        return {"omega_o": self.omega_o, "N": self.N, "Nu": self.Nu, "lam": 10.0 ** self.log_lam, "alpha": self.alpha}
+
+
+def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> list:
+    """Rows from best to worst.  margin: lexicographic max-min.  speed: feasible (every margin >=
+    min_margin) first, by step IAE; the infeasible ones after, by lexicographic max-min."""
+    if not rows:
+        return []
+    M = np.array([r.margins for r in rows])
+    order = rank_margins(M, resolution)
+    if objective == "margin":
+        return [rows[i] for i in order]
+    worst = np.nanmin(np.where(np.isfinite(M), M, np.nan), axis=1)
+    rank = np.empty(len(rows), int)
+    rank[order] = np.arange(len(rows))
+    feas = [i for i in range(len(rows)) if worst[i] >= min_margin]
+    feas.sort(key=lambda i: (round(rows[i].iae, 9), rank[i]))
+    infeas = [i for i in order if worst[i] < min_margin]
+    return [rows[i] for i in feas] + [rows[i] for i in infeas]
+
+
+def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> TuneResult:
+    """Search GPC (and ESO) parameters for a loop; ``base`` is its PositionLoopParams / AttitudeLoopParams.
+
+    Raises :class:`Infeasible` (the message names the bound and the frequency) when no candidate
+    meets every bound under the caps.
+    """
+    t_start = time.perf_counter()
+    qft = tuning.qft
+    srch = tuning.search
+    objective = srch.objective
+    b0 = base.eso.b0
+    disc = base.eso.discretization
+    fb = base.gpc.feedback
+    iv = select_omega_o(tuning, loop, b0)
+    interval = (iv.omega_o_min, iv.omega_o_max)
+    base_wo = _clamp_omega_o(base.eso.omega_o, iv)
+    if qft.template_omega_o == "design":
+        wos = np.linspace(iv.omega_o_min, iv.omega_o_max, srch.omega_o) if srch.omega_o > 1 else \
+            np.array([0.5 * (iv.omega_o_min + iv.omega_o_max)])
+        wos = np.unique(np.append(wos, base_wo))
+    else:
+        wos = np.array([base_wo])
+    pairs = [(N, Nu) for N in sorted(set(srch.N)) for Nu in sorted(set(srch.Nu)) if Nu <= N]
+    log_lam = np.linspace(math.log10(srch.lam[0]), math.log10(srch.lam[1]), srch.lam_points)
+    alphas = np.linspace(srch.alpha[0], srch.alpha[1], srch.alpha_points)
+    d_ll = log_lam[1] - log_lam[0] if log_lam.size > 1 else 1.0
+    d_al = alphas[1] - alphas[0] if alphas.size > 1 else 0.1
+    w_noise = noise_frequencies(tuning.eso.omega_n, T)
+
+    templates_by_wo = {}
+    for wo in wos:
+        tp = make_templates(tuning, float(wo), interval, T, b0=b0, discretization=disc, feedback=fb)
+        tn = make_templates(tuning, float(wo), interval, T, omega=w_noise, b0=b0, discretization=disc,
+                            feedback=fb, noise=True)
+        mask_all = np.array([any(np.isclose(x, f) for f in qft.frequencies) for x in tp.omega])
+        templates_by_wo[float(wo)] = (tp, tn, mask_all)
+
+    # Speed: the predicted IAE of the nominal unit step (exact sampled loop, eq. (45), (49)).
+    n_steps = max(1, int(round(srch.horizon / T)))
+    nominal_a = 0.012 / tuning.plant.nominal_inertia
+    geq_tf = {float(wo): sampled_geq_tf(float(wo), nominal_a, 1.0, b0, T, disc, fb) for wo in wos}
+
+    def predicted_iae(wo, q0, q1, t1, P):
+        gy, gf, gd = geq_tf[float(wo)]
+        num, den = phi_polynomials(gy, gf, gd, q0, q1, t1, P)
+        return step_iae(num, den, n_steps, T)
+
+    # The base design fixes the caps (unless given explicitly): cost of feedback and speed.
+    g = base.gpc
+    base_design = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+    bq, bt = base_design.Q_poly, base_design.T_poly
+    _, tn_b, _ = templates_by_wo[float(base_wo)]
+    base_noise = float(noise_gain(tn_b, C_response(base_design, tn_b.omega)))
+    base_iae = float(predicted_iae(base_wo, [bq[0]], [bq[1]], [bt[1]], [base_design.P])[0])
+    cap = srch.noise_gain if srch.noise_gain > 0 else base_noise
+    iae_cap = srch.step_iae if srch.step_iae > 0 else (base_iae if objective == "margin" else math.inf)
+    cap_tol = cap * (1.0 + 1e-9)
+    iae_tol = iae_cap * (1.0 + 1e-6)
+
+    n_eval = 0
+    lowest = {"noise": (math.inf, None), "iae": (math.inf, None)}
+
+    def evaluate(wo, N, Nu, lls, als) -> list:
+        """Rows of the (lambda, alpha) candidates within the caps."""
+        nonlocal n_eval
+        tp, tn, mask_all = templates_by_wo[float(wo)]
+        out = []
+        lls = np.atleast_1d(np.asarray(lls, float))
+        fam = gpc_family(T, N, Nu, 10.0 ** lls, als)
+        q0, q1, t1, P = (v.ravel() for v in fam)
+        ll_of = np.repeat(lls, als.size)
+        al_of = np.tile(als, lls.size)
+        Cn, _ = _responses(q0, q1, t1, P, tn.omega, T)
+        ng = noise_gain(tn, Cn)
+        n_eval += ng.size
+        i = int(np.argmin(ng))
+        if ng[i] < lowest["noise"][0]:
+            lowest["noise"] = (float(ng[i]), _Row(None, math.nan, float(wo), N, Nu, float(ll_of[i]), float(al_of[i])))
+        keep = ng <= cap_tol
+        if not keep.any():
+            return out
+        iae = np.full(ng.size, np.inf)
+        iae[keep] = predicted_iae(wo, q0[keep], q1[keep], t1[keep], P[keep])
+        i = int(np.argmin(iae))
+        if iae[i] < lowest["iae"][0]:
+            lowest["iae"] = (float(iae[i]), _Row(None, math.nan, float(wo), N, Nu, float(ll_of[i]), float(al_of[i])))
+        keep &= iae <= iae_tol
+        if not keep.any():
+            return out
+        idx = np.flatnonzero(keep)
+        for chunk in np.array_split(idx, max(1, idx.size // 512)):
+            C, Fp = _responses(q0[chunk], q1[chunk], t1[chunk], P[chunk], tp.omega, T)
+            M = _margin_matrix(tp, qft, C, Fp, mask_all)
+            out.extend(_Row(M[k], float(iae[c]), float(wo), N, Nu, float(ll_of[c]), float(al_of[c]))
+                       for k, c in enumerate(chunk))
+        return out
+
+    def top(rows, n):
+        return _rank(rows, objective, srch.min_margin_db, srch.resolution_db)[:n]
+
+    pool = []
+    # The base design competes too (first, so that it wins ties): auto never returns a worse one.
+    if base_noise <= cap_tol and base_iae <= iae_tol:
+        tp, _, mask_all = templates_by_wo[float(base_wo)]
+        C = C_response(base_design, tp.omega)[None]
+        Fp = (base_design.P / (bq[0] + bq[1] * np.exp(-1j * tp.omega * T)))[None]
+        pool.append(_Row(_margin_matrix(tp, qft, C, Fp, mask_all)[0], base_iae, float(base_wo), g.N, g.Nu,
+                         math.log10(g.lam), g.alpha))
+
+    for wo in wos:
+        for N, Nu in pairs:
+            pool.extend(top(evaluate(wo, N, Nu, log_lam, alphas), 2))
+        if progress:
+            progress(f"{loop}: coarse grid done for omega_o = {wo:.4g} ({n_eval} candidates)")
+    if not pool:
+        if lowest["iae"][1] is not None:
+            v, r = lowest["iae"]
+            raise Infeasible(f"{loop}.search.step_iae: no candidate within the noise cap {cap:.4g} keeps the "
+                             f"predicted step IAE at or below {iae_cap:.4g} (lowest found {v:.4g} at "
+                             + _fmt_params(r.params()) + ")")
+        v, r = lowest["noise"]
+        raise Infeasible(f"{loop}.search.noise_gain: no candidate keeps the noise gain max|u/n| over "
+                         f"{w_noise[0]:.4g}..{w_noise[-1]:.4g} rad/s at or below {cap:.4g} (lowest found "
+                         f"{v:.4g} at " + _fmt_params(r.params()) + ")")
+
+    seeds = top(pool, 4)
+    step_ll, step_al = d_ll, d_al
+    for _ in range(srch.refine):
+        for r in seeds:
+            lls = r.log_lam + step_ll * np.linspace(-1.0, 1.0, 9)
+            lls = lls[(lls >= log_lam[0] - 1e-12) & (lls <= log_lam[-1] + 1e-12)]
+            als = np.unique(np.clip(r.alpha + step_al * np.linspace(-1.0, 1.0, 9), srch.alpha[0], srch.alpha[1]))
+            pool.extend(top(evaluate(r.omega_o, r.N, r.Nu, lls, als), 2))
+        seeds = top(pool, 4)
+        step_ll /= 4.0
+        step_al /= 4.0
+    if progress:
+        progress(f"{loop}: refinement done ({n_eval} candidates)")
+    ranked = top(pool, len(pool))
+
+    def verify(r: _Row):
+        design = design_gpc(T, r.N, r.Nu, 10.0 ** r.log_lam, r.alpha)
+        tp, tn, _ = templates_by_wo[float(r.omega_o)]
+        return design, check_design(design, tp, qft, b0, disc, noise_templates=tn)
+
+    chosen = None
+    for r in ranked[:10]:
+        design, chk = verify(r)
+        if chk.stable:
+            chosen = (r, design, chk)
+            break
+    if chosen is None:
+        r = ranked[0]
+        design, chk = verify(r)
+        raise Infeasible(f"{loop}: the sampled closed loop is unstable (max |pole| {chk.max_pole:.4f}) for the "
+                         "best candidates; best candidate " + _fmt_params(r.params()), ("stability", math.nan, 0.0),
+                         r.params())
+    r, design, chk = chosen
+    spec, w, m = chk.worst()
+    need = srch.min_margin_db if objective == "speed" else 0.0
+    if not chk.met or m < need:
+        caps = f"noise gain <= {cap:.4g}" + (f", step IAE <= {iae_cap:.4g}" if math.isfinite(iae_cap) else "")
+        raise Infeasible(f"{loop}.qft.{SPEC_KEY[spec]}: the {spec} bound {SPEC_EQUATION[spec]} cannot be met at "
+                         f"w = {w:g} rad/s: best margin {m:.2f} dB (needed {need:g}) over the search space with "
+                         f"{caps} (best candidate " + _fmt_params(r.params()) + ")", (spec, w, m), r.params())
+    params = replace(base, controller="adrc-gpc",
+                     eso=replace(base.eso, omega_o=float(r.omega_o)),
+                     gpc=replace(base.gpc, N=int(r.N), Nu=int(r.Nu), lam=float(10.0 ** r.log_lam),
+                                 alpha=float(r.alpha)))
+    chk.extra.update({"objective": objective, "noise_gain_cap": cap, "base_noise_gain": base_noise,
+                      "step_iae_cap": iae_cap, "base_step_iae": base_iae, "step_iae": r.iae,
+                      "base_kept": bool(r.N == g.N and r.Nu == g.Nu and r.alpha == g.alpha
+                                        and abs(r.log_lam - math.log10(g.lam)) < 1e-12
+                                        and r.omega_o == float(base.eso.omega_o))})
+    return TuneResult(loop=loop, params=params, design=design, check=chk, interval=iv, candidates=n_eval,
+                      seconds=time.perf_counter() - t_start)

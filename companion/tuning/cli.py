@@ -1,0 +1,381 @@
+"""``adrc-sitl tune``: ESO bandwidth (eq. 35-37), GPC 2-DOF model (eq. 32-34), QFT check (eq. 38-47), auto-tuning.
+
+Sub-subcommands:
+
+* ``eso --loop position|attitude [--json]``: the admissible omega_o interval;
+  ``--json`` prints ``{"loop", "omega_o_min", "omega_o_max", "plants"}``.
+* ``gpc --T --N --Nu --lam --alpha [--json]``: C(z^-1) and F_p(z^-1) of
+  eq. (34) (``--json``: ``{"C": {"num", "den"}, "Fp": {"num", "den"}}``,
+  coefficients in powers of z^-1, den[0] = 1).
+* ``qft --loop position [--params FILE] [--json]``: margins of the loop
+  against every bound and the tracking check; exit 1 if a bound is missed.
+* ``auto --loop position|attitude --out FILE``: search the parameters and
+  write a controller parameter file (the other loop is kept).
+
+``--spec FILE`` replaces the paper's tuning specifications
+(:mod:`companion.tuning.spec`); ``--plot DIR`` writes the PNG figures
+(Fig. 8-9 for ``eso``, Fig. 10-12 for ``qft``).  Bad input (spec or
+parameter files, values, an unreachable or infeasible specification) is one
+line on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import sys
+import tempfile
+from dataclasses import replace
+
+import numpy as np
+import yaml
+
+from companion.cli import UsageError
+from companion.control.gpc import design_gpc
+from companion.control.params import ControllerParams, GPCParams
+from companion.control.schema import ConfigError, build, load_file, to_mapping
+
+from .autotune import Infeasible, autotune
+from .eso_select import select_omega_o
+from .qft import SPECS, check_design, make_templates, noise_frequencies
+from .spec import LOOPS, PLANT_MODELS, load_spec
+
+__all__ = ["add_arguments", "run", "gpc_json", "qft_report"]
+
+PAPER_INTERVAL = {"position": (23.4, 66.5), "attitude": (37.5, 66.7)}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="tune_command", metavar="STEP")
+    sub.required = True
+
+    def common(q, loop_default=None, plot=False):
+        if loop_default is None:
+            q.add_argument("--loop", choices=LOOPS, required=True, help="position (x, y, z) or attitude")
+        else:
+            q.add_argument("--loop", choices=LOOPS, default=loop_default, help=f"default: {loop_default}")
+        q.add_argument("--spec", metavar="SPEC.yaml", help="tuning specifications (default: the paper's)")
+        q.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+        if plot:
+            q.add_argument("--plot", metavar="DIR", help="write the PNG figures into DIR")
+
+    q = sub.add_parser("eso", help="ESO bandwidth interval, eq. (35)-(37)")
+    common(q, plot=True)
+    q.set_defaults(_tune=_run_eso)
+
+    q = sub.add_parser("gpc", help="C(z^-1) and F_p(z^-1) of a GPC design, eq. (32)-(34)")
+    q.add_argument("--loop", choices=LOOPS, default="position", help="defaults for the values below")
+    q.add_argument("--T", type=float, help="sample time, s (default 0.005)")
+    q.add_argument("--N", type=int, help="prediction horizon")
+    q.add_argument("--Nu", type=int, help="control horizon")
+    q.add_argument("--lam", type=float, help="control weighting lambda")
+    q.add_argument("--alpha", type=float, help="softening factor")
+    q.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    q.set_defaults(_tune=_run_gpc)
+
+    q = sub.add_parser("qft", help="check a loop against the QFT bounds, eq. (38)-(47)")
+    common(q, loop_default="position", plot=True)
+    q.add_argument("--params", metavar="PARAMS.yaml", help="controller parameter file (default: the paper's)")
+    q.add_argument("--model", choices=PLANT_MODELS, help="override the spec's plant model")
+    q.set_defaults(_tune=_run_qft)
+
+    q = sub.add_parser("auto", help="search parameters that meet every bound; write a parameter file")
+    common(q)
+    q.add_argument("--params", metavar="PARAMS.yaml", help="base parameter file (default: the paper's)")
+    q.add_argument("--out", metavar="PARAMS.yaml", required=True, help="parameter file to write")
+    q.add_argument("-v", "--verbose", action="store_true", help="report the search's progress on stderr")
+    q.set_defaults(_tune=_run_auto)
+
+
+def run(args) -> int:
+    return int(args._tune(args) or 0)
+
+
+# --------------------------------------------------------------------------------------------------
+# helpers
+
+def _spec(args):
+    return load_spec(args.spec) if getattr(args, "spec", None) else load_spec()
+
+
+def _where(args) -> str:
+    return args.spec if getattr(args, "spec", None) else "tuning spec (paper defaults)"
+
+
+def _reraise(args, exc: ConfigError):
+    if exc.where:
+        raise exc
+    raise ConfigError(_where(args), exc.key, exc.problem) from None
+
+
+def _params(path) -> ControllerParams:
+    return load_file(ControllerParams, path) if path else ControllerParams()
+
+
+def _check_nyquist(args, tuning, loop: str, T: float) -> None:
+    nyq = math.pi / T
+    for key in ("frequencies", "stability_frequencies"):
+        for w in getattr(tuning.qft, key):
+            if w > nyq * (1 + 1e-12):
+                raise ConfigError(_where(args), f"{loop}.qft.{key}",
+                                  f"frequency {w:g} rad/s is above the Nyquist frequency pi/T = {nyq:.4g} rad/s "
+                                  f"(T = {T:g} s)")
+
+
+def _interval(args, tuning, loop, b0=1.0):
+    try:
+        return select_omega_o(tuning, loop, b0)
+    except ConfigError as exc:
+        _reraise(args, exc)
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=2, allow_nan=False, default=_json_default))
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def _num(x):
+    """JSON-safe number: None for NaN and +-inf (e.g. no bound at the loop's phase)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _plot(args, make) -> int:
+    from companion.plots import PlotsUnavailable
+    try:
+        paths = make(pathlib.Path(args.plot))
+    except PlotsUnavailable as exc:
+        print(f"adrc-sitl tune {args.tune_command}: {exc}", file=sys.stderr)
+        return 1
+    for p in paths:
+        print(f"wrote {p}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+# --------------------------------------------------------------------------------------------------
+# eso
+
+def _run_eso(args) -> int:
+    spec = _spec(args)
+    tuning = spec.loop(args.loop)
+    iv = _interval(args, tuning, args.loop)
+    if args.json:
+        _print_json(iv.as_json())
+    else:
+        crit = tuning.eso
+        pl = tuning.plant
+        ranges = f"kf in {list(pl.kf)}, " + (f"m in {list(pl.m)}" if args.loop == "position"
+                                              else "J in " + ", ".join(str(list(r)) for r in pl.J))
+        lo, hi = PAPER_INTERVAL[args.loop]
+        lp, up = iv.lower_plant, iv.upper_plant
+        name = "m" if args.loop == "position" else "J"
+        print(f"ESO bandwidth, {args.loop} loop, eq. (36)-(37): {iv.plants} plants ({ranges}, b in {list(pl.b)}, "
+              f"{pl.grid} values per range)")
+        print(f"  (36) |20 lg|G_p|| <= {crit.m_p:g} dB on {list(crit.omega_p)} rad/s -> omega_o >= "
+              f"{iv.omega_o_min:.3f}   (binding: kf={lp['kf']:g}, {name}={lp['inertia']:g} at w={lp['omega']:g})")
+        print(f"  (37) 20 lg|G_n| <= {crit.m_n:g} dB on {list(crit.omega_n)} rad/s, G_n {crit.noise_model} -> "
+              f"omega_o <= {iv.omega_o_max:.3f}   (binding: kf={up['kf']:g}, {name}={up['inertia']:g} at "
+              f"w={up['omega']:g})")
+        print(f"  admissible omega_o: [{iv.omega_o_min:.2f}, {iv.omega_o_max:.2f}] rad/s   (paper: [{lo}, {hi}])")
+    if getattr(args, "plot", None):
+        from .figures import eso_figures
+        return _plot(args, lambda d: eso_figures(tuning, iv, d, args.loop))
+    return 0
+
+
+# --------------------------------------------------------------------------------------------------
+# gpc
+
+def gpc_json(design) -> dict:
+    num, den = design.C
+    fnum, fden = design.Fp
+    return {"C": {"num": [float(v) for v in num], "den": [float(v) for v in den]},
+            "Fp": {"num": [float(v) for v in fnum], "den": [float(v) for v in fden]}}
+
+
+def _run_gpc(args) -> int:
+    base = getattr(ControllerParams(), args.loop)
+    T = ControllerParams().T if args.T is None else args.T
+    try:
+        build(ControllerParams, {"T": T}, "command line")
+    except ConfigError as exc:
+        raise UsageError(f"--T: {exc.problem}") from None
+    values = {k: getattr(args, k) if getattr(args, k) is not None else getattr(base.gpc, k)
+              for k in ("N", "Nu", "lam", "alpha")}
+    try:
+        g = build(GPCParams, values, "command line")
+    except ConfigError as exc:
+        raise UsageError(f"--{exc.key}: {exc.problem}") from None
+    d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+    if args.json:
+        _print_json(gpc_json(d))
+        return 0
+    k, zero, pole = d.C_factored()
+    f = d.Fp
+    print(f"GPC design T={T:g} N={g.N} Nu={g.Nu} lambda={g.lam:g} alpha={g.alpha:g} (eq. (28), (32)-(34))")
+    print(f"  C(z^-1)   = Q / T = {k:.6g} (1 - {zero:.6g} z^-1) / (1 + {pole:.6g} z^-1)      [eq. (43)]")
+    print(f"  F_p(z^-1) = P / Q = {f[0][0]:.6g} / (1 - {-f[1][1]:.6g} z^-1)      [eq. (48)]")
+    print("  (eq. (48) prints P z^-1 / Q: that z^-1 would delay the reference one sample; eq. (33) gives P / Q)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------------
+# qft
+
+def qft_report(chk, loop: str, params, iv, tuning) -> dict:
+    freqs = []
+    for i, w in enumerate(chk.omega):
+        row = {"omega": float(w)}
+        for s in (*SPECS, "tracking"):
+            m = chk.margins[s][i]
+            if not np.isfinite(m):
+                continue
+            entry = {"margin_db": float(m), "met": bool(m >= 0)}
+            if s in chk.gain_margins:
+                entry["gain_margin_db"] = _num(chk.gain_margins[s][i])
+            row[s] = entry
+        freqs.append(row)
+    spec, w, m = chk.worst()
+    return {"loop": loop, "model": chk.model, "plants": chk.plants,
+            "omega_o_interval": [iv.omega_o_min, iv.omega_o_max],
+            "template_omega_o": tuning.qft.template_omega_o,
+            "params": {"omega_o": params.eso.omega_o, "N": params.gpc.N, "Nu": params.gpc.Nu,
+                       "lam": params.gpc.lam, "alpha": params.gpc.alpha},
+            "met": chk.met, "stable": chk.stable, "max_pole": chk.max_pole, "noise_gain": _num(chk.noise_gain),
+            "worst": {"spec": spec, "omega": w, "margin_db": m}, "frequencies": freqs}
+
+
+def _check(args, tuning, params: ControllerParams, loop: str):
+    lp = getattr(params, loop)
+    T = params.T
+    _check_nyquist(args, tuning, loop, T)
+    iv = _interval(args, tuning, loop, lp.eso.b0)
+    g = lp.gpc
+    d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+    tp = make_templates(tuning, lp.eso.omega_o, (iv.omega_o_min, iv.omega_o_max), T, b0=lp.eso.b0,
+                        discretization=lp.eso.discretization, feedback=g.feedback)
+    tn = make_templates(tuning, lp.eso.omega_o, (iv.omega_o_min, iv.omega_o_max), T,
+                        omega=noise_frequencies(tuning.eso.omega_n, T), b0=lp.eso.b0,
+                        discretization=lp.eso.discretization, feedback=g.feedback, noise=True)
+    chk = check_design(d, tp, tuning.qft, lp.eso.b0, lp.eso.discretization, noise_templates=tn)
+    return lp, d, iv, tp, chk
+
+
+def _print_check(chk, loop, lp, iv, tuning) -> None:
+    q = tuning.qft
+    print(f"QFT check, {loop} loop: omega_o={lp.eso.omega_o:g} N={lp.gpc.N} Nu={lp.gpc.Nu} lambda={lp.gpc.lam:g} "
+          f"alpha={lp.gpc.alpha:g}")
+    print(f"  templates: {chk.plants} plants, G_eq {chk.model}, GPC feeds back "
+          f"{'y (eq. (28))' if lp.gpc.feedback == 'measurement' else 'the ESO estimate z1'}, omega_o "
+          + (f"gridded over [{iv.omega_o_min:.2f}, {iv.omega_o_max:.2f}]" if q.template_omega_o == "interval"
+             else f"fixed at {lp.eso.omega_o:g}"))
+    print(f"  margins in dB (worst case over the template; < 0 = bound missed): W_s={q.W_s:g} (38), "
+          "delta2 (40), delta3 (41), tracking (44)-(47)")
+    print(f"  {'w rad/s':>9} {'stability':>10} {'output':>9} {'input':>9} {'tracking':>9}")
+    for i, w in enumerate(chk.omega):
+        cells = []
+        for s in (*SPECS, "tracking"):
+            m = chk.margins[s][i]
+            cells.append(f"{m:9.2f}{'!' if m < 0 else ' '}" if np.isfinite(m) else f"{'-':>9} ")
+        print(f"  {w:9.3g} " + " ".join(cells))
+    spec, w, m = chk.worst()
+    print(f"  sampled closed loop: {'stable' if chk.stable else 'UNSTABLE'} for every template plant "
+          f"(max |pole| {chk.max_pole:.5f}); noise gain max|u/n| = {chk.noise_gain:.4g}")
+    verdict = "meets every bound" if chk.met else \
+        "MISSES " + ", ".join(f"{s} at {x:g} rad/s ({v:.2f} dB)" for s, x, v in chk.failures())
+    print(f"  worst margin {m:.2f} dB ({spec} at {w:g} rad/s): {verdict}")
+
+
+def _run_qft(args) -> int:
+    spec = _spec(args)
+    tuning = spec.loop(args.loop)
+    if args.model:
+        tuning = replace(tuning, qft=replace(tuning.qft, model=args.model))
+    params = _params(args.params)
+    lp, d, iv, tp, chk = _check(args, tuning, params, args.loop)
+    if args.json:
+        _print_json(qft_report(chk, args.loop, lp, iv, tuning))
+    else:
+        _print_check(chk, args.loop, lp, iv, tuning)
+    rc = 0 if chk.met else 1
+    if getattr(args, "plot", None):
+        from .figures import qft_figures
+        rc = max(rc, _plot(args, lambda dd: qft_figures(tuning, d, lp, iv, params.T, dd, args.loop)))
+    return rc
+
+
+# --------------------------------------------------------------------------------------------------
+# auto
+
+def _write_params(path: pathlib.Path, params: ControllerParams, header: str) -> None:
+    """Write atomically (nothing half-written) and check that the file loads back unchanged."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise UsageError(f"--out: {path} is a directory; give a file name")
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"--out: directory {parent} does not exist")
+    text = header + yaml.safe_dump(to_mapping(params), sort_keys=False)
+    fd, tmp = tempfile.mkstemp(prefix=".tune-", suffix=".yaml", dir=parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        if load_file(ControllerParams, tmp) != params:
+            raise RuntimeError("the written parameter file does not load back unchanged")
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _run_auto(args) -> int:
+    spec = _spec(args)
+    tuning = spec.loop(args.loop)
+    base = _params(args.params)
+    _check_nyquist(args, tuning, args.loop, base.T)
+    progress = (lambda msg: print(msg, file=sys.stderr)) if args.verbose else None
+    try:
+        res = autotune(tuning, getattr(base, args.loop), base.T, args.loop, progress=progress)
+    except ConfigError as exc:
+        _reraise(args, exc)
+    except Infeasible as exc:
+        raise ConfigError(_where(args), "", f"infeasible tuning: {exc}") from None
+    out = replace(base, **{args.loop: res.params})
+    chk = res.check
+    spec_, w, m = chk.worst()
+    g = res.params.gpc
+    header = (f"# adrc-sitl tune auto --loop {args.loop}: objective {chk.extra['objective']}, every QFT bound met "
+              f"(worst margin {m:.3f} dB, {spec_} at {w:g} rad/s),\n"
+              f"# predicted step IAE {chk.extra['step_iae']:.4f} (base {chk.extra['base_step_iae']:.4f}), "
+              f"noise gain {chk.noise_gain:.4g} (base {chk.extra['base_noise_gain']:.4g}).\n"
+              f"# The {'attitude' if args.loop == 'position' else 'position'} loop is kept from the base parameters.\n")
+    _write_params(pathlib.Path(args.out), out, header)
+    if args.json:
+        _print_json({"loop": args.loop, "out": str(args.out), "params": to_mapping(res.params), "met": chk.met,
+                     "worst": {"spec": spec_, "omega": w, "margin_db": m}, "objective": chk.extra["objective"],
+                     "step_iae": chk.extra["step_iae"], "base_step_iae": chk.extra["base_step_iae"],
+                     "noise_gain": chk.noise_gain, "base_noise_gain": chk.extra["base_noise_gain"],
+                     "base_kept": chk.extra["base_kept"], "candidates": res.candidates, "seconds": res.seconds})
+        return 0
+    lp = res.params
+    print(f"tuned {args.loop} loop ({res.candidates} candidates, {res.seconds:.1f} s, objective "
+          f"{chk.extra['objective']}): omega_o={lp.eso.omega_o:g} N={g.N} Nu={g.Nu} lambda={g.lam:.6g} "
+          f"alpha={g.alpha:.6g}" + ("  (the base parameters: no searched design is better)"
+                                    if chk.extra["base_kept"] else ""))
+    _print_check(chk, args.loop, lp, res.interval, tuning)
+    print(f"  predicted step IAE {chk.extra['step_iae']:.4f} (base {chk.extra['base_step_iae']:.4f}, cap "
+          f"{chk.extra['step_iae_cap']:.4g}); noise gain {chk.noise_gain:.4g} (cap {chk.extra['noise_gain_cap']:.4g})")
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,321 @@
+"""Tuning specifications: uncertainty sets, ESO criterion, QFT specifications, search space (Section IV).
+
+This is the one place where the paper's *tuning* numbers live (controller
+numbers live in :mod:`companion.control.params`).  A tuning spec file is a
+YAML mapping with ``position`` and/or ``attitude`` keys; every key omitted
+keeps the default below::
+
+    position:
+      plant: {kf: [0.0096, 0.0144], m: [1.6, 2.4], b: [1.0, 1.0], grid: 5}
+      eso: {m_p: 0.01, m_n: -20.0, omega_p: [0.01, 20.0], omega_n: [200.0, 1.0e5]}
+      qft:
+        frequencies: [0.01, 0.05, 0.1, 0.5, 1, 5, 10, 20]
+        W_s: 1.17
+        delta2: {num: [1, 0], den: [1, 2]}       # |jw / (jw + 2)|, eq. (40)
+      search: {lam: [1.0e-8, 10.0], alpha: [0.0, 0.98], N: [100, 200, 400], Nu: [5, 10, 20, 40],
+               objective: margin}
+
+Position loop (paper, Section IV): G(s) = b / (s^2 + a s), a = kf / m, with
+kf in [0.0096, 0.0144] and m in [1.6, 2.4] (Table 1 values +-20 %), eq. (30).
+
+Attitude loop (the paper only says "considering the coupling effects as the
+input disturbances, ... [37.5, 66.7]"): the channel plant is
+G(s) = b / (s^2 + a s) with a = kf / J (eq. (1) with the gyroscopic terms
+counted as input disturbances), kf in [0.0096, 0.0144] and J +-20 % of
+Table 1 for every channel: J_x = J_y in [1.0, 1.5] (roll, pitch) and
+J_z in [2.0, 3.0] (yaw).  This set is the position set's +-20 % applied to
+the inertias; it is the one that gives the paper's lower end 37.5, because
+the lower end is set by the largest a = 0.0144 / 1.0 (constraint (36) at
+w = 0.01 needs omega_o >= 3 a / (10^(0.01/20) - 1)); J +-10 % would give
+33.4.  The upper end, 66.7, does not depend on the set (eq. (35) is almost
+independent of a).
+
+The paper gives no QFT specifications for the attitude loop.  The defaults
+here: the same robust stability W_s = 1.17, checked up to pi/T on the exact
+sampled loop (``model: sampled``: at 100+ rad/s the ZOH and the discrete ESO
+matter); the output and input disturbance bounds of the position loop
+time-scaled by k = 5 (the usual rule that an inner loop be at least five
+times faster than the outer one): delta_2,att(w) = delta_2,pos(w / k) and
+k^-2 delta_3,pos(w / k) for the double integrator; no tracking check (the
+paper designs F_p for the position loop only, Section IV-C-4).  With these
+templates the disturbance bounds are feasible up to k of about 6 (at k = 7,
+delta_2 fails at 140 rad/s).  The paper's own attitude loop is about 33
+times faster than its position loop and violates W_s (nominal |T| peak 1.6
+on the sampled loop); no design at its speed meets W_s, so the attitude
+search defaults to ``objective: speed`` (the fastest design that meets
+every bound).
+
+Every range is ``[min, max]`` (min == max fixes the value); the uncertainty
+grid puts ``grid`` linearly spaced values in each range (DESIGN.md section 7).
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+
+from companion.control.schema import ConfigError, build, field, load_yaml
+
+__all__ = [
+    "TransferSpec", "PositionPlantSet", "AttitudePlantSet", "ESOCriterion", "QFTSpec", "SearchSpec",
+    "PositionTuning", "AttitudeTuning", "TuningSpec", "LOOPS", "NOISE_MODELS", "PLANT_MODELS",
+    "TEMPLATE_OMEGA_O", "OBJECTIVES", "load_spec", "check_range", "plant_samples",
+]
+
+LOOPS = ("position", "attitude")
+NOISE_MODELS = ("eq35", "eso-structure")
+PLANT_MODELS = ("continuous", "sampled")
+TEMPLATE_OMEGA_O = ("interval", "design")
+OBJECTIVES = ("margin", "speed")
+
+
+def check_range(key: str, rng, *, positive: bool = False, nonneg: bool = False) -> None:
+    """A ``[min, max]`` pair: finite, ordered, and positive (or non-negative) when asked."""
+    lo, hi = rng
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ConfigError("", key, f"range {list(rng)} is not finite")
+    if lo > hi:
+        raise ConfigError("", key, f"range {list(rng)} is inverted: min {lo} > max {hi}; give [min, max]")
+    if positive and lo <= 0:
+        raise ConfigError("", key, f"range {list(rng)} must be positive (min > 0)")
+    if nonneg and lo < 0:
+        raise ConfigError("", key, f"range {list(rng)} must be non-negative")
+
+
+def _check_frequencies(key: str, values, allow_empty: bool = False) -> None:
+    if not values and not allow_empty:
+        raise ConfigError("", key, "empty list; give at least one frequency (rad/s)")
+    for v in values:
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError("", key, f"frequency {v!r} is not positive; allowed (0, inf) rad/s")
+
+
+@dataclass(frozen=True)
+class TransferSpec:
+    """A specification magnitude |num(jw) / den(jw)| (coefficients in descending powers of s)."""
+
+    num: tuple[float, ...] = (1.0,)
+    den: tuple[float, ...] = (1.0,)
+
+    def __post_init__(self):
+        if not self.num or not any(self.num):
+            raise ConfigError("", "num", "empty or zero numerator")
+        if not self.den or not any(self.den):
+            raise ConfigError("", "den", "empty or zero denominator")
+
+    def magnitude(self, w):
+        import numpy as np
+        s = 1j * np.asarray(w, float)
+        return np.abs(np.polyval(self.num, s) / np.polyval(self.den, s))
+
+
+def _plant_post_init(obj, inertia_key: str, inertias) -> None:
+    check_range("kf", obj.kf, nonneg=True)
+    check_range("b", obj.b, positive=True)
+    for i, rng in enumerate(inertias):
+        check_range(f"{inertia_key}[{i}]" if inertia_key == "J" else inertia_key, rng, positive=True)
+
+
+@dataclass(frozen=True)
+class PositionPlantSet:
+    """G(s) = b / (s^2 + (kf / m) s), eq. (30), over the gridded ranges."""
+
+    kf: tuple[float, float] = (0.0096, 0.0144)
+    m: tuple[float, float] = (1.6, 2.4)
+    b: tuple[float, float] = field((1.0, 1.0), doc="true input gain b (the ESO assumes b0); the paper: b = b0 = 1")
+    grid: int = field(5, ge=2, le=41, doc="values per range (linear)")
+
+    def __post_init__(self):
+        _plant_post_init(self, "m", (self.m,))
+
+    @property
+    def inertia_ranges(self) -> tuple[tuple[float, float], ...]:
+        return (self.m,)
+
+    nominal_inertia = 2.0   # Table 1: m
+
+
+@dataclass(frozen=True)
+class AttitudePlantSet:
+    """G(s) = b / (s^2 + (kf / J) s) for each channel's J range (roll/pitch, yaw)."""
+
+    kf: tuple[float, float] = (0.0096, 0.0144)
+    J: tuple[tuple[float, float], ...] = ((1.0, 1.5), (2.0, 3.0))
+    b: tuple[float, float] = field((1.0, 1.0), doc="true input gain b (the ESO assumes b0)")
+    grid: int = field(5, ge=2, le=41, doc="values per range (linear)")
+
+    def __post_init__(self):
+        if not self.J:
+            raise ConfigError("", "J", "empty list of inertia ranges; give e.g. [[1.0, 1.5], [2.0, 3.0]]")
+        _plant_post_init(self, "J", self.J)
+
+    @property
+    def inertia_ranges(self) -> tuple[tuple[float, float], ...]:
+        return tuple(self.J)
+
+    nominal_inertia = 1.25  # Table 1: J_x = J_y (roll and pitch are the binding channels)
+
+
+@dataclass(frozen=True)
+class ESOCriterion:
+    """Eq. (36)-(37): |20 lg|Gp|| <= m_p on omega_p and 20 lg|Gn| <= m_n on omega_n."""
+
+    m_p: float = field(0.01, gt=0, doc="dB, eq. (36)")
+    m_n: float = field(-20.0, doc="dB, eq. (37)")
+    omega_p: tuple[float, float] = (0.01, 20.0)
+    omega_n: tuple[float, float] = field((200.0, 1.0e5), doc="[200, inf) in the paper; Gn is strictly proper")
+    noise_model: str = field("eq35", choices=NOISE_MODELS,
+                             doc="eq35: Gn as printed; eso-structure: noise -> output path of the ESO of eq. (9)")
+    points: int = field(60, ge=2, le=2000, doc="log-spaced frequency samples per set")
+    search: tuple[float, float] = field((1.0, 1.0e4), doc="omega_o range scanned, rad/s")
+
+    def __post_init__(self):
+        check_range("omega_p", self.omega_p, positive=True)
+        check_range("omega_n", self.omega_n, positive=True)
+        check_range("search", self.search, positive=True)
+
+
+_PAPER_FREQUENCIES = (0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 20.0)
+
+
+@dataclass(frozen=True)
+class QFTSpec:
+    """Eq. (38)-(47): frequencies, the three bounds' specifications, tracking bounds, models."""
+
+    frequencies: tuple[float, ...] = _PAPER_FREQUENCIES
+    stability_frequencies: tuple[float, ...] = field(
+        (2.0, 3.5, 7.0, 50.0, 100.0, 200.0),
+        doc="extra frequencies checked for robust stability only: near the resonance between the paper's points, "
+            "and high frequencies (L must stay off the stability bound there, Section IV-C-3)")
+    phase_step: float = field(5.0, gt=0, le=90, doc="controller phase grid step, deg, over [-360, 0]")
+    W_s: float = field(1.17, gt=1, doc="robust stability |L / (1 + L)| <= W_s, eq. (38); > 1 (|T| -> 1 at low w)")
+    delta2: TransferSpec = field(default_factory=lambda: TransferSpec((1.0, 0.0), (1.0, 2.0)))
+    delta3: TransferSpec = field(default_factory=lambda: TransferSpec((1.0, 0.0), (1.0, 0.1)))
+    tracking_lower: TransferSpec = field(default_factory=lambda: TransferSpec((0.98,), (0.1, 1.0, 1.0)))
+    tracking_upper: TransferSpec = field(default_factory=lambda: TransferSpec((1.0, 1.02), (0.2, 0.85, 1.0)))
+    tracking: bool = field(True, doc="check the tracking bounds of eq. (44)-(47)")
+    model: str = field("continuous", choices=PLANT_MODELS,
+                       doc="continuous: G_eq(jw) of eq. (31); sampled: the exact discrete loop (ZOH plant, "
+                           "discrete ESO) at z = exp(jwT)")
+    template_omega_o: str = field("interval", choices=TEMPLATE_OMEGA_O,
+                                  doc="interval: omega_o gridded over the admissible interval (the paper's set); "
+                                      "design: omega_o fixed at the loop's value")
+
+    def __post_init__(self):
+        _check_frequencies("frequencies", self.frequencies)
+        _check_frequencies("stability_frequencies", self.stability_frequencies, allow_empty=True)
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    """The space ``tune auto`` searches (coarse grid, then local refinement)."""
+
+    lam: tuple[float, float] = field((1.0e-8, 10.0), doc="lambda range, searched in log10")
+    alpha: tuple[float, float] = (0.0, 0.98)
+    N: tuple[int, ...] = (100, 200, 400)
+    Nu: tuple[int, ...] = (5, 10, 20, 40)
+    omega_o: int = field(5, ge=1, le=50, doc="omega_o values tried in the interval (template_omega_o: design)")
+    lam_points: int = field(25, ge=2, le=400)
+    alpha_points: int = field(50, ge=2, le=400)
+    refine: int = field(3, ge=0, le=10, doc="local refinement rounds")
+    resolution_db: float = field(0.01, gt=0, doc="margins closer than this are ties (lexicographic max-min)")
+    noise_gain: float = field(0.0, ge=0, doc="cap on the noise gain max |C / (1 + L)| over the template and the "
+                                             "noise band of eq. (37) up to pi/T; 0: the base parameters' value")
+    step_iae: float = field(0.0, ge=0, doc="cap on the predicted IAE (eq. (49)) of the nominal unit step of Phi, "
+                                           "eq. (45), exact sampled loop; 0: the base parameters' value")
+    horizon: float = field(10.0, gt=0, le=600, doc="step-response horizon for step_iae, s")
+    objective: str = field("margin", choices=OBJECTIVES,
+                           doc="margin: the largest worst-case margin (lexicographic max-min) with the noise gain "
+                               "and step IAE capped; speed: the smallest step IAE with every margin >= min_margin_db "
+                               "and the noise gain capped")
+    min_margin_db: float = field(0.0, ge=0, doc="objective speed: the margin every bound must keep, dB")
+
+    def __post_init__(self):
+        check_range("lam", self.lam, positive=True)
+        check_range("alpha", self.alpha, nonneg=True)
+        if self.alpha[1] >= 1:
+            raise ConfigError("", "alpha", f"range {list(self.alpha)} must stay below 1 (eq. (24): 0 <= alpha < 1)")
+        for key, vals in (("N", self.N), ("Nu", self.Nu)):
+            if not vals:
+                raise ConfigError("", key, "empty list; give at least one horizon")
+            if any(v < 1 for v in vals):
+                raise ConfigError("", key, f"horizons {list(vals)} must be >= 1")
+        if min(self.Nu) > max(self.N):
+            raise ConfigError("", "Nu", f"no pair with Nu <= N: Nu {list(self.Nu)}, N {list(self.N)}")
+
+
+def _time_scaled(k: float) -> QFTSpec:
+    """The position specifications time-scaled by k (see the module docstring), for the attitude loop."""
+    return QFTSpec(
+        frequencies=tuple(k * w for w in _PAPER_FREQUENCIES),
+        stability_frequencies=(2.0 * k, 3.5 * k, 7.0 * k, 150.0, 200.0, 300.0, 450.0, 600.0),
+        W_s=1.17,
+        delta2=TransferSpec((1.0, 0.0), (1.0, 2.0 * k)),
+        delta3=TransferSpec((1.0 / k ** 2, 0.0), (1.0, 0.1 * k)),
+        tracking_lower=TransferSpec((0.98,), (0.1 / k ** 2, 1.0 / k, 1.0)),
+        tracking_upper=TransferSpec((1.0 / k, 1.02), (0.2 / k ** 2, 0.85 / k, 1.0)),
+        tracking=False,
+        model="sampled",
+    )
+
+
+ATTITUDE_TIME_SCALE = 5.0
+
+
+@dataclass(frozen=True)
+class PositionTuning:
+    plant: PositionPlantSet = field(default_factory=PositionPlantSet)
+    eso: ESOCriterion = field(default_factory=ESOCriterion)
+    qft: QFTSpec = field(default_factory=QFTSpec)
+    search: SearchSpec = field(default_factory=SearchSpec)
+
+
+@dataclass(frozen=True)
+class AttitudeTuning:
+    plant: AttitudePlantSet = field(default_factory=AttitudePlantSet)
+    eso: ESOCriterion = field(default_factory=ESOCriterion)
+    qft: QFTSpec = field(default_factory=lambda: _time_scaled(ATTITUDE_TIME_SCALE))
+    search: SearchSpec = field(default_factory=lambda: SearchSpec(lam=(1.0e-11, 1.0e-3), N=(200, 500, 1000),
+                                                                  Nu=(10, 50, 200), objective="speed"))
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    position: PositionTuning = field(default_factory=PositionTuning)
+    attitude: AttitudeTuning = field(default_factory=AttitudeTuning)
+
+    def loop(self, name: str):
+        if name not in LOOPS:
+            raise ValueError(f"unknown loop {name!r}; allowed: {', '.join(LOOPS)}")
+        return getattr(self, name)
+
+
+def _linspace(rng, n: int):
+    import numpy as np
+    lo, hi = rng
+    return np.array([lo]) if lo == hi else np.linspace(lo, hi, n)
+
+
+def plant_samples(plant_set) -> dict:
+    """The gridded plants of a plant set: arrays ``kf``, ``inertia`` (m or J), ``b`` and ``a = kf / inertia``.
+
+    Each range contributes ``grid`` linearly spaced values (one when min == max); the attitude set is
+    the union over its channels' J ranges (duplicates removed).
+    """
+    import numpy as np
+    kf = _linspace(plant_set.kf, plant_set.grid)
+    b = _linspace(plant_set.b, plant_set.grid)
+    rows = []
+    for rng in plant_set.inertia_ranges:
+        J = _linspace(rng, plant_set.grid)
+        K, I, B = np.meshgrid(kf, J, b, indexing="ij")
+        rows.append(np.column_stack([K.ravel(), I.ravel(), B.ravel()]))
+    table = np.unique(np.concatenate(rows), axis=0)
+    return {"kf": table[:, 0], "inertia": table[:, 1], "b": table[:, 2], "a": table[:, 0] / table[:, 1]}
+
+
+def load_spec(path: str | pathlib.Path | None = None) -> TuningSpec:
+    """The paper's specifications, or a spec file's (validated; one-line :class:`ConfigError` on bad input)."""
+    if path is None:
+        return TuningSpec()
+    return build(TuningSpec, load_yaml(path), str(path))

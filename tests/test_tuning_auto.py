@@ -1,0 +1,152 @@
+"""Automatic tuning (``tune auto``): every bound met, and the tuned parameters flown in the in-process
+disturbance experiment (Table 3 conditions) compared with the paper's, axis by axis."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+
+from companion.cli import main
+from companion.control.params import ControllerParams
+from companion.control.schema import load_file
+from companion.experiment import AXES, load_experiment, run_experiment
+from companion.tuning.autotune import Infeasible, autotune
+from companion.tuning.spec import load_spec
+
+BASE = ControllerParams()
+SPEC = load_spec()
+
+
+def _fly(params: ControllerParams) -> dict:
+    return run_experiment(load_experiment("disturbance", control=params), "adrc-gpc").iae
+
+
+@pytest.fixture(scope="module")
+def paper_iae():
+    return _fly(BASE)
+
+
+@pytest.fixture(scope="module")
+def position_margin():
+    return autotune(SPEC.position, BASE.position, BASE.T, "position")
+
+
+@pytest.fixture(scope="module")
+def position_speed():
+    pos = SPEC.position
+    return autotune(replace(pos, search=replace(pos.search, objective="speed")), BASE.position, BASE.T, "position")
+
+
+@pytest.fixture(scope="module")
+def attitude_default():
+    return autotune(SPEC.attitude, BASE.attitude, BASE.T, "attitude")
+
+
+def _assert_meets_everything(res):
+    chk = res.check
+    assert chk.met and chk.stable and chk.max_pole < 1.0
+    vals = np.concatenate([v[np.isfinite(v)] for v in chk.margins.values()])
+    assert vals.size > 20 and np.all(vals >= 0)
+    assert chk.noise_gain <= chk.extra["noise_gain_cap"] * (1 + 1e-9)
+    assert res.interval.omega_o_min * 0.99 <= res.params.eso.omega_o <= res.interval.omega_o_max * 1.01
+
+
+def test_position_margin_objective_keeps_the_paper_design(position_margin, paper_iae):
+    """Fact: no searched design beats the paper's position loop on worst-case margin without more noise gain
+    or a slower step, so the largest-margin search returns the paper's parameters; flown, it is the same."""
+    res = position_margin
+    _assert_meets_everything(res)
+    assert res.check.extra["base_kept"]
+    assert res.params == BASE.position
+    assert res.candidates > 10000
+    tuned = _fly(replace(BASE, position=res.params))
+    for axis in AXES:
+        assert tuned[axis] <= paper_iae[axis], axis
+
+
+def test_position_speed_objective_flies_better_on_every_axis(position_speed, paper_iae):
+    """The fastest design that meets every bound at no more noise gain than the paper's: flown in the Table 3
+    conditions it does no worse on any axis (x, y, z about 29 % lower IAE; psi unchanged)."""
+    res = position_speed
+    _assert_meets_everything(res)
+    chk = res.check
+    assert chk.extra["step_iae"] < 0.8 * chk.extra["base_step_iae"]
+    tuned = _fly(replace(BASE, position=res.params))
+    for axis in AXES:
+        assert tuned[axis] <= paper_iae[axis] * (1 + 1e-3), (axis, tuned[axis], paper_iae[axis])
+    for axis in ("x", "y", "z"):
+        assert tuned[axis] < 0.85 * paper_iae[axis], axis
+
+
+def test_attitude_robust_design_meets_every_bound_but_is_slower_than_the_papers(attitude_default, paper_iae):
+    """Fact: the paper's attitude loop misses W_s (test_tuning_qft), and no design at its speed meets it.  The
+    fastest design that meets every bound has a step IAE about 3 times the paper's; flown, psi is worse,
+    x, y and z within 2 %."""
+    res = attitude_default
+    _assert_meets_everything(res)
+    chk = res.check
+    assert chk.extra["objective"] == "speed"
+    assert 2.0 < chk.extra["step_iae"] / chk.extra["base_step_iae"] < 4.0
+    tuned = _fly(replace(BASE, attitude=res.params))
+    assert tuned["psi"] > paper_iae["psi"]
+    for axis in ("x", "y", "z"):
+        assert tuned[axis] == pytest.approx(paper_iae[axis], rel=0.02), axis
+
+
+def test_attitude_at_the_papers_speed_is_infeasible():
+    att = SPEC.attitude
+    fast = replace(att, search=replace(att.search, objective="margin", N=(1000,), Nu=(200,), lam_points=5,
+                                       alpha_points=5, refine=1))
+    with pytest.raises(Infeasible) as exc:
+        autotune(fast, BASE.attitude, BASE.T, "attitude")
+    msg = str(exc.value)
+    assert "attitude.qft.W_s" in msg and "w = 150 rad/s" in msg and "step IAE" in msg
+
+
+def test_without_the_caps_the_largest_margin_design_fails_in_flight(paper_iae):
+    """Why tune auto caps the noise gain: the uncapped largest-margin design raises the controller gain about
+    3.6 times; its noise-free step is faster than the paper's, but under the Table 3 measurement noise it
+    flies worse on x, y and z (measured 0.84, 0.68, 1.22 against 0.45, 0.45, 0.45)."""
+    pos = SPEC.position
+    free = replace(pos, search=replace(pos.search, noise_gain=1e12, step_iae=1e12, N=(200,), Nu=(5, 20),
+                                       refine=1))
+    res = autotune(free, BASE.position, BASE.T, "position")
+    assert res.check.met
+    assert res.design.Q_poly[0] > 2.0 * 2369.4
+    assert res.check.noise_gain > 2.0 * res.check.extra["base_noise_gain"]
+    assert res.check.extra["step_iae"] < res.check.extra["base_step_iae"]
+    tuned = _fly(replace(BASE, position=res.params))
+    assert all(tuned[a] > 1.3 * paper_iae[a] for a in ("x", "y", "z")), tuned
+
+
+def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({"position": {"search": {"objective": "speed"}}}))
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({"attitude": {"controller": "pid", "eso": {"omega_o": 40.0}}}))
+    out = tmp_path / "tuned.yaml"
+    assert main(["tune", "auto", "--loop", "position", "--spec", str(spec), "--params", str(base),
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "wrote" in text and "meets every bound" in text
+    params = load_file(ControllerParams, out)
+    assert params.position != BASE.position and params.position.controller == "adrc-gpc"
+    assert params.attitude == load_file(ControllerParams, base).attitude     # the other loop is kept
+    assert params.T == BASE.T
+    assert list(tmp_path.glob(".tune-*")) == []                             # no temporary left behind
+    # The experiment runner loads it unchanged.
+    cfg = load_experiment("setpoint", control=params)
+    assert cfg.control == params
+
+
+def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
+    spec = tmp_path / "strict.yaml"
+    spec.write_text(yaml.safe_dump({"position": {
+        "qft": {"delta2": {"num": [1.0, 0.0], "den": [1.0, 50.0]}},
+        "search": {"N": [200], "Nu": [20], "lam_points": 5, "alpha_points": 5, "refine": 0}}}))
+    out = tmp_path / "never.yaml"
+    assert main(["tune", "auto", "--loop", "position", "--spec", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "infeasible" in err and "position.qft.delta2" in err and "rad/s" in err and str(spec) in err
+    assert not out.exists()
