@@ -75,4 +75,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m companion.cli``: run the importable module's main, so the UsageError that subcommands
+    # import from companion.cli is the class main() catches (not a second copy in __main__).
+    from companion.cli import main as _main
+    sys.exit(_main())

@@ -19,7 +19,7 @@ an error):
                ``phase`` (default: the angle of the start point), for ``duration``
 ``figure8``    lemniscate of Gerono about ``center``: x = R sin(w t),
                y = R/2 sin(2 w t), for ``duration``
-``yaw``        hold the position, yaw set-point ``psi``, for ``duration``
+``yaw``        hold the position, yaw set-point ``psi`` (a step, or turning at ``rate``), for ``duration``
 ``takeoff``    climb ``altitude`` above the start point at ``speed``, then ``settle``
 ``land``       descend at ``speed`` until the vehicle is on the ground (at most ``timeout``)
 ``experiment`` the reference of the mission's paper ``experiment`` (eq. (49) window)
@@ -30,6 +30,10 @@ A mission that is one of the paper's experiments (Section V) names it with
 perturbation, noise, disturbance eq. (50), physics step, seed) and the
 controller parameters then come from ``companion/experiments/<name>.yaml``
 and are not repeated in the mission.
+
+``control`` (optional, the shape of a controller parameter file) sets both
+loops' parameters for this mission: the position loop in the companion, the
+attitude loop in the vehicle (``adrc-sitl launch`` passes it on).
 
 ``limits`` is the saturation the position loop respects (DESIGN.md section 6):
 normalized thrust range and tilt limit; the ESOs are fed the limited input.
@@ -43,7 +47,7 @@ import pathlib
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
-from companion.control.params import CONTROLLER_KINDS
+from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import ConfigError, build, field, load_yaml
 from companion.reference import ReferenceParams, reference_at
 
@@ -211,12 +215,17 @@ class Figure8:
 class Yaw:
     psi: float = field(doc="rad, yaw set-point (paper frame: about z Up)")
     duration: float = field(gt=0, le=86400, doc="s")
+    rate: float | None = field(None, gt=0, le=10, doc="rad/s the set-point turns at; default: a step")
 
     def duration_from(self, start: Pose, ctx) -> float:
         return self.duration
 
     def reference(self, tau: float, start: Pose, ctx):
-        return start.x, start.y, start.z, self.psi
+        psi = self.psi
+        if self.rate is not None:
+            d = self.psi - start.psi
+            psi = start.psi + math.copysign(min(self.rate * tau, abs(d)), d)
+        return start.x, start.y, start.z, psi
 
     def end(self, start: Pose, ctx) -> Pose:
         return Pose(start.x, start.y, start.z, self.psi)
@@ -309,6 +318,10 @@ class Mission:
     limits: Limits | None = field(default_factory=Limits)
     finish: str = field("disarm", choices=("disarm", "loiter"),
                         doc="after the last segment (unless it is a land): disarm, or hand over to AUTO_LOITER")
+    control: ControllerParams | None = field(None, doc="controller parameters (both loops); default: the paper's")
+    inversion: str | None = field(None, choices=(None, "paper", "exact"),
+                                  doc="eq. (6) as printed or the exact inverse of eq. (3); default: the "
+                                      "experiment's, else exact")
     segments: tuple[Any, ...] = ()
 
     @property
@@ -318,6 +331,9 @@ class Mission:
     @property
     def takes_off(self) -> bool:
         return bool(self.segments) and isinstance(self.segments[0], Takeoff)
+
+
+_DEFAULT = object()
 
 
 def _build_segment(raw: Any, where: str, key: str):
@@ -340,7 +356,17 @@ def build_mission(data: Any, where: str = "", default_name: str = "mission") -> 
     header = dict(data)
     header.pop("segments", None)
     header.setdefault("name", default_name)
+    # Built on its own so an error inside names its key (limits.thrust), not just "limits".
+    raw_limits = header.pop("limits", _DEFAULT)
+    raw_control = header.pop("control", None)
     mission = build(Mission, header, where)
+    if raw_limits is not _DEFAULT:
+        mission = replace(mission, limits=None if raw_limits is None else build(Limits, raw_limits, where, "limits"))
+    if raw_control is not None:
+        if mission.experiment is not None:
+            raise ConfigError(where, "control", "a mission flying a paper experiment takes its controller "
+                              "parameters from the experiment (override them with --params)")
+        mission = replace(mission, control=build(ControllerParams, raw_control, where, "control"))
     if not isinstance(raw_segments, (list, tuple)) or not raw_segments:
         raise ConfigError(where, "segments", "required: a non-empty list of segments")
     segs = tuple(_build_segment(s, where, f"segments[{i}]") for i, s in enumerate(raw_segments))

@@ -2,7 +2,8 @@
 <!-- The adrc-sitl MAVLink dialect: common.xml plus the attitude-loop observer telemetry.
      The Python binding mavlink_defs/adrc_sitl.py is generated from this file by
      pymavlink's mavgen (python -m mavlink_defs.dialect); do not edit the binding by hand.
-     Message ids 54000-54099 are used by this dialect. -->
+     Message ids 54000-54099 are used by this dialect; PROTOCOL_VERSION (300) is
+     MAVLink's standard message, added because pymavlink's common.xml lacks it. -->
 <mavlink>
   <include>common.xml</include>
   <version>3</version>
@@ -22,6 +23,14 @@
     </enum>
   </enums>
   <messages>
+    <message id="300" name="PROTOCOL_VERSION">
+      <description>Version and capability of the protocol (MAVLink's standard message, absent from the common.xml that ships with pymavlink; same fields, so the same CRC_EXTRA 217).</description>
+      <field type="uint16_t" name="version">Currently active MAVLink version number * 100: v1.0 is 100, v2.0 is 200, etc.</field>
+      <field type="uint16_t" name="min_version">Minimum MAVLink version supported</field>
+      <field type="uint16_t" name="max_version">Maximum MAVLink version supported (set to the same value as version by default)</field>
+      <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+      <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+    </message>
     <message id="54000" name="ADRC_ESO_STATE">
       <description>Extended state observer of each attitude channel (roll phi, pitch theta, yaw psi of the paper frame, eq. (8)-(11)) and the virtual input u0 of eq. (12), after the control step at time_usec.</description>
       <field type="uint64_t" name="time_usec" units="us">Simulation time since boot.</field>

@@ -108,15 +108,90 @@ _loaded = None
 
 
 def load():
-    """The generated binding module, with the fast CRC installed (idempotent)."""
+    """The generated binding module, with the fast CRC and decoder installed (idempotent)."""
     global _loaded
     if _loaded is None:
         from . import adrc_sitl as mod
         if getattr(mod, "mcrf4xx", None) is None:
             mod.mcrf4xx = mcrf4xx
             mod.x25crc = mod._x25crc_fast
+        if not hasattr(mod.MAVLink, "decode_generated"):
+            mod.MAVLink.decode_generated = mod.MAVLink.decode
+            mod.MAVLink.decode = _make_fast_decode(mod)
         _loaded = mod
     return _loaded
+
+
+def _make_fast_decode(mod):
+    """``MAVLink.decode`` with the per-message field layout computed once instead of per call.
+
+    Same results as the generated decoder (checked by the tests); frames that
+    need what only the generated code does (signing configured, MAV_IGNORE_CRC,
+    anything malformed) are handed to it unchanged.
+    """
+    import struct
+
+    plans: dict = {}
+    hdr2 = struct.Struct("<cBBBBBBHB")
+    header_cls = mod.MAVLink_header
+    mapping = mod.mavlink_map
+    unknown = mod.MAVLink_unknown
+    crc_fn = mod.mcrf4xx if getattr(mod, "mcrf4xx", None) is not None else mcrf4xx
+
+    def plan_for(cls):
+        order_map, len_map = cls.orders, cls.lengths
+        if sum(len_map) == len(len_map):
+            items = [(o, 1) for o in order_map]
+        else:
+            items = [(sum(len_map[:o]), len_map[o]) for o in order_map]
+        strings = [i for i, t in enumerate(cls.fieldtypes) if t == "char"]
+        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items), tuple(strings))
+        plans[cls.id] = plan
+        return plan
+
+    def decode(self, msgbuf):
+        if (self.signing.secret_key is not None or mod.MAVLINK_IGNORE_CRC or len(msgbuf) < 12
+                or msgbuf[0] != mod.PROTOCOL_MARKER_V2 or msgbuf[2] & mod.MAVLINK_IFLAG_SIGNED):
+            return self.decode_generated(msgbuf)
+        _, mlen, iflags, cflags, seq, src, comp, lo, hi = hdr2.unpack_from(msgbuf, 0)
+        msgid = lo | (hi << 16)
+        if mlen != len(msgbuf) - 12:
+            return self.decode_generated(msgbuf)
+        plan = plans.get(msgid)
+        if plan is None:
+            cls = mapping.get(msgid)
+            if cls is None:
+                return unknown(msgid, msgbuf)
+            plan = plan_for(cls)
+        cls, unpacker, csize, crc_extra, items, strings = plan
+        crc = msgbuf[-2] | (msgbuf[-1] << 8)
+        if crc_fn(bytes(msgbuf[1:-2]) + bytes((crc_extra,))) != crc:
+            return self.decode_generated(msgbuf)   # raises the generated error
+        payload = bytes(msgbuf[10:-2])
+        if len(payload) < csize:
+            payload += bytes(csize - len(payload))
+        try:
+            t = unpacker.unpack(payload[:csize])
+        except struct.error:
+            return self.decode_generated(msgbuf)
+        args = [t[a] if n == 1 or isinstance(t[a], bytes) else list(t[a:a + n]) for a, n in items]
+        for i in strings:
+            args[i] = args[i].rstrip(b"\x00")
+        for i, a in enumerate(args):
+            if isinstance(a, bytes):
+                args[i] = a.rstrip(b"\x00")
+        try:
+            m = cls(*args)
+        except Exception:
+            return self.decode_generated(msgbuf)
+        m._signed = False
+        m._msgbuf = msgbuf
+        m._payload = msgbuf[6:-2]
+        m._crc = crc
+        m._header = header_cls(msgid, iflags, cflags, mlen, seq, src, comp)
+        return m
+
+    return decode
 
 
 def main(argv=None) -> int:

@@ -22,7 +22,7 @@ __all__ = [
     "paper_to_ned", "ned_to_paper", "paper_euler_to_ned_euler", "ned_euler_to_paper_euler",
     "euler_to_quaternion", "quaternion_to_euler", "paper_euler_to_ned_quaternion",
     "ned_quaternion_to_paper_euler", "quaternion_norm", "thrust_to_normalized", "normalized_to_thrust",
-    "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates",
+    "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates", "wrap_near", "nearest_euler",
 ]
 
 
@@ -72,8 +72,40 @@ def paper_euler_to_ned_quaternion(phi: float, theta: float, psi: float):
     return euler_to_quaternion(*paper_euler_to_ned_euler(phi, theta, psi))
 
 
-def ned_quaternion_to_paper_euler(q):
-    return ned_euler_to_paper_euler(*quaternion_to_euler(q))
+def ned_quaternion_to_paper_euler(q, near=None):
+    """Paper-frame (phi, theta, psi) of a NED quaternion.
+
+    A quaternion fixes the rotation, not the Euler angles: ZYX angles are
+    unique only for |theta| < pi/2 and modulo 2 pi.  Eq. (1) integrates the
+    angles themselves, so a paper run can pass theta = pi/2 (the set-point
+    experiment reaches theta = 2 rad) or turn psi past pi.  With ``near`` (the
+    previous angles) the triple equivalent to ``q`` closest to ``near`` is
+    returned (:func:`nearest_euler`), which recovers the integrated angles
+    from a stream of attitude samples.
+    """
+    e = ned_euler_to_paper_euler(*quaternion_to_euler(q))
+    return e if near is None else nearest_euler(e, near)
+
+
+def wrap_near(angle: float, ref: float) -> float:
+    """``angle`` + 2 pi k closest to ``ref``."""
+    return angle + 2 * math.pi * round((ref - angle) / (2 * math.pi))
+
+
+def nearest_euler(euler, near):
+    """The ZYX triple equivalent to ``euler`` (the same rotation) closest to ``near``.
+
+    Candidates are (phi, theta, psi) and (phi + pi, pi - theta, psi + pi), each
+    angle shifted by multiples of 2 pi toward ``near``.
+    """
+    phi, theta, psi = euler
+    best = None
+    for c in ((phi, theta, psi), (phi + math.pi, math.pi - theta, psi + math.pi)):
+        w = tuple(wrap_near(a, r) for a, r in zip(c, near))
+        d = sum((a - r) ** 2 for a, r in zip(w, near))
+        if best is None or d < best[0]:
+            best = (d, w)
+    return best[1]
 
 
 def thrust_to_normalized(U1: float, hover_thrust: float, g: float = 9.8) -> float:

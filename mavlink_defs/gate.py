@@ -28,7 +28,6 @@ plug in; by default every well-formed frame passes.
 from __future__ import annotations
 
 import math
-import struct
 from collections import Counter
 from typing import Callable, Iterable
 

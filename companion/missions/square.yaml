@@ -1,12 +1,23 @@
-# A realistic flight: on the ground at the origin, take off, fly a 2 m square at 1 m/s,
-# turn, land. Paper frame: x North, y West, z Up (m); psi about z Up (rad).
+# A realistic flight: on the ground at the origin, take off, fly a 2 m square, turn, land.
+# Paper frame: x North, y West, z Up (m); psi about z Up (rad).
 name: square
-description: "Realistic profile: take off to 2 m, 2 m square at 1 m/s, yaw 90 deg, land"
+description: "Realistic profile: take off to 2 m, 2 m square at 0.5 m/s, slow yaw turn, land"
 profile: realistic
 controller: adrc-gpc
-limits: {thrust: [0.0, 1.0], tilt_max: 0.6}   # what the realistic vehicle allows (DESIGN.md section 6)
+# Saturation (DESIGN.md section 6).  The realistic vehicle of Table 1 has little angular authority
+# (rotor voltages 0..9.8 V, J = 1.25 kg m^2: about 8 rad/s^2 in pitch, 0.3 rad/s^2 in yaw), so the
+# position loop keeps the tilt small and leaves thrust headroom for the attitude loop: at full
+# collective thrust no rotor can speed up to make a torque.
+limits: {thrust: [0.0, 0.8], tilt_max: 0.2}
+control:
+  # The paper's attitude GPC weighting lambda = 1e-9 asks for thousands of rad/s^2; against the
+  # voltage limits a 0.3 rad attitude step becomes a +-0.5 rad limit cycle.  lambda = 1e-4 tracks
+  # the same step with about 4 % overshoot.  Everything else is the paper's (Section V).
+  attitude: {gpc: {lam: 1.0e-4}}
 segments:
-  - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
-  - {type: waypoints, points: [[2.0, 0.0, 2.0], [2.0, 2.0, 2.0], [0.0, 2.0, 2.0], [0.0, 0.0, 2.0]], speed: 1.0, dwell: 2.0}
-  - {type: yaw, psi: 1.5708, duration: 3.0}
+  - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 1.0}
+  - {type: waypoints, points: [[2.0, 0.0, 2.0], [2.0, 2.0, 2.0], [0.0, 2.0, 2.0], [0.0, 0.0, 2.0]], speed: 0.5, dwell: 2.0}
+  # Yaw turns slowly: a yaw demand saturates all four rotors, and the vehicle's allocation has
+  # no roll/pitch priority.
+  - {type: yaw, psi: 0.3, rate: 0.05, duration: 8.0}
   - {type: land, speed: 0.5, timeout: 10.0}

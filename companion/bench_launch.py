@@ -1,0 +1,124 @@
+"""Speed of ``adrc-sitl launch``: the 10 s set-point mission in lockstep, and setpoint latency in real time.
+
+* lockstep: wall time of the flight (mission start to mission end, as the
+  companion stamps them) for the paper's 10 s set-point experiment, its ratio
+  to real time (target: 3 s or less, 30x), and the processes' start-up
+  (launch to first mission step) reported separately;
+* real time: how long the companion takes to answer each state, seen from
+  both ends: inside the companion (datagram read to setpoint sent) and from
+  the vehicle's own log (ODOMETRY sent to the matching SET_ATTITUDE_TARGET
+  received; target: 2 ms at the 99th percentile).
+
+Every figure is a median over the repeated runs.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+import statistics
+import struct
+import tempfile
+
+__all__ = ["run", "bench_lockstep", "bench_realtime", "read_tlog", "answer_latencies"]
+
+
+def _args(mission: str, out: str, realtime: bool) -> argparse.Namespace:
+    from companion.launch import add_arguments
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    argv = ["--mission", mission, "--out", out, "--no-plots", "--gcs-url", "udpout:127.0.0.1:9"]
+    if realtime:
+        argv.append("--realtime")
+    return p.parse_args(argv)
+
+
+def _launch(mission: str, realtime: bool, root: str) -> dict:
+    import io
+    from companion.launch import launch, prepare
+    from companion.runfolder import make_run_dir
+    spec = prepare(_args(mission, root, realtime))
+    run_dir = make_run_dir(spec.out, spec.mission.name)
+    return launch(spec, run_dir, err=io.StringIO())
+
+
+def read_tlog(path):
+    """(wall time in us, message) for every frame of a .tlog, decoded with the project's dialect."""
+    from mavlink_defs.gate import InboundGate
+    gate = InboundGate(None)
+    data = pathlib.Path(path).read_bytes()
+    i, n = 0, len(data)
+    while i + 9 <= n:
+        t = struct.unpack_from(">Q", data, i)[0]
+        j = i + 8
+        magic = data[j]
+        if magic == 0xFD and j + 3 <= n:
+            size = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
+        elif magic == 0xFE and j + 2 <= n:
+            size = 8 + data[j + 1]
+        else:
+            break
+        for msg in gate.feed(data[j:j + size]):
+            yield t, msg
+        i = j + size
+
+
+def answer_latencies(vehicle_tlog) -> list[float]:
+    """Per state: us from the vehicle sending ODOMETRY(t) to it receiving the setpoint stamped t."""
+    sent: dict[int, int] = {}
+    out = []
+    for t, msg in read_tlog(vehicle_tlog):
+        name = msg.get_type()
+        if name == "ODOMETRY":
+            sent.setdefault(msg.time_usec // 1000, t)
+        elif name == "SET_ATTITUDE_TARGET":
+            t0 = sent.pop(msg.time_boot_ms, None)
+            if t0 is not None:
+                out.append(float(t - t0))
+    return out
+
+
+def _pct(values, p):
+    v = sorted(values)
+    return v[min(len(v) - 1, int(round(p * (len(v) - 1))))] if v else float("nan")
+
+
+def bench_lockstep(repeat: int = 5) -> dict:
+    flights, startups, totals = [], [], []
+    with tempfile.TemporaryDirectory() as root:
+        for _ in range(repeat):
+            s = _launch("setpoint", False, root)
+            if not s["completed"]:
+                raise RuntimeError(f"set-point launch failed: {s['outcome']}")
+            t = s["timing"]
+            flights.append(t["flight_wall_s"])
+            startups.append(t["startup_s"])
+            totals.append(t["total_wall_s"])
+    flight = statistics.median(flights)
+    return {"flight_wall_s": flight, "realtime_factor": 10.0 / flight, "target_s": 3.0, "meets_target": flight <= 3.0,
+            "startup_s": statistics.median(startups), "total_wall_s": statistics.median(totals), "runs": repeat}
+
+
+def bench_realtime(repeat: int = 1) -> dict:
+    inside_p50, inside_p99, wire_p50, wire_p99, wire_max = [], [], [], [], []
+    with tempfile.TemporaryDirectory() as root:
+        for _ in range(repeat):
+            s = _launch("setpoint", True, root)
+            if not s["completed"]:
+                raise RuntimeError(f"real-time set-point launch failed: {s['outcome']}")
+            lat = s["companion"]["latency_us"]
+            inside_p50.append(lat["p50"])
+            inside_p99.append(lat["p99"])
+            wire = answer_latencies(pathlib.Path(s["run_dir"]) / "vehicle.tlog")
+            wire_p50.append(_pct(wire, 0.5))
+            wire_p99.append(_pct(wire, 0.99))
+            wire_max.append(max(wire) if wire else float("nan"))
+    p99 = statistics.median(wire_p99)
+    return {"companion_p50_us": statistics.median(inside_p50), "companion_p99_us": statistics.median(inside_p99),
+            "round_trip_p50_us": statistics.median(wire_p50), "round_trip_p99_us": p99,
+            "round_trip_max_us": statistics.median(wire_max), "target_p99_us": 2000.0,
+            "meets_target": p99 <= 2000.0, "runs": repeat}
+
+
+def run(repeat: int = 5) -> dict:
+    """The ``launch`` suite of ``adrc-sitl bench``: lockstep runs capped at 5, one 10 s real-time run."""
+    return {"lockstep_setpoint_10s": bench_lockstep(max(1, min(repeat, 5))), "realtime_setpoint": bench_realtime(1)}

@@ -1,0 +1,144 @@
+"""Fly a mission offboard: the paper's position loop against any PX4-like vehicle over MAVLink 2.
+
+``adrc-sitl companion --connect udpin:0.0.0.0:14540 --mission MISSION [--controller
+adrc-gpc|adrc|pid] [--params params.yaml]`` waits for the vehicle's heartbeat, checks it is
+a multicopter, reads MPC_THR_HOVER, sets the ODOMETRY rate to the control period, streams
+setpoints, enters OFFBOARD, arms, flies the mission (position loop of Fig. 2, eq. (3)-(6),
+in :mod:`companion.offboard`), lands or finishes, disarms.  Exit codes: see
+:data:`companion.offboard.EXIT_CODES` (0 only when the mission completed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from companion.control.params import CONTROLLER_KINDS, ControllerParams
+from companion.control.schema import load_file
+from companion.mission import load_mission, mission_experiment
+from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, EXIT_CODES, EXIT_TERMINATED, EXIT_USAGE,
+                                ClientOptions, OffboardClient, TlogWriter, resolve_controller_params)
+
+__all__ = ["add_arguments", "run", "open_link"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
+                   help="vehicle link: udpin:HOST:PORT (listen; PX4 SITL sends to 14540) or udpout:HOST:PORT "
+                        "(default: udpin:0.0.0.0:14540)")
+    p.add_argument("--mission", required=True, metavar="MISSION",
+                   help="a shipped mission (setpoint, disturbance, circle, square) or a mission .yaml")
+    p.add_argument("--controller", choices=CONTROLLER_KINDS, help="position-loop law (default: the mission's)")
+    p.add_argument("--params", metavar="PARAMS.yaml",
+                   help="controller parameter file (the shape 'tune auto' writes; default: the mission's "
+                        "experiment, else the paper's values)")
+    p.add_argument("--tlog", metavar="PATH", help="write this side's MAVLink traffic (both directions) as a .tlog")
+    p.add_argument("--csv", metavar="PATH", help="write reference, state and commands per control period")
+    p.add_argument("--result", metavar="PATH", help="write the flight result as JSON")
+    p.add_argument("--status-json", action="store_true",
+                   help="machine-readable stdout: STATUS {json} lines while flying, RESULT {json} at the end")
+    p.add_argument("--feedback-timeout", type=float, default=1.0, metavar="S",
+                   help="wall-clock seconds without a state message before the companion stops streaming "
+                        "(default 1.0)")
+    p.add_argument("--resume", action="store_true",
+                   help="after a feedback loss, wait for the feedback and resume instead of exiting")
+    p.add_argument("--resume-timeout", type=float, default=30.0, metavar="S",
+                   help="with --resume: how long to wait for the feedback (default 30)")
+    p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the vehicle's first heartbeat (default 10)")
+
+
+def open_link(url: str):
+    """A MAVLink 2 UDP link in the project's dialect; a bad URL or a busy port is a UsageError."""
+    from companion.cli import UsageError
+    from mavlink_defs.connection import EndpointError, connect
+    try:
+        return connect(url, source_system=COMPANION_SYSID, source_component=COMPANION_COMPID, what="--connect")
+    except EndpointError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _positive(value: float, flag: str) -> float:
+    from companion.cli import UsageError
+    if not (value > 0):
+        raise UsageError(f"{flag}: value {value!r} out of range; allowed > 0")
+    return value
+
+
+def run(args) -> int:
+    from mavlink_defs.connection import EndpointError, parse_url
+    from companion.cli import UsageError
+    opts = ClientOptions(heartbeat_timeout=_positive(args.heartbeat_timeout, "--heartbeat-timeout"),
+                         feedback_timeout=_positive(args.feedback_timeout, "--feedback-timeout"),
+                         resume=args.resume, resume_timeout=_positive(args.resume_timeout, "--resume-timeout"))
+    try:
+        parse_url(args.connect, "--connect")
+    except EndpointError as exc:
+        raise UsageError(str(exc)) from None
+    mission = load_mission(args.mission)
+    params = load_file(ControllerParams, args.params) if args.params else None
+    params = resolve_controller_params(mission, params, args.controller)
+    experiment = mission_experiment(mission)
+    conn = open_link(args.connect)
+    machine = args.status_json
+    out = sys.stdout
+
+    def log(text: str) -> None:
+        print(f"companion: {text}", file=sys.stderr, flush=True)
+
+    def on_status(st: dict) -> None:
+        if machine:
+            out.write("STATUS " + json.dumps(st) + "\n")
+            out.flush()
+
+    tlog = TlogWriter(args.tlog) if args.tlog else None
+    client = OffboardClient(conn, mission, params, url=args.connect, options=opts, tlog=tlog, csv_path=args.csv,
+                            log=log, on_status=on_status, experiment=experiment)
+    previous = signal.signal(signal.SIGTERM, lambda *_: client.request_stop(EXIT_TERMINATED, "terminated"))
+    try:
+        log(f"mission {mission.name} ({len(mission.segments)} segments), waiting for a vehicle on {args.connect}")
+        result = client.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        conn.close()
+    doc = result.to_json()
+    if args.result:
+        from companion.runfolder import write_json
+        write_json(args.result, doc)
+    if machine:
+        out.write("RESULT " + json.dumps(doc) + "\n")
+        out.flush()
+    if result.exit_code == EXIT_USAGE:
+        print(f"adrc-sitl companion: error: {result.reason}", file=sys.stderr)
+        return EXIT_USAGE
+    iae = doc["iae"]
+    summary = " ".join(f"{a} {iae[a]:.4f}" for a in ("x", "y", "z", "psi"))
+    log(f"{result.reason} (exit {result.exit_code}: {EXIT_CODES.get(result.exit_code, '?')}); "
+        f"IAE {summary}; time in offboard {result.time_in_offboard:.2f} s")
+    if not machine:
+        print(json.dumps({k: doc[k] for k in ("mission", "completed", "exit_code", "reason", "iae",
+                                               "peak_error", "time_in_offboard")}))
+    return result.exit_code
+
+
+def main(argv=None) -> int:
+    """``python -m companion.offboard_cli`` = ``adrc-sitl companion`` (same arguments, errors and exit codes),
+    without importing the other subcommands (faster start-up for ``launch``)."""
+    from companion.cli import EXIT_INTERRUPTED, UsageError
+    from companion.control.schema import ConfigError
+    parser = argparse.ArgumentParser(prog="adrc-sitl companion", description=__doc__.strip().splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ConfigError, UsageError) as exc:
+        print(f"adrc-sitl companion: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("adrc-sitl companion: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

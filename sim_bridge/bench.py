@@ -1,0 +1,143 @@
+"""Benchmarks of the SITL vehicle over real UDP (called by ``adrc-sitl bench`` and the benchmark tests).
+
+* :func:`bench_lockstep` - a vehicle process in lockstep (paper profile,
+  armed in OFFBOARD and hovering: ADRC-GPC attitude loop and RK4 physics
+  run every period; T = 5 ms, 1 ms physics step, ODOMETRY every period)
+  and a minimal pymavlink responder in this process that answers every
+  ODOMETRY with a hover set-point stamped with its time; reports control periods per wall
+  second and the speed-up over real time.  ``streams="default"`` keeps every
+  PX4 default stream on both links; ``"odometry"`` turns all but ODOMETRY and
+  HEARTBEAT off with SET_MESSAGE_INTERVAL.
+* :func:`bench_realtime_jitter` - a real-time vehicle with ODOMETRY at
+  200 Hz; reports the receive-time period statistics (median, p99, max
+  deviation from 5 ms).
+
+Both return plain dicts; figures are wall-clock measurements of this host.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+from sim_bridge.harness import Client, VehicleProcess, free_udp_port
+from sim_bridge.telemetry import MESSAGE_IDS, OFFBOARD_RATES
+
+__all__ = ["bench_lockstep", "bench_realtime_jitter", "run", "main"]
+
+
+def _start(profile: str, mode: str, extra=()):
+    po, pg = free_udp_port(), free_udp_port()
+    client = Client(po)
+    gcs = Client(pg)
+    vp = VehicleProcess(["--profile", profile, mode, "--offboard-url", f"udpout:127.0.0.1:{po}",
+                         "--gcs-url", f"udpout:127.0.0.1:{pg}", *extra])
+    return vp, client, gcs
+
+
+def _only_odometry(client: Client) -> None:
+    for name, hz in OFFBOARD_RATES.items():
+        if name not in ("ODOMETRY", "HEARTBEAT") and hz > 0:
+            client.set_interval(MESSAGE_IDS[name], -1)
+
+
+def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int = 3) -> dict:
+    """Lockstep speed with a minimal responder; median over ``repeats`` runs of ``periods`` periods."""
+    vp, client, gcs = _start("paper", "--lockstep")
+    try:
+        client.wait("HEARTBEAT", 10)
+        client.set_interval(MESSAGE_IDS["ODOMETRY"], 5000)
+        if streams == "odometry":
+            _only_odometry(client)
+        mav = client.mav
+        conn = client.conn
+        rates = []
+        armed = False
+        for run in range(repeats + 1):       # the first run warms up, locks, switches to OFFBOARD and arms
+            n = 0
+            t0 = None
+            while n < periods:
+                m = conn.recv_match(type=["ODOMETRY", "HEARTBEAT"], blocking=True, timeout=2.0)
+                if m is None:
+                    raise RuntimeError(f"vehicle stopped sending ODOMETRY (run {run}, period {n})")
+                if m.get_type() == "HEARTBEAT":
+                    armed = bool(m.base_mode & 128)
+                    continue
+                if t0 is None:
+                    t0 = time.perf_counter()
+                # Hover: thrust = MPC_THR_HOVER of the paper profile, level attitude.
+                mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.05)
+                n += 1
+                if run == 0 and n == 200:
+                    mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)   # OFFBOARD
+                if run == 0 and n == 400:
+                    mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)   # arm
+            rates.append(periods / (time.perf_counter() - t0))
+        if not armed:
+            raise RuntimeError("the vehicle did not arm in OFFBOARD")
+        rates = rates[1:]
+        med = statistics.median(rates)
+        return {"bench": "lockstep", "streams": streams, "periods": periods, "repeats": repeats,
+                "periods_per_s_median": med, "realtime_factor_median": med * 0.005,
+                "periods_per_s_all": rates}
+    finally:
+        client.close()
+        gcs.close()
+        vp.stop()
+
+
+def bench_realtime_jitter(seconds: float = 5.0) -> dict:
+    """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver."""
+    vp, client, gcs = _start("realistic", "--realtime")
+    try:
+        client.wait("HEARTBEAT", 10)
+        client.set_interval(MESSAGE_IDS["ODOMETRY"], 5000)
+        conn = client.conn
+        # settle
+        t_end = time.perf_counter() + 0.5
+        while time.perf_counter() < t_end:
+            conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.1)
+        stamps = []
+        t_end = time.perf_counter() + seconds
+        while time.perf_counter() < t_end:
+            m = conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.5)
+            if m is not None:
+                stamps.append(time.perf_counter())
+        d = [b - a for a, b in zip(stamps, stamps[1:])]
+        dev = sorted(abs(x - 0.005) for x in d)
+        p99 = dev[int(0.99 * (len(dev) - 1))] if dev else float("nan")
+        return {"bench": "realtime_jitter", "samples": len(d), "period_median_ms": statistics.median(d) * 1e3,
+                "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": p99 * 1e3,
+                "abs_dev_max_ms": dev[-1] * 1e3 if dev else float("nan")}
+    finally:
+        client.close()
+        gcs.close()
+        vp.stop()
+
+
+def run(repeat: int = 3) -> dict:
+    """The vehicle suite of ``adrc-sitl bench``: medians over ``repeat`` runs (at most 5 per lockstep figure:
+    each is 6000 control periods, 30 s of simulation)."""
+    n = max(1, min(int(repeat), 5))
+    ls = bench_lockstep(streams="default", repeats=n)
+    lo = bench_lockstep(streams="odometry", repeats=n)
+    rt = bench_realtime_jitter(seconds=5.0)
+    return {
+        "lockstep_default_streams": {"periods_per_s_median": ls["periods_per_s_median"],
+                                     "realtime_factor_median": ls["realtime_factor_median"], "target": 30.0},
+        "lockstep_odometry_only": {"periods_per_s_median": lo["periods_per_s_median"],
+                                   "realtime_factor_median": lo["realtime_factor_median"], "target": 30.0},
+        "realtime_odometry_200hz": {"period_median_ms": rt["period_median_ms"],
+                                    "abs_dev_median_ms": rt["abs_dev_median_ms"],
+                                    "abs_dev_p99_ms": rt["abs_dev_p99_ms"], "target_p99_ms": 1.0,
+                                    "abs_dev_max_ms": rt["abs_dev_max_ms"]},
+    }
+
+
+def main(argv=None) -> int:
+    import json
+    print(json.dumps(run()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

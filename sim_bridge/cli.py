@@ -1,0 +1,149 @@
+"""``adrc-sitl vehicle``: start one PX4-compatible SITL quadrotor on MAVLink 2 / UDP.
+
+    adrc-sitl vehicle [--instance N] [--profile paper|realistic] [--lockstep|--realtime]
+                      [--config vehicle.yaml] [--params params.yaml] [--seed S]
+                      [--offboard-url URL] [--gcs-url URL] [--tlog PATH]
+                      [--offboard-bind HOST:PORT] [--gcs-bind HOST:PORT]
+
+Instance N has system id N+1 and, as PX4 SITL, sends from local port
+14580+N to 127.0.0.1:14540+N (offboard API) and from 18570+N to
+127.0.0.1:14550 (GCS).  ``--offboard-url`` / ``--gcs-url`` replace a
+destination (``udpout:HOST:PORT``; the vehicle then sends from an ephemeral
+local port, or from ``--*-bind``) or make the vehicle listen
+(``udpin:HOST:PORT``).  Once the sockets are bound it prints
+``READY sysid=<id> offboard=<host:port> gcs=<host:port>`` (its local
+addresses) on stdout; SIGTERM or SIGINT closes the logs and exits 0.
+"""
+from __future__ import annotations
+
+import gc
+import signal
+import sys
+
+from companion.control.params import ControllerParams
+from companion.control.schema import ConfigError, load_file
+from mavlink_defs.connection import EndpointError, parse_url
+
+__all__ = ["add_arguments", "run", "build_server"]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--instance", type=int, default=0, metavar="N",
+                        help="instance number: system id N+1, PX4 SITL ports with offset N (default 0)")
+    parser.add_argument("--profile", default="realistic", metavar="NAME",
+                        help="vehicle profile: paper | realistic (default realistic)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="the vehicle is the clock: wait for the set-point stamped t each period (default)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace by the wall clock")
+    parser.add_argument("--config", metavar="vehicle.yaml", help="vehicle configuration merged over the profile")
+    parser.add_argument("--params", metavar="params.yaml",
+                        help="controller parameter file (ControllerParams); its attitude part and T are used")
+    parser.add_argument("--seed", type=int, default=None, metavar="S", help="noise seed (overrides the config)")
+    parser.add_argument("--offboard-url", metavar="URL", help="offboard link: udpout:HOST:PORT or udpin:HOST:PORT")
+    parser.add_argument("--gcs-url", metavar="URL", help="GCS link: udpout:HOST:PORT or udpin:HOST:PORT")
+    parser.add_argument("--offboard-bind", metavar="HOST:PORT", help="local address of the offboard link")
+    parser.add_argument("--gcs-bind", metavar="HOST:PORT", help="local address of the GCS link")
+    parser.add_argument("--tlog", metavar="PATH", help="write the vehicle-side MAVLink log (.tlog)")
+
+
+def _usage(msg: str):
+    from companion.cli import UsageError
+    return UsageError(msg)
+
+
+def _bind(value: str | None, flag: str):
+    if value is None:
+        return None
+    try:
+        ep = parse_url(f"udpin:{value}", flag)
+    except EndpointError:
+        raise _usage(f"{flag} {value!r}: expected HOST:PORT") from None
+    return ep.address
+
+
+def build_server(args):
+    """Validate the arguments and bind the links; returns the server (sockets open)."""
+    from sim_bridge.config import PROFILES, load_vehicle_config
+    from sim_bridge.server import LinkError, VehicleServer, default_endpoints
+    from sim_bridge.vehicle import Vehicle
+
+    if args.profile not in PROFILES:
+        raise _usage(f"--profile {args.profile!r}: allowed one of {', '.join(PROFILES)}")
+    if not 0 <= args.instance <= 254:
+        raise _usage(f"--instance {args.instance}: allowed 0..254 (system id N+1 <= 255)")
+    if args.seed is not None and args.seed < 0:
+        raise _usage(f"--seed {args.seed}: allowed >= 0")
+    cfg = load_vehicle_config(args.profile, args.config, args.seed)
+    control = load_file(ControllerParams, args.params) if args.params else ControllerParams()
+    off_ep, gcs_ep, off_port, gcs_port = default_endpoints(args.instance)
+    off_local = gcs_local = None
+    try:
+        if args.offboard_url:
+            off_ep = parse_url(args.offboard_url, "--offboard-url")
+        else:
+            off_local = ("127.0.0.1", off_port)
+        if args.gcs_url:
+            gcs_ep = parse_url(args.gcs_url, "--gcs-url")
+        else:
+            gcs_local = ("127.0.0.1", gcs_port)
+    except EndpointError as exc:
+        raise _usage(str(exc)) from None
+    off_local = _bind(args.offboard_bind, "--offboard-bind") or off_local
+    gcs_local = _bind(args.gcs_bind, "--gcs-bind") or gcs_local
+    try:
+        vehicle = Vehicle(cfg, control, sysid=args.instance + 1)
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(args.params or "params", "", str(exc)) from None
+    try:
+        return VehicleServer(vehicle, off_ep, gcs_ep, off_local, gcs_local, lockstep=args.lockstep,
+                             tlog_path=args.tlog)
+    except LinkError as exc:
+        raise _usage(str(exc)) from None
+
+
+class _Stop(Exception):
+    pass
+
+
+def _raise_stop(signum, frame):
+    raise _Stop()
+
+
+def run(args) -> int:
+    server = build_server(args)
+    old = {s: signal.signal(s, _raise_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        # Everything allocated so far (the dialect tables, designs) lives for the whole run: keep the
+        # cyclic collector from rescanning it, which would stall the loop for milliseconds.
+        gc.collect()
+        gc.freeze()
+        print(server.ready_line(), flush=True)
+        server.serve()
+    except _Stop:
+        pass
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        server.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python -m sim_bridge.cli`` = ``adrc-sitl vehicle`` (same arguments, errors and exit codes)."""
+    import argparse
+    from companion.cli import EXIT_USAGE, UsageError
+    parser = argparse.ArgumentParser(prog="adrc-sitl vehicle", description=__doc__.strip().splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ConfigError, UsageError) as exc:
+        print(f"adrc-sitl vehicle: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

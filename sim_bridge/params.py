@@ -1,0 +1,236 @@
+"""The vehicle's parameters, as the MAVLink parameter protocol exposes them (PX4 names, <= 16 chars).
+
+Every parameter has a type (REAL32 or INT32; INT32 travels bytewise in the
+float field, as PX4 does), a default and a range.  The attitude-loop
+parameters map onto :class:`companion.control.params.AttitudeLoopParams`
+(the laws of Section III: ESO eq. (8)-(11), ADRC eq. (12), GPC eq. (23)-(28),
+PID), and their ranges are that dataclass's own field limits, so the file
+and the wire accept the same values.
+
+:class:`ParamStore` holds the values, checks a set (range, type, and the
+cross-field rule Nu <= N by building the dataclass), and persists changes to
+an optional YAML file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pathlib
+import struct
+from dataclasses import dataclass
+
+import yaml
+
+from companion.control.params import CONTROLLER_KINDS, AttitudeLoopParams
+from companion.control.eso import DISCRETIZATIONS
+from companion.control.schema import ConfigError, build, load_yaml
+
+__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "MAV_PARAM_TYPE_REAL32", "MAV_PARAM_TYPE_INT32",
+           "ATT_CTRL_KINDS", "encode_value", "decode_value"]
+
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+ATT_CTRL_KINDS = CONTROLLER_KINDS  # index = ATT_CTRL value (adrc_sitl.xml ADRC_ATT_CONTROLLER)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    type: int
+    default: float
+    min: float
+    max: float
+    doc: str
+    path: tuple[str, ...] | None = None   # attribute path in AttitudeLoopParams
+    min_open: bool = False                  # min is exclusive (a "> 0" limit)
+    max_open: bool = False
+
+
+def _meta(path):
+    obj = AttitudeLoopParams()
+    for p in path[:-1]:
+        obj = getattr(obj, p)
+    f = {f.name: f for f in dataclasses.fields(type(obj))}[path[-1]]
+    return f.metadata, getattr(obj, path[-1])
+
+
+def _att(name, path, doc, typ=MAV_PARAM_TYPE_REAL32):
+    meta, default = _meta(path)
+    lo = meta.get("ge") if meta.get("ge") is not None else meta.get("gt")
+    hi = meta.get("le") if meta.get("le") is not None else meta.get("lt")
+    return ParamSpec(name, typ, float(default), -1e9 if lo is None else float(lo), 1e9 if hi is None else float(hi),
+                     doc, path, min_open=meta.get("gt") is not None, max_open=meta.get("lt") is not None)
+
+
+def _specs() -> tuple[ParamSpec, ...]:
+    R, I = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
+    s = [
+        ParamSpec("MPC_THR_HOVER", R, 0.5, 0.01, 0.9, "hover thrust: normalized thrust = U1 MPC_THR_HOVER / g"),
+        ParamSpec("MPC_LAND_SPEED", R, 0.7, 0.1, 5.0, "descent speed in land mode, m/s"),
+        ParamSpec("MPC_TKO_SPEED", R, 1.5, 0.1, 5.0, "climb speed in takeoff mode, m/s"),
+        ParamSpec("MPC_XY_CRUISE", R, 2.0, 0.1, 20.0, "horizontal speed in return mode, m/s"),
+        ParamSpec("MIS_TAKEOFF_ALT", R, 2.5, 0.2, 100.0, "takeoff altitude above home, m"),
+        ParamSpec("COM_OF_LOSS_T", R, 1.0, 0.0, 60.0, "offboard signal timeout, s of simulation time"),
+        ParamSpec("COM_OBL_RC_ACT", I, 0, 0, 7, "offboard loss action: 0 Position, 1 Altitude, 2 Stabilized, "
+                  "3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
+        ParamSpec("COM_FAIL_ACT_T", R, 5.0, 0.0, 25.0, "hold this long before the failsafe action, s"),
+        ParamSpec("COM_DISARM_LAND", R, 2.0, -1.0, 20.0, "disarm this long after landing, s (-1: never)"),
+        ParamSpec("COM_DISARM_PRFLT", R, 10.0, -1.0, 60.0, "disarm if no takeoff this long after arming, s (-1: never)"),
+        ParamSpec("BAT_LOW_THR", R, 0.15, 0.12, 0.5, "battery low threshold (fraction)"),
+        ParamSpec("BAT_CRIT_THR", R, 0.07, 0.05, 0.5, "battery critical threshold (fraction)"),
+        ParamSpec("BAT_EMERGEN_THR", R, 0.05, 0.03, 0.5, "battery emergency threshold (fraction)"),
+        ParamSpec("ATT_CTRL", I, 0, 0, len(ATT_CTRL_KINDS) - 1,
+                  "attitude law: 0 ADRC-GPC, 1 ADRC, 2 PID", ("controller",)),
+        _att("ATT_ESO_WO", ("eso", "omega_o"), "attitude ESO bandwidth, rad/s (eq. 11)"),
+        _att("ATT_ESO_B0", ("eso", "b0"), "attitude ESO input gain b0 (eq. 7)"),
+        ParamSpec("ATT_ESO_DISC", I, 0, 0, len(DISCRETIZATIONS) - 1, "ESO discretization: 0 ZOH current, 1 Euler",
+                  ("eso", "discretization")),
+        _att("ATT_ADRC_WC", ("adrc", "omega_c"), "attitude ADRC controller bandwidth, rad/s"),
+        _att("ATT_GPC_N", ("gpc", "N"), "attitude GPC prediction horizon N", I),
+        _att("ATT_GPC_NU", ("gpc", "Nu"), "attitude GPC control horizon Nu <= N", I),
+        _att("ATT_GPC_LAM", ("gpc", "lam"), "attitude GPC control weighting lambda (eq. 23)"),
+        _att("ATT_GPC_ALPHA", ("gpc", "alpha"), "attitude GPC reference softening alpha (eq. 24)"),
+    ]
+    for axis, key in (("R", "phi"), ("P", "theta"), ("Y", "psi")):
+        for g in ("kp", "ki", "kd"):
+            spec = _att(f"ATT_PID_{axis}_{g[1].upper()}", ("pid", key, g), f"attitude PID {key} {g}")
+            s.append(dataclasses.replace(spec, min=-1e6, max=1e6))
+    return tuple(s)
+
+
+PARAM_SPECS = _specs()
+
+
+def encode_value(spec: ParamSpec, value: float) -> float:
+    """The float that goes in PARAM_VALUE.param_value (INT32 bytewise, as PX4)."""
+    if spec.type == MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_value(spec: ParamSpec, wire: float, wire_type: int) -> float:
+    """The value a PARAM_SET carries (bytewise INT32; a REAL32 for an INT32 param is taken if integral)."""
+    if spec.type == MAV_PARAM_TYPE_INT32:
+        if wire_type == MAV_PARAM_TYPE_INT32 or wire_type in (1, 2, 3, 4, 5):
+            return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+        if math.isfinite(wire) and float(wire).is_integer():
+            return float(wire)
+        raise ValueError(f"{spec.name} is an integer parameter, got {wire!r}")
+    return float(wire)
+
+
+class ParamStore:
+    """Parameter values by name and index; ``attitude_params()`` builds the attitude-loop dataclass."""
+
+    def __init__(self, base_attitude: AttitudeLoopParams | None = None, overrides: dict | None = None,
+                 persist_path: str | os.PathLike | None = None, where: str = "params"):
+        base = base_attitude or AttitudeLoopParams()
+        self.specs = PARAM_SPECS
+        self.index = {s.name: i for i, s in enumerate(self.specs)}
+        self.values: dict[str, float] = {}
+        for s in self.specs:
+            self.values[s.name] = self._from_attitude(s, base) if s.path else s.default
+        self.persist_path = pathlib.Path(persist_path) if persist_path else None
+        self._apply(overrides or {}, where)
+        self.defaults = dict(self.values)   # the start values (profile + config): what persistence is relative to
+        if self.persist_path is not None and self.persist_path.exists():
+            saved = load_yaml(self.persist_path) or {}
+            if not isinstance(saved, dict):
+                raise ConfigError(str(self.persist_path), "", "expected a mapping of parameter names to values")
+            self._apply(saved, str(self.persist_path))
+        self.attitude_params()  # validates the combination
+
+    def _apply(self, values: dict, where: str) -> None:
+        for name, v in values.items():
+            err = self.check(name, v)
+            if err:
+                raise ConfigError(where, name, err)
+            self.values[name] = float(v)
+
+    @staticmethod
+    def _from_attitude(spec: ParamSpec, att: AttitudeLoopParams) -> float:
+        obj = att
+        for p in spec.path:
+            obj = getattr(obj, p)
+        if spec.name == "ATT_CTRL":
+            return float(ATT_CTRL_KINDS.index(obj))
+        if spec.name == "ATT_ESO_DISC":
+            return float(DISCRETIZATIONS.index(obj))
+        return float(obj)
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def spec(self, name: str) -> ParamSpec | None:
+        i = self.index.get(name)
+        return None if i is None else self.specs[i]
+
+    def get(self, name: str) -> float:
+        return self.values[name]
+
+    def check(self, name: str, value) -> str | None:
+        """None if ``value`` is allowed for ``name``, else the reason."""
+        spec = self.spec(name)
+        if spec is None:
+            return "unknown parameter"
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return f"value {value!r} is not a finite number"
+        if spec.type == MAV_PARAM_TYPE_INT32 and not float(value).is_integer():
+            return f"value {value!r} is not an integer"
+        lo_ok = value > spec.min if spec.min_open else value >= spec.min
+        hi_ok = value < spec.max if spec.max_open else value <= spec.max
+        if not (lo_ok and hi_ok):
+            lb = "(" if spec.min_open else "["
+            rb = ")" if spec.max_open else "]"
+            return f"value {value:g} out of range; allowed {lb}{spec.min:g}, {spec.max:g}{rb}"
+        if spec.path:
+            trial = dict(self.values, **{name: float(value)})
+            try:
+                self._build(trial)
+            except ConfigError as exc:
+                return exc.problem
+        return None
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set ``name``; returns None on success or the reason it was refused (value unchanged)."""
+        err = self.check(name, value)
+        if err:
+            return err
+        self.values[name] = float(value)
+        self._persist()
+        return None
+
+    def _build(self, values) -> AttitudeLoopParams:
+        data: dict = {}
+        for s in self.specs:
+            if not s.path:
+                continue
+            v = values[s.name]
+            if s.name == "ATT_CTRL":
+                v = ATT_CTRL_KINDS[int(v)]
+            elif s.name == "ATT_ESO_DISC":
+                v = DISCRETIZATIONS[int(v)]
+            elif s.type == MAV_PARAM_TYPE_INT32:
+                v = int(v)
+            d = data
+            for p in s.path[:-1]:
+                d = d.setdefault(p, {})
+            d[s.path[-1]] = v
+        return build(AttitudeLoopParams, data, "params")
+
+    def attitude_params(self) -> AttitudeLoopParams:
+        return self._build(self.values)
+
+    def changed(self) -> dict:
+        return {k: v for k, v in self.values.items() if v != self.defaults[k]}
+
+    def _persist(self) -> None:
+        if self.persist_path is None:
+            return
+        data = {k: (int(v) if self.spec(k).type == MAV_PARAM_TYPE_INT32 else v) for k, v in self.values.items()
+                if v != self.defaults[k]}
+        tmp = self.persist_path.with_name(self.persist_path.name + ".tmp")
+        tmp.write_text(yaml.safe_dump(data, sort_keys=True))
+        os.replace(tmp, self.persist_path)
+

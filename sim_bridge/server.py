@@ -1,0 +1,565 @@
+"""The SITL vehicle on the wire: two MAVLink 2 UDP links, message handlers, streams, lockstep and real time.
+
+Links (DESIGN.md section 2, PX4 SITL conventions, instance N, system id N+1):
+
+* offboard API link: from local port 14580+N to 127.0.0.1:14540+N;
+* GCS link: from local port 18570+N to 127.0.0.1:14550.
+
+Each link sends to its destination and to every peer that has sent it a
+valid MAVLink message (several clients at once), and every datagram it
+receives passes the single inbound gate (:class:`mavlink_defs.gate.InboundGate`)
+before any handler sees it.  Rejections are counted by reason (SYS_STATUS
+errors_comm and errors_count1..4) and reported by a STATUSTEXT warning at
+most once a second.  The frames a link queues while handling one period or
+one burst of input leave in one datagram (PX4 batches its UDP sends too).
+
+Lockstep handshake (DESIGN.md section 8).  Each control period at
+simulation time t the vehicle latches its state, publishes the streams that
+are due (ODOMETRY with ``time_usec = t``) and, when locked, waits up to
+``lockstep_timeout`` wall seconds for a SET_ATTITUDE_TARGET with
+``time_boot_ms == t // 1000`` (the companion copies ``time_usec // 1000``
+of the ODOMETRY it answers); then it runs the attitude loop on the state at
+t with that set-point and integrates to t + T.  The vehicle locks when it
+receives a set-point stamped with the time of the ODOMETRY just published,
+and unlocks on a timeout; unlocked (before anything streams set-points, or
+after the companion stopped) it freewheels, paced by the wall clock at
+``freewheel_speed`` so it never spins, and offboard-loss rules run on
+simulation time.  Periods without an ODOMETRY on the offboard link (a rate
+below 1/T) hold the last set-point and do not wait.  In real time every
+period is paced by the wall clock and the newest set-point is used.
+
+Streams are scheduled on simulation time, except the GCS link's
+high-rate ones (attitude, position, targets; ``telemetry.WALL_PACED``) in
+lockstep, which follow the wall clock: a person watches in wall time, and a
+lockstep run at 30x would otherwise flood the ground station.  The state
+messages (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, ...) stay on simulation
+time, so a ground station sees every mode of a fast run.
+"""
+from __future__ import annotations
+
+import math
+import select
+import socket
+import struct
+import time
+from collections import Counter
+
+from mavlink_defs import dialect
+from mavlink_defs.connection import Endpoint
+from mavlink_defs.gate import InboundGate
+from sim_bridge import telemetry
+from sim_bridge.params import decode_value, encode_value
+from sim_bridge.vehicle import RESULT, Vehicle, thrust_body_z
+
+__all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
+
+OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
+_UDP_MAX = 65535
+_DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
+_SPIN = 0.0004   # real time: poll without sleeping this long before each period (select overshoots)
+
+
+class LinkError(OSError):
+    """A link's socket cannot be opened (the message names the link and the address)."""
+
+
+def default_endpoints(instance: int) -> tuple[Endpoint, Endpoint, int, int]:
+    """(offboard destination, gcs destination, offboard local port, gcs local port) for instance N."""
+    off_remote = OFFBOARD_REMOTE + instance if instance <= 9 else 14549
+    return (Endpoint("udpout", "127.0.0.1", off_remote), Endpoint("udpout", "127.0.0.1", GCS_REMOTE),
+            OFFBOARD_LOCAL + instance, GCS_LOCAL + instance)
+
+
+def _bind_host_for(host: str) -> str:
+    try:
+        return "127.0.0.1" if socket.gethostbyname(host).startswith("127.") else "0.0.0.0"
+    except OSError:
+        return "0.0.0.0"
+
+
+class Link:
+    """One UDP MAVLink link: a bound socket, a default destination, learned peers, streams."""
+
+    def __init__(self, name: str, local: tuple[str, int], dest: tuple[str, int] | None, mod, sysid: int,
+                 compid: int, rates: dict, T_us: int, tlog=None, wall_clock: bool = False):
+        self.name = name
+        self.wall_clock = wall_clock   # streams scheduled on the wall clock (the GCS link in lockstep)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(local)
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"{name} link: cannot bind {local[0]}:{local[1]}: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+        self.local = self.sock.getsockname()
+        self.dest = None
+        if dest is not None:
+            try:
+                self.dest = (socket.gethostbyname(dest[0]), int(dest[1]))
+            except OSError as exc:
+                self.sock.close()
+                raise LinkError(f"{name} link: cannot resolve {dest[0]}: {exc}") from None
+        self.mav = mod.MAVLink(None, sysid, compid)
+        self.peers: dict = {}
+        self._targets = [self.dest] if self.dest else []
+        self.T_us = T_us
+        self.defaults = {k: _interval(hz) for k, hz in rates.items()}
+        self.intervals = dict(self.defaults)
+        self.next_due = {k: 0 for k in rates}
+        self.tlog = tlog
+        self.sent = 0
+        self.received = 0
+        self.sent_by_name: Counter = Counter()
+        self._out: list = []
+        self._out_len = 0
+        self.next_any = 0   # earliest due time of any stream (skip the table until then)
+
+    def add_peer(self, addr) -> None:
+        if addr not in self.peers:
+            self.peers[addr] = time.monotonic()
+            if addr != self.dest:
+                self._targets.append(addr)
+
+    def send(self, msg) -> None:
+        """Queue ``msg``; queued frames leave in one datagram at :meth:`flush` (as PX4 batches UDP sends)."""
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        self._out.append(buf)
+        self._out_len += len(buf)
+        self.sent += 1
+        self.sent_by_name[msg.msgname] += 1
+        if self.tlog is not None:
+            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+        if self._out_len >= _DATAGRAM_MAX:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._out:
+            return
+        data = b"".join(self._out)
+        self._out.clear()
+        self._out_len = 0
+        sendto = self.sock.sendto
+        for addr in self._targets:
+            try:
+                sendto(data, addr)
+            except OSError:
+                pass  # a peer that went away, a full buffer: UDP drops
+
+    def set_interval(self, name: str, interval_us: float) -> None:
+        if interval_us == 0:
+            self.intervals[name] = self.defaults.get(name, 0)
+        elif interval_us < 0:
+            self.intervals[name] = 0
+        else:
+            self.intervals[name] = max(int(interval_us), self.T_us)
+        self.next_due[name] = 0
+        self.next_any = 0
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _interval(hz: float) -> int:
+    return 0 if hz <= 0 else int(round(1e6 / hz))
+
+
+class VehicleServer:
+    """Bind the links, then run the vehicle until stopped (:meth:`serve`)."""
+
+    def __init__(self, vehicle: Vehicle, offboard: Endpoint, gcs: Endpoint, offboard_local: tuple[str, int] | None,
+                 gcs_local: tuple[str, int] | None, lockstep: bool = True, tlog_path: str | None = None):
+        self.v = vehicle
+        self.mod = dialect.load()
+        self.lockstep = lockstep
+        self.tlog = None
+        self.links: list[Link] = []
+        self._pending_rejects: Counter = Counter()
+        self._last_warn = -math.inf
+        self._last_reject = ""
+        self._wall0 = time.monotonic()
+        self._refused_stamp = -1
+        self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
+        self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
+        vehicle.rx_rejected = self.gate.rejected
+        if tlog_path:
+            try:
+                self.tlog = open(tlog_path, "wb")
+            except OSError as exc:
+                raise LinkError(f"--tlog {tlog_path}: cannot write: {exc.strerror}") from None
+        try:
+            self.offboard = self._open("offboard", offboard, offboard_local, telemetry.OFFBOARD_RATES)
+            self.gcs = self._open("gcs", gcs, gcs_local, telemetry.GCS_RATES)
+        except LinkError:
+            self.close()
+            raise
+        self.locked = False
+        self.lock_timeouts = 0
+        self.periods = 0
+        self.handlers = {
+            "SET_ATTITUDE_TARGET": self._h_setpoint, "COMMAND_LONG": self._h_command_long,
+            "COMMAND_INT": self._h_command_int, "PARAM_REQUEST_LIST": self._h_param_list,
+            "PARAM_REQUEST_READ": self._h_param_read, "PARAM_SET": self._h_param_set,
+            "SET_MODE": self._h_set_mode, "MISSION_REQUEST_LIST": self._h_mission_list,
+            "MISSION_CLEAR_ALL": self._h_mission_clear, "TIMESYNC": self._h_timesync, "PING": self._h_ping,
+        }
+
+    def _open(self, name, ep: Endpoint, local, rates) -> Link:
+        if ep.mode == "udpin":
+            loc, dest = (ep.host, ep.port), None
+        else:
+            loc = local if local is not None else (_bind_host_for(ep.host), 0)
+            dest = ep.address
+        link = Link(name, loc, dest, self.mod, self.v.sysid, self.v.compid, rates, self.v.T_us, self.tlog,
+                    wall_clock=(name == "gcs" and self.lockstep))
+        self.links.append(link)
+        return link
+
+    def ready_line(self) -> str:
+        o, g = self.offboard.local, self.gcs.local
+        return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+        self.links = []
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
+
+    # ------------------------------------------------------------------ inbound
+    def _on_reject(self, reason, detail, source) -> None:
+        self._pending_rejects[reason] += 1
+        self._last_reject = detail
+
+    def _validate_setpoint(self, msg):
+        why = self._check_setpoint(msg)
+        if why:
+            self._refused_stamp = msg.time_boot_ms   # an answer, though unusable: lockstep need not wait on
+        return why
+
+    def _check_setpoint(self, msg):
+        mask = msg.type_mask
+        if not (mask & 1) and not (mask & 2):
+            return "body-rate set-points not supported; use type_mask 7"
+        if mask & 128:
+            return "attitude ignored (type_mask 128)"
+        if (mask & 64) and not (mask & 32):
+            return "thrust ignored (type_mask 64)"
+        q = msg.q
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if abs(n - 1.0) > 1e-3:
+            return f"quaternion not normalized (|q| = {n:.4g})"
+        thrust = -thrust_body_z(msg) if mask & 32 else msg.thrust
+        lo = -1.0 if self.v.prof.reverse_thrust else 0.0
+        if not (lo <= thrust <= 1.0):
+            return f"thrust {thrust:.4g} out of range [{lo:g}, 1]"
+        return None
+
+    def poll(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for datagrams and handle them; True if any arrived."""
+        socks = [link.sock for link in self.links]
+        try:
+            r, _, _ = select.select(socks, [], [], max(timeout, 0.0))
+        except InterruptedError:
+            return False
+        if not r:
+            return False
+        for link in self.links:
+            if link.sock in r:
+                self._drain(link)
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        for link in self.links:
+            link.flush()
+
+    def _drain(self, link: Link) -> None:
+        feed = self.gate.feed
+        recv = link.sock.recvfrom
+        handlers = self.handlers
+        tlog = self.tlog
+        while True:
+            try:
+                data, addr = recv(_UDP_MAX)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return  # e.g. ICMP port unreachable reported on some systems
+            link.received += 1
+            msgs = feed(data, addr)
+            if not msgs:
+                continue
+            link.add_peer(addr)
+            for msg in msgs:
+                if tlog is not None:
+                    tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
+                h = handlers.get(msg.msgname)
+                if h is not None:
+                    h(msg, link)
+
+    # ------------------------------------------------------------------ handlers
+    def _ack(self, link: Link, msg, command: int, result: int) -> None:
+        link.send(self.mod.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                       msg.get_srcComponent()))
+
+    def _h_setpoint(self, msg, link) -> None:
+        self.v.on_setpoint(msg)
+
+    def _h_command_long(self, msg, link) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg, link, msg.command, p)
+
+    def _h_command_int(self, msg, link) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(msg, link, msg.command, p)
+
+    def _command(self, msg, link: Link, cmd: int, p: tuple) -> None:
+        v = self.v
+        send_after = []
+        if cmd == 511:      # SET_MESSAGE_INTERVAL
+            result = self._set_interval(link, p[0], p[1])
+        elif cmd == 510:    # GET_MESSAGE_INTERVAL
+            name = self._stream_name(p[0])
+            if name is None:
+                result = RESULT["FAILED"]
+            else:
+                iv = link.intervals.get(name, 0)
+                send_after.append(self.mod.MAVLink_message_interval_message(telemetry.MESSAGE_IDS[name],
+                                                                            iv if iv > 0 else -1))
+                result = RESULT["ACCEPTED"]
+        elif cmd == 512:    # REQUEST_MESSAGE
+            name = self._message_name(p[0])
+            if name is None:
+                result = RESULT["DENIED"]
+            else:
+                send_after.append(telemetry.BUILDERS[name](v, self.mod))
+                result = RESULT["ACCEPTED"]
+        elif cmd == 520:    # REQUEST_AUTOPILOT_CAPABILITIES
+            if p[0] == 1:
+                send_after.append(telemetry.autopilot_version(v, self.mod))
+                result = RESULT["ACCEPTED"]
+            else:
+                result = RESULT["DENIED"]
+        elif cmd == 519:    # REQUEST_PROTOCOL_VERSION
+            send_after.append(telemetry.protocol_version(v, self.mod))
+            result = RESULT["ACCEPTED"]
+        elif cmd == 410:    # GET_HOME_POSITION
+            send_after.append(telemetry.home_position(v, self.mod))
+            result = RESULT["ACCEPTED"]
+        else:
+            result = v.command(int(cmd), p)
+        self._ack(link, msg, cmd, result)
+        for m in send_after:
+            link.send(m)
+        self._flush_events()
+
+    def _message_name(self, msgid) -> str | None:
+        if not math.isfinite(msgid):
+            return None
+        mid = int(msgid)
+        for name, i in telemetry.MESSAGE_IDS.items():
+            if i == mid:
+                return name
+        return None
+
+    def _stream_name(self, msgid) -> str | None:
+        name = self._message_name(msgid)
+        return name if name in telemetry.OFFBOARD_RATES else None
+
+    def _set_interval(self, link: Link, msgid, interval) -> int:
+        name = self._stream_name(msgid)
+        if name is None or not math.isfinite(interval):
+            return RESULT["FAILED"]
+        if name == "HEARTBEAT":
+            return RESULT["DENIED"]  # PX4 sends HEARTBEAT at a fixed 1 Hz
+        if interval < -1:
+            return RESULT["DENIED"]
+        link.set_interval(name, interval)
+        return RESULT["ACCEPTED"]
+
+    def _param_value(self, name: str, index: int):
+        spec = self.v.params.specs[index]
+        return self.mod.MAVLink_param_value_message(name.encode(), encode_value(spec, self.v.params.get(name)),
+                                                    spec.type, len(self.v.params), index)
+
+    def _h_param_list(self, msg, link) -> None:
+        for i, spec in enumerate(self.v.params.specs):
+            link.send(self._param_value(spec.name, i))
+
+    @staticmethod
+    def _param_name(raw) -> str:
+        if isinstance(raw, (bytes, bytearray)):
+            raw = bytes(raw).split(b"\x00")[0].decode("ascii", "replace")
+        return str(raw).split("\x00")[0]
+
+    def _h_param_read(self, msg, link) -> None:
+        store = self.v.params
+        if msg.param_index >= 0:
+            if msg.param_index < len(store):
+                link.send(self._param_value(store.specs[msg.param_index].name, msg.param_index))
+            return
+        name = self._param_name(msg.param_id)
+        i = store.index.get(name)
+        if i is not None:
+            link.send(self._param_value(name, i))
+
+    def _h_param_set(self, msg, link) -> None:
+        v = self.v
+        name = self._param_name(msg.param_id)
+        i = v.params.index.get(name)
+        if i is None:
+            self._warn(f"Param {name[:16]}: unknown parameter")
+            return
+        spec = v.params.specs[i]
+        try:
+            value = decode_value(spec, msg.param_value, msg.param_type)
+            err = v.set_param(name, value) if math.isfinite(value) else "not a finite number"
+        except ValueError as exc:
+            err = str(exc)
+        if err:
+            self._warn(f"{name}: {err}")
+        out = self._param_value(name, i)
+        for lk in self.links:
+            lk.send(out)
+
+    def _h_set_mode(self, msg, link) -> None:
+        if not (msg.base_mode & 1):
+            return
+        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+        self.v.request_mode(main, sub)
+        self._flush_events()
+
+    def _h_mission_list(self, msg, link) -> None:
+        link.send(self.mod.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                         msg.mission_type))
+
+    def _h_mission_clear(self, msg, link) -> None:
+        link.send(self.mod.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                       getattr(msg, "mission_type", 0)))
+
+    def _h_timesync(self, msg, link) -> None:
+        if msg.tc1 == 0:
+            # tc1 = our (simulation) time in ns; never 0, which would read as a request
+            link.send(self.mod.MAVLink_timesync_message(max(self.v.t_us * 1000, 1), msg.ts1))
+
+    def _h_ping(self, msg, link) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:
+            link.send(self.mod.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                    msg.get_srcComponent()))
+
+    # ------------------------------------------------------------------ outbound
+    def _warn(self, text: str) -> None:
+        self.v.event(text, "WARNING")
+        self._flush_events()
+
+    def _flush_events(self) -> None:
+        events = self.v.drain_events()
+        if not events:
+            return
+        for ev in events:
+            m = self.mod.MAVLink_statustext_message(ev.severity, ev.text.encode()[:50], 0, 0)
+            for link in self.links:
+                link.send(m)
+
+    def _reject_warning(self) -> None:
+        if not self._pending_rejects:
+            return
+        now = time.monotonic()
+        if now - self._last_warn < 1.0:
+            return
+        self._last_warn = now
+        total = sum(self._pending_rejects.values())
+        top = ", ".join(f"{k} {n}" for k, n in self._pending_rejects.most_common(2))
+        self._pending_rejects.clear()
+        self.v.event(f"Rejected {total} inbound: {top}", "WARNING")
+        self.v.event(f"last: {self._last_reject}", "WARNING")
+
+    def publish(self) -> bool:
+        """Send every stream that is due at the current time; True if ODOMETRY went out on the offboard link."""
+        v = self.v
+        t_sim = v.t_us
+        t_wall = None
+        odom = False
+        builders = telemetry.BUILDERS
+        mod = self.mod
+        for link in self.links:
+            wall = link.wall_clock
+            if wall:
+                if t_wall is None:
+                    t_wall = int((time.monotonic() - self._wall0) * 1e6)
+            elif t_sim < link.next_any:
+                continue
+            due = link.next_due
+            nxt = None
+            for name, iv in link.intervals.items():
+                if iv <= 0:
+                    continue
+                t = t_wall if wall and name in telemetry.WALL_PACED else t_sim
+                d = due[name]
+                if t >= d:
+                    nd = d + iv
+                    due[name] = d = nd if nd > t else t + iv
+                    link.send(builders[name](v, mod))
+                    if name == "ODOMETRY" and link is self.offboard:
+                        odom = True
+                if not wall and (nxt is None or d < nxt):
+                    nxt = d
+            link.next_any = nxt if nxt is not None else 1 << 62
+        return odom
+
+    # ------------------------------------------------------------------ the loop
+    def serve(self, max_periods: int | None = None, freewheel_speed: float | None = None) -> None:
+        """Run until interrupted (or for ``max_periods`` control periods)."""
+        v = self.v
+        speed = v.cfg.freewheel_speed if freewheel_speed is None else freewheel_speed
+        timeout = v.cfg.lockstep_timeout
+        anchor_wall = time.monotonic()
+        anchor_t = v.t_us
+        lockstep = self.lockstep
+        n = 0
+        while max_periods is None or n < max_periods:
+            n += 1
+            v.begin_period()
+            odom = self.publish()
+            self._reject_warning()
+            self._flush_events()
+            self.flush()
+            t_ms = v.t_us // 1000
+            if lockstep and self.locked and odom:
+                deadline = time.monotonic() + timeout
+                while v.sp_stamp_ms != t_ms and self._refused_stamp != t_ms:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        self.locked = False
+                        self.lock_timeouts += 1
+                        anchor_wall, anchor_t = time.monotonic(), v.t_us
+                        break
+                    self.poll(remaining)
+            else:
+                sp = speed if lockstep else 1.0
+                wake = anchor_wall + (v.t_us + v.T_us - anchor_t) / 1e6 / sp
+                while True:
+                    now = time.monotonic()
+                    if lockstep and odom and v.sp_stamp_ms == t_ms:
+                        self.locked = True
+                        break
+                    if now >= wake:
+                        if now - wake > 0.25:  # fell far behind (stopped process, slow host): re-anchor
+                            anchor_wall, anchor_t = now, v.t_us + v.T_us
+                        break
+                    rem = wake - now
+                    if lockstep:
+                        self.poll(rem)
+                    elif rem > _SPIN:
+                        self.poll(rem - _SPIN)   # sleep, then poll the last _SPIN seconds for a punctual period
+                    else:
+                        self.poll(0.0)
+                if lockstep and self.locked:
+                    anchor_wall, anchor_t = time.monotonic(), v.t_us + v.T_us
+            if not (lockstep and self.locked):
+                self.poll(0.0)   # drain whatever else is waiting (commands, params) without blocking
+            v.step()
+            self.periods += 1

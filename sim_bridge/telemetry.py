@@ -1,0 +1,199 @@
+"""Telemetry messages of the SITL vehicle, built from :class:`sim_bridge.vehicle.Vehicle` state.
+
+Published estimates (ODOMETRY, ATTITUDE*, LOCAL_POSITION_NED,
+GLOBAL_POSITION_INT) carry the configured measurement noise on the six
+measured outputs; SIM_STATE is the noise-free ground truth.  ODOMETRY
+follows the MAVLink definition as PX4 fills it: pose in MAV_FRAME_LOCAL_NED,
+twist in the child frame MAV_FRAME_BODY_FRD (so vx, vy, vz are body-frame
+velocities; LOCAL_POSITION_NED has the NED ones), body rates FRD.
+
+Default rates (Hz) are PX4's (reference/px4-mavlink-brief.md section 4):
+the onboard-mode link for the offboard API, and the SITL-tuned GCS link.
+"""
+from __future__ import annotations
+
+import math
+
+from mavlink_defs.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, base_mode_for, custom_mode
+
+__all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "autopilot_version", "protocol_version",
+           "FLIGHT_SW_VERSION", "CAPABILITIES"]
+
+# name: Hz (0 = off by default, but available through SET_MESSAGE_INTERVAL / REQUEST_MESSAGE)
+OFFBOARD_RATES = {
+    "ODOMETRY": 30.0,   # first: the lockstep answer depends on it
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 100.0,
+    "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 10.0, "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
+    "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
+}
+GCS_RATES = {
+    "ODOMETRY": 0.0,
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 50.0,
+    "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 50.0, "LOCAL_POSITION_NED": 50.0,
+    "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
+    "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
+}
+
+# On a wall-clock paced link (the GCS link in lockstep) these follow the wall clock; the rest sim time.
+WALL_PACED = frozenset({"ODOMETRY", "ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
+                        "GLOBAL_POSITION_INT", "ADRC_ESO_STATE", "SIM_STATE"})
+
+MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD = 1, 12
+MAV_ESTIMATOR_TYPE_AUTOPILOT = 8
+_NAN = float("nan")
+_NAN_COV = [_NAN] + [0.0] * 20
+_EARTH_R = 6378137.0
+
+# PX4's capability bits (MM send_autopilot_capabilities) that this vehicle really serves: PARAM_FLOAT,
+# COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2.  Not claimed: MISSION_* (only an empty
+# mission list is answered), FTP, FENCE, RALLY, SET_POSITION_TARGET_*, SET_ACTUATOR_TARGET.
+CAPABILITIES = 2 | 8 | 16 | 64 | 8192
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF   # reported as 1.15.0 release (type 255 = official)
+
+SENSORS = (1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | 33554432)
+PREARM_CHECK = 268435456
+
+
+def heartbeat(v, mod):
+    return mod.MAVLink_heartbeat_message(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base_mode_for(v.main, v.armed),
+                                         custom_mode(v.main, v.sub), v.system_status(), 3)
+
+
+def _u16(n):
+    return min(int(n), 65535)
+
+
+def sys_status(v, mod):
+    """SYS_STATUS; errors_comm counts every inbound message the gate rejected, errors_count1..4 by kind:
+    1 framing (garbage, truncated, bad flags, bad CRC), 2 addressed to another system or component,
+    3 field values (NaN/Inf, failed validation), 4 unknown id, undecodable or bad signature."""
+    health = SENSORS | (PREARM_CHECK if v.arming_blocker() is None else 0)
+    present = SENSORS | PREARM_CHECK
+    r = v.rx_rejected
+    e1 = r["garbage"] + r["truncated"] + r["bad_flags"] + r["bad_crc"]
+    e2 = r["other_target"]
+    e3 = r["non_finite"] + r["invalid"]
+    e4 = r["unknown_id"] + r["malformed"] + r["bad_signature"]
+    return mod.MAVLink_sys_status_message(present, present, health, 100, 16200, 500 if v.armed else 50, 95,
+                                          0, _u16(e1 + e2 + e3 + e4), _u16(e1), _u16(e2), _u16(e3), _u16(e4))
+
+
+def extended_sys_state(v, mod):
+    return mod.MAVLink_extended_sys_state_message(0, v.landed_state())
+
+
+def odometry(v, mod):
+    (x, y, z), q, (vn, ve, vd), (p, qr, r), (roll, pitch, yaw) = v.published_state()
+    # twist in the body FRD frame (child_frame_id): R^T v_ned
+    bx, by, bz = _ned_to_body(q, vn, ve, vd)
+    return mod.MAVLink_odometry_message(v.t_us, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, x, y, z, list(q), bx, by, bz,
+                                        p, qr, r, _NAN_COV, _NAN_COV, v.reset_counter, MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+def attitude(v, mod):
+    _, _, _, (p, qr, r), (roll, pitch, yaw) = v.published_state()
+    return mod.MAVLink_attitude_message(v.time_boot_ms, roll, pitch, yaw, p, qr, r)
+
+
+def attitude_quaternion(v, mod):
+    _, q, _, (p, qr, r), _ = v.published_state()
+    return mod.MAVLink_attitude_quaternion_message(v.time_boot_ms, q[0], q[1], q[2], q[3], p, qr, r, [0.0] * 4)
+
+
+def attitude_target(v, mod):
+    q, thrust = v.attitude_target_ned()
+    return mod.MAVLink_attitude_target_message(v.time_boot_ms, 0, list(q), 0.0, 0.0, 0.0, thrust)
+
+
+def local_position_ned(v, mod):
+    (x, y, z), _, (vn, ve, vd), _, _ = v.published_state()
+    return mod.MAVLink_local_position_ned_message(v.time_boot_ms, x, y, z, vn, ve, vd)
+
+
+def _geodetic(v, north, east, down):
+    h = v.cfg.home
+    lat = h.lat + math.degrees(north / _EARTH_R)
+    lon = h.lon + math.degrees(east / (_EARTH_R * math.cos(math.radians(h.lat))))
+    return lat, lon, h.alt - down
+
+
+def _clamp_i32(x):
+    return int(max(-2147483648, min(2147483647, round(x))))
+
+
+def _clamp_i16(x):
+    return int(max(-32768, min(32767, round(x))))
+
+
+def global_position_int(v, mod):
+    (x, y, z), _, (vn, ve, vd), _, (_, _, yaw) = v.published_state()
+    lat, lon, alt = _geodetic(v, x, y, z)
+    hdg = int(round(math.degrees(yaw) * 100)) % 36000
+    return mod.MAVLink_global_position_int_message(v.time_boot_ms, _clamp_i32(lat * 1e7), _clamp_i32(lon * 1e7),
+                                                   _clamp_i32(alt * 1000), _clamp_i32(-z * 1000), _clamp_i16(vn * 100),
+                                                   _clamp_i16(ve * 100), _clamp_i16(vd * 100), hdg)
+
+
+def home_position(v, mod):
+    h = v.cfg.home
+    return mod.MAVLink_home_position_message(int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), int(round(h.alt * 1000)),
+                                             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, v.t_us)
+
+
+def battery_status(v, mod):
+    cells = [4050] * 4 + [65535] * 6
+    return mod.MAVLink_battery_status_message(0, 1, 1, 2500, cells, 500 if v.armed else 50, -1, -1, 95, 0, 1,
+                                              [0, 0, 0, 0], 0, 0)
+
+
+def sim_state(v, mod):
+    (x, y, z), q, (vn, ve, vd), (p, qr, r), (roll, pitch, yaw) = v.true_state()
+    lat, lon, alt = _geodetic(v, x, y, z)
+    return mod.MAVLink_sim_state_message(q[0], q[1], q[2], q[3], roll, pitch, yaw, 0.0, 0.0, -v.g, p, qr, r,
+                                         lat, lon, alt, 0.0, 0.0, vn, ve, vd, _clamp_i32(lat * 1e7),
+                                         _clamp_i32(lon * 1e7))
+
+
+def adrc_eso_state(v, mod):
+    tel = v.att.telemetry()
+    z1 = [c[0] for c in tel]
+    z2 = [c[1] for c in tel]
+    z3 = [c[2] for c in tel]
+    u0 = [c[3] for c in tel]
+    kind = int(v.params.get("ATT_CTRL"))
+    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind)
+
+
+def autopilot_version(v, mod):
+    uid = 0x4144524300000000 + v.sysid  # "ADRC" + system id
+    return mod.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                 0, 0, uid, [0] * 18)
+
+
+def protocol_version(v, mod):
+    return mod.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
+
+
+def _ned_to_body(q, vn, ve, vd):
+    w, x, y, z = q
+    # R(q)^T applied to the NED vector (q rotates FRD into NED)
+    r00 = 1 - 2 * (y * y + z * z); r01 = 2 * (x * y - w * z); r02 = 2 * (x * z + w * y)
+    r10 = 2 * (x * y + w * z); r11 = 1 - 2 * (x * x + z * z); r12 = 2 * (y * z - w * x)
+    r20 = 2 * (x * z - w * y); r21 = 2 * (y * z + w * x); r22 = 1 - 2 * (x * x + y * y)
+    return (r00 * vn + r10 * ve + r20 * vd, r01 * vn + r11 * ve + r21 * vd, r02 * vn + r12 * ve + r22 * vd)
+
+
+BUILDERS = {
+    "HEARTBEAT": heartbeat, "SYS_STATUS": sys_status, "EXTENDED_SYS_STATE": extended_sys_state,
+    "ODOMETRY": odometry, "ATTITUDE": attitude, "ATTITUDE_QUATERNION": attitude_quaternion,
+    "ATTITUDE_TARGET": attitude_target, "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int, "HOME_POSITION": home_position, "BATTERY_STATUS": battery_status,
+    "SIM_STATE": sim_state, "ADRC_ESO_STATE": adrc_eso_state, "AUTOPILOT_VERSION": autopilot_version,
+    "PROTOCOL_VERSION": protocol_version,
+}
+
+MESSAGE_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ATTITUDE": 30,
+               "ATTITUDE_QUATERNION": 31, "ATTITUDE_TARGET": 83, "LOCAL_POSITION_NED": 32,
+               "GLOBAL_POSITION_INT": 33, "HOME_POSITION": 242, "BATTERY_STATUS": 147, "SIM_STATE": 108,
+               "ADRC_ESO_STATE": 54000, "AUTOPILOT_VERSION": 148, "PROTOCOL_VERSION": 300}

@@ -1,0 +1,328 @@
+"""``adrc-sitl launch``: real vehicle and companion processes over real UDP, run folders, failures.
+
+Every test picks its own free ports (the GCS link goes to a port of its own, the offboard link is
+chosen by launch) and ends every process it started, by PID.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import yaml
+
+from companion import cli
+from companion.experiment import LABELS, load_experiment, run_experiment
+from companion.paper import PAPER_IAE
+from companion.launch import read_flight_csv
+from companion.offboard import ROW_NAMES
+from mavlink_defs.connection import connect
+from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MAVLOGDUMP = pathlib.Path(sys.executable).parent / "mavlogdump.py"
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:   # a zombie of an exited child counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+class Launch:
+    """``adrc-sitl launch`` as a child process; its children's PIDs are read from its stderr."""
+
+    def __init__(self, tmp_path, *args, gcs_port=None):
+        self.out = tmp_path / "runs"
+        self.gcs_port = gcs_port or free_port()
+        argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--out", str(self.out),
+                "--gcs-url", f"udpout:127.0.0.1:{self.gcs_port}", *args]
+        self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.err: list[str] = []
+        self.pids: dict[str, int] = {}
+        self.flying = threading.Event()
+        self._out: list[str] = []
+        self._t = threading.Thread(target=self._read_err, daemon=True)
+        self._t.start()
+        self._to = threading.Thread(target=lambda: self._out.append(self.p.stdout.read()), daemon=True)
+        self._to.start()
+
+    def _read_err(self):
+        for line in self.p.stderr:
+            self.err.append(line)
+            m = re.match(r"launch: (vehicle|companion) pid (\d+)", line)
+            if m:
+                self.pids[m.group(1)] = int(m.group(2))
+            if "mission starts" in line:
+                self.flying.set()
+
+    def wait(self, timeout=60.0):
+        try:
+            self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise
+        self._t.join(5)
+        self._to.join(5)
+        self.stdout = "".join(self._out)
+        return self.p.returncode
+
+    def summary(self):
+        return json.loads(self.stdout)
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGTERM)
+            try:
+                self.p.wait(10)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        for pid in self.pids.values():
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+    def stderr(self):
+        return "".join(self.err)
+
+
+@pytest.fixture
+def launch(tmp_path):
+    runs = []
+
+    def start(*args, **kw):
+        r = Launch(tmp_path, *args, **kw)
+        runs.append(r)
+        return r
+    yield start
+    for r in runs:
+        r.kill()
+
+
+def mavlogdump_types(path) -> dict:
+    out = subprocess.run([sys.executable, str(MAVLOGDUMP), "--types", "ODOMETRY,SET_ATTITUDE_TARGET,HEARTBEAT",
+                          str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    counts: dict = {}
+    for line in out.stdout.splitlines():
+        m = re.search(r": ([A-Z_0-9]+) \{", line)
+        if m:
+            counts[m.group(1)] = counts.get(m.group(1), 0) + 1
+    return counts
+
+
+def long_mission(tmp_path, profile="paper", seconds=300.0) -> pathlib.Path:
+    p = tmp_path / "long.yaml"
+    segs = [{"type": "hold", "duration": seconds, "position": [1.0, 1.0, 1.0]}]
+    if profile == "realistic":
+        segs = [{"type": "takeoff", "altitude": 1.5, "speed": 1.5, "settle": 0.5}, {"type": "hold", "duration": seconds}]
+    p.write_text(yaml.safe_dump({"name": "long", "profile": profile, "limits": None if profile == "paper" else
+                                 {"thrust": [0.0, 0.8], "tilt_max": 0.2},
+                                 "control": {"attitude": {"gpc": {"lam": 1.0e-4}}}, "segments": segs}))
+    return p
+
+
+# --------------------------------------------------------------------------- the paper's experiments
+
+@pytest.mark.parametrize("controller", ["adrc", "pid"])
+def test_setpoint_lockstep_equals_in_process_other_laws(launch, controller):
+    r = launch("--mission", "setpoint", "--controller", controller, "--no-plots")
+    assert r.wait() == 0, r.stderr()
+    s = r.summary()
+    ref = run_experiment(load_experiment("setpoint"), controller).iae
+    for a in ("x", "y", "z", "psi"):
+        assert abs(s["iae"][a] - ref[a]) <= 1e-3 * ref[a], (a, s["iae"][a], ref[a])
+    assert s["controller"] == controller and s["paper_iae"] == PAPER_IAE[2][LABELS[controller]]
+
+
+def test_setpoint_lockstep_equals_in_process_and_run_folder(launch):
+    r = launch("--mission", "setpoint")
+    assert r.wait() == 0, r.stderr()
+    s = r.summary()
+    assert s["mission"] == "setpoint" and s["completed"] is True and s["exit_code"] == 0
+    assert set(s["iae"]) == {"x", "y", "z", "psi"}
+    # Equivalence: the noise-free set-point run over MAVLink gives the in-process IAE.
+    ref = run_experiment(load_experiment("setpoint"), "adrc-gpc").iae
+    for a in ("x", "y", "z", "psi"):
+        assert abs(s["iae"][a] - ref[a]) <= 1e-3 * ref[a], (a, s["iae"][a], ref[a])
+    assert s["paper_iae"] == PAPER_IAE[2]["ADRC-GPC"]
+    assert s["time_in_offboard"] == pytest.approx(10.0)
+    d = pathlib.Path(s["run_dir"])
+    assert d.parent == r.out and d.name.endswith("-setpoint")
+    assert json.loads((d / "summary.json").read_text()) == s
+    # Both sides' logs, readable by pymavlink's mavlogdump.py, each with the full exchange.
+    for side in ("vehicle", "companion"):
+        counts = mavlogdump_types(d / f"{side}.tlog")
+        assert counts.get("ODOMETRY", 0) >= 2000 and counts.get("SET_ATTITUDE_TARGET", 0) >= 2000, (side, counts)
+        assert counts.get("HEARTBEAT", 0) >= 2
+    rows = read_flight_csv(d / "flight.csv")
+    assert len(rows) == 2000 and (d / "flight.csv").read_text().splitlines()[0] == ",".join(ROW_NAMES)
+    assert rows[0][3:7] == (0.0, 0.0, 0.0, 1.0) and rows[0][7:10] == (1.0, 1.0, 1.0)
+    for png in ("position.png", "commands.png", "track.png"):
+        assert (d / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The vehicle conditions came from the experiment through the generated --config.
+    vcfg = yaml.safe_load((d / "vehicle.yaml").read_text())
+    assert vcfg["initial_position"] == [1.0, 1.0, 1.0] and vcfg["disturbance"]["kind"] == "none"
+
+
+@pytest.mark.parametrize("name, bounds", [
+    ("disturbance", {"x": 0.55, "y": 0.55, "z": 0.55, "psi": 0.10}),
+    ("circle", {"x": 3.0, "y": 3.0, "z": 0.6, "psi": 0.10}),
+])
+def test_paper_experiments_over_mavlink(launch, name, bounds):
+    r = launch("--mission", name)
+    assert r.wait() == 0, r.stderr()
+    s = r.summary()
+    assert s["completed"] and s["experiment"] == name
+    ref = run_experiment(load_experiment(name), "adrc-gpc").iae
+    for a, b in bounds.items():
+        assert s["iae"][a] < b, (a, s["iae"][a])
+        # Same loop, same vehicle conditions; the IAE here is on the noisy estimate, with another noise draw.
+        assert abs(s["iae"][a] - ref[a]) < 0.05, (a, s["iae"][a], ref[a])
+    vcfg = yaml.safe_load((pathlib.Path(s["run_dir"]) / "vehicle.yaml").read_text())
+    exp = load_experiment(name)
+    assert vcfg["disturbance"]["kind"] == "paper" and vcfg["perturbation"]["m"] == exp.perturbation.m
+    assert vcfg["noise"]["position_power"] == exp.noise.position_power and vcfg["seed"] == exp.seed
+
+
+def test_realistic_takeoff_square_land(launch):
+    r = launch("--mission", "square")
+    assert r.wait() == 0, r.stderr()
+    s = r.summary()
+    assert s["completed"] and s["profile"] == "realistic"
+    for a in ("x", "y", "z"):
+        assert s["iae"][a] < 4.0 and s["peak_error"][a] < 0.6, (a, s["iae"][a], s["peak_error"][a])
+    assert s["time_in_offboard"] > 25.0
+    assert "landed at" in r.stderr() and s["companion"]["saturated_steps"] > 0
+    rows = read_flight_csv(pathlib.Path(s["run_dir"]) / "flight.csv")
+    top = max(row[9] for row in rows)
+    assert 1.8 < top < 2.5 and rows[-1][9] < 0.1       # took off to about 2 m, ended on the ground
+
+
+# --------------------------------------------------------------------------- a ground station takes over
+
+def test_ground_station_sees_offboard_then_takes_over(launch, tmp_path):
+    gcs_port = free_port()
+    gcs = connect(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    try:
+        r = launch("--mission", str(long_mission(tmp_path)), gcs_port=gcs_port)
+        seen = {"offboard_armed": False, "position": False}
+        deadline = time.monotonic() + 30
+        sent = False
+        while time.monotonic() < deadline and r.p.poll() is None:
+            m = gcs.recv_match(blocking=True, timeout=0.5)
+            if m is None:
+                continue
+            t = m.get_type()
+            if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                main, _ = decode_custom_mode(m.custom_mode)
+                if main == MainMode.OFFBOARD and m.base_mode & 128:
+                    seen["offboard_armed"] = True
+            elif t in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+                seen["position"] = True
+            if all(seen.values()) and not sent:
+                main, sub = mode_from_name("AUTO_LOITER")
+                gcs.mav.command_long_send(m.get_srcSystem(), 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
+                sent = True
+            if sent and t == "COMMAND_ACK" and m.command == 176:
+                assert m.result == 0
+                break
+        assert seen == {"offboard_armed": True, "position": True} and sent
+        code = r.wait(30)
+    finally:
+        gcs.close()
+    assert code == 4, r.stderr()
+    s = r.summary()
+    assert not s["completed"] and "left OFFBOARD" in s["outcome"] and "AUTO_LOITER" in s["outcome"]
+    assert s["processes"]["vehicle"]["exit"] == 0 and s["processes"]["companion"]["exit"] == 4
+
+
+# --------------------------------------------------------------------------- processes ending
+
+@pytest.mark.parametrize("victim, code", [("vehicle", 6), ("companion", 7)])
+def test_killing_either_process_ends_the_other(launch, tmp_path, victim, code):
+    r = launch("--mission", str(long_mission(tmp_path)))
+    assert r.flying.wait(30), r.stderr()
+    time.sleep(1.0)
+    os.kill(r.pids[victim], signal.SIGKILL)
+    assert r.wait(30) == code, r.stderr()
+    for pid in r.pids.values():
+        assert not alive(pid)
+    s = r.summary()
+    assert not s["completed"] and s["exit_code"] == code
+    d = pathlib.Path(s["run_dir"])
+    assert json.loads((d / "summary.json").read_text())["exit_code"] == code
+    rows = read_flight_csv(d / "flight.csv")
+    assert len(rows) > 50 and s["samples"] >= len(rows) - 400
+    for side in ("vehicle", "companion"):
+        assert mavlogdump_types(d / f"{side}.tlog").get("ODOMETRY", 0) > 50
+
+
+def test_ctrl_c_ends_both_and_leaves_the_folder(launch, tmp_path):
+    r = launch("--mission", str(long_mission(tmp_path)))
+    assert r.flying.wait(30), r.stderr()
+    time.sleep(0.3)
+    r.p.send_signal(signal.SIGINT)
+    assert r.wait(30) == 130
+    for pid in r.pids.values():
+        assert not alive(pid)
+    s = r.summary()
+    assert s["outcome"] == "interrupted" and not s["completed"]
+    d = pathlib.Path(s["run_dir"])
+    assert read_flight_csv(d / "flight.csv") and (d / "vehicle.tlog").stat().st_size > 0
+
+
+def test_realtime_launch(launch, tmp_path):
+    p = tmp_path / "short.yaml"
+    p.write_text(yaml.safe_dump({"name": "short", "profile": "paper", "limits": None,
+                                 "segments": [{"type": "step", "position": [1.0, 1.0, 1.5], "duration": 2.0}]}))
+    t0 = time.monotonic()
+    r = launch("--mission", str(p), "--realtime")
+    assert r.wait(60) == 0, r.stderr()
+    s = r.summary()
+    assert s["completed"] and not s["lockstep"]
+    assert s["timing"]["flight_wall_s"] >= 1.9            # paced by the wall clock
+    assert time.monotonic() - t0 >= 2.0
+    assert s["iae"]["z"] < 0.5 and s["companion"]["latency_us"]["n"] >= 390
+
+
+# --------------------------------------------------------------------------- bad input
+
+def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
+    out = tmp_path / "runs"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("segments: [{type: hold, duration: -2}]\n")
+    cases = [(["--mission", "no-such-mission"], "no such mission"),
+             (["--mission", str(bad)], "segments[0].duration"),
+             (["--mission", "setpoint", "--gcs-url", "udp:1.2.3.4"], "--gcs-url"),
+             (["--mission", "setpoint", "--vehicle-param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T"),
+             (["--mission", "setpoint", "--vehicle-param", "NO_SUCH_PARAM=1"], "unknown parameter")]
+    for args, words in cases:
+        code = cli.main(["launch", "--out", str(out), *args])
+        err = capsys.readouterr().err
+        assert code == 2, (args, err)
+        lines = [l for l in err.splitlines() if l.strip()]
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, (args, err)
+    assert not out.exists()

@@ -1,0 +1,132 @@
+"""The MAVLink parameter protocol as QGroundControl and MAVProxy use it, and what a change does."""
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+import yaml
+
+from companion.control.params import ControllerParams
+from sim_bridge.config import load_vehicle_config
+from sim_bridge.harness import Client, VehicleProcess, free_udp_port
+from sim_bridge.params import PARAM_SPECS, ParamStore
+from sim_bridge.vehicle import Vehicle
+
+INT32, REAL32 = 6, 9
+
+
+@pytest.fixture
+def vehicle(tmp_path):
+    store = tmp_path / "params.yaml"
+    cfg = tmp_path / "vehicle.yaml"
+    cfg.write_text(f"param_file: {store}\n")
+    po, pg = free_udp_port(), free_udp_port()
+    off, gcs = Client(po), Client(pg)
+    args = ["--profile", "paper", "--realtime", "--config", cfg,
+            "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"]
+    vp = VehicleProcess(args)
+    try:
+        assert off.wait("HEARTBEAT", 5) and gcs.wait("HEARTBEAT", 5)   # learn the vehicle's address
+        yield vp, off, gcs, args, store
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()
+
+
+def _name(m):
+    return m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+
+
+def _int(m):
+    return struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+
+
+def test_names_are_px4_style():
+    names = [s.name for s in PARAM_SPECS]
+    assert len(set(names)) == len(names)
+    assert all(len(n) <= 16 and n.upper() == n for n in names)
+    for n in ("MPC_THR_HOVER", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "ATT_CTRL", "ATT_ESO_WO", "ATT_ESO_B0",
+              "ATT_ADRC_WC", "ATT_GPC_N", "ATT_GPC_NU", "ATT_GPC_LAM", "ATT_GPC_ALPHA", "ATT_PID_R_P",
+              "ATT_PID_P_D", "ATT_PID_Y_I"):
+        assert n in names
+
+
+def test_parameter_list_downloads_completely(vehicle):
+    _, off, gcs, *_ = vehicle
+    gcs.mav.param_request_list_send(1, 1)
+    got = {}
+    count = None
+    while True:
+        m = gcs.wait("PARAM_VALUE", 2)
+        if m is None:
+            break
+        count = m.param_count
+        got[m.param_index] = m
+        if len(got) == count:
+            break
+    assert count == len(PARAM_SPECS) and sorted(got) == list(range(count))
+    by_name = {_name(m): m for m in got.values()}
+    assert by_name["MPC_THR_HOVER"].param_value == pytest.approx(0.05) and by_name["MPC_THR_HOVER"].param_type == REAL32
+    assert by_name["ATT_GPC_N"].param_type == INT32 and _int(by_name["ATT_GPC_N"]) == 1000   # bytewise int32
+    assert _int(by_name["ATT_CTRL"]) == 0 and _int(by_name["COM_OBL_RC_ACT"]) == 0
+    # Read by index gives the same entry.
+    i = by_name["ATT_ESO_WO"].param_index
+    gcs.mav.param_request_read_send(1, 1, b"", i)
+    m = gcs.wait("PARAM_VALUE", 2, lambda m: m.param_index == i)
+    assert _name(m) == "ATT_ESO_WO" and m.param_value == pytest.approx(37.5)
+
+
+def test_set_read_back_refuse_and_persist(vehicle):
+    vp, off, gcs, args, store = vehicle
+    m = off.param_set("ATT_ESO_WO", 50.0)
+    assert m.param_value == pytest.approx(50.0)
+    assert off.param_get("ATT_ESO_WO").param_value == pytest.approx(50.0)
+    m = off.param_set("ATT_GPC_N", 600, INT32)
+    assert m.param_type == INT32 and _int(m) == 600
+    # Out of range: PARAM_VALUE with the old value and a STATUSTEXT.
+    off.skipped.clear()
+    m = off.param_set("ATT_GPC_ALPHA", 1.5)
+    assert m.param_value == pytest.approx(0.4)
+    texts = [t.text for t in off.skipped if t.get_type() == "STATUSTEXT"]
+    assert any("ATT_GPC_ALPHA" in t and "out of range" in t for t in texts), texts
+    m = off.param_set("ATT_GPC_NU", 700, INT32)                     # Nu <= N = 600
+    assert _int(m) == 200
+    m = off.param_set("ATT_CTRL", 2, INT32)                         # PID
+    assert _int(m) == 2
+    # The attitude loop now runs the PID law: the observer telemetry says so (no ESO: NaN).
+    eso = off.wait("ADRC_ESO_STATE", 3, lambda e: e.controller == 2)
+    assert eso is not None and all(math.isnan(z) for z in eso.z3)
+    # Persisted, and read at the next start.
+    saved = yaml.safe_load(store.read_text())
+    assert saved == {"ATT_CTRL": 2, "ATT_ESO_WO": 50.0, "ATT_GPC_N": 600}
+    vp.stop()
+    vp2 = VehicleProcess(args)
+    try:
+        assert off.wait("HEARTBEAT", 5)
+        assert off.param_get("ATT_GPC_N") is not None and _int(off.param_get("ATT_GPC_N")) == 600
+    finally:
+        vp2.stop()
+
+
+def test_gpc_change_redesigns_the_law_at_once():
+    v = Vehicle(load_vehicle_config("paper"), ControllerParams())
+    law = v.att.channels[0]
+    assert law.gpc.design.N == 1000
+    assert v.set_param("ATT_GPC_N", 400) is None
+    assert v.set_param("ATT_GPC_LAM", 1e-6) is None
+    v.begin_period()
+    new = v.att.channels[0]
+    assert new is not law and new.gpc.design.N == 400 and new.gpc.design.lam == pytest.approx(1e-6)
+    assert v.set_param("ATT_CTRL", 1) is None
+    v.begin_period()
+    assert type(v.att.channels[0]).__name__ == "ADRCController"
+
+
+def test_param_store_checks():
+    s = ParamStore()
+    assert s.set("COM_OF_LOSS_T", 61) and s.get("COM_OF_LOSS_T") == 1.0
+    assert s.set("COM_OBL_RC_ACT", 2.5) and s.set("COM_OBL_RC_ACT", 4) is None
+    assert s.set("ATT_ESO_WO", 0.0) and s.set("NO_SUCH_PARAM", 1.0) == "unknown parameter"
+    assert s.set("MPC_THR_HOVER", math.nan)

@@ -1,0 +1,121 @@
+"""Telemetry streams: content, frames, SET_MESSAGE_INTERVAL, ground truth vs estimate, the .tlog."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from collections import defaultdict
+
+import pytest
+
+from mavlink_defs import frames
+from sim_bridge.harness import Client, VehicleProcess, free_udp_port
+
+ODOMETRY, ATTITUDE, SIM_STATE = 331, 30, 108
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    d = tmp_path_factory.mktemp("streams")
+    cfg = d / "vehicle.yaml"
+    cfg.write_text("noise: {position_power: 1.0e-6, attitude_power: 1.0e-7}\n"
+                   "home: {lat: 40.0, lon: -3.5, alt: 650.0}\n")
+    tlog = d / "vehicle.tlog"
+    po, pg = free_udp_port(), free_udp_port()
+    off, gcs = Client(po), Client(pg)
+    vp = VehicleProcess(["--profile", "paper", "--realtime", "--config", cfg, "--seed", "7", "--tlog", tlog,
+                         "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+    try:
+        assert off.wait("HEARTBEAT", 5) and gcs.wait("HEARTBEAT", 5)
+        yield vp, off, gcs, tlog
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()
+
+
+def _collect(c, seconds, types):
+    out = defaultdict(list)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = c.recv(0.1)
+        if m is not None and m.get_type() in types:
+            out[m.get_type()].append(m)
+    return out
+
+
+def test_odometry_frames_and_content(paper):
+    _, off, _, _ = paper
+    m = off.wait("ODOMETRY", 3)
+    assert (m.frame_id, m.child_frame_id) == (1, 12)                  # LOCAL_NED pose, BODY_FRD twist
+    assert m.time_usec % 5000 == 0                                    # simulation time, control-period grid
+    # The paper profile starts (frozen while disarmed) at (1, 1, 1) in the paper frame = (1, -1, -1) NED.
+    assert (m.x, m.y, m.z) == pytest.approx((1.0, -1.0, -1.0), abs=0.02)
+    assert frames.quaternion_norm(m.q) == pytest.approx(1.0, abs=1e-6)
+    assert math.isnan(m.pose_covariance[0])
+
+
+def test_set_message_interval_changes_the_measured_rate(paper):
+    _, off, _, _ = paper
+    assert off.set_interval(ODOMETRY, 5000).result == 0                # 200 Hz
+    assert off.set_interval(ATTITUDE, 50000).result == 0               # 20 Hz (default 100)
+    time.sleep(0.1)
+    got = _collect(off, 1.0, {"ODOMETRY", "ATTITUDE"})
+    odo, att = got["ODOMETRY"], got["ATTITUDE"]
+    assert 150 <= len(odo) <= 230 and 15 <= len(att) <= 25             # wall-clock rate
+    # ... and exactly the requested spacing in simulation time.
+    odo, att = odo[2:], att[2:]          # skip what was queued before the change
+    assert {b.time_usec - a.time_usec for a, b in zip(odo, odo[1:])} == {5000}
+    assert {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:])} == {50}
+    off.command(510, ATTITUDE)                                          # GET_MESSAGE_INTERVAL
+    mi = off.wait("MESSAGE_INTERVAL", 2, lambda m: m.message_id == ATTITUDE)
+    assert mi is not None and mi.interval_us == 50000
+    assert off.set_interval(ATTITUDE, -1).result == 0                   # stop
+    time.sleep(0.1)
+    assert not _collect(off, 0.5, {"ATTITUDE"})["ATTITUDE"]
+    assert off.set_interval(ATTITUDE, 0).result == 0                    # back to the default 100 Hz
+    time.sleep(0.1)
+    assert 70 <= len(_collect(off, 0.5, {"ATTITUDE"})["ATTITUDE"]) * 2 <= 130
+    assert off.set_interval(0, 2e6).result == 2                         # HEARTBEAT stays at 1 Hz
+
+
+def test_ground_truth_and_noisy_estimates(paper):
+    _, off, gcs, _ = paper
+    assert gcs.set_interval(SIM_STATE, 20000).result == 0              # SIM_STATE is off until asked for
+    got = _collect(gcs, 0.6, {"SIM_STATE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION",
+                              "ADRC_ESO_STATE", "SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE",
+                              "ATTITUDE_QUATERNION"})
+    for t in ("SIM_STATE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ADRC_ESO_STATE", "ATTITUDE_QUATERNION"):
+        assert got[t], t
+    # Ground truth is exactly the initial state; the estimates carry the configured noise.
+    truth = got["SIM_STATE"][-1]
+    assert truth.q1 == 1.0 and truth.roll == 0.0
+    lat = 40.0 + math.degrees(1.0 / 6378137.0)                         # 1 m North of home
+    assert truth.lat_int == round(lat * 1e7) and truth.lat == pytest.approx(lat, abs=1e-5)  # float32 degrees
+    assert truth.alt == pytest.approx(651.0, abs=1e-4)
+    xs = [m.x for m in got["LOCAL_POSITION_NED"]]
+    assert all(abs(x - 1.0) < 0.1 for x in xs) and len(set(xs)) > 1 and any(x != 1.0 for x in xs)
+    g = got["GLOBAL_POSITION_INT"][-1]
+    assert abs(g.relative_alt - 1000) < 100 and abs(g.lat - round((40.0 + math.degrees(1 / 6378137.0)) * 1e7)) < 20
+    eso = got["ADRC_ESO_STATE"][-1]
+    assert eso.controller == 0 and len(eso.z1) == 3
+
+
+def test_tlog_is_readable_by_mavlogdump(paper):
+    _, _, _, tlog = paper
+    time.sleep(0.3)
+    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "HEARTBEAT", str(tlog)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-500:]
+    lines = [ln for ln in out.stdout.splitlines() if "HEARTBEAT" in ln]
+    assert lines and "autopilot : 12" in lines[0]
+
+
+def test_odometry_twist_is_in_the_body_frame():
+    """child_frame_id MAV_FRAME_BODY_FRD: the velocity is rotated into the body (PX4, MAVLink ODOMETRY)."""
+    from sim_bridge.telemetry import _ned_to_body
+    nose_east = frames.euler_to_quaternion(0.0, 0.0, math.pi / 2)
+    assert _ned_to_body(nose_east, 0.0, 1.0, 0.0) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+    right_down = frames.euler_to_quaternion(0.3, 0.0, 0.0)
+    assert _ned_to_body(right_down, 0.0, 0.0, 1.0) == pytest.approx((0.0, math.sin(0.3), math.cos(0.3)), abs=1e-12)
