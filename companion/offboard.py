@@ -42,14 +42,14 @@ from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
 from companion.control.params import ControllerParams
 from companion.experiment import AXES, iae
 from companion.mission import Land, Mission, Pose, Timeline, mission_experiment, segment_type
-from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, paper_euler_to_ned_quaternion,
-                                 thrust_to_normalized)
+from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
+                                 paper_euler_to_ned_quaternion, quaternion_rotate, thrust_to_normalized)
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name, mode_name
 
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
     "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_CODES", "VehicleState", "Setpoint", "StepResult",
-    "ControlStep", "decode_odometry", "quat_rotate", "attitude_setpoint", "flight_metrics", "ROW_NAMES",
+    "ControlStep", "decode_odometry", "attitude_setpoint", "flight_metrics", "ROW_NAMES",
     "ClientOptions", "FlightResult", "OffboardClient", "TlogWriter", "resolve_controller_params",
     "COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE",
 ]
@@ -94,19 +94,6 @@ class VehicleState:
     vz: float = 0.0
 
 
-def quat_rotate(q, v):
-    """v rotated by unit quaternion q = (w, x, y, z): q v q*."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 (q_vec x v); v' = v + w t + q_vec x t
-    tx = 2 * (y * vz - z * vy)
-    ty = 2 * (z * vx - x * vz)
-    tz = 2 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
-
-
 def decode_odometry(msg) -> VehicleState:
     """ODOMETRY (pose in MAV_FRAME_LOCAL_NED, velocity in the body FRD frame) -> paper-frame state."""
     q = tuple(msg.q)
@@ -117,7 +104,7 @@ def decode_odometry(msg) -> VehicleState:
     child = getattr(msg, "child_frame_id", 0)
     v = (msg.vx, msg.vy, msg.vz)
     if child in (8, 12):          # MAV_FRAME_BODY_NED / BODY_FRD: rotate into NED
-        v = quat_rotate(q, v)
+        v = quaternion_rotate(q, v)
     vx, vy, vz = ned_to_paper(v)
     return VehicleState(int(msg.time_usec), float(x), float(y), float(z), phi, theta, psi, vx, vy, vz)
 
@@ -213,15 +200,8 @@ class ControlStep:
         previous sample is taken (the loop uses psi; phi and theta go to the record).
         """
         phi, theta, psi = state.phi, state.theta, state.psi
-        prev = self._euler_prev
-        if prev is not None:
-            best = None
-            for cand in ((phi, theta, psi), (phi + math.pi, math.pi - theta, psi + math.pi)):
-                c = tuple(v + 2 * math.pi * round((p - v) / (2 * math.pi)) for v, p in zip(cand, prev))
-                d = sum((v - p) ** 2 for v, p in zip(c, prev))
-                if best is None or d < best[0]:
-                    best = (d, c)
-            phi, theta, psi = best[1]
+        if self._euler_prev is not None:
+            phi, theta, psi = nearest_euler((phi, theta, psi), self._euler_prev)
         self._euler_prev = (phi, theta, psi)
         return phi, theta, psi
 

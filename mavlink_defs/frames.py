@@ -23,6 +23,7 @@ __all__ = [
     "euler_to_quaternion", "quaternion_to_euler", "paper_euler_to_ned_quaternion",
     "ned_quaternion_to_paper_euler", "quaternion_norm", "thrust_to_normalized", "normalized_to_thrust",
     "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates", "wrap_near", "nearest_euler",
+    "quaternion_rotate", "quaternion_rotate_inverse",
 ]
 
 
@@ -106,6 +107,24 @@ def nearest_euler(euler, near):
         if best is None or d < best[0]:
             best = (d, w)
     return best[1]
+
+
+def quaternion_rotate(q, v):
+    """v rotated by the unit quaternion q = (w, x, y, z): q v q* (a body FRD vector into NED)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 (q_vec x v); v' = v + w t + q_vec x t
+    tx = 2 * (y * vz - z * vy)
+    ty = 2 * (z * vx - x * vz)
+    tz = 2 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+def quaternion_rotate_inverse(q, v):
+    """v rotated by the conjugate of q: q* v q (a NED vector into body FRD)."""
+    return quaternion_rotate((q[0], -q[1], -q[2], -q[3]), v)
 
 
 def thrust_to_normalized(U1: float, hover_thrust: float, g: float = 9.8) -> float:

@@ -139,8 +139,9 @@ def paper_disturbance(t: float) -> tuple[float, float, float]:
 class QuadrotorDynamics:
     """Eq. (1) integrated by RK4; inputs U are the *commanded* (nominal) U1..U4.
 
-    ``voltage_limits`` (V_min, V_max) clips the rotor voltages of eq. (2)
-    (the realistic profile); ``ground_z`` adds a ground plane at that height.
+    ``voltage_limits`` (V_min, V_max) bounds the rotor voltages of eq. (2)
+    (the realistic profile) with a prioritizing mixer (roll/pitch, then
+    thrust, then yaw); ``ground_z`` adds a ground plane at that height.
     """
 
     def __init__(self, nominal: QuadrotorParams = QuadrotorParams(), perturbation: Perturbation = Perturbation(),
@@ -178,11 +179,41 @@ class QuadrotorDynamics:
         if self._identity_map:
             self._V = None
             return tuple(U)
-        V = self._M_nom_inv @ np.asarray(U, float)
         if self.voltage_limits is not None:
-            V = np.clip(V, self.voltage_limits[0], self.voltage_limits[1])
+            V = self._mix_with_priority(U)
+        else:
+            V = self._M_nom_inv @ np.asarray(U, float)
         self._V = V
         return tuple((self._M_true @ V).tolist())
+
+    def _mix_with_priority(self, U) -> np.ndarray:
+        """Rotor voltages within the limits, giving up yaw first, then thrust, then roll/pitch.
+
+        As a multicopter mixer does: roll and pitch are kept (scaled down only
+        if their spread alone exceeds the voltage range), the collective is
+        shifted to make room for them, and yaw gets what headroom is left.
+        """
+        lo, hi = self.voltage_limits
+        Minv = self._M_nom_inv
+        base = Minv[:, 0] * U[0]
+        rp = Minv[:, 1] * U[1] + Minv[:, 2] * U[2]
+        yaw = Minv[:, 3] * U[3]
+        spread = float(rp.max() - rp.min())
+        if spread > hi - lo:
+            rp = rp * ((hi - lo) / spread)
+        V = base + rp
+        if V.max() > hi:
+            V = V - (V.max() - hi)
+        if V.min() < lo:
+            V = V + (lo - V.min())
+        # Largest share s of the yaw demand that keeps every rotor in range.
+        s = 1.0
+        for v, dy in zip(V, yaw):
+            if dy > 0 and v + dy > hi:
+                s = min(s, (hi - v) / dy)
+            elif dy < 0 and v + dy < lo:
+                s = min(s, (lo - v) / dy)
+        return np.clip(V + max(s, 0.0) * yaw, lo, hi)
 
     @property
     def voltages(self) -> tuple[float, float, float, float]:

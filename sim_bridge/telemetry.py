@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+from mavlink_defs import frames
 from mavlink_defs.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, base_mode_for, custom_mode
 
 __all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "autopilot_version", "protocol_version",
@@ -176,12 +177,7 @@ def protocol_version(v, mod):
 
 
 def _ned_to_body(q, vn, ve, vd):
-    w, x, y, z = q
-    # R(q)^T applied to the NED vector (q rotates FRD into NED)
-    r00 = 1 - 2 * (y * y + z * z); r01 = 2 * (x * y - w * z); r02 = 2 * (x * z + w * y)
-    r10 = 2 * (x * y + w * z); r11 = 1 - 2 * (x * x + z * z); r12 = 2 * (y * z - w * x)
-    r20 = 2 * (x * z - w * y); r21 = 2 * (y * z + w * x); r22 = 1 - 2 * (x * x + y * y)
-    return (r00 * vn + r10 * ve + r20 * vd, r01 * vn + r11 * ve + r21 * vd, r02 * vn + r12 * ve + r22 * vd)
+    return frames.quaternion_rotate_inverse(q, (vn, ve, vd))
 
 
 BUILDERS = {

@@ -143,3 +143,21 @@ def test_noise_is_seeded():
 def test_advance_rejects_non_multiple_duration():
     with pytest.raises(ValueError, match="whole number"):
         QuadrotorDynamics().advance((G, 0, 0, 0), 0.0055)
+
+
+def test_mixer_gives_up_yaw_before_roll_and_pitch():
+    d = QuadrotorDynamics(voltage_limits=(0.0, 9.8))
+    d.reset((0, 0, 0), (0, 0, 0))
+    d.advance((G, 0.5, -0.3, 100.0), 0.005)   # an impossible yaw demand
+    U1, U2, U3, U4 = d.applied_inputs
+    assert (U1, U2, U3) == pytest.approx((G, 0.5, -0.3), rel=1e-9)
+    assert 0 < U4 < 100.0
+    assert all(0.0 <= v <= 9.8 for v in d.voltages)
+
+
+def test_mixer_shifts_thrust_to_keep_attitude_authority_at_full_throttle():
+    d = QuadrotorDynamics(voltage_limits=(0.0, 9.8))
+    d.reset((0, 0, 0), (0, 0, 0))
+    d.advance((2 * G, 2.0, 0.0, 0.0), 0.005)    # full thrust plus a roll demand
+    U1, U2, U3, U4 = d.applied_inputs
+    assert U2 == pytest.approx(2.0) and U1 < 2 * G
