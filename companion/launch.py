@@ -39,7 +39,7 @@ import yaml
 
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import load_file, to_mapping
-from companion.experiment import AXES, LABELS
+from companion.experiment import AXES, LABELS, iae
 from companion.mission import PROFILES, Pose, Timeline, load_mission, mission_experiment, mission_path
 from companion.offboard import EXIT_CODES, ROW_NAMES, flight_metrics, resolve_controller_params
 
@@ -296,7 +296,8 @@ def launch(spec: LaunchSpec, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     status = _Status(err, enabled=True)
     files = {"vehicle_config": "vehicle.yaml", "mission": "mission.yaml", "params": "params.yaml",
              "vehicle_tlog": "vehicle.tlog", "companion_tlog": "companion.tlog", "csv": "flight.csv",
-             "vehicle_log": "vehicle.log", "companion_log": "companion.log", "summary": "summary.json"}
+             "vehicle_log": "vehicle.log", "companion_log": "companion.log", "summary": "summary.json",
+             "truth": "truth.csv"}
     atomic_write_text(run_dir / files["vehicle_config"], yaml.safe_dump(spec.vehicle_config, sort_keys=False))
     atomic_write_text(run_dir / files["mission"], spec.mission_file.read_text())
     atomic_write_text(run_dir / files["params"], yaml.safe_dump(to_mapping(spec.params), sort_keys=False))
@@ -304,7 +305,7 @@ def launch(spec: LaunchSpec, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     vargv = _cli("sim_bridge.cli") + ["--instance", str(spec.instance), "--profile", spec.profile,
                       "--realtime" if spec.realtime else "--lockstep", "--config", str(run_dir / "vehicle.yaml"),
                       "--offboard-url", f"udpout:127.0.0.1:{port}", "--gcs-url", spec.gcs_url,
-                      "--tlog", str(run_dir / files["vehicle_tlog"])]
+                      "--tlog", str(run_dir / files["vehicle_tlog"]), "--truth-csv", str(run_dir / files["truth"])]
     if spec.seed is not None:
         vargv += ["--seed", str(spec.seed)]
     vargv += ["--params", str(run_dir / files["params"])]
@@ -401,12 +402,16 @@ def launch(spec: LaunchSpec, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     metrics = flight_metrics(rows, T) if comp is None else {k: comp[k] for k in ("iae", "peak_error", "duration",
                                                                                   "samples") if k in comp}
     paper = _paper_iae(spec)
+    truth = truth_metrics(rows, read_truth_csv(run_dir / files["truth"]), T)
     epoch = (comp or {}).get("epoch", {})
     start_t, end_t = epoch.get("mission_start"), epoch.get("mission_end")
     summary = {
         "mission": spec.mission.name, "completed": code == 0, "exit_code": code, "outcome": outcome,
-        "iae": metrics.get("iae"), "paper_iae": paper, "peak_error": metrics.get("peak_error"),
-        "iae_source": "the vehicle's estimate (ODOMETRY, with the configured measurement noise)",
+        "iae": (truth or metrics).get("iae"), "paper_iae": paper,
+        "peak_error": (truth or metrics).get("peak_error"),
+        "iae_source": ("the vehicle's ground truth (truth.csv), as the in-process runner" if truth else
+                       "the vehicle's estimate (ODOMETRY, with the configured measurement noise)"),
+        "iae_estimate": metrics.get("iae"),
         "time_in_offboard": comp.get("time_in_offboard") if comp else (len(rows) * T if rows else 0.0),
         "controller": spec.controller, "profile": spec.profile, "lockstep": not spec.realtime,
         "experiment": spec.mission.experiment,
@@ -440,6 +445,41 @@ def _read_json(path: pathlib.Path):
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
+
+
+def read_truth_csv(path) -> dict:
+    """time_usec -> true (x, y, z, psi) from the vehicle's ``--truth-csv``; {} when absent or unreadable."""
+    try:
+        lines = pathlib.Path(path).read_text().split("\n")
+    except OSError:
+        return {}
+    out = {}
+    for line in lines[1:]:
+        vals = line.split(",")
+        if len(vals) != 7:
+            continue          # header mismatch or a last line cut short
+        try:
+            t, x, y, z, _, _, psi = (float(v) for v in vals)
+        except ValueError:
+            continue
+        out[int(t)] = (x, y, z, psi)
+    return out
+
+
+def truth_metrics(rows, truth: dict, T: float) -> dict | None:
+    """IAE and peak error of the flight on the vehicle's true pose, matched by time stamp; None without truth."""
+    import numpy as np
+    if not rows or not truth:
+        return None
+    t_col = ROW_NAMES.index("time_usec")
+    ref_cols = [ROW_NAMES.index(f"ref_{a}") for a in AXES]
+    matched = [(r, truth[int(r[t_col])]) for r in rows if int(r[t_col]) in truth]
+    if len(matched) < len(rows):
+        return None           # the record does not cover the flight: do not mix sources
+    ref = np.asarray([[r[c] for c in ref_cols] for r, _ in matched])
+    out = np.asarray([tr for _, tr in matched])
+    err = np.abs(ref - out)
+    return {"iae": iae(T, ref, out), "peak_error": {a: float(err[:, i].max()) for i, a in enumerate(AXES)}}
 
 
 def read_flight_csv(path) -> list[tuple]:

@@ -3,6 +3,7 @@
     adrc-sitl vehicle [--instance N] [--profile paper|realistic] [--lockstep|--realtime]
                       [--config vehicle.yaml] [--params params.yaml] [--seed S]
                       [--offboard-url URL] [--gcs-url URL] [--tlog PATH]
+                      [--truth-csv PATH]
                       [--offboard-bind HOST:PORT] [--gcs-bind HOST:PORT]
 
 Instance N has system id N+1 and, as PX4 SITL, sends from local port
@@ -45,6 +46,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--offboard-bind", metavar="HOST:PORT", help="local address of the offboard link")
     parser.add_argument("--gcs-bind", metavar="HOST:PORT", help="local address of the GCS link")
     parser.add_argument("--tlog", metavar="PATH", help="write the vehicle-side MAVLink log (.tlog)")
+    parser.add_argument("--truth-csv", metavar="PATH",
+                        help="write the true paper-frame pose of every armed control period (CSV, no noise)")
 
 
 def _usage(msg: str):
@@ -99,7 +102,7 @@ def build_server(args):
         raise ConfigError(args.params or "params", "", str(exc)) from None
     try:
         return VehicleServer(vehicle, off_ep, gcs_ep, off_local, gcs_local, lockstep=args.lockstep,
-                             tlog_path=args.tlog)
+                             tlog_path=args.tlog, truth_path=args.truth_csv)
     except LinkError as exc:
         raise _usage(str(exc)) from None
 

@@ -165,11 +165,16 @@ def _interval(hz: float) -> int:
     return 0 if hz <= 0 else int(round(1e6 / hz))
 
 
+# Ground truth (``--truth-csv``): simulation time and the true paper-frame pose, one row per armed period.
+TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi")
+
+
 class VehicleServer:
     """Bind the links, then run the vehicle until stopped (:meth:`serve`)."""
 
     def __init__(self, vehicle: Vehicle, offboard: Endpoint, gcs: Endpoint, offboard_local: tuple[str, int] | None,
-                 gcs_local: tuple[str, int] | None, lockstep: bool = True, tlog_path: str | None = None):
+                 gcs_local: tuple[str, int] | None, lockstep: bool = True, tlog_path: str | None = None,
+                 truth_path: str | None = None):
         self.v = vehicle
         self.mod = dialect.load()
         self.lockstep = lockstep
@@ -188,6 +193,15 @@ class VehicleServer:
                 self.tlog = open(tlog_path, "wb")
             except OSError as exc:
                 raise LinkError(f"--tlog {tlog_path}: cannot write: {exc.strerror}") from None
+        self.truth = None
+        if truth_path:
+            try:
+                self.truth = open(truth_path, "w", buffering=1 << 16)
+            except OSError as exc:
+                self.close()
+                raise LinkError(f"--truth-csv {truth_path}: cannot write: {exc.strerror}") from None
+            self.truth.write(",".join(TRUTH_COLUMNS) + "\n")
+            vehicle.truth_sink = self._write_truth
         try:
             self.offboard = self._open("offboard", offboard, offboard_local, telemetry.OFFBOARD_RATES)
             self.gcs = self._open("gcs", gcs, gcs_local, telemetry.GCS_RATES)
@@ -220,6 +234,9 @@ class VehicleServer:
         o, g = self.offboard.local, self.gcs.local
         return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
 
+    def _write_truth(self, t_us: int, s) -> None:
+        self.truth.write(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{s[4]!r},{s[5]!r}\n")
+
     def close(self) -> None:
         for link in self.links:
             link.close()
@@ -227,6 +244,10 @@ class VehicleServer:
         if self.tlog is not None:
             self.tlog.close()
             self.tlog = None
+        if getattr(self, "truth", None) is not None:
+            self.v.truth_sink = None
+            self.truth.close()
+            self.truth = None
 
     # ------------------------------------------------------------------ inbound
     def _on_reject(self, reason, detail, source) -> None:

@@ -137,6 +137,8 @@ class Vehicle:
         self.events: list[Event] = []
         self.rx_rejected: Counter = Counter()   # the link layer's gate counts (SYS_STATUS errors_*)
         self.meas = (0.0,) * 6
+        # Called with (time_usec, true state) once per armed control period, if set (ground-truth record).
+        self.truth_sink = None
         self.att_ref = (0.0, 0.0, 0.0, 0.0)   # (phi_d, theta_d, psi_d, U1) tracked last period
         self.commanded = (0.0, 0.0, 0.0, 0.0)
         self.reset_counter = 0   # ODOMETRY.reset_counter: +1 whenever the state is reset (paper profile, arming)
@@ -346,6 +348,8 @@ class Vehicle:
         s = dyn.s
         nz = self.noise.sample()
         self.meas = (s[0] + nz[0], s[1] + nz[1], s[2] + nz[2], s[3] + nz[3], s[4] + nz[4], s[5] + nz[5])
+        if self.truth_sink is not None and self._l_armed:
+            self.truth_sink(self.t_us, s)
         self._period += 1
         if mode != self._l_mode:
             self._l_mode = mode

@@ -199,8 +199,14 @@ def test_paper_experiments_over_mavlink(launch, name, bounds):
     ref = run_experiment(load_experiment(name), "adrc-gpc").iae
     for a, b in bounds.items():
         assert s["iae"][a] < b, (a, s["iae"][a])
-        # Same loop, same vehicle conditions; the IAE here is on the noisy estimate, with another noise draw.
-        assert abs(s["iae"][a] - ref[a]) < 0.05, (a, s["iae"][a], ref[a])
+        # Same loop, same vehicle conditions, same noise draw; the IAE is on the vehicle's ground truth, so
+        # it matches the in-process runner up to float32 on the wire.
+        assert s["iae"][a] == pytest.approx(ref[a], rel=1e-2), (a, s["iae"][a], ref[a])
+        if name == "disturbance":
+            # Near the set-point the estimate's measurement noise only adds to the error.
+            assert s["iae_estimate"][a] > s["iae"][a]
+    assert "ground truth" in s["iae_source"]
+    assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
     vcfg = yaml.safe_load((pathlib.Path(s["run_dir"]) / "vehicle.yaml").read_text())
     exp = load_experiment(name)
     assert vcfg["disturbance"]["kind"] == "paper" and vcfg["perturbation"]["m"] == exp.perturbation.m

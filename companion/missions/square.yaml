@@ -17,7 +17,7 @@ control:
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 1.0}
   - {type: waypoints, points: [[2.0, 0.0, 2.0], [2.0, 2.0, 2.0], [0.0, 2.0, 2.0], [0.0, 0.0, 2.0]], speed: 0.5, dwell: 2.0}
-  # Yaw turns slowly: a yaw demand saturates all four rotors, and the vehicle's allocation has
-  # no roll/pitch priority.
+  # Yaw turns slowly: Table 1's torque coefficient gives about 0.3 rad/s^2 of yaw authority, and
+  # the vehicle's mixer gives yaw only the rotor headroom roll, pitch and thrust leave.
   - {type: yaw, psi: 0.3, rate: 0.05, duration: 8.0}
   - {type: land, speed: 0.5, timeout: 10.0}
