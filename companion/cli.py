@@ -56,22 +56,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_guarded(command: str, run, args) -> int:
+    """Run a subcommand; bad input becomes one line on stderr and exit code 2."""
+    try:
+        return int(run(args) or 0)
+    except (ConfigError, UsageError) as exc:
+        print(f"adrc-sitl {command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"adrc-sitl {command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_FAILED
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE
-    try:
-        return int(args._run(args) or 0)
-    except (ConfigError, UsageError) as exc:
-        print(f"adrc-sitl {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"adrc-sitl {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return EXIT_FAILED
+    return _run_guarded(args.command, args._run, args)
+
+
+def standalone_main(command: str, module, argv=None) -> int:
+    """``python -m <module>`` = ``adrc-sitl <command>`` (same arguments, errors and exit codes), without
+    importing the other subcommands (faster start-up for the processes ``launch`` starts)."""
+    parser = argparse.ArgumentParser(prog=f"adrc-sitl {command}",
+                                     description=(module.__doc__ or command).strip().splitlines()[0])
+    module.add_arguments(parser)
+    return _run_guarded(command, module.run, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ import math
 import os
 import pathlib
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -42,6 +41,7 @@ from companion.control.schema import load_file, to_mapping
 from companion.experiment import AXES, LABELS, iae
 from companion.mission import PROFILES, Pose, Timeline, load_mission, mission_experiment, mission_path
 from companion.offboard import EXIT_CODES, ROW_NAMES, flight_metrics, resolve_controller_params
+from mavlink_defs.connection import free_udp_port
 
 __all__ = ["add_arguments", "run", "LaunchSpec", "prepare", "launch", "format_table", "read_flight_csv",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "LAUNCH_EXIT_CODES"]
@@ -168,13 +168,6 @@ def _vehicle_params(items) -> dict:
     return out
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
 
 
 def _cli(module: str) -> list[str]:
@@ -301,7 +294,7 @@ def launch(spec: LaunchSpec, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     atomic_write_text(run_dir / files["vehicle_config"], yaml.safe_dump(spec.vehicle_config, sort_keys=False))
     atomic_write_text(run_dir / files["mission"], spec.mission_file.read_text())
     atomic_write_text(run_dir / files["params"], yaml.safe_dump(to_mapping(spec.params), sort_keys=False))
-    port = _free_udp_port()
+    port = free_udp_port()
     vargv = _cli("sim_bridge.cli") + ["--instance", str(spec.instance), "--profile", spec.profile,
                       "--realtime" if spec.realtime else "--lockstep", "--config", str(run_dir / "vehicle.yaml"),
                       "--offboard-url", f"udpout:127.0.0.1:{port}", "--gcs-url", spec.gcs_url,

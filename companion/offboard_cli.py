@@ -123,21 +123,9 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m companion.offboard_cli`` = ``adrc-sitl companion`` (same arguments, errors and exit codes),
-    without importing the other subcommands (faster start-up for ``launch``)."""
-    from companion.cli import EXIT_INTERRUPTED, UsageError
-    from companion.control.schema import ConfigError
-    parser = argparse.ArgumentParser(prog="adrc-sitl companion", description=__doc__.strip().splitlines()[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except (ConfigError, UsageError) as exc:
-        print(f"adrc-sitl companion: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("adrc-sitl companion: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    """``python -m companion.offboard_cli`` = ``adrc-sitl companion``."""
+    from companion.cli import standalone_main
+    return standalone_main("companion", sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":

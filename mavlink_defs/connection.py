@@ -21,9 +21,19 @@ from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "MODES"]
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES"]
 
 MODES = ("udpin", "udpout")
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on ``host`` that nobody is bound to now (bind port 0, read it, release it)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+    finally:
+        s.close()
 
 
 class EndpointError(ValueError):

@@ -135,17 +135,9 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m sim_bridge.cli`` = ``adrc-sitl vehicle`` (same arguments, errors and exit codes)."""
-    import argparse
-    from companion.cli import EXIT_USAGE, UsageError
-    parser = argparse.ArgumentParser(prog="adrc-sitl vehicle", description=__doc__.strip().splitlines()[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except (ConfigError, UsageError) as exc:
-        print(f"adrc-sitl vehicle: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    """``python -m sim_bridge.cli`` = ``adrc-sitl vehicle``."""
+    from companion.cli import standalone_main
+    return standalone_main("vehicle", sys.modules[__name__], argv)
 
 
 if __name__ == "__main__":

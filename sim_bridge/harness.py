@@ -15,13 +15,12 @@ from __future__ import annotations
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 from mavlink_defs import frames
-from mavlink_defs.connection import connect
+from mavlink_defs.connection import connect, free_udp_port
 from mavlink_defs.px4 import custom_mode
 
 __all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE"]
@@ -29,13 +28,6 @@ __all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE"]
 READY_RE = re.compile(r"^READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)$")
 
 
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
 
 
 class VehicleProcess:
