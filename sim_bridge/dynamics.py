@@ -27,6 +27,7 @@ coupling vanishes either way.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -136,6 +137,78 @@ def paper_disturbance(t: float) -> tuple[float, float, float]:
     return (float(sg09), sg09 + c03, 0.5 * sg05 + 2.0 * math.cos(0.9 * t) + c03)
 
 
+# ---------------------------------------------------------------- RK4 of eq. (1), generated once per variant
+#
+# One control period is n classical RK4 steps with the inputs held.  The rate of each position and
+# angle is its velocity or rate state, so a stage needs only the accelerations of eq. (1), written
+# once below (_ACCELERATIONS) and expanded into the four stages of a step by _rk4_integrator.  The
+# expansion runs without per-stage calls or loops: it is the hot path of every simulation (four
+# times per millisecond of simulated flight).
+
+_ACCELERATIONS = """
+sph, cph, sth, cth_, sps, cps = sin({ph}), cos({ph}), sin({th}), cos({th}), sin({ps}), cos({ps})
+{o}x = U1 * (sth * cph * cps + sph * sps) - a * {vx}
+{o}y = U1 * (sth * cph * sps - sph * cps) - a * {vy}
+{o}z = U1 * (cph * cth_) - g - a * {vz}
+{o}p = cphi * {c1} - kp * {wp} + U2{d1}
+{o}t = cth * {c2} - kt * {wt} + U3{d2}
+{o}s = cpsi * {c3} - ky * {wy} + U4{d3}
+"""
+
+
+def _stage(o, ph, th, ps, vx, vy, vz, wp, wt, wy, standard, dist):
+    c1 = f"({wt} * {wy})"
+    c2, c3 = (f"({wp} * {wy})", f"({wp} * {wt})") if standard else (c1, c1)
+    d = (f" + {dist}1", f" + {dist}2", f" + {dist}3") if dist else ("", "", "")
+    return _ACCELERATIONS.format(o=o, ph=ph, th=th, ps=ps, vx=vx, vy=vy, vz=vz, wp=wp, wt=wt, wy=wy,
+                                 c1=c1, c2=c2, c3=c3, d1=d[0], d2=d[1], d3=d[2])
+
+
+def _rk4_source(standard: bool, disturbed: bool, ground: bool) -> str:
+    body = []
+    if disturbed:
+        body.append("m1, m2, m3 = dist(t + h2)\nf1, f2, f3 = dist(t + dt)\n"
+                    "m1 *= gain; m2 *= gain; m3 *= gain; f1 *= gain; f2 *= gain; f3 *= gain")
+    d = (lambda name: name) if disturbed else (lambda name: None)
+    body.append(_stage("k1", "ph", "th", "ps", "vx", "vy", "vz", "wp", "wt", "wy", standard, d("e")))
+    for k, prev, c, dn in ((2, 1, "h2", "m"), (3, 2, "h2", "m"), (4, 3, "dt", "f")):
+        rate = "" if k == 2 else str(k - 1)   # the stage angles move with the previous stage's rates
+        ang = [f"{a}{k}" for a in ("pa", "ta", "sa")]
+        body.append(f"pa{k} = ph + {c} * wp{rate}; ta{k} = th + {c} * wt{rate}; sa{k} = ps + {c} * wy{rate}\n"
+                    f"vx{k} = vx + {c} * k{prev}x; vy{k} = vy + {c} * k{prev}y; vz{k} = vz + {c} * k{prev}z\n"
+                    f"wp{k} = wp + {c} * k{prev}p; wt{k} = wt + {c} * k{prev}t; wy{k} = wy + {c} * k{prev}s")
+        body.append(_stage(f"k{k}", *ang, f"vx{k}", f"vy{k}", f"vz{k}", f"wp{k}", f"wt{k}", f"wy{k}", standard, d(dn)))
+    for pos, vel, acc in (("x", "vx", "x"), ("y", "vy", "y"), ("z", "vz", "z"),
+                          ("ph", "wp", "p"), ("th", "wt", "t"), ("ps", "wy", "s")):
+        body.append(f"{pos} += h6 * ({vel} + 2 * ({vel}2 + {vel}3) + {vel}4)")
+    for vel, acc in (("vx", "x"), ("vy", "y"), ("vz", "z"), ("wp", "p"), ("wt", "t"), ("wy", "s")):
+        body.append(f"{vel} += h6 * (k1{acc} + 2 * (k2{acc} + k3{acc}) + k4{acc})")
+    body.append("t += dt")
+    if disturbed:
+        body.append("e1, e2, e3 = f1, f2, f3")
+    if ground:
+        # Resting on the ground: no penetration, sliding or spinning; it stays until thrust lifts it.
+        body.append("if z <= ground:\n    z = ground; vx = vy = wp = wt = wy = 0.0; vz = max(vz, 0.0); on = True\n"
+                    "else:\n    on = False")
+    loop = "\n".join(body).replace("\n", "\n        ")
+    head = ("def rk4(n, dt, t, x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy, U1, U2, U3, U4,\n"
+            "        a, cphi, cth, cpsi, kp, kt, ky, g, dist, gain, ground):\n"
+            "    sin, cos = math.sin, math.cos\n"
+            "    h2 = dt / 2\n    h6 = dt / 6\n    on = False\n")
+    if disturbed:
+        head += "    e1, e2, e3 = dist(t)\n    e1 *= gain; e2 *= gain; e3 *= gain\n"
+    return (head + "    for _ in range(n):\n        " + loop +
+            "\n    return [x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy], t, on\n")
+
+
+@functools.lru_cache(maxsize=None)
+def _rk4_integrator(standard: bool, disturbed: bool, ground: bool):
+    """The compiled RK4 period integrator for one variant of eq. (1) (coupling, disturbances, ground)."""
+    ns = {"math": math}
+    exec(compile(_rk4_source(standard, disturbed, ground), f"<eq. (1) RK4 {standard, disturbed, ground}>", "exec"), ns)
+    return ns["rk4"]
+
+
 class QuadrotorDynamics:
     """Eq. (1) integrated by RK4; inputs U are the *commanded* (nominal) U1..U4.
 
@@ -163,6 +236,10 @@ class QuadrotorDynamics:
         p = self.true
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
                    p.kf / p.Jx, p.kf / p.Jy, p.kf / p.Jz, p.g, p.coupling == "standard")
+        dgain = disturbance.gain if disturbance.kind == "paper" else 0.0
+        self._rk4 = _rk4_integrator(p.coupling == "standard", bool(dgain), ground_z is not None)
+        self._c_rk4 = self._c[:8] + (paper_disturbance, dgain, ground_z)
+        self._steps = {}
         self.t = 0.0
         self.s = [0.0] * 12
         self.applied_inputs = (0.0, 0.0, 0.0, 0.0)
@@ -228,93 +305,23 @@ class QuadrotorDynamics:
 
     def advance(self, U, duration: float) -> None:
         """Hold U for ``duration`` seconds (a whole number of physics steps)."""
-        n = int(round(duration / self.dt))
-        if n < 1 or abs(n * self.dt - duration) > 1e-9:
-            raise ValueError(f"duration {duration} is not a whole number of physics steps of {self.dt}")
+        n = self._steps.get(duration)
+        if n is None:
+            n = int(round(duration / self.dt))
+            if n < 1 or abs(n * self.dt - duration) > 1e-9:
+                raise ValueError(f"duration {duration} is not a whole number of physics steps of {self.dt}")
+            self._steps[duration] = n
         U1, U2, U3, U4 = U
-        if not all(-1e9 < u < 1e9 for u in (U1, U2, U3, U4)):  # also rejects NaN
+        if not (-1e9 < U1 < 1e9 and -1e9 < U2 < 1e9 and -1e9 < U3 < 1e9 and -1e9 < U4 < 1e9):  # also NaN
             raise ValueError(f"input U = {tuple(U)} is not finite or out of any physical range")
-        U1, U2, U3, U4 = self.true_inputs(U)
+        if not self._identity_map:
+            U1, U2, U3, U4 = self.true_inputs(U)
+        else:
+            self._V = None
         self.applied_inputs = (U1, U2, U3, U4)
-        a, cphi, cth, cpsi, kp, kt, ky, g, standard = self._c
-        dist = self.disturbance
-        dgain = dist.gain if dist.kind == "paper" else 0.0
-        dt = self.dt
-        h2 = dt / 2
-        h6 = dt / 6
-        sin, cos = math.sin, math.cos
-        ground = self.ground_z
-        x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy = self.s
-        t = self.t
-
-        stages = ((0.0, 1.0, 0), (h2, 2.0, 1), (h2, 2.0, 1), (dt, 1.0, 2))
-        d_at = [(0.0, 0.0, 0.0)] * 3  # disturbance at t, t + dt/2, t + dt
-        for _ in range(n):
-            if dgain:
-                d_at = [tuple(v * dgain for v in paper_disturbance(t + c)) for c in (0.0, h2, dt)]
-            # Classical RK4.  The rate of each position/angle is its velocity/rate state, so a stage
-            # needs only the accelerations of eq. (1) at the stage state.
-            sx = sy = sz = sp = st = sy_ = sax = say = saz = sap = sat = say_ = 0.0
-            kwp = kwt = kwy = kax = kay = kaz = kap = kat = kay_ = 0.0
-            for c, w, di in stages:
-                pv, tv, yv = ph + c * kwp, th + c * kwt, ps + c * kwy
-                vxs, vys, vzs = vx + c * kax, vy + c * kay, vz + c * kaz
-                wps, wts, wys = wp + c * kap, wt + c * kat, wy + c * kay_
-                sph, cph, sth, cthh, sps, cps = sin(pv), cos(pv), sin(tv), cos(tv), sin(yv), cos(yv)
-                if standard:
-                    c1, c2, c3 = wts * wys, wps * wys, wps * wts
-                else:
-                    c1 = c2 = c3 = wts * wys
-                d1, d2, d3 = d_at[di]
-                kwp, kwt, kwy = wps, wts, wys
-                kax = U1 * (sth * cph * cps + sph * sps) - a * vxs
-                kay = U1 * (sth * cph * sps - sph * cps) - a * vys
-                kaz = U1 * (cph * cthh) - g - a * vzs
-                kap = cphi * c1 - kp * wps + U2 + d1
-                kat = cth * c2 - kt * wts + U3 + d2
-                kay_ = cpsi * c3 - ky * wys + U4 + d3
-                sx += w * vxs
-                sy += w * vys
-                sz += w * vzs
-                sp += w * wps
-                st += w * wts
-                sy_ += w * wys
-                sax += w * kax
-                say += w * kay
-                saz += w * kaz
-                sap += w * kap
-                sat += w * kat
-                say_ += w * kay_
-            x += h6 * sx
-            y += h6 * sy
-            z += h6 * sz
-            ph += h6 * sp
-            th += h6 * st
-            ps += h6 * sy_
-            vx += h6 * sax
-            vy += h6 * say
-            vz += h6 * saz
-            wp += h6 * sap
-            wt += h6 * sat
-            wy += h6 * say_
-            t += dt
-            if ground is not None:
-                x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy = self._ground_contact(
-                    [x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy], ground)
-        self.s = [x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy]
-        self.t = t
-
-    def _ground_contact(self, s, ground):
-        if s[2] > ground:
-            self.on_ground = False
-            return s
-        # Resting on the ground: no penetration, no sliding, no spinning; it stays until thrust lifts it.
-        self.on_ground = True
-        s = list(s)
-        s[2] = ground
-        for i in (6, 7, 8, 9, 10, 11):
-            s[i] = 0.0 if i != 8 else max(s[8], 0.0)
-        return s
+        self.s, self.t, on = self._rk4(n, self.dt, self.t, *self.s, U1, U2, U3, U4, *self._c_rk4)
+        if self.ground_z is not None:
+            self.on_ground = on
 
     @property
     def position(self):

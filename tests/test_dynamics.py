@@ -161,3 +161,46 @@ def test_mixer_shifts_thrust_to_keep_attitude_authority_at_full_throttle():
     d.advance((2 * G, 2.0, 0.0, 0.0), 0.005)    # full thrust plus a roll demand
     U1, U2, U3, U4 = d.applied_inputs
     assert U2 == pytest.approx(2.0) and U1 < 2 * G
+
+
+def _reference_rk4(p, U, s, t, dt, n, disturbed, standard):
+    """Textbook RK4 on eq. (1) written as one vector field, for checking the generated integrator."""
+    U1, U2, U3, U4 = U
+    a = p.kf / p.m
+
+    def f(s, t):
+        x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy = s
+        d = paper_disturbance(t) if disturbed else (0.0, 0.0, 0.0)
+        c1 = wt * wy
+        c2, c3 = (wp * wy, wp * wt) if standard else (c1, c1)
+        return np.array([vx, vy, vz, wp, wt, wy,
+                         U1 * (math.sin(th) * math.cos(ph) * math.cos(ps) + math.sin(ph) * math.sin(ps)) - a * vx,
+                         U1 * (math.sin(th) * math.cos(ph) * math.sin(ps) - math.sin(ph) * math.cos(ps)) - a * vy,
+                         U1 * math.cos(ph) * math.cos(th) - p.g - a * vz,
+                         (p.Jy - p.Jz) / p.Jx * c1 - p.kf / p.Jx * wp + U2 + d[0],
+                         (p.Jz - p.Jx) / p.Jy * c2 - p.kf / p.Jy * wt + U3 + d[1],
+                         (p.Jx - p.Jy) / p.Jz * c3 - p.kf / p.Jz * wy + U4 + d[2]])
+
+    s = np.array(s, float)
+    for _ in range(n):
+        k1 = f(s, t)
+        k2 = f(s + dt / 2 * k1, t + dt / 2)
+        k3 = f(s + dt / 2 * k2, t + dt / 2)
+        k4 = f(s + dt * k3, t + dt)
+        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t += dt
+    return s
+
+
+@pytest.mark.parametrize("disturbed", [False, True])
+@pytest.mark.parametrize("coupling", ["paper", "standard"])
+def test_generated_integrator_is_textbook_rk4(disturbed, coupling):
+    p = QuadrotorParams(coupling=coupling, Jx=1.1, Jy=1.4)   # unequal inertias exercise every coupling term
+    d = QuadrotorDynamics(p, disturbance=DisturbanceParams(kind="paper" if disturbed else "none"))
+    d.reset((1.0, -2.0, 3.0), (0.3, -0.2, 0.5), t=1.3)
+    d.s[6:12] = [0.5, -0.4, 0.2, 0.7, -0.6, 0.9]
+    s0, U = list(d.s), (11.0, 0.8, -0.5, 0.3)
+    d.advance(U, 0.005)
+    ref = _reference_rk4(p, U, s0, 1.3, 0.001, 5, disturbed, coupling == "standard")
+    np.testing.assert_allclose(d.s, ref, rtol=1e-12, atol=1e-12)
+    assert d.t == pytest.approx(1.305)
