@@ -89,11 +89,16 @@ class LaunchSpec:
         file_params = load_file(ControllerParams, args.params) if args.params else None
         self.controller = args.controller or self.mission.controller
         params = resolve_controller_params(self.mission, file_params, self.controller)
+        self.profile = args.profile or self.mission.profile
+        if file_params is None and self.mission.control is None:
+            # No tuning given: the vehicle flies its airframe's attitude loop (its profile's).
+            from sim_bridge.config import load_vehicle_config
+            airframe = load_vehicle_config(self.profile).attitude
+            params = replace(params, attitude=replace(airframe, controller=params.attitude.controller))
         if self.experiment is not None:
             # Both loops use one law, as in the paper's comparisons (and the in-process runner).
             params = replace(params, attitude=replace(params.attitude, controller=self.controller))
         self.params = params
-        self.profile = args.profile or self.mission.profile
         self.realtime = bool(args.realtime)
         try:
             self.gcs_url = str(parse_url(args.gcs_url, "--gcs-url"))

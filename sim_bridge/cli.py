@@ -78,7 +78,8 @@ def build_server(args):
     if args.seed is not None and args.seed < 0:
         raise _usage(f"--seed {args.seed}: allowed >= 0")
     cfg = load_vehicle_config(args.profile, args.config, args.seed)
-    control = load_file(ControllerParams, args.params) if args.params else ControllerParams()
+    # The attitude loop: the --params file's, else the airframe's (the profile and --config).
+    control = load_file(ControllerParams, args.params) if args.params else ControllerParams(attitude=cfg.attitude)
     off_ep, gcs_ep, off_port, gcs_port = default_endpoints(args.instance)
     off_local = gcs_local = None
     try:

@@ -23,6 +23,7 @@ import pathlib
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from companion.control.params import AttitudeLoopParams
 from companion.control.schema import ConfigError, build, field, load_yaml
 from sim_bridge.dynamics import DisturbanceParams, NoiseParams, Perturbation, QuadrotorParams
 
@@ -68,6 +69,8 @@ class VehicleConfig:
     physics_dt: float = field(0.001, gt=0, le=0.05, doc="RK4 step, s; the control period must be a whole multiple")
     lockstep_timeout: float = field(1.0, gt=0, le=60, doc="wall-clock wait for the setpoint stamped t, s")
     freewheel_speed: float = field(1.0, gt=0, le=100, doc="sim seconds per wall second while not locked to a companion")
+    attitude: AttitudeLoopParams = field(default_factory=AttitudeLoopParams,
+                                         doc="the airframe's attitude loop, used when no --params file is given")
     params: dict[str, float] = field(default_factory=dict, doc="parameter values (PX4 names) at start")
     param_file: str | None = field(None, doc="YAML file that parameter changes persist to (read at start)")
 

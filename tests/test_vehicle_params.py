@@ -130,3 +130,32 @@ def test_param_store_checks():
     assert s.set("COM_OBL_RC_ACT", 2.5) and s.set("COM_OBL_RC_ACT", 4) is None
     assert s.set("ATT_ESO_WO", 0.0) and s.set("NO_SUCH_PARAM", 1.0) == "unknown parameter"
     assert s.set("MPC_THR_HOVER", math.nan)
+
+
+def test_airframe_attitude_loop_from_the_vehicle_config_unless_a_params_file_is_given(tmp_path):
+    """``attitude:`` in a vehicle config sets the airframe's attitude loop; ``--params`` takes precedence."""
+    cfg = tmp_path / "vehicle.yaml"
+    cfg.write_text("attitude: {gpc: {lam: 1.0e-4}, eso: {omega_o: 40.0}}\n")
+    params = tmp_path / "params.yaml"
+    params.write_text("attitude: {gpc: {lam: 1.0e-6}}\n")
+    for extra, lam, wo in (([], 1e-4, 40.0), (["--params", params], 1e-6, 37.5)):
+        po, pg = free_udp_port(), free_udp_port()
+        off, gcs = Client(po), Client(pg)
+        vp = VehicleProcess(["--profile", "realistic", "--realtime", "--config", cfg, *extra,
+                             "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+        try:
+            assert off.wait("HEARTBEAT", 5)
+            assert off.param_get("ATT_GPC_LAM").param_value == pytest.approx(lam, rel=1e-6)
+            assert off.param_get("ATT_ESO_WO").param_value == pytest.approx(wo, rel=1e-6)
+        finally:
+            vp.stop()
+            off.close()
+            gcs.close()
+
+
+def test_airframe_attitude_config_is_validated(tmp_path):
+    from companion.control.schema import ConfigError
+    cfg = tmp_path / "vehicle.yaml"
+    cfg.write_text("attitude: {gpc: {lam: -1}}\n")
+    with pytest.raises(ConfigError, match=r"attitude\.gpc\.lam: value -1.0 out of range"):
+        load_vehicle_config("realistic", str(cfg))
