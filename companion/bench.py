@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import statistics
 import sys
 import time
@@ -107,7 +106,8 @@ def run(args) -> int:
         print(f"bench {name} ...", file=sys.stderr, flush=True)
         results[name] = fn(repeat=args.repeat)
     if args.json:
-        print(json.dumps(results))
+        from companion.runfolder import dumps
+        print(dumps(results))
         return 0
     rows = []
     _flatten("", results, rows)

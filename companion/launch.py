@@ -40,6 +40,7 @@ from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import load_file, to_mapping
 from companion.experiment import AXES, LABELS, iae
 from companion.mission import PROFILES, Pose, Timeline, load_mission, mission_experiment, mission_path
+from companion.runfolder import dumps
 from companion.offboard import EXIT_CODES, ROW_NAMES, flight_metrics, resolve_controller_params
 from mavlink_defs.connection import free_udp_port
 
@@ -585,14 +586,18 @@ def format_table(summary: dict) -> str:
     lines = [f"mission {summary['mission']} ({summary['controller']}, {summary['profile']}, "
              f"{'lockstep' if summary['lockstep'] else 'real time'}): "
              f"{'completed' if summary['completed'] else 'NOT completed'} - {summary['outcome']}", head]
+    def num(d, a):   # a missing or null figure (no flight) shows as nan
+        v = d.get(a)
+        return math.nan if v is None else v
+
     for a in AXES:
-        v = iae.get(a, math.nan)
+        v = num(iae, a)
         row = f"{a:5s} {v:9.4f}"
         if paper:
-            pv = paper.get(a, math.nan)
+            pv = num(paper, a)
             rel = (v - pv) / pv if pv else math.nan
             row += f" {pv:9.4f} {rel:+8.1%}"
-        row += f" {peak.get(a, math.nan):9.4f}"
+        row += f" {num(peak, a):9.4f}"
         lines.append(row)
     t = summary.get("timing", {})
     lines.append(f"time in offboard {summary.get('time_in_offboard', 0.0):.2f} s; "
@@ -615,7 +620,7 @@ def run(args) -> int:
     run_dir = make_run_dir(spec.out, spec.mission.name)
     summary = launch(spec, run_dir)
     if spec.json:
-        print(json.dumps(summary, indent=2))
+        print(dumps(summary, indent=2))
     else:
         print(format_table(summary))
     return int(summary["exit_code"])

@@ -598,7 +598,10 @@ class OffboardClient:
         name = msg.get_type()
         if name == "HEARTBEAT":
             self._on_heartbeat(msg)
-        elif name == "COMMAND_ACK":
+            return
+        if self.target is None or (msg.get_srcSystem(), msg.get_srcComponent()) != tuple(self.target):
+            return   # only the vehicle's autopilot answers commands and parameters (as MAVSDK matches ACKs)
+        if name == "COMMAND_ACK":
             self._on_ack(msg)
         elif name == "PARAM_VALUE":
             self._on_param(msg)
@@ -666,9 +669,8 @@ class OffboardClient:
         gc.freeze()     # start-up objects out of the collector's way: no long pauses once streaming
         self.log(f"MPC_THR_HOVER = {v:g}; control period {self.params.T * 1e3:g} ms "
                  f"({self.params.position.controller})")
-        if self.opts.trim_streams:
-            for mid in _TRIM:
-                self._set_interval(mid, -1, track=False)
+        # The feedback stream first, alone: its ACK is the only SET_MESSAGE_INTERVAL ACK awaited, so
+        # no other request's ACK can be taken for it.  The other streams are trimmed once it is set.
         self._set_interval(_MSG_ODOMETRY, self.params.T * 1e6, track=True)
         self.phase = "interval"
 
@@ -684,6 +686,9 @@ class OffboardClient:
         if cmd == _CMD_SET_INTERVAL:
             if not ok:
                 raise _Stop(EXIT_REFUSED, f"vehicle refused MAV_CMD_SET_MESSAGE_INTERVAL ODOMETRY: {rname}")
+            if self.opts.trim_streams:
+                for mid in _TRIM:
+                    self._set_interval(mid, -1, track=False)   # their ACKs are not awaited
             self.phase = "prearm"
             self._phase_t0_usec = None
         elif cmd == _CMD_DO_SET_MODE and self.phase == "mode":

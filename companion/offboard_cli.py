@@ -10,7 +10,8 @@ in :mod:`companion.offboard`), lands or finishes, disarms.  Exit codes: see
 from __future__ import annotations
 
 import argparse
-import json
+import os
+import pathlib
 import signal
 import sys
 
@@ -19,6 +20,7 @@ from companion.control.schema import load_file
 from companion.mission import load_mission, mission_experiment
 from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, EXIT_CODES, EXIT_TERMINATED, EXIT_USAGE,
                                 ClientOptions, OffboardClient, TlogWriter, resolve_controller_params)
+from companion.runfolder import dumps
 
 __all__ = ["add_arguments", "run", "open_link"]
 
@@ -66,6 +68,21 @@ def _positive(value: float, flag: str) -> float:
     return value
 
 
+def _check_writable(flag: str, path) -> None:
+    """A file the run will write: its folder must exist and accept files (the file itself is not created)."""
+    from companion.cli import UsageError
+    if not path:
+        return
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory; give a file name")
+    parent = p.parent if str(p.parent) else pathlib.Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: folder {parent} is not writable")
+
+
 def run(args) -> int:
     from mavlink_defs.connection import EndpointError, parse_url
     from companion.cli import UsageError
@@ -80,6 +97,8 @@ def run(args) -> int:
     params = load_file(ControllerParams, args.params) if args.params else None
     params = resolve_controller_params(mission, params, args.controller)
     experiment = mission_experiment(mission)
+    for flag, path in (("--tlog", args.tlog), ("--csv", args.csv), ("--result", args.result)):
+        _check_writable(flag, path)   # before any socket is opened: bad input loses nothing
     conn = open_link(args.connect)
     machine = args.status_json
     out = sys.stdout
@@ -89,7 +108,7 @@ def run(args) -> int:
 
     def on_status(st: dict) -> None:
         if machine:
-            out.write("STATUS " + json.dumps(st) + "\n")
+            out.write("STATUS " + dumps(st) + "\n")
             out.flush()
 
     tlog = TlogWriter(args.tlog) if args.tlog else None
@@ -107,7 +126,7 @@ def run(args) -> int:
         from companion.runfolder import write_json
         write_json(args.result, doc)
     if machine:
-        out.write("RESULT " + json.dumps(doc) + "\n")
+        out.write("RESULT " + dumps(doc) + "\n")
         out.flush()
     if result.exit_code == EXIT_USAGE:
         print(f"adrc-sitl companion: error: {result.reason}", file=sys.stderr)
@@ -117,7 +136,7 @@ def run(args) -> int:
     log(f"{result.reason} (exit {result.exit_code}: {EXIT_CODES.get(result.exit_code, '?')}); "
         f"IAE {summary}; time in offboard {result.time_in_offboard:.2f} s")
     if not machine:
-        print(json.dumps({k: doc[k] for k in ("mission", "completed", "exit_code", "reason", "iae",
+        print(dumps({k: doc[k] for k in ("mission", "completed", "exit_code", "reason", "iae",
                                                "peak_error", "time_in_offboard")}))
     return result.exit_code
 

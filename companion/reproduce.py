@@ -9,7 +9,6 @@ Fig. 13-19) and ``results.json`` (the same object ``--json`` prints).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
@@ -20,7 +19,7 @@ from companion.control.params import ControllerParams
 from companion.control.schema import load_file
 from companion.experiment import AXES, LABELS, ExperimentConfig, load_experiment, run_experiment
 from companion.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
-from companion.runfolder import make_run_dir, write_csv, write_json
+from companion.runfolder import dumps, make_run_dir, write_csv, write_json
 
 __all__ = ["add_arguments", "run", "load_configs", "reproduce_tables", "format_table"]
 
@@ -119,7 +118,7 @@ def run(args) -> int:
     result["run_dir"] = str(run_dir)
     write_json(run_dir / "results.json", result)
     if args.json:
-        print(json.dumps(result))
+        print(dumps(result))
     else:
         for t, cells in result["tables"].items():
             print(format_table(t, cells))

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import os
 import pathlib
 from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["make_run_dir", "write_csv", "write_json", "atomic_write_text"]
+__all__ = ["make_run_dir", "write_csv", "write_json", "atomic_write_text", "json_safe", "dumps"]
 
 
 def make_run_dir(root: str | os.PathLike = "runs", label: str = "run") -> pathlib.Path:
@@ -49,5 +50,21 @@ def write_csv(path: pathlib.Path, names: Sequence[str], data: np.ndarray | Itera
     return path
 
 
+def json_safe(obj):
+    """``obj`` with every non-finite float (NaN, inf) replaced by None, so strict JSON parsers read it."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def dumps(obj, **kw) -> str:
+    """Strict JSON text (non-finite numbers as null)."""
+    return json.dumps(json_safe(obj), allow_nan=False, **kw)
+
+
 def write_json(path: pathlib.Path, obj) -> pathlib.Path:
-    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, allow_nan=True) + "\n")
+    return atomic_write_text(path, dumps(obj, indent=2) + "\n")

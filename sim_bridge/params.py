@@ -124,8 +124,10 @@ class ParamStore:
     """Parameter values by name and index; ``attitude_params()`` builds the attitude-loop dataclass."""
 
     def __init__(self, base_attitude: AttitudeLoopParams | None = None, overrides: dict | None = None,
-                 persist_path: str | os.PathLike | None = None, where: str = "params"):
+                 persist_path: str | os.PathLike | None = None, where: str = "params", T: float | None = None):
         base = base_attitude or AttitudeLoopParams()
+        self.T = T   # control period: with it, a change must also give a law that can be designed
+        self.persist_error: str | None = None
         self.specs = PARAM_SPECS
         self.index = {s.name: i for i, s in enumerate(self.specs)}
         self.values: dict[str, float] = {}
@@ -187,9 +189,15 @@ class ParamStore:
         if spec.path:
             trial = dict(self.values, **{name: float(value)})
             try:
-                self._build(trial)
+                att = self._build(trial)
             except ConfigError as exc:
                 return exc.problem
+            if self.T is not None:
+                from companion.control.cascade import AttitudeController
+                try:
+                    AttitudeController(att, self.T)
+                except ValueError as exc:
+                    return f"value {value:g} gives no usable attitude law: {exc}"
         return None
 
     def set(self, name: str, value: float) -> str | None:
@@ -231,6 +239,11 @@ class ParamStore:
         data = {k: (int(v) if self.spec(k).type == MAV_PARAM_TYPE_INT32 else v) for k, v in self.values.items()
                 if v != self.defaults[k]}
         tmp = self.persist_path.with_name(self.persist_path.name + ".tmp")
-        tmp.write_text(yaml.safe_dump(data, sort_keys=True))
-        os.replace(tmp, self.persist_path)
+        try:
+            tmp.write_text(yaml.safe_dump(data, sort_keys=True))
+            os.replace(tmp, self.persist_path)
+            self.persist_error = None
+        except OSError as exc:
+            # The value is set; only saving it failed.  The vehicle reports this (STATUSTEXT).
+            self.persist_error = f"cannot save parameters to {self.persist_path}: {exc.strerror}"
 

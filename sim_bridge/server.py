@@ -396,7 +396,7 @@ class VehicleServer:
             return RESULT["FAILED"]
         if name == "HEARTBEAT":
             return RESULT["DENIED"]  # PX4 sends HEARTBEAT at a fixed 1 Hz
-        if interval < -1:
+        if interval < -1 or interval > 2 ** 31 - 1:   # MESSAGE_INTERVAL reports it as int32 microseconds
             return RESULT["DENIED"]
         link.set_interval(name, interval)
         return RESULT["ACCEPTED"]

@@ -100,7 +100,7 @@ class Vehicle:
         self.prof = cfg.profile
         self.g = cfg.vehicle.g
         self.params = ParamStore(control.attitude, overrides=cfg.params, persist_path=cfg.param_file,
-                                 where="config params")
+                                 where="config params", T=float(control.T))
         self.dyn = QuadrotorDynamics(cfg.vehicle, cfg.perturbation, cfg.disturbance, cfg.physics_dt,
                                      voltage_limits=self.prof.voltage_limits,
                                      ground_z=0.0 if self.prof.ground else None)
@@ -319,9 +319,26 @@ class Vehicle:
         if self.main == MainMode.TERMINATION:
             self.terminated = True
 
+    def _diverged(self) -> None:
+        """The control loops commanded a non-finite or absurd input: terminate the flight, as PX4 would."""
+        self.event("Control loop diverged: flight termination", "CRITICAL")
+        self._set_mode(MainMode.TERMINATION, 0)
+        self._att_dirty = True          # rebuild the attitude law from scratch before any later flight
+        self.commanded = (0.0, 0.0, 0.0, 0.0)
+        try:
+            self.dyn.advance(self.commanded, self.T)
+        except ValueError:
+            pass                        # the state itself is no longer finite: leave it where it is
+
     # ------------------------------------------------------------------ parameters
     def set_param(self, name: str, value: float) -> str | None:
+        if name == "MPC_THR_HOVER" and self.armed:
+            # It scales the thrust set-points (U1_max = g / MPC_THR_HOVER); a change in flight would make
+            # the companion's and the vehicle's thrust disagree.
+            return "MPC_THR_HOVER cannot change while armed"
         err = self.params.set(name, value)
+        if err is None and self.params.persist_error:
+            self.event(self.params.persist_error, "WARNING")
         if err is None and name.startswith("ATT_"):
             self._att_dirty = True
         return err
@@ -446,10 +463,14 @@ class Vehicle:
             U2, U3, U4 = self.att.step((phi_d, theta_d, psi_d), (m[3], m[4], m[5]))
             self.att_ref = (phi_d, theta_d, psi_d, U1)
             self.commanded = (U1, U2, U3, U4)
-            dyn.advance(self.commanded, self.T)
-            if self.prof.voltage_limits is not None:
-                _, a2, a3, a4 = dyn.nominal_inputs_from_voltages()
-                self.att.applied(a2, a3, a4)
+            try:
+                dyn.advance(self.commanded, self.T)
+            except ValueError:
+                self._diverged()
+            else:
+                if self.prof.voltage_limits is not None:
+                    _, a2, a3, a4 = dyn.nominal_inputs_from_voltages()
+                    self.att.applied(a2, a3, a4)
         elif self._l_armed or not self.prof.freeze_disarmed:
             self.commanded = (0.0, 0.0, 0.0, 0.0)
             dyn.advance(self.commanded, self.T)

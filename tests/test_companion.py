@@ -274,3 +274,14 @@ def test_vehicle_that_is_not_a_multicopter(capsys):
         stop.set()
         th.join(2)
     _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
+
+
+@pytest.mark.parametrize("flag", ["--tlog", "--csv", "--result"])
+def test_unwritable_output_path_is_bad_input_before_any_socket(tmp_path, flag):
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "companion.offboard_cli", "--connect", "udpin:127.0.0.1:9",
+                        "--mission", "setpoint", flag, str(tmp_path / "missing" / "out.file")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "does not exist" in p.stderr and flag in p.stderr and "Traceback" not in p.stderr

@@ -151,7 +151,9 @@ def test_eso_stays_bounded_over_its_range(wT):
 def test_euler_eso_poles_at_one_minus_wT_unstable_past_two_where_zoh_is_not():
     T = 0.005
     np.testing.assert_allclose(np.abs(design_eso(0.5 / T, 1.0, T, "euler").poles()), [0.5] * 3, rtol=1e-3)
-    assert max(abs(design_eso(2.5 / T, 1.0, T, "euler").poles())) > 1
+    np.testing.assert_allclose(np.abs(design_eso(1.9 / T, 1.0, T, "euler").poles()), [0.9] * 3, rtol=1e-3)
+    with pytest.raises(ValueError, match="unstable for omega_o T >= 2"):
+        design_eso(2.5 / T, 1.0, T, "euler")
     assert max(abs(design_eso(2.5 / T, 1.0, T).poles())) < 1
 
 

@@ -77,6 +77,9 @@ def design_eso(omega_o: float, b0: float, T: float, discretization: str = "zoh-c
         Phi = ILC @ Ad
         Gamma = ILC @ Bd
     elif discretization == "euler":
+        if omega_o * T >= 2.0:
+            raise ValueError(f"omega_o: value {omega_o!r} gives omega_o T = {omega_o * T:g}; the forward-Euler ESO "
+                             f"is unstable for omega_o T >= 2 (allowed omega_o < {2.0 / T:g} at T = {T:g})")
         b1, b2, b3 = 3 * omega_o, 3 * omega_o ** 2, omega_o ** 3
         # z(k) = z(k-1) + T (A z(k-1) + B u(k-1) - beta (z1(k-1) - y(k))): uses y(k), like the current form.
         Phi = np.array([[1 - T * b1, T, 0.0], [-T * b2, 1.0, T], [-T * b3, 0.0, 1.0]])

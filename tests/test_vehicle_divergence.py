@@ -1,0 +1,59 @@
+"""A parameter set that makes the loop diverge: refused where it can be known, survived where it cannot."""
+from __future__ import annotations
+
+import pytest
+
+from mavlink_defs.px4 import MainMode, custom_mode
+from sim_bridge.harness import Client, Pilot, VehicleProcess, free_udp_port
+
+TERMINATION = custom_mode(MainMode.TERMINATION)
+
+
+@pytest.fixture
+def paper_vehicle():
+    po, pg = free_udp_port(), free_udp_port()
+    off, gcs = Client(po), Client(pg)
+    vp = VehicleProcess(["--profile", "paper", "--lockstep", "--offboard-url", f"udpout:127.0.0.1:{po}",
+                         "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+    try:
+        yield vp, off
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()
+
+
+def _hover(m):
+    return (0.0, 0.0, 0.0, 0.05)   # level, thrust = MPC_THR_HOVER of the paper profile
+
+
+def test_unstable_observer_is_refused_and_a_diverging_loop_terminates_the_flight(paper_vehicle):
+    vp, c = paper_vehicle
+    assert c.wait("HEARTBEAT", 5) is not None
+    assert c.set_interval(331, 5000).result == 0
+    # Forward-Euler ESO: stable only for omega_o T < 2; the vehicle refuses what it can know is unstable.
+    assert c.param_set("ATT_ESO_DISC", 1, param_type=6).param_value != 0
+    refused = c.param_set("ATT_ESO_WO", 1000.0)
+    assert refused.param_value == pytest.approx(37.5)
+    # With omega_o = 37.5 the Euler observer is stable, but it lags too much for the attitude GPC gain
+    # (5e4): the closed loop diverges within a few periods.  The vehicle terminates the flight and lives on.
+    p = Pilot(c)
+    p.fly(_hover, periods=20)
+    assert p.set_mode(_hover, MainMode.OFFBOARD).result == 0
+    assert p.arm(_hover).result == 0
+    hb = p.fly(lambda m: (0.1, 0.0, 0.0, 0.05),
+               until=lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == TERMINATION, wall_timeout=20)
+    assert hb is not None
+    texts = [m.text for m in p.of_type("STATUSTEXT")]
+    assert any("diverged" in t for t in texts), texts
+    assert vp.proc.poll() is None                      # still running
+    assert c.param_get("MPC_THR_HOVER") is not None    # and still answering
+
+
+def test_huge_message_interval_is_denied_and_get_interval_still_answers(paper_vehicle):
+    vp, c = paper_vehicle
+    assert c.wait("HEARTBEAT", 5) is not None
+    assert c.set_interval(331, 3e9).result != 0
+    assert c.command(510, 331).result == 0
+    assert c.wait("MESSAGE_INTERVAL", 3) is not None
+    assert vp.proc.poll() is None
