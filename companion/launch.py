@@ -38,10 +38,10 @@ import yaml
 
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import load_file, to_mapping
-from companion.experiment import AXES, LABELS, iae
+from companion.experiment import AXES, LABELS
 from companion.mission import PROFILES, Pose, Timeline, load_mission, mission_experiment, mission_path
 from companion.runfolder import dumps
-from companion.offboard import EXIT_CODES, ROW_NAMES, flight_metrics, resolve_controller_params
+from companion.offboard import EXIT_CODES, ROW_NAMES, error_metrics, flight_metrics, resolve_controller_params
 from mavlink_defs.connection import free_udp_port
 
 __all__ = ["add_arguments", "run", "LaunchSpec", "prepare", "launch", "format_table", "read_flight_csv",
@@ -375,16 +375,24 @@ def launch(spec: LaunchSpec, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     except KeyboardInterrupt:
         outcome, code = "interrupted", 130
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-        crc = vrc = None
-        if companion is not None:
-            crc = companion.stop()
-            companion.close()
-        if vehicle is not None:
-            vrc = vehicle.stop()
-            vehicle.close()
-        status.end()
+        # Teardown must finish: a second Ctrl-C or a SIGTERM now would leave a child running.
+        main_thread = threading.current_thread() is threading.main_thread()
+        held = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)} \
+            if main_thread else {}
+        try:
+            crc = vrc = None
+            if companion is not None:
+                crc = companion.stop()
+                companion.close()
+            if vehicle is not None:
+                vrc = vehicle.stop()
+                vehicle.close()
+            status.end()
+        finally:
+            for sig, handler in held.items():
+                signal.signal(sig, handler)
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
     timings["end"] = time.time()
     comp = _read_json(run_dir / "companion.json") or (result_line[0] if result_line else None)
     if code is None:
@@ -476,9 +484,7 @@ def truth_metrics(rows, truth: dict, T: float) -> dict | None:
     if len(matched) < len(rows):
         return None           # the record does not cover the flight: do not mix sources
     ref = np.asarray([[r[c] for c in ref_cols] for r, _ in matched])
-    out = np.asarray([tr for _, tr in matched])
-    err = np.abs(ref - out)
-    return {"iae": iae(T, ref, out), "peak_error": {a: float(err[:, i].max()) for i, a in enumerate(AXES)}}
+    return error_metrics(ref, np.asarray([tr for _, tr in matched]), T)
 
 
 def read_flight_csv(path) -> list[tuple]:

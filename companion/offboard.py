@@ -43,13 +43,14 @@ from companion.control.params import ControllerParams
 from companion.experiment import AXES, iae
 from companion.mission import Land, Mission, Pose, Timeline, mission_experiment, segment_type
 from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
-                                 paper_euler_to_ned_quaternion, quaternion_rotate, thrust_to_normalized)
+                                 paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
+                                 thrust_to_normalized)
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name, mode_name
 
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
     "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_CODES", "VehicleState", "Setpoint", "StepResult",
-    "ControlStep", "decode_odometry", "attitude_setpoint", "flight_metrics", "ROW_NAMES",
+    "ControlStep", "decode_odometry", "attitude_setpoint", "flight_metrics", "error_metrics", "ROW_NAMES",
     "ClientOptions", "FlightResult", "OffboardClient", "TlogWriter", "resolve_controller_params",
     "COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE",
 ]
@@ -97,7 +98,9 @@ class VehicleState:
 def decode_odometry(msg) -> VehicleState:
     """ODOMETRY (pose in MAV_FRAME_LOCAL_NED, velocity in the body FRD frame) -> paper-frame state."""
     q = tuple(msg.q)
-    n = math.sqrt(sum(c * c for c in q))
+    n = quaternion_norm(q)
+    if not (n > 0 and math.isfinite(n)):
+        raise ValueError(f"ODOMETRY quaternion {q} has no direction")
     q = tuple(c / n for c in q)
     phi, theta, psi = ned_quaternion_to_paper_euler(q)
     x, y, z = ned_to_paper((msg.x, msg.y, msg.z))
@@ -320,11 +323,15 @@ def flight_metrics(rows, T: float) -> dict:
         nan = math.nan
         return {"iae": {a: nan for a in AXES}, "peak_error": {a: nan for a in AXES}, "duration": 0.0, "samples": 0}
     arr = np.asarray(rows, dtype=float)
-    ref = arr[:, [3, 4, 5, 6]]
-    out = arr[:, [7, 8, 9, 12]]
-    err = np.abs(ref - out)
-    return {"iae": iae(T, ref, out), "peak_error": {a: float(err[:, i].max()) for i, a in enumerate(AXES)},
-            "duration": float(len(rows) * T), "samples": int(len(rows))}
+    return dict(error_metrics(arr[:, [3, 4, 5, 6]], arr[:, [7, 8, 9, 12]], T),
+                duration=float(len(rows) * T), samples=int(len(rows)))
+
+
+def error_metrics(ref, out, T: float) -> dict:
+    """IAE (eq. (49), as the in-process runner) and peak |r - y| per axis of (n, 4) reference and output arrays."""
+    import numpy as np
+    err = np.abs(np.asarray(ref) - np.asarray(out))
+    return {"iae": iae(T, ref, out), "peak_error": {a: float(err[:, i].max()) for i, a in enumerate(AXES)}}
 
 
 # --------------------------------------------------------------------------- I/O part
@@ -732,7 +739,7 @@ class OffboardClient:
     def _on_state(self, msg, t_rx: int) -> None:
         try:
             state = decode_odometry(msg)
-        except (ValueError, ZeroDivisionError):
+        except ValueError:
             return   # a quaternion with no direction: not a state
         now = time.monotonic()
         if self._lost_since is not None:

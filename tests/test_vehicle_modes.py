@@ -117,7 +117,9 @@ def test_arming_into_offboard_needs_setpoints(vehicle):
 def test_force_arm_and_force_disarm(vehicle):
     _, off, _ = vehicle
     assert off.set_mode(MainMode.OFFBOARD).result == ACCEPTED
-    time.sleep(1.2)                                                  # let the set-point stream go stale
+    # Let the set-point stream go stale: more than COM_OF_LOSS_T (1 s) of the vehicle's own clock.
+    t0 = off.wait("ATTITUDE", 2).time_boot_ms
+    assert off.wait("ATTITUDE", 10, lambda m: m.time_boot_ms - t0 > 1200) is not None
     assert off.arm().result == TEMP_REJECTED
     assert off.arm(force=True).result == ACCEPTED                    # 21196: skip the checks
     _beat(off, lambda m: m.base_mode & 128)

@@ -63,7 +63,8 @@ def test_set_message_interval_changes_the_measured_rate(paper):
     time.sleep(0.1)
     got = _collect(off, 1.0, {"ODOMETRY", "ATTITUDE"})
     odo, att = got["ODOMETRY"], got["ATTITUDE"]
-    assert 150 <= len(odo) <= 230 and 15 <= len(att) <= 25             # wall-clock rate
+    # Wall-clock counts depend on the host's load; their ratio is the ratio of the rates (200 / 20 Hz).
+    assert len(odo) >= 50 and 7 <= len(odo) / max(len(att), 1) <= 13
     # ... and exactly the requested spacing in simulation time.
     odo, att = odo[2:], att[2:]          # skip what was queued before the change
     assert {b.time_usec - a.time_usec for a, b in zip(odo, odo[1:])} == {5000}
@@ -76,7 +77,8 @@ def test_set_message_interval_changes_the_measured_rate(paper):
     assert not _collect(off, 0.5, {"ATTITUDE"})["ATTITUDE"]
     assert off.set_interval(ATTITUDE, 0).result == 0                    # back to the default 100 Hz
     time.sleep(0.1)
-    assert 70 <= len(_collect(off, 0.5, {"ATTITUDE"})["ATTITUDE"]) * 2 <= 130
+    both = _collect(off, 0.5, {"ATTITUDE", "ODOMETRY"})
+    assert 0.35 <= len(both["ATTITUDE"]) / max(len(both["ODOMETRY"]), 1) <= 0.65   # 100 Hz beside 200 Hz
     assert off.set_interval(0, 2e6).result == 2                         # HEARTBEAT stays at 1 Hz
 
 
