@@ -24,6 +24,7 @@ from . import dialect
 __all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES"]
 
 MODES = ("udpin", "udpout")
+PEER_TIMEOUT = 5.0   # s
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -93,8 +94,11 @@ def connect(url: str, source_system: int = 255, source_component: int = 190, wha
     ep = parse_url(url, what)
     mod = dialect.load()
     try:
+        # udpin answers every address it hears from; one silent for PEER_TIMEOUT s is dropped (a stray
+        # or hostile sender is not written to for ever; the live peer always stays).
         conn = mavutil.mavudp(f"{ep.host}:{ep.port}", input=(ep.mode == "udpin"),
-                              source_system=source_system, source_component=source_component)
+                              source_system=source_system, source_component=source_component,
+                              timeout=PEER_TIMEOUT)
     except socket.gaierror as exc:
         raise EndpointError(f"{what} {url}: cannot resolve host: {exc.strerror}") from None
     except OSError as exc:
