@@ -42,14 +42,16 @@ _V1, _V2 = 0xFE, 0xFD
 _SIGNED = 0x01
 _SIG_LEN = 13
 
+# Float fields that carry raw bytes, not a float: int32 parameters travel bytewise, so any bit pattern
+# (NaN and Inf included) is a valid value there; the parameter handler checks it by the parameter's type.
+BYTEWISE = {"PARAM_SET": {"param_value"}, "PARAM_VALUE": {"param_value"}}
+
 # Float fields in which NaN has a defined meaning in MAVLink ("unused", "keep current", "unknown");
-# Inf is refused everywhere.
+# Inf is refused everywhere else.
 NAN_ALLOWED = {
     "COMMAND_LONG": {"param1", "param2", "param3", "param4", "param5", "param6", "param7"},
     "COMMAND_INT": {"param1", "param2", "param3", "param4", "z"},
     "SET_ATTITUDE_TARGET": {"body_roll_rate", "body_pitch_rate", "body_yaw_rate"},
-    "PARAM_SET": {"param_value"},          # int32 parameters travel bytewise: any bit pattern
-    "PARAM_VALUE": {"param_value"},
     "ODOMETRY": {"pose_covariance", "velocity_covariance"},
     "SET_POSITION_TARGET_LOCAL_NED": {"x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate"},
     "HOME_POSITION": {"q", "approach_x", "approach_y", "approach_z"},
@@ -97,7 +99,9 @@ class InboundGate:
             cls = self._map.get(msgid)
             if cls is None:
                 return None
-            floats = tuple(n for n, t in zip(cls.fieldnames, cls.fieldtypes) if t in ("float", "double"))
+            raw = BYTEWISE.get(cls.msgname, set())
+            floats = tuple(n for n, t in zip(cls.fieldnames, cls.fieldtypes)
+                           if t in ("float", "double") and n not in raw)
             nan_ok = NAN_ALLOWED.get(cls.msgname, set())
             target = "target_system" in cls.fieldnames
             target_comp = "target_component" in cls.fieldnames

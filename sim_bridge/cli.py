@@ -99,7 +99,11 @@ def build_server(args):
         vehicle = Vehicle(cfg, control, sysid=args.instance + 1)
     except ValueError as exc:
         if isinstance(exc, ConfigError):
-            raise
+            if exc.where:
+                raise
+            # A value that only fails in combination (T with physics_dt, ...): name the files it came from.
+            where = " + ".join(str(f) for f in (args.params, args.config) if f) or f"profile {args.profile}"
+            raise ConfigError(where, exc.key, exc.problem) from None
         raise ConfigError(args.params or "params", "", str(exc)) from None
     try:
         return VehicleServer(vehicle, off_ep, gcs_ep, off_local, gcs_local, lockstep=args.lockstep,

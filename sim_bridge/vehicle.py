@@ -92,6 +92,10 @@ class Vehicle:
         self.sysid, self.compid = int(sysid), int(compid)
         self.T = float(control.T)
         self.T_us = int(round(self.T * 1e6))
+        if self.T_us % 1000:
+            from companion.control.schema import ConfigError
+            raise ConfigError("", "T", f"value {self.T} is not a whole number of milliseconds; setpoints are "
+                              "matched to their state by time_boot_ms (ms)")
         steps = self.T / cfg.physics_dt
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             from companion.control.schema import ConfigError

@@ -57,3 +57,12 @@ def test_huge_message_interval_is_denied_and_get_interval_still_answers(paper_ve
     assert c.command(510, 331).result == 0
     assert c.wait("MESSAGE_INTERVAL", 3) is not None
     assert vp.proc.poll() is None
+
+
+def test_int32_parameter_whose_bytes_read_as_inf_is_answered(paper_vehicle):
+    vp, c = paper_vehicle
+    assert c.wait("HEARTBEAT", 5) is not None
+    before = c.param_get("ATT_GPC_N")
+    reply = c.param_set("ATT_GPC_N", 2139095040, param_type=6)   # the bit pattern of +Inf as float32
+    assert reply is not None and reply.param_value == before.param_value   # refused (out of range), not dropped
+    assert vp.proc.poll() is None
