@@ -518,7 +518,7 @@ def _paper_iae(spec: LaunchSpec):
 
 
 def _plots(rows, run_dir: pathlib.Path, spec: LaunchSpec, err) -> list[str]:
-    from companion.plots import PlotsUnavailable, pyplot
+    from companion.plots import PlotsUnavailable, pyplot, save_figure
     import numpy as np
     try:
         plt = pyplot()
@@ -536,12 +536,8 @@ def _plots(rows, run_dir: pathlib.Path, spec: LaunchSpec, err) -> list[str]:
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("mission time (s)")
-    fig.suptitle(f"{spec.mission.name}: reference and state (paper frame, z up), over MAVLink")
-    fig.tight_layout()
-    p = run_dir / "position.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    out.append(p.name)
+    out.append(save_figure(fig, run_dir / "position.png",
+                           f"{spec.mission.name}: reference and state (paper frame, z up), over MAVLink").name)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     axes[0].plot(t, a[:, 16], lw=1.0)
     axes[0].set_ylabel("U1 (m/s^2)")
@@ -556,12 +552,8 @@ def _plots(rows, run_dir: pathlib.Path, spec: LaunchSpec, err) -> list[str]:
     axes[2].set_xlabel("mission time (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"{spec.mission.name}: commands sent (SET_ATTITUDE_TARGET)")
-    fig.tight_layout()
-    p = run_dir / "commands.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    out.append(p.name)
+    out.append(save_figure(fig, run_dir / "commands.png",
+                           f"{spec.mission.name}: commands sent (SET_ATTITUDE_TARGET)").name)
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot()
     ax.plot(a[:, 4], a[:, 3], "k--", lw=1.2, label="reference")
@@ -572,11 +564,7 @@ def _plots(rows, run_dir: pathlib.Path, spec: LaunchSpec, err) -> list[str]:
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.suptitle(f"{spec.mission.name}: track seen from above")
-    p = run_dir / "track.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    out.append(p.name)
+    out.append(save_figure(fig, run_dir / "track.png", f"{spec.mission.name}: track seen from above").name)
     return out
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pathlib
 
-__all__ = ["PlotsUnavailable", "pyplot", "plot_experiment"]
+__all__ = ["PlotsUnavailable", "pyplot", "plot_experiment", "save_figure"]
 
 
 class PlotsUnavailable(RuntimeError):
@@ -25,6 +25,17 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path: pathlib.Path, title: str | None = None) -> pathlib.Path:
+    """Title, lay out, write as PNG and release a figure."""
+    import matplotlib.pyplot as plt
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return pathlib.Path(path)
+
+
 def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path]:
     """Analogues of the paper's Fig. 13-19 for one experiment: position loops, attitude loops, 3D path."""
     plt = pyplot()
@@ -39,12 +50,7 @@ def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle(f"{name}: position loops (paper frame, z up)")
-    fig.tight_layout()
-    p = out_dir / f"{name}_position.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out_dir / f"{name}_position.png", f"{name}: position loops (paper frame, z up)"))
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for i, (ax, lab) in enumerate(zip(axes, ("phi (rad)", "theta (rad)", "psi (rad)"))):
@@ -58,12 +64,7 @@ def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t (s)  (dotted: desired roll/pitch from eq. (5)-(6))")
-    fig.suptitle(f"{name}: attitude loops")
-    fig.tight_layout()
-    p = out_dir / f"{name}_attitude.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out_dir / f"{name}_attitude.png", f"{name}: attitude loops"))
 
     if runs[0].config.reference.kind == "circle":
         fig = plt.figure(figsize=(7, 6))
@@ -76,9 +77,5 @@ def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
         ax.legend(fontsize=8)
-        fig.suptitle(f"{name}: 3D trajectory")
-        p = out_dir / f"{name}_3d.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        written.append(p)
+        written.append(save_figure(fig, out_dir / f"{name}_3d.png", f"{name}: 3D trajectory"))
     return written
