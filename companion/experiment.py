@@ -25,9 +25,9 @@ import numpy as np
 
 from companion.control.cascade import AttitudeController, PositionController
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
-from companion.control.schema import ConfigError, build, field, load_yaml
+from companion.control.schema import ConfigError, build, field, load_yaml, shipped_file
 from companion.reference import ReferenceParams, reference_series
-from sim_bridge.dynamics import (DisturbanceParams, MeasurementNoise, NoiseParams, Perturbation,
+from sim_bridge.dynamics import (STATE_NAMES, DisturbanceParams, MeasurementNoise, NoiseParams, Perturbation,
                                  QuadrotorDynamics, QuadrotorParams)
 
 __all__ = ["ExperimentConfig", "RunResult", "run_experiment", "load_experiment", "EXPERIMENT_DIR",
@@ -66,20 +66,11 @@ class ExperimentConfig:
         if abs(n - round(n)) > 1e-9:
             raise ConfigError("", "physics_dt", f"value {self.physics_dt} does not divide control.T={T}; "
                               "allowed: T / physics_dt a whole number")
-        if self.noise.sample_time <= 0:
-            raise ConfigError("", "noise.sample_time", "must be > 0")
 
 
 def experiment_path(name_or_path: str) -> pathlib.Path:
     """A shipped experiment by name (``setpoint``, ``disturbance``, ``circle``) or a YAML path."""
-    p = pathlib.Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    cand = EXPERIMENT_DIR / f"{name_or_path}.yaml"
-    if cand.exists():
-        return cand
-    names = ", ".join(sorted(q.stem for q in EXPERIMENT_DIR.glob("*.yaml")))
-    raise ConfigError(str(name_or_path), "", f"no such experiment; shipped: {names}, or give a .yaml path")
+    return shipped_file(name_or_path, EXPERIMENT_DIR, "experiment")
 
 
 def load_experiment(name_or_path: str, control: ControllerParams | None = None) -> ExperimentConfig:
@@ -108,7 +99,6 @@ class RunResult:
         return LABELS[self.controller]
 
     def columns(self):
-        from sim_bridge.dynamics import STATE_NAMES
         names = (["t"] + [f"ref_{a}" for a in AXES] + list(STATE_NAMES)
                  + [f"meas_{a}" for a in ("x", "y", "z", "phi", "theta", "psi")]
                  + ["U1", "U2", "U3", "U4", "phi_d", "theta_d"])

@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
-from companion.control.schema import ConfigError, build, field, load_yaml
+from companion.control.schema import ConfigError, build, field, load_yaml, shipped_file
 from companion.reference import ReferenceParams, reference_at
 
 __all__ = [
@@ -85,38 +85,36 @@ def _psi(value: float | None, start: Pose) -> float:
 # Every segment has duration_from(start) (None: ends on an event), reference(tau, start, ctx)
 # and end(start, ctx) (the pose its reference ends at).
 
-@dataclass(frozen=True)
-class Hold:
-    duration: float = field(gt=0, le=86400, doc="s")
-    position: Vec3 | None = field(None, doc="m; default: where the segment starts")
-    psi: float | None = field(None, doc="rad; default: keep")
+class _Timed:
+    """A segment of fixed length (``duration``) that ends where its reference is at that time."""
 
     def duration_from(self, start: Pose, ctx) -> float:
         return self.duration
+
+    def end(self, start: Pose, ctx) -> Pose:
+        return Pose(*self.reference(self.duration_from(start, ctx), start, ctx))
+
+
+@dataclass(frozen=True)
+class Hold(_Timed):
+    duration: float = field(gt=0, le=86400, doc="s")
+    position: Vec3 | None = field(None, doc="m; default: where the segment starts")
+    psi: float | None = field(None, doc="rad; default: keep")
 
     def reference(self, tau: float, start: Pose, ctx) -> tuple[float, float, float, float]:
         x, y, z = self.position if self.position is not None else start.position
         return x, y, z, _psi(self.psi, start)
 
-    def end(self, start: Pose, ctx) -> Pose:
-        return Pose(*self.reference(0.0, start, ctx))
-
 
 @dataclass(frozen=True)
-class Step:
+class Step(_Timed):
     position: Vec3 = field(doc="m")
     duration: float = field(gt=0, le=86400, doc="s")
     psi: float | None = field(None, doc="rad; default: keep")
 
-    def duration_from(self, start: Pose, ctx) -> float:
-        return self.duration
-
     def reference(self, tau: float, start: Pose, ctx):
         x, y, z = self.position
         return x, y, z, _psi(self.psi, start)
-
-    def end(self, start: Pose, ctx) -> Pose:
-        return Pose(*self.reference(0.0, start, ctx))
 
 
 @dataclass(frozen=True)
@@ -158,7 +156,7 @@ class Waypoints:
 
 
 @dataclass(frozen=True)
-class Circle:
+class Circle(_Timed):
     center: Vec3 = field(doc="m; the circle lies in the horizontal plane z = center z")
     radius: float = field(gt=0, le=1e4, doc="m")
     omega: float = field(doc="rad/s, sign gives the direction (positive: counter-clockwise seen from above)")
@@ -177,18 +175,12 @@ class Circle:
         return ReferenceParams(kind="circle", position=self.center, psi=_psi(self.psi, start),
                                radius=self.radius, omega=self.omega, phase=phase)
 
-    def duration_from(self, start: Pose, ctx) -> float:
-        return self.duration
-
     def reference(self, tau: float, start: Pose, ctx):
         return reference_at(self._ref(start), tau)
 
-    def end(self, start: Pose, ctx) -> Pose:
-        return Pose(*self.reference(self.duration, start, ctx))
-
 
 @dataclass(frozen=True)
-class Figure8:
+class Figure8(_Timed):
     center: Vec3 = field(doc="m")
     radius: float = field(gt=0, le=1e4, doc="m, half the length of the eight along x")
     omega: float = field(doc="rad/s, one eight takes 2 pi / |omega|")
@@ -199,26 +191,17 @@ class Figure8:
         if self.omega == 0:
             raise ConfigError("", "omega", "value 0.0 out of range; allowed nonzero (rad/s)")
 
-    def duration_from(self, start: Pose, ctx) -> float:
-        return self.duration
-
     def reference(self, tau: float, start: Pose, ctx):
         a = self.omega * tau
         cx, cy, cz = self.center
         return cx + self.radius * math.sin(a), cy + 0.5 * self.radius * math.sin(2 * a), cz, _psi(self.psi, start)
 
-    def end(self, start: Pose, ctx) -> Pose:
-        return Pose(*self.reference(self.duration, start, ctx))
-
 
 @dataclass(frozen=True)
-class Yaw:
+class Yaw(_Timed):
     psi: float = field(doc="rad, yaw set-point (paper frame: about z Up)")
     duration: float = field(gt=0, le=86400, doc="s")
     rate: float | None = field(None, gt=0, le=10, doc="rad/s the set-point turns at; default: a step")
-
-    def duration_from(self, start: Pose, ctx) -> float:
-        return self.duration
 
     def reference(self, tau: float, start: Pose, ctx):
         psi = self.psi
@@ -269,7 +252,7 @@ class Land:
 
 
 @dataclass(frozen=True)
-class ExperimentSegment:
+class ExperimentSegment(_Timed):
     duration: float | None = field(None, gt=0, le=86400, doc="s; default: the experiment's duration")
 
     def duration_from(self, start: Pose, ctx) -> float:
@@ -277,9 +260,6 @@ class ExperimentSegment:
 
     def reference(self, tau: float, start: Pose, ctx):
         return reference_at(ctx.experiment.reference, tau)
-
-    def end(self, start: Pose, ctx) -> Pose:
-        return Pose(*self.reference(self.duration_from(start, ctx), start, ctx))
 
 
 SEGMENT_TYPES: dict[str, type] = {
@@ -388,14 +368,7 @@ def build_mission(data: Any, where: str = "", default_name: str = "mission") -> 
 
 def mission_path(name_or_path: str) -> pathlib.Path:
     """A shipped mission by name (``setpoint``, ``square``, ...) or a YAML path."""
-    p = pathlib.Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    cand = MISSION_DIR / f"{name_or_path}.yaml"
-    if cand.exists():
-        return cand
-    raise ConfigError(str(name_or_path), "", f"no such mission; shipped: {', '.join(shipped_missions())}, "
-                      "or give a .yaml path")
+    return shipped_file(name_or_path, MISSION_DIR, "mission")
 
 
 def shipped_missions() -> list[str]:

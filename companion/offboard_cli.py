@@ -10,8 +10,6 @@ in :mod:`companion.offboard`), lands or finishes, disarms.  Exit codes: see
 from __future__ import annotations
 
 import argparse
-import os
-import pathlib
 import signal
 import sys
 
@@ -20,7 +18,7 @@ from companion.control.schema import load_file
 from companion.mission import load_mission, mission_experiment
 from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, EXIT_CODES, EXIT_TERMINATED, EXIT_USAGE,
                                 ClientOptions, OffboardClient, TlogWriter, resolve_controller_params)
-from companion.runfolder import dumps
+from companion.runfolder import check_writable, dumps
 
 __all__ = ["add_arguments", "run", "open_link"]
 
@@ -68,21 +66,6 @@ def _positive(value: float, flag: str) -> float:
     return value
 
 
-def _check_writable(flag: str, path) -> None:
-    """A file the run will write: its folder must exist and accept files (the file itself is not created)."""
-    from companion.cli import UsageError
-    if not path:
-        return
-    p = pathlib.Path(path)
-    if p.is_dir():
-        raise UsageError(f"{flag} {path}: is a directory; give a file name")
-    parent = p.parent if str(p.parent) else pathlib.Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"{flag} {path}: folder {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"{flag} {path}: folder {parent} is not writable")
-
-
 def run(args) -> int:
     from mavlink_defs.connection import EndpointError, parse_url
     from companion.cli import UsageError
@@ -98,7 +81,7 @@ def run(args) -> int:
     params = resolve_controller_params(mission, params, args.controller)
     experiment = mission_experiment(mission)
     for flag, path in (("--tlog", args.tlog), ("--csv", args.csv), ("--result", args.result)):
-        _check_writable(flag, path)   # before any socket is opened: bad input loses nothing
+        check_writable(flag, path)   # before any socket is opened: bad input loses nothing
     conn = open_link(args.connect)
     machine = args.status_json
     out = sys.stdout

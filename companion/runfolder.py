@@ -15,7 +15,25 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["make_run_dir", "write_csv", "write_json", "atomic_write_text", "json_safe", "dumps"]
+__all__ = ["check_writable", "make_run_dir", "write_csv", "write_json", "atomic_write_text", "json_safe", "dumps"]
+
+
+def check_writable(flag: str, path) -> None:
+    """A file a command will write: its folder must exist and accept files (the file is not created).
+
+    Raises :class:`companion.cli.UsageError` naming the flag and the path; ``path`` None passes.
+    """
+    from companion.cli import UsageError
+    if not path:
+        return
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory; give a file name")
+    parent = p.parent if str(p.parent) else pathlib.Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: folder {parent} is not writable")
 
 
 def make_run_dir(root: str | os.PathLike = "runs", label: str = "run") -> pathlib.Path:

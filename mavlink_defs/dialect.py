@@ -144,12 +144,12 @@ def _make_fast_decode(mod):
             items = [(o, 1) for o in order_map]
         else:
             items = [(sum(len_map[:o]), len_map[o]) for o in order_map]
-        strings = [i for i, t in enumerate(cls.fieldtypes) if t == "char"]
-        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items), tuple(strings))
+        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items))
         plans[cls.id] = plan
         return plan
 
-    def decode(self, msgbuf):
+    def decode(self, msgbuf, crc_checked: bool = False):
+        """``crc_checked``: the caller (the inbound gate) has verified the checksum already."""
         if (self.signing.secret_key is not None or mod.MAVLINK_IGNORE_CRC or len(msgbuf) < 12
                 or msgbuf[0] != mod.PROTOCOL_MARKER_V2 or msgbuf[2] & mod.MAVLINK_IFLAG_SIGNED):
             return self.decode_generated(msgbuf)
@@ -163,9 +163,9 @@ def _make_fast_decode(mod):
             if cls is None:
                 return unknown(msgid, msgbuf)
             plan = plan_for(cls)
-        cls, unpacker, csize, crc_extra, items, strings = plan
+        cls, unpacker, csize, crc_extra, items = plan
         crc = msgbuf[-2] | (msgbuf[-1] << 8)
-        if crc_fn(bytes(msgbuf[1:-2]) + bytes((crc_extra,))) != crc:
+        if not crc_checked and crc_fn(bytes(msgbuf[1:-2]) + bytes((crc_extra,))) != crc:
             return self.decode_generated(msgbuf)   # raises the generated error
         payload = bytes(msgbuf[10:-2])
         if len(payload) < csize:
@@ -175,8 +175,6 @@ def _make_fast_decode(mod):
         except struct.error:
             return self.decode_generated(msgbuf)
         args = [t[a] if n == 1 or isinstance(t[a], bytes) else list(t[a:a + n]) for a, n in items]
-        for i in strings:
-            args[i] = args[i].rstrip(b"\x00")
         for i, a in enumerate(args):
             if isinstance(a, bytes):
                 args[i] = a.rstrip(b"\x00")

@@ -27,6 +27,7 @@ plug in; by default every well-formed frame passes.
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from typing import Callable, Iterable
@@ -76,6 +77,10 @@ class InboundGate:
         self.rejected: Counter = Counter()
         self.accepted = 0
         self._mav = self.mod.MAVLink(None, 0, 0)
+        if hasattr(type(self._mav), "decode_generated"):      # the fast decoder of dialect.load()
+            self._decode = functools.partial(self._mav.decode, crc_checked=True)
+        else:
+            self._decode = self._mav.decode
         self._map = self.mod.mavlink_map
         self._info: dict[int, tuple] = {}
 
@@ -169,7 +174,8 @@ class InboundGate:
                 self._reject("bad_signature", cls.msgname, source)
                 continue
             try:
-                msg = self._mav.decode(bytearray(frame))
+                # The checksum was verified above; a decoder that can skip it is told so.
+                msg = self._decode(bytearray(frame))
             except Exception as exc:  # pymavlink raises MAVError and struct errors
                 self._reject("malformed", f"{cls.msgname}: {exc}", source)
                 continue

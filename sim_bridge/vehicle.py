@@ -555,25 +555,22 @@ class Vehicle:
         """Measured (estimate) state in NED/FRD: position, quaternion, NED velocity, FRD rates, NED Euler angles."""
         if self._pub[0] == self._period:
             return self._pub[1]
-        m = self.meas
-        s = self.dyn.s
-        pos = frames.paper_to_ned(m[0:3])
-        roll, pitch, yaw = frames.paper_euler_to_ned_euler(m[3], m[4], m[5])
-        q = frames.euler_to_quaternion(roll, pitch, yaw)
-        vel = frames.paper_to_ned(s[6:9])
-        rates = frames.paper_rates_to_frd_body_rates(s[3], s[4], s[9], s[10], s[11])
-        out = (pos, q, vel, rates, (roll, pitch, yaw))
+        out = self._ned_state(self.meas)
         self._pub = (self._period, out)
         return out
 
     def true_state(self):
+        """The same for the true pose (ground truth, no noise)."""
+        return self._ned_state(self.dyn.s)
+
+    def _ned_state(self, pose):
+        """(pos, q, vel, rates, euler) in NED/FRD for paper-frame ``pose`` (x, y, z, phi, theta, psi);
+        velocity and rates are the true ones (the estimate's noise is on the pose only)."""
         s = self.dyn.s
-        pos = frames.paper_to_ned(s[0:3])
-        roll, pitch, yaw = frames.paper_euler_to_ned_euler(s[3], s[4], s[5])
-        q = frames.euler_to_quaternion(roll, pitch, yaw)
-        vel = frames.paper_to_ned(s[6:9])
-        rates = frames.paper_rates_to_frd_body_rates(s[3], s[4], s[9], s[10], s[11])
-        return pos, q, vel, rates, (roll, pitch, yaw)
+        roll, pitch, yaw = frames.paper_euler_to_ned_euler(pose[3], pose[4], pose[5])
+        return (frames.paper_to_ned(pose[0:3]), frames.euler_to_quaternion(roll, pitch, yaw),
+                frames.paper_to_ned(s[6:9]), frames.paper_rates_to_frd_body_rates(s[3], s[4], s[9], s[10], s[11]),
+                (roll, pitch, yaw))
 
     def attitude_target_ned(self):
         """(q, thrust) of what the attitude loop tracks, NED, thrust normalized (a norm: >= 0)."""

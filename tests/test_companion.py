@@ -19,6 +19,7 @@ from companion.mission import build_mission, load_mission
 from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, TYPE_MASK_ATTITUDE, ControlStep, VehicleState,
                                 attitude_setpoint, decode_odometry, resolve_controller_params)
 from mavlink_defs import dialect
+from mavlink_defs.connection import free_udp_port as _free_port
 from mavlink_defs.frames import euler_to_quaternion, paper_euler_to_ned_quaternion, quaternion_to_euler
 from mavlink_defs.gate import InboundGate
 from sim_bridge import telemetry
@@ -200,14 +201,6 @@ def test_euler_branch_followed_through_the_quaternion():
 
 
 # --------------------------------------------------------------------------- CLI bad input
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
 
 def _one_line_error(capsys, code, *words):
     out = capsys.readouterr()

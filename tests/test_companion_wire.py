@@ -18,19 +18,11 @@ import time
 import pytest
 import yaml
 
-from mavlink_defs.connection import connect
+from mavlink_defs.connection import connect, free_udp_port as free_port
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.px4 import decode_custom_mode, mode_name
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Relay(threading.Thread):

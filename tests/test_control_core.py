@@ -182,12 +182,22 @@ def test_pid_with_integral_removes_offset():
     assert _fly_channel(PIDController(4.0, 0.5, 4.0, 0.005), steps=40000, f=lambda t: -1.0) == pytest.approx(1.0, abs=1e-3)
 
 
-def test_applied_input_reaches_eso():
-    c = ADRCController(design_eso(23.4, 1.0, 0.005), 2.8)
+@pytest.mark.parametrize("make", [
+    lambda d: ADRCController(d, 2.8),
+    lambda d: ADRCGPCController(d, design_gpc(0.005, 200, 20, 1e-3, 0.9)),
+])
+def test_applied_input_is_what_the_eso_integrates(make):
+    d = design_eso(23.4, 1.0, 0.005)
+    c, ref = make(d), ExtendedStateObserver(d)
     c.reset(0.0)
-    c.step(1.0, 0.0)
-    c.applied(0.0)
-    assert c._u_prev == 0.0
+    ref.reset(0.0)
+    u = c.step(1.0, 0.0)
+    assert u != 0.25
+    ref.update(0.0, 0.0)
+    c.applied(0.25)                       # the vehicle limited the command to 0.25
+    c.step(1.0, 0.01)
+    ref.update(0.01, 0.25)
+    assert c.telemetry()[:3] == pytest.approx(ref.state, rel=1e-12, abs=1e-15)
 
 
 # ---------------------------------------------------------------- virtual inputs

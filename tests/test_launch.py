@@ -10,7 +10,6 @@ import os
 import pathlib
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -24,19 +23,11 @@ from companion.experiment import LABELS, load_experiment, run_experiment
 from companion.paper import PAPER_IAE
 from companion.launch import read_flight_csv
 from companion.offboard import ROW_NAMES
-from mavlink_defs.connection import connect
+from mavlink_defs.connection import connect, free_udp_port as free_port
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MAVLOGDUMP = pathlib.Path(sys.executable).parent / "mavlogdump.py"
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def alive(pid: int) -> bool:

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 import yaml
 
-__all__ = ["ConfigError", "field", "build", "load_yaml", "load_file", "to_mapping", "check"]
+__all__ = ["ConfigError", "field", "build", "load_yaml", "load_file", "to_mapping", "check", "shipped_file"]
 
 
 class ConfigError(ValueError):
@@ -204,6 +204,18 @@ def load_yaml(path: str | pathlib.Path) -> Any:
         loc = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(str(p), "", f"invalid YAML: {loc}{problem}") from None
+
+
+def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.Path:
+    """A YAML file shipped in ``folder`` by name (its stem), or a path to one."""
+    p = pathlib.Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    cand = pathlib.Path(folder) / f"{name_or_path}.yaml"
+    if cand.exists():
+        return cand
+    names = ", ".join(sorted(q.stem for q in pathlib.Path(folder).glob("*.yaml")))
+    raise ConfigError(str(name_or_path), "", f"no such {what}; shipped: {names}, or give a .yaml path")
 
 
 def load_file(cls: type, path: str | pathlib.Path):

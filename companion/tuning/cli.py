@@ -318,12 +318,10 @@ def _run_qft(args) -> int:
 
 def _write_params(path: pathlib.Path, params: ControllerParams, header: str) -> None:
     """Write atomically (nothing half-written) and check that the file loads back unchanged."""
+    from companion.runfolder import check_writable
+    check_writable("--out", path)
     path = pathlib.Path(path)
-    if path.is_dir():
-        raise UsageError(f"--out: {path} is a directory; give a file name")
     parent = path.parent if str(path.parent) else pathlib.Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"--out: directory {parent} does not exist")
     text = header + yaml.safe_dump(to_mapping(params), sort_keys=False)
     fd, tmp = tempfile.mkstemp(prefix=".tune-", suffix=".yaml", dir=parent)
     try:

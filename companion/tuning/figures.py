@@ -16,6 +16,8 @@ import pathlib
 
 import numpy as np
 
+from companion.plots import pyplot, save_figure
+
 from .eso_select import ESOInterval
 from .models import C_response, Fp_response, Gn, Gp
 from .qft import compute_bounds, make_templates
@@ -25,7 +27,6 @@ __all__ = ["eso_figures", "qft_figures"]
 
 
 def _plt():
-    from companion.plots import pyplot
     return pyplot()
 
 
@@ -61,11 +62,7 @@ def eso_figures(tuning, iv: ESOInterval, out_dir, loop: str) -> list[pathlib.Pat
     ax.set_ylim(-0.2, 0.05)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    p = out / f"fig8_{loop}_gp_bode.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out / f"fig8_{loop}_gp_bode.png"))
 
     w = np.geomspace(1.0, 1e5, 600)
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -83,11 +80,7 @@ def eso_figures(tuning, iv: ESOInterval, out_dir, loop: str) -> list[pathlib.Pat
     ax.set_ylim(-80, 10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    p = out / f"fig9_{loop}_gn_bode.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out / f"fig9_{loop}_gn_bode.png"))
     return written
 
 
@@ -119,11 +112,7 @@ def qft_figures(tuning, design, loop_params, iv: ESOInterval, T: float, out_dir,
     ax.set_title(f"Fig. 10 analogue: templates, {loop} loop ({tp.plants} plants, G_eq {tp.model})")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = out / f"fig10_{loop}_templates.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out / f"fig10_{loop}_templates.png"))
 
     # Fig. 11: bounds and the nominal open loop on the Nichols chart.
     bounds = compute_bounds(tp, qft)
@@ -157,11 +146,7 @@ def qft_figures(tuning, design, loop_params, iv: ESOInterval, T: float, out_dir,
     ax.set_title(f"Fig. 11 analogue: bounds and L0(jw), {loop} loop")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="upper left")
-    fig.tight_layout()
-    p = out / f"fig11_{loop}_bounds.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out / f"fig11_{loop}_bounds.png"))
 
     # Fig. 12: tracking bounds and |Phi| over the template.
     wt = np.geomspace(min(qft.frequencies) / 2, min(np.pi / T, 5 * max(qft.frequencies)), 300)
@@ -184,9 +169,5 @@ def qft_figures(tuning, design, loop_params, iv: ESOInterval, T: float, out_dir,
     ax.set_ylim(-60, 10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    p = out / f"fig12_{loop}_tracking.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    written.append(p)
+    written.append(save_figure(fig, out / f"fig12_{loop}_tracking.png"))
     return written
