@@ -138,13 +138,13 @@ class LaunchSpec:
         cfg: dict = {"name": self.mission.name}
         exp = self.experiment
         if exp is not None:
-            cfg.update({"initial_position": list(exp.initial_position),
-                        "initial_attitude": list(exp.initial_attitude),
-                        "vehicle": to_mapping(exp.vehicle), "perturbation": to_mapping(exp.perturbation),
-                        "disturbance": to_mapping(exp.disturbance), "noise": to_mapping(exp.noise),
-                        "physics_dt": exp.physics_dt})
+            cfg["conditions"] = {"initial_position": list(exp.initial_position),
+                                 "initial_attitude": list(exp.initial_attitude),
+                                 "vehicle": to_mapping(exp.vehicle), "perturbation": to_mapping(exp.perturbation),
+                                 "disturbance": to_mapping(exp.disturbance), "noise": to_mapping(exp.noise),
+                                 "physics_dt": exp.physics_dt}
         if self.seed is not None:
-            cfg["seed"] = int(self.seed)
+            cfg.setdefault("conditions", {})["seed"] = int(self.seed)
         if self.vehicle_params:
             cfg["params"] = dict(self.vehicle_params)
         return cfg

@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 from companion.control.params import AttitudeLoopParams
 from companion.control.schema import ConfigError, build, field, load_yaml
-from sim_bridge.dynamics import DisturbanceParams, NoiseParams, Perturbation, QuadrotorParams
+from sim_bridge.conditions import VehicleConditions
 
 __all__ = ["VehicleProfile", "HomeParams", "VehicleConfig", "PROFILE_DIR", "PROFILES", "load_vehicle_config",
            "merge"]
@@ -58,15 +58,9 @@ class HomeParams:
 class VehicleConfig:
     name: str = field("vehicle")
     profile: VehicleProfile = field(default_factory=VehicleProfile)
-    initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    initial_attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    conditions: VehicleConditions = field(default_factory=VehicleConditions,
+                                          doc="initial state, true vehicle, perturbation, disturbance, noise, seed")
     home: HomeParams = field(default_factory=HomeParams)
-    vehicle: QuadrotorParams = field(default_factory=QuadrotorParams)
-    perturbation: Perturbation = field(default_factory=Perturbation)
-    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
-    noise: NoiseParams = field(default_factory=NoiseParams)
-    seed: int = field(0, ge=0)
-    physics_dt: float = field(0.001, gt=0, le=0.05, doc="RK4 step, s; the control period must be a whole multiple")
     lockstep_timeout: float = field(1.0, gt=0, le=60, doc="wall-clock wait for the setpoint stamped t, s")
     freewheel_speed: float = field(1.0, gt=0, le=100, doc="sim seconds per wall second while not locked to a companion")
     attitude: AttitudeLoopParams = field(default_factory=AttitudeLoopParams,
@@ -116,5 +110,5 @@ def load_vehicle_config(profile: str = "realistic", config_path: str | None = No
         data = merge(data, over)
         where = str(config_path)
     if seed is not None:
-        data = dict(data, seed=seed)
+        data = merge(data, {"conditions": {"seed": seed}})
     return build(VehicleConfig, data, where)

@@ -96,23 +96,24 @@ class Vehicle:
             from companion.control.schema import ConfigError
             raise ConfigError("", "T", f"value {self.T} is not a whole number of milliseconds; setpoints are "
                               "matched to their state by time_boot_ms (ms)")
-        steps = self.T / cfg.physics_dt
+        cond = cfg.conditions
+        steps = self.T / cond.physics_dt
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             from companion.control.schema import ConfigError
-            raise ConfigError("", "physics_dt", f"value {cfg.physics_dt} does not divide the control period "
+            raise ConfigError("", "conditions.physics_dt", f"value {cond.physics_dt} does not divide the control period "
                               f"T={self.T}; allowed: T / physics_dt a whole number")
         self.prof = cfg.profile
-        self.g = cfg.vehicle.g
+        self.g = cond.vehicle.g
         self.params = ParamStore(control.attitude, overrides=cfg.params, persist_path=cfg.param_file,
                                  where="config params", T=float(control.T))
-        self.dyn = QuadrotorDynamics(cfg.vehicle, cfg.perturbation, cfg.disturbance, cfg.physics_dt,
+        self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
                                      voltage_limits=self.prof.voltage_limits,
                                      ground_z=0.0 if self.prof.ground else None)
-        self.dyn.reset(cfg.initial_position, cfg.initial_attitude)
-        self.noise = MeasurementNoise(cfg.noise, [cfg.seed, 0])   # disarmed periods; a flight re-seeds
+        self.dyn.reset(cond.initial_position, cond.initial_attitude)
+        self.noise = MeasurementNoise(cond.noise, [cond.seed, 0])   # disarmed periods; a flight re-seeds
         self._flights = 0
         self.att = AttitudeController(self.params.attitude_params(), self.T)
-        self.att.reset(*cfg.initial_attitude)
+        self.att.reset(*cond.initial_attitude)
         self._att_dirty = False
         self.pos: PositionController | None = None
         self.t_us = 0
@@ -378,15 +379,15 @@ class Vehicle:
                 self._enter_behaviour(_behaviour(*mode))
 
     def _on_arm_latched(self) -> None:
-        cfg = self.cfg
+        cond = self.cfg.conditions
         # Each flight draws its noise from its own seeded stream, so a run does not depend on how long the
         # vehicle freewheeled before it: the first flight uses ``seed`` itself (as the in-process runner).
         self._flights += 1
-        self.noise = MeasurementNoise(cfg.noise, cfg.seed if self._flights == 1 else [cfg.seed, self._flights])
+        self.noise = MeasurementNoise(cond.noise, cond.seed if self._flights == 1 else [cond.seed, self._flights])
         if self.prof.freeze_disarmed:
             # The experiment starts here: the configured initial state at rest, disturbance time 0.
-            self.dyn.reset(cfg.initial_position, cfg.initial_attitude, t=0.0)
-            self.att.reset(*cfg.initial_attitude)
+            self.dyn.reset(cond.initial_position, cond.initial_attitude, t=0.0)
+            self.att.reset(*cond.initial_attitude)
             self.reset_counter = (self.reset_counter + 1) & 0xFF
         else:
             self.att.reset(*self.dyn.s[3:6])
@@ -394,7 +395,7 @@ class Vehicle:
 
     def _on_disarm_latched(self) -> None:
         if self.prof.freeze_disarmed:
-            self.dyn.reset(self.cfg.initial_position, self.cfg.initial_attitude, t=0.0)
+            self.dyn.reset(self.cfg.conditions.initial_position, self.cfg.conditions.initial_attitude, t=0.0)
         self._auto = None
 
     def _enter_behaviour(self, b: str) -> None:

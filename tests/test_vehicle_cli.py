@@ -56,12 +56,13 @@ def test_bad_cli_values(capsys, args, words):
 
 @pytest.mark.parametrize("text, words", [
     ("profile: {ground: maybe}\n", "profile.ground"),
-    ("initial_position: [0, 0]\n", "initial_position"),
-    ("noise: {position_power: -1.0}\n", "noise.position_power"),
+    ("conditions: {initial_position: [0, 0]}\n", "conditions.initial_position"),
+    ("conditions: {noise: {position_power: -1.0}}\n", "conditions.noise.position_power"),
+    ("initial_position: [0, 0, 0]\n", "initial_position: unknown key"),
     ("params: {MPC_THR_HOVER: 2.0}\n", "MPC_THR_HOVER"),
     ("params: {NOT_A_PARAM: 1}\n", "NOT_A_PARAM"),
     ("wings: 2\n", "wings"),
-    ("physics_dt: 0.003\n", "physics_dt"),
+    ("conditions: {physics_dt: 0.003}\n", "conditions.physics_dt"),
     ("seed: [1\n", "invalid YAML"),
 ])
 def test_bad_vehicle_yaml(capsys, tmp_path, text, words):
@@ -121,10 +122,10 @@ def test_profiles_load_and_differ():
     assert set(PROFILES) == {"paper", "realistic"}
     assert paper.profile.reverse_thrust and paper.profile.freeze_disarmed and not paper.profile.ground
     assert paper.profile.voltage_limits is None and paper.params["MPC_THR_HOVER"] == 0.05
-    assert paper.initial_position == (1.0, 1.0, 1.0)
+    assert paper.conditions.initial_position == (1.0, 1.0, 1.0)
     assert real.profile.ground and real.profile.voltage_limits == (0.0, 9.8) and real.params["MPC_THR_HOVER"] == 0.5
     # Full thrust (normalized 1) is exactly the top of the voltage range: U1_max = g / hover = 4 ka V_max / m.
-    v = real.vehicle
+    v = real.conditions.vehicle
     assert abs(v.g / real.params["MPC_THR_HOVER"] - 4 * v.ka * real.profile.voltage_limits[1] / v.m) < 1e-9
 
 

@@ -25,11 +25,12 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
     cfg = load_experiment(experiment)
     T = cfg.control.T
     vcfg = tmp_path / f"vehicle-{experiment}-{seed}-{periods}.yaml"
-    phys = {"perturbation": to_mapping(cfg.perturbation), "disturbance": to_mapping(cfg.disturbance),
-            "noise": to_mapping(cfg.noise),
-            "lockstep_timeout": 10.0}   # a loaded CI host must not make the vehicle give up on this test
+    cond = {"perturbation": to_mapping(cfg.perturbation), "disturbance": to_mapping(cfg.disturbance),
+            "noise": to_mapping(cfg.noise)}
     if noise is not None:
-        phys["noise"] = {"position_power": noise[0], "attitude_power": noise[1]}
+        cond["noise"] = {"position_power": noise[0], "attitude_power": noise[1]}
+    phys = {"conditions": cond,
+            "lockstep_timeout": 10.0}   # a loaded CI host must not make the vehicle give up on this test
     vcfg.write_text(yaml.safe_dump(phys))
     po, pg = free_udp_port(), free_udp_port()
     c, g = Client(po), Client(pg)

@@ -19,7 +19,7 @@ ODOMETRY, ATTITUDE, SIM_STATE = 331, 30, 108
 def paper(tmp_path_factory):
     d = tmp_path_factory.mktemp("streams")
     cfg = d / "vehicle.yaml"
-    cfg.write_text("noise: {position_power: 1.0e-6, attitude_power: 1.0e-7}\n"
+    cfg.write_text("conditions: {noise: {position_power: 1.0e-6, attitude_power: 1.0e-7}}\n"
                    "home: {lat: 40.0, lon: -3.5, alt: 650.0}\n")
     tlog = d / "vehicle.tlog"
     po, pg = free_udp_port(), free_udp_port()

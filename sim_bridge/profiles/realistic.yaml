@@ -6,10 +6,11 @@ profile:
   tilt_max: 0.6             # rad, roll/pitch set-point limit
   ground: true              # ground plane at z = 0, landed state, auto-disarm
   freeze_disarmed: false
-initial_position: [0.0, 0.0, 0.0]   # on the ground at the local origin
-initial_attitude: [0.0, 0.0, 0.0]
-noise: {position_power: 0.0, attitude_power: 0.0}
-disturbance: {kind: none}
+conditions:
+  initial_position: [0.0, 0.0, 0.0]   # on the ground at the local origin
+  initial_attitude: [0.0, 0.0, 0.0]
+  noise: {position_power: 0.0, attitude_power: 0.0}
+  disturbance: {kind: none}
 params:
   MPC_THR_HOVER: 0.5        # hover thrust: U1_max = g / 0.5 = 2 g, consistent with voltage_limits
   # The attitude loop keeps the paper's parameters (ADRC-GPC, ATT_GPC_LAM 1e-9; a vehicle config can

@@ -1,0 +1,30 @@
+"""The conditions a simulated vehicle flies in: one shape for experiments and vehicle configurations.
+
+``VehicleConditions`` is the ``conditions:`` block of an experiment file
+(``companion/experiments/*.yaml``, Section V of the paper) and of a vehicle
+profile or ``--config`` file (``sim_bridge/profiles/*.yaml``): the initial
+state, the true vehicle (Table 1), its perturbation from the nominal one
+(Section V-B), the disturbances of eq. (50), the measurement noise, the RK4
+step and the noise seed.  ``launch`` hands an experiment's block to the
+vehicle unchanged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.control.schema import field
+from sim_bridge.dynamics import DisturbanceParams, NoiseParams, Perturbation, QuadrotorParams
+
+__all__ = ["VehicleConditions"]
+
+
+@dataclass(frozen=True)
+class VehicleConditions:
+    initial_position: tuple[float, float, float] = field((0.0, 0.0, 0.0), doc="m, paper frame (x North, y West, z Up)")
+    initial_attitude: tuple[float, float, float] = field((0.0, 0.0, 0.0), doc="rad, ZYX Euler (phi, theta, psi)")
+    vehicle: QuadrotorParams = field(default_factory=QuadrotorParams)
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    physics_dt: float = field(0.001, gt=0, le=0.05, doc="RK4 step, s; the control period must be a whole multiple")
+    seed: int = field(0, ge=0, doc="measurement-noise seed")
