@@ -1,16 +1,13 @@
 """``adrc-sitl``: the command-line entry point.
 
-Each subcommand lives in its own module, which provides
-``add_arguments(parser)`` and ``run(args) -> int``:
-
-=============  ====================================
-reproduce      :mod:`companion.reproduce`
-tune           :mod:`companion.tuning.cli`
-vehicle        :mod:`sim_bridge.cli`
-companion      :mod:`companion.offboard_cli`
-launch         :mod:`companion.launch`
-bench          :mod:`companion.bench`
-=============  ====================================
+Each subcommand is a module that provides ``add_arguments(parser)`` and
+``run(args) -> int``.  Subcommands are registered as entry points of the
+group ``adrc_sitl.commands`` (``pyproject.toml``): the companion's own
+(``companion``, ``tune``) and the simulator's (``vehicle``, ``launch``,
+``reproduce``, ``bench``, in :mod:`sim_bridge`).  This dispatcher imports only
+the module of the subcommand it runs, and knows the simulator's commands only
+through their registration, so ``adrc-sitl companion`` on a companion
+computer never loads the simulator.
 
 Exit codes: 0 success, 1 the job ran but failed (mission incomplete, peer
 lost, ...), 2 bad input (one line on stderr naming file, key, value and
@@ -24,14 +21,13 @@ import sys
 
 from companion.control.schema import ConfigError
 
-SUBCOMMANDS = {
-    "reproduce": ("companion.reproduce", "run the paper's experiments in-process and print Tables 2-4"),
-    "tune": ("companion.tuning.cli", "ESO bandwidth, GPC equivalent model, QFT bounds and automatic tuning"),
-    "vehicle": ("sim_bridge.cli", "start one PX4-compatible SITL vehicle on MAVLink/UDP"),
-    "companion": ("companion.offboard_cli", "fly a mission offboard against a PX4-like vehicle"),
-    "launch": ("companion.launch", "start vehicle + companion, fly a mission, write a run folder"),
-    "bench": ("companion.bench", "measure the speed of the control core and the SITL"),
-}
+__all__ = ["main", "standalone_main", "UsageError", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
+           "EXIT_INTERRUPTED"]
+
+GROUP = "adrc_sitl.commands"
+# The companion's own subcommands (also registered; listed here so they start without an entry-point scan).
+OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli"}
+ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "bench")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -40,17 +36,29 @@ class UsageError(Exception):
     """Bad input that is not a configuration file problem (a CLI value, a URL): exit code 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def commands() -> dict[str, str]:
+    """Subcommand name -> module, from the installed entry points (and the companion's own)."""
+    from importlib.metadata import entry_points
+    found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group=GROUP)}
+    found.update(OWN)
+    return dict(sorted(found.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
+
+
+def _summary(module) -> str:
+    return (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every registered subcommand, or just ``only`` (imported alone)."""
     parser = argparse.ArgumentParser(prog="adrc-sitl", description="ADRC-GPC quadrotor control over MAVLink SITL")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_text) in SUBCOMMANDS.items():
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name and module.startswith(exc.name):
-                continue  # a subcommand not built yet in this checkout
-            raise
-        p = sub.add_parser(name, help=help_text, description=(mod.__doc__ or help_text).strip().splitlines()[0])
+    table = {only: OWN[only]} if only in OWN else commands()
+    for name, module in table.items():
+        if only is not None and name != only:
+            continue
+        mod = importlib.import_module(module)
+        text = _summary(mod)
+        p = sub.add_parser(name, help=text, description=text)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
@@ -71,7 +79,10 @@ def _run_guarded(command: str, run, args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = argv[0] if argv else None
+    known = first if first in OWN or (first and first in commands()) else None
+    parser = build_parser(known)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
@@ -80,10 +91,8 @@ def main(argv=None) -> int:
 
 
 def standalone_main(command: str, module, argv=None) -> int:
-    """``python -m <module>`` = ``adrc-sitl <command>`` (same arguments, errors and exit codes), without
-    importing the other subcommands (faster start-up for the processes ``launch`` starts)."""
-    parser = argparse.ArgumentParser(prog=f"adrc-sitl {command}",
-                                     description=(module.__doc__ or command).strip().splitlines()[0])
+    """``python -m <module>`` = ``adrc-sitl <command>`` (same arguments, errors and exit codes)."""
+    parser = argparse.ArgumentParser(prog=f"adrc-sitl {command}", description=_summary(module) or command)
     module.add_arguments(parser)
     return _run_guarded(command, module.run, parser.parse_args(argv))
 

@@ -3,7 +3,7 @@
 A mission is a list of segments flown one after the other.  Every segment
 gives the position loop its reference r(t) = (x, y, z, psi) in the paper frame
 (x North, y West, z Up, yaw psi about z Up: Section II of the paper); the
-companion converts to NED on the wire (DESIGN.md section 5).  Positions are
+companion converts to NED on the wire (docs/architecture.md, "Frames").  Positions are
 local (metres from the vehicle's local origin); ``psi`` left out keeps the
 yaw set-point of the segment before (the first segment: the yaw measured when
 the mission starts).
@@ -31,12 +31,16 @@ perturbation, noise, disturbance eq. (50), physics step, seed) and the
 controller parameters then come from ``companion/experiments/<name>.yaml``
 and are not repeated in the mission.
 
-``control`` (optional, the shape of a controller parameter file) sets both
-loops' parameters for this mission: the position loop in the companion, the
-attitude loop in the vehicle (``adrc-sitl launch`` passes it on).
+``control`` (optional, the shape of a controller parameter file, partial:
+only the keys it gives change) sets both loops' parameters for this mission
+over the experiment's and the paper's: the position loop in the companion,
+the attitude loop in the vehicle (``adrc-sitl launch`` passes it on).
+``profile`` names the vehicle profile ``launch`` starts (the simulator
+checks the name; the companion does not use it).
 
-``limits`` is the saturation the position loop respects (DESIGN.md section 6):
-normalized thrust range and tilt limit; the ESOs are fed the limited input.
+``limits`` is the saturation the position loop respects (docs/architecture.md,
+"Limits"): normalized thrust range and tilt limit; the ESOs are fed the
+limited input.
 ``limits: null`` is the paper's unlimited loop, eq. (4)-(6) as the experiment
 says (the wire range is then only guarded, never expected to bind).
 """
@@ -47,18 +51,19 @@ import pathlib
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
+from companion.config import load_mapping, shipped_file
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
-from companion.control.schema import ConfigError, build, field, load_yaml, shipped_file
+from companion.control.schema import ConfigError, Overrides, build, field, to_mapping
+from companion.experiment import load_experiment_spec
 from companion.reference import ReferenceParams, reference_at
 
 __all__ = [
     "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8",
     "Yaw", "Takeoff", "Land", "ExperimentSegment", "Pose", "Timeline", "mission_path", "load_mission",
-    "build_mission", "mission_experiment", "shipped_missions", "PROFILES",
+    "build_mission", "mission_experiment", "shipped_missions", "mission_to_mapping", "segment_type",
 ]
 
 MISSION_DIR = pathlib.Path(__file__).parent / "missions"
-PROFILES = ("paper", "realistic")
 
 Vec3 = tuple[float, float, float]
 
@@ -277,7 +282,7 @@ def segment_type(seg) -> str:
 
 @dataclass(frozen=True)
 class Limits:
-    """Saturation of the position loop (DESIGN.md section 6), in the vehicle's normalized thrust."""
+    """Saturation of the position loop (docs/architecture.md, "Limits"), in the vehicle's normalized thrust."""
 
     thrust: tuple[float, float] = field((0.0, 1.0), doc="normalized collective thrust range [min, max]")
     tilt_max: float | None = field(0.6, gt=0, lt=math.pi / 2, doc="rad; null = no tilt limit")
@@ -293,12 +298,13 @@ class Mission:
     name: str = field("mission")
     description: str = field("")
     experiment: str | None = field(None, doc="paper experiment whose vehicle conditions this mission flies")
-    profile: str = field("realistic", choices=PROFILES, doc="the vehicle profile launch starts")
+    profile: str = field("realistic", doc="the vehicle profile launch starts (paper | realistic)")
     controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS, doc="position-loop law (--controller overrides)")
     limits: Limits | None = field(default_factory=Limits)
     finish: str = field("disarm", choices=("disarm", "loiter"),
                         doc="after the last segment (unless it is a land): disarm, or hand over to AUTO_LOITER")
-    control: ControllerParams | None = field(None, doc="controller parameters (both loops); default: the paper's")
+    control: Overrides[ControllerParams] | None = field(None, doc="controller parameters (both loops) over the "
+                                                              "experiment's and the paper's; partial")
     inversion: str | None = field(None, choices=(None, "paper", "exact"),
                                   doc="eq. (6) as printed or the exact inverse of eq. (3); default: the "
                                       "experiment's, else exact")
@@ -338,15 +344,9 @@ def build_mission(data: Any, where: str = "", default_name: str = "mission") -> 
     header.setdefault("name", default_name)
     # Built on its own so an error inside names its key (limits.thrust), not just "limits".
     raw_limits = header.pop("limits", _DEFAULT)
-    raw_control = header.pop("control", None)
     mission = build(Mission, header, where)
     if raw_limits is not _DEFAULT:
         mission = replace(mission, limits=None if raw_limits is None else build(Limits, raw_limits, where, "limits"))
-    if raw_control is not None:
-        if mission.experiment is not None:
-            raise ConfigError(where, "control", "a mission flying a paper experiment takes its controller "
-                              "parameters from the experiment (override them with --params)")
-        mission = replace(mission, control=build(ControllerParams, raw_control, where, "control"))
     if not isinstance(raw_segments, (list, tuple)) or not raw_segments:
         raise ConfigError(where, "segments", "required: a non-empty list of segments")
     segs = tuple(_build_segment(s, where, f"segments[{i}]") for i, s in enumerate(raw_segments))
@@ -357,13 +357,16 @@ def build_mission(data: Any, where: str = "", default_name: str = "mission") -> 
             raise ConfigError(where, f"segments[{i}].type", "'takeoff' must be the first segment")
         if isinstance(s, ExperimentSegment) and mission.experiment is None:
             raise ConfigError(where, f"segments[{i}].type", "an 'experiment' segment needs the mission key 'experiment'")
-    mission = replace(mission, segments=segs)
-    if mission.experiment is not None:
-        try:
-            mission_experiment(mission)
-        except ConfigError as exc:
-            raise ConfigError(where, "experiment", f"{mission.experiment!r}: {exc}") from None
-    return mission
+    return replace(mission, segments=segs)
+
+
+def mission_to_mapping(mission: Mission) -> dict:
+    """The mapping :func:`build_mission` reads back to ``mission`` (segments with their ``type``)."""
+    data = {f: to_mapping(getattr(mission, f)) for f in ("name", "description", "experiment", "profile",
+                                                          "controller", "limits", "finish", "control",
+                                                          "inversion")}
+    data["segments"] = [dict(type=segment_type(s), **to_mapping(s)) for s in mission.segments]
+    return data
 
 
 def mission_path(name_or_path: str) -> pathlib.Path:
@@ -377,15 +380,17 @@ def shipped_missions() -> list[str]:
 
 def load_mission(name_or_path: str) -> Mission:
     p = mission_path(name_or_path)
-    return build_mission(load_yaml(p), str(p), default_name=p.stem)
+    return build_mission(load_mapping(p), str(p), default_name=p.stem)
 
 
-def mission_experiment(mission: Mission):
-    """The :class:`companion.experiment.ExperimentConfig` the mission flies, or None."""
+def mission_experiment(mission: Mission, where: str = ""):
+    """The :class:`companion.experiment.ExperimentSpec` the mission flies (its file read), or None."""
     if mission.experiment is None:
         return None
-    from companion.experiment import load_experiment
-    return load_experiment(mission.experiment)
+    try:
+        return load_experiment_spec(mission.experiment)
+    except ConfigError as exc:
+        raise ConfigError(where, "experiment", f"{mission.experiment!r}: {exc}") from None
 
 
 # --------------------------------------------------------------------------- timeline

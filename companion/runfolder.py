@@ -47,6 +47,9 @@ def make_run_dir(root: str | os.PathLike = "runs", label: str = "run") -> pathli
             return d
         except FileExistsError:
             continue
+        except OSError as exc:
+            from companion.cli import UsageError
+            raise UsageError(f"--out {root}: cannot create a run folder: {exc.strerror or exc}") from None
     raise RuntimeError(f"cannot create a run folder under {root}")
 
 

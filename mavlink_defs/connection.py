@@ -21,10 +21,11 @@ from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES"]
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES"]
 
 MODES = ("udpin", "udpout")
 PEER_TIMEOUT = 5.0   # s
+INSTANCES = range(0, 255)   # PX4 SITL instance N flies as system id N + 1 (<= 255)
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

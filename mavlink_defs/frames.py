@@ -1,4 +1,4 @@
-"""Frame, attitude and thrust conversions between the paper and MAVLink (DESIGN.md section 5).
+"""Frame, attitude and thrust conversions between the paper and MAVLink (docs/architecture.md, "Frames").
 
 Paper frame: world x North, y West, z Up (NWU), body forward-left-up (FLU),
 ZYX Euler angles (phi, theta, psi): R = Rz(psi) Ry(theta) Rx(phi), the

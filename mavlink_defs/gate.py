@@ -1,6 +1,6 @@
 """The single inbound gate: every received datagram passes here before any handler sees it.
 
-DESIGN.md section 11: signing, target checks and input validation live in
+Signing, target checks and input validation live in
 one place.  :meth:`InboundGate.feed` takes one UDP datagram and returns the
 messages that pass; everything else is counted by reason and reported to
 ``on_reject`` (never raised), so no handler has to trust a field:

@@ -2,22 +2,29 @@
 
 ``custom_mode = main << 16 | sub << 24``; base_mode always has
 CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed and the control-mode flags
-of the mode (DESIGN.md section 9, reference/px4-mavlink-brief.md section 1).
+of the mode, as PX4's ``src/modules/commander/px4_custom_mode.h`` and ``mavlink_main.cpp``.
 """
 from __future__ import annotations
 
 import enum
 
+from pymavlink.dialects.v20 import common as _mavlink
+
 __all__ = ["MainMode", "AutoSubMode", "PosctlSubMode", "custom_mode", "decode_custom_mode", "mode_name",
            "mode_from_name", "base_mode_for", "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MODE_NAMES",
-           "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC"]
+           "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC", "TYPE_MASK_ATTITUDE"]
 
-MAV_TYPE_QUADROTOR = 2
-MAV_AUTOPILOT_PX4 = 12
-BASE_MODE_CUSTOM = 1
-BASE_MODE_ARMED = 128
-_STABILIZE, _GUIDED, _AUTO, _MANUAL = 16, 8, 4, 64
+MAV_TYPE_QUADROTOR = _mavlink.MAV_TYPE_QUADROTOR
+MAV_AUTOPILOT_PX4 = _mavlink.MAV_AUTOPILOT_PX4
+BASE_MODE_CUSTOM = _mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+BASE_MODE_ARMED = _mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+_STABILIZE, _GUIDED = _mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED, _mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+_AUTO, _MANUAL = _mavlink.MAV_MODE_FLAG_AUTO_ENABLED, _mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force
+# SET_ATTITUDE_TARGET flown by attitude and thrust only: PX4 ignores q when a body rate is not ignored.
+TYPE_MASK_ATTITUDE = (_mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                      | _mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                      | _mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 
 class MainMode(enum.IntEnum):
@@ -85,7 +92,7 @@ def mode_from_name(name: str) -> tuple[int, int]:
 
 
 def base_mode_for(main: int, armed: bool) -> int:
-    """base_mode as PX4 sends it for a multicopter in ``main`` mode (brief section 1)."""
+    """base_mode as PX4 sends it for a multicopter in ``main`` mode (PX4 ``commander``'s ``get_base_mode``)."""
     flags = BASE_MODE_CUSTOM
     if main in (MainMode.MANUAL, MainMode.ALTCTL, MainMode.POSCTL, MainMode.STABILIZED):
         flags |= _MANUAL | _STABILIZE

@@ -10,9 +10,32 @@ from __future__ import annotations
 import struct
 import time
 
-__all__ = ["TlogWriter"]
+__all__ = ["TlogWriter", "read_tlog"]
 
 _STAMP = struct.Struct(">Q")
+
+
+def read_tlog(path):
+    """(time stamp in us, message) for every frame of a .tlog, decoded (checksummed) with the project's dialect."""
+    import pathlib
+
+    from mavlink_defs.gate import InboundGate
+    gate = InboundGate(None)
+    data = pathlib.Path(path).read_bytes()
+    i, n = 0, len(data)
+    while i + 9 <= n:
+        t = _STAMP.unpack_from(data, i)[0]
+        j = i + 8
+        magic = data[j]
+        if magic == 0xFD and j + 3 <= n:
+            size = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
+        elif magic == 0xFE and j + 2 <= n:
+            size = 8 + data[j + 1]
+        else:
+            break
+        for msg in gate.feed(data[j:j + size]):
+            yield t, msg
+        i = j + size
 
 
 class TlogWriter:

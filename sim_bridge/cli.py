@@ -1,7 +1,7 @@
 """``adrc-sitl vehicle``: start one PX4-compatible SITL quadrotor on MAVLink 2 / UDP.
 
     adrc-sitl vehicle [--instance N] [--profile paper|realistic] [--lockstep|--realtime]
-                      [--config vehicle.yaml] [--params params.yaml] [--seed S]
+                      [--config vehicle.yaml] [--params params.yaml] [--seed S] [--plan plan.yaml]
                       [--offboard-url URL] [--gcs-url URL] [--tlog PATH]
                       [--truth-csv PATH]
                       [--offboard-bind HOST:PORT] [--gcs-bind HOST:PORT]
@@ -14,6 +14,12 @@ local port, or from ``--*-bind``) or make the vehicle listen
 (``udpin:HOST:PORT``).  Once the sockets are bound it prints
 ``READY sysid=<id> offboard=<host:port> gcs=<host:port>`` (its local
 addresses) on stdout; SIGTERM or SIGINT closes the logs and exits 0.
+
+The configuration is the profile, ``--config`` merged over it, the noise
+seed, and the attitude loop: the airframe's (the config's ``attitude:``)
+with a partial ``--params`` file applied over it.  ``--plan`` instead reads
+everything from the ``vehicle`` and ``control`` blocks of a run plan that
+``adrc-sitl launch`` wrote (resolved once there; nothing else is read).
 """
 from __future__ import annotations
 
@@ -21,8 +27,9 @@ import gc
 import signal
 import sys
 
+from companion.config import load_overrides
 from companion.control.params import ControllerParams
-from companion.control.schema import ConfigError, load_file
+from companion.control.schema import ConfigError, build
 from mavlink_defs.connection import EndpointError, parse_url
 
 __all__ = ["add_arguments", "run", "build_server"]
@@ -31,7 +38,7 @@ __all__ = ["add_arguments", "run", "build_server"]
 def add_arguments(parser) -> None:
     parser.add_argument("--instance", type=int, default=0, metavar="N",
                         help="instance number: system id N+1, PX4 SITL ports with offset N (default 0)")
-    parser.add_argument("--profile", default="realistic", metavar="NAME",
+    parser.add_argument("--profile", default=None, metavar="NAME",
                         help="vehicle profile: paper | realistic (default realistic)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
@@ -41,6 +48,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", metavar="params.yaml",
                         help="controller parameter file (ControllerParams); its attitude part and T are used")
     parser.add_argument("--seed", type=int, default=None, metavar="S", help="noise seed (overrides the config)")
+    parser.add_argument("--plan", metavar="plan.yaml",
+                        help="a run plan written by 'adrc-sitl launch' (its vehicle and control blocks); "
+                             "excludes --profile, --config, --params and --seed")
     parser.add_argument("--offboard-url", metavar="URL", help="offboard link: udpout:HOST:PORT or udpin:HOST:PORT")
     parser.add_argument("--gcs-url", metavar="URL", help="GCS link: udpout:HOST:PORT or udpin:HOST:PORT")
     parser.add_argument("--offboard-bind", metavar="HOST:PORT", help="local address of the offboard link")
@@ -65,21 +75,43 @@ def _bind(value: str | None, flag: str):
     return ep.address
 
 
+def load_configuration(args):
+    """(VehicleConfig, ControllerParams) from a run plan, or from the profile, --config, --seed and --params."""
+    from sim_bridge.config import PROFILES, load_vehicle_config, vehicle_config_from_mapping
+    if args.plan is not None:
+        from companion.flightplan import read_run_plan
+        given = [f for f, v in (("--profile", args.profile), ("--config", args.config), ("--params", args.params),
+                                ("--seed", args.seed)) if v is not None]
+        if given:
+            raise _usage(f"--plan {args.plan}: cannot be combined with {', '.join(given)} (the plan is resolved)")
+        plan = read_run_plan(args.plan)
+        if "vehicle" not in plan:
+            raise ConfigError(args.plan, "vehicle", "required key is missing (is this a plan written by launch?)")
+        cfg = vehicle_config_from_mapping(plan["vehicle"], args.plan, "vehicle")
+        return cfg, build(ControllerParams, plan["control"], args.plan, "control")
+    profile = args.profile or "realistic"
+    if profile not in PROFILES:
+        raise _usage(f"--profile {profile!r}: allowed one of {', '.join(PROFILES)}")
+    if args.seed is not None and args.seed < 0:
+        raise _usage(f"--seed {args.seed}: allowed >= 0")
+    cfg = load_vehicle_config(profile, args.config, args.seed)
+    # The attitude loop: the airframe's (the profile and --config), with a --params file applied over it.
+    control = ControllerParams(attitude=cfg.attitude)
+    if args.params:
+        control = load_overrides(ControllerParams, args.params).apply(control)
+    return cfg, control
+
+
 def build_server(args):
     """Validate the arguments and bind the links; returns the server (sockets open)."""
-    from sim_bridge.config import PROFILES, load_vehicle_config
+    from mavlink_defs.connection import INSTANCES
     from sim_bridge.server import LinkError, VehicleServer, default_endpoints
     from sim_bridge.vehicle import Vehicle
 
-    if args.profile not in PROFILES:
-        raise _usage(f"--profile {args.profile!r}: allowed one of {', '.join(PROFILES)}")
-    if not 0 <= args.instance <= 254:
-        raise _usage(f"--instance {args.instance}: allowed 0..254 (system id N+1 <= 255)")
-    if args.seed is not None and args.seed < 0:
-        raise _usage(f"--seed {args.seed}: allowed >= 0")
-    cfg = load_vehicle_config(args.profile, args.config, args.seed)
-    # The attitude loop: the --params file's, else the airframe's (the profile and --config).
-    control = load_file(ControllerParams, args.params) if args.params else ControllerParams(attitude=cfg.attitude)
+    if args.instance not in INSTANCES:
+        raise _usage(f"--instance {args.instance}: allowed {INSTANCES.start}..{INSTANCES.stop - 1} "
+                     "(system id N+1 <= 255)")
+    cfg, control = load_configuration(args)
     off_ep, gcs_ep, off_port, gcs_port = default_endpoints(args.instance)
     off_local = gcs_local = None
     try:
@@ -102,7 +134,8 @@ def build_server(args):
             if exc.where:
                 raise
             # A value that only fails in combination (T with physics_dt, ...): name the files it came from.
-            where = " + ".join(str(f) for f in (args.params, args.config) if f) or f"profile {args.profile}"
+            where = (" + ".join(str(f) for f in (args.plan, args.params, args.config) if f)
+                     or f"profile {args.profile or 'realistic'}")
             raise ConfigError(where, exc.key, exc.problem) from None
         raise ConfigError(args.params or "params", "", str(exc)) from None
     try:

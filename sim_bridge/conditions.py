@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from companion.control.schema import field
 from sim_bridge.dynamics import DisturbanceParams, NoiseParams, Perturbation, QuadrotorParams
 
-__all__ = ["VehicleConditions"]
+__all__ = ["VehicleConditions", "check_control_period"]
 
 
 @dataclass(frozen=True)
@@ -28,3 +28,16 @@ class VehicleConditions:
     noise: NoiseParams = field(default_factory=NoiseParams)
     physics_dt: float = field(0.001, gt=0, le=0.05, doc="RK4 step, s; the control period must be a whole multiple")
     seed: int = field(0, ge=0, doc="measurement-noise seed")
+
+
+def check_control_period(T: float, physics_dt: float, over_the_wire: bool = True) -> None:
+    """The control period must be a whole number of physics steps and, flown over MAVLink, of
+    milliseconds (lockstep matches a setpoint to its state by time_boot_ms)."""
+    from companion.control.schema import ConfigError
+    steps = T / physics_dt
+    if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+        raise ConfigError("", "conditions.physics_dt", f"value {physics_dt} does not divide the control period "
+                          f"T={T}; allowed: T / physics_dt a whole number")
+    if over_the_wire and abs(T * 1e3 - round(T * 1e3)) > 1e-6:
+        raise ConfigError("", "control.T", f"value {T} is not a whole number of milliseconds; setpoints are "
+                          "matched to their state by time_boot_ms (ms)")

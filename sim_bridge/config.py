@@ -1,11 +1,13 @@
-"""Vehicle profiles and the vehicle configuration file (DESIGN.md section 6).
+"""Vehicle profiles and the vehicle configuration file.
 
 A profile (``sim_bridge/profiles/<name>.yaml``) and the optional
 ``--config vehicle.yaml`` have the same shape, :class:`VehicleConfig`; the
 config file is merged key by key over the profile and the result validated
-once.  The physics dataclasses (vehicle constants of Table 1, the
-perturbation of Section V-B, the disturbance of eq. (50), the measurement
-noise) are those of :mod:`sim_bridge.dynamics`.
+once.  Its ``conditions:`` block (initial state, Table 1 vehicle,
+perturbation of Section V-B, disturbance of eq. (50), noise, seed) is
+:class:`sim_bridge.conditions.VehicleConditions`, the same block an
+experiment file has.  A run plan written by ``launch`` carries the whole
+resolved configuration in its ``vehicle`` block (:func:`vehicle_config_from_mapping`).
 
 ``paper``: eq. (1)-(2) as written: no actuator limits, reverse thrust, a
 large thrust authority (MPC_THR_HOVER 0.05: U1_max = g / 0.05 = 196 m/s^2;
@@ -23,12 +25,13 @@ import pathlib
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from companion.config import load_mapping
 from companion.control.params import AttitudeLoopParams
-from companion.control.schema import ConfigError, build, field, load_yaml
+from companion.control.schema import ConfigError, build, field
 from sim_bridge.conditions import VehicleConditions
 
 __all__ = ["VehicleProfile", "HomeParams", "VehicleConfig", "PROFILE_DIR", "PROFILES", "load_vehicle_config",
-           "merge"]
+           "load_profile_data", "vehicle_config_from_mapping", "merge", "check_profile"]
 
 PROFILE_DIR = pathlib.Path(__file__).parent / "profiles"
 PROFILES = ("paper", "realistic")
@@ -84,30 +87,32 @@ def merge(base: Any, over: Any) -> Any:
     return over
 
 
-def profile_path(name: str) -> pathlib.Path:
-    p = PROFILE_DIR / f"{name}.yaml"
-    if name not in PROFILES or not p.exists():
-        raise ConfigError("--profile", "", f"unknown profile {name!r}; allowed one of {', '.join(PROFILES)}")
-    return p
+def check_profile(name: str, where: str = "--profile", key: str = "") -> str:
+    """``name`` if it is a shipped profile, else a one-line ConfigError naming ``where`` (and ``key``)."""
+    if name not in PROFILES or not (PROFILE_DIR / f"{name}.yaml").exists():
+        raise ConfigError(where, key, f"unknown profile {name!r}; allowed one of {', '.join(PROFILES)}")
+    return name
+
+
+def load_profile_data(profile: str) -> dict:
+    """A shipped profile's mapping (parsed once)."""
+    return load_mapping(PROFILE_DIR / f"{check_profile(profile)}.yaml")
+
+
+def vehicle_config_from_mapping(data: Mapping[str, Any], where: str, prefix: str = "") -> VehicleConfig:
+    return build(VehicleConfig, data, where, prefix)
 
 
 def load_vehicle_config(profile: str = "realistic", config_path: str | None = None,
-                        seed: int | None = None) -> VehicleConfig:
-    """The profile, with ``config_path`` merged over it, validated; ``seed`` overrides the file's."""
-    ppath = profile_path(profile)
-    data = load_yaml(ppath) or {}
-    where = str(ppath)
-    if not isinstance(data, Mapping):
-        raise ConfigError(where, "", "expected a mapping")
+                        seed: int | None = None, profile_data: Mapping[str, Any] | None = None) -> VehicleConfig:
+    """The profile, with ``config_path`` merged over it, validated; ``seed`` overrides the conditions' seed."""
+    data = dict(profile_data) if profile_data is not None else load_profile_data(profile)
+    where = str(PROFILE_DIR / f"{profile}.yaml")
     if config_path is not None:
-        over = load_yaml(config_path)
-        if over is None:
-            over = {}
-        if not isinstance(over, Mapping):
-            raise ConfigError(str(config_path), "", f"expected a mapping, got {over!r}")
+        over = load_mapping(config_path)
         # Validate the user's file on its own first, so errors name it.
-        build(VehicleConfig, merge(data, over), str(config_path))
         data = merge(data, over)
+        build(VehicleConfig, data, str(config_path))
         where = str(config_path)
     if seed is not None:
         data = merge(data, {"conditions": {"seed": seed}})

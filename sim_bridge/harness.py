@@ -19,15 +19,22 @@ import subprocess
 import sys
 import time
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from mavlink_defs import frames
 from mavlink_defs.connection import connect, free_udp_port
-from mavlink_defs.px4 import custom_mode
+from mavlink_defs.px4 import FORCE_MAGIC, TYPE_MASK_ATTITUDE, custom_mode
 
 __all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE"]
 
 READY_RE = re.compile(r"^READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)$")
 
+_BASE_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
+
+def _arm_params(arm: bool, force: bool) -> tuple[float, float]:
+    """MAV_CMD_COMPONENT_ARM_DISARM param1, param2 (PX4's magic number forces)."""
+    return (1.0 if arm else 0.0), (float(FORCE_MAGIC) if force else 0.0)
 
 
 class VehicleProcess:
@@ -130,26 +137,27 @@ class Client:
         return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd and (cond is None or cond(m)))
 
     def set_mode(self, main: int, sub: int = 0, timeout: float = 3.0):
-        return self.command(176, 1, main, sub, timeout=timeout)
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, _BASE_CUSTOM, main, sub, timeout=timeout)
 
     def arm(self, arm: bool = True, force: bool = False, timeout: float = 3.0):
-        return self.command(400, 1.0 if arm else 0.0, 21196.0 if force else 0.0, timeout=timeout)
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *_arm_params(arm, force), timeout=timeout)
 
     def set_interval(self, msgid: int, interval_us: float, timeout: float = 3.0):
-        return self.command(511, msgid, interval_us, timeout=timeout)
+        return self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us, timeout=timeout)
 
     def setpoint(self, time_boot_ms: int, phi: float, theta: float, psi: float, thrust: float,
-                 type_mask: int = 7, q=None, target_system=None) -> None:
+                 type_mask: int = TYPE_MASK_ATTITUDE, q=None, target_system=None) -> None:
         """SET_ATTITUDE_TARGET from paper-frame angles (NED quaternion on the wire)."""
         if q is None:
             q = frames.paper_euler_to_ned_quaternion(phi, theta, psi)
         ts = self.target if target_system is None else target_system
         self.mav.set_attitude_target_send(int(time_boot_ms), ts, 1, type_mask, list(q), 0.0, 0.0, 0.0, thrust)
 
-    def param_set(self, name: str, value: float, param_type: int = 9, timeout: float = 3.0):
+    def param_set(self, name: str, value: float, param_type: int = mavlink.MAV_PARAM_TYPE_REAL32,
+                  timeout: float = 3.0):
         import struct
         wire = value
-        if param_type == 6:
+        if param_type == mavlink.MAV_PARAM_TYPE_INT32:
             wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         self.mav.param_set_send(self.target, 1, name.encode(), wire, param_type)
         return self.wait("PARAM_VALUE", timeout, lambda m: _pname(m.param_id) == name)
@@ -211,10 +219,10 @@ class Pilot:
                         wall_timeout=wall_timeout)
 
     def set_mode(self, answer, main: int, sub: int = 0):
-        return self.command(answer, 176, 1, main, sub)
+        return self.command(answer, mavlink.MAV_CMD_DO_SET_MODE, _BASE_CUSTOM, main, sub)
 
     def arm(self, answer, arm: bool = True, force: bool = False):
-        return self.command(answer, 400, 1.0 if arm else 0.0, 21196.0 if force else 0.0)
+        return self.command(answer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *_arm_params(arm, force))
 
     def of_type(self, type_):
         return [m for m in self.msgs if m.get_type() == type_]

@@ -21,16 +21,18 @@ import struct
 from dataclasses import dataclass
 
 import yaml
+from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.params import CONTROLLER_KINDS, AttitudeLoopParams
 from companion.control.eso import DISCRETIZATIONS
 from companion.control.schema import ConfigError, build, load_yaml
 
-__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "MAV_PARAM_TYPE_REAL32", "MAV_PARAM_TYPE_INT32",
-           "ATT_CTRL_KINDS", "encode_value", "decode_value"]
+__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
 
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
+# Integer types a client may send an INT32 parameter in: all travel bytewise in the float field.
+_BYTEWISE_INTS = frozenset({INT32, mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8,
+                            mavlink.MAV_PARAM_TYPE_UINT16, mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT32})
 ATT_CTRL_KINDS = CONTROLLER_KINDS  # index = ATT_CTRL value (adrc_sitl.xml ADRC_ATT_CONTROLLER)
 
 
@@ -55,7 +57,7 @@ def _meta(path):
     return f.metadata, getattr(obj, path[-1])
 
 
-def _att(name, path, doc, typ=MAV_PARAM_TYPE_REAL32):
+def _att(name, path, doc, typ=REAL32):
     meta, default = _meta(path)
     lo = meta.get("ge") if meta.get("ge") is not None else meta.get("gt")
     hi = meta.get("le") if meta.get("le") is not None else meta.get("lt")
@@ -64,7 +66,7 @@ def _att(name, path, doc, typ=MAV_PARAM_TYPE_REAL32):
 
 
 def _specs() -> tuple[ParamSpec, ...]:
-    R, I = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
+    R, I = REAL32, INT32
     s = [
         ParamSpec("MPC_THR_HOVER", R, 0.5, 0.01, 0.9, "hover thrust: normalized thrust = U1 MPC_THR_HOVER / g"),
         ParamSpec("MPC_LAND_SPEED", R, 0.7, 0.1, 5.0, "descent speed in land mode, m/s"),
@@ -104,15 +106,15 @@ PARAM_SPECS = _specs()
 
 def encode_value(spec: ParamSpec, value: float) -> float:
     """The float that goes in PARAM_VALUE.param_value (INT32 bytewise, as PX4)."""
-    if spec.type == MAV_PARAM_TYPE_INT32:
+    if spec.type == INT32:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
 
 
 def decode_value(spec: ParamSpec, wire: float, wire_type: int) -> float:
     """The value a PARAM_SET carries (bytewise INT32; a REAL32 for an INT32 param is taken if integral)."""
-    if spec.type == MAV_PARAM_TYPE_INT32:
-        if wire_type == MAV_PARAM_TYPE_INT32 or wire_type in (1, 2, 3, 4, 5):
+    if spec.type == INT32:
+        if wire_type in _BYTEWISE_INTS:
             return float(struct.unpack("<i", struct.pack("<f", wire))[0])
         if math.isfinite(wire) and float(wire).is_integer():
             return float(wire)
@@ -178,7 +180,7 @@ class ParamStore:
             return "unknown parameter"
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             return f"value {value!r} is not a finite number"
-        if spec.type == MAV_PARAM_TYPE_INT32 and not float(value).is_integer():
+        if spec.type == INT32 and not float(value).is_integer():
             return f"value {value!r} is not an integer"
         lo_ok = value > spec.min if spec.min_open else value >= spec.min
         hi_ok = value < spec.max if spec.max_open else value <= spec.max
@@ -219,7 +221,7 @@ class ParamStore:
                 v = ATT_CTRL_KINDS[int(v)]
             elif s.name == "ATT_ESO_DISC":
                 v = DISCRETIZATIONS[int(v)]
-            elif s.type == MAV_PARAM_TYPE_INT32:
+            elif s.type == INT32:
                 v = int(v)
             d = data
             for p in s.path[:-1]:
@@ -236,7 +238,7 @@ class ParamStore:
     def _persist(self) -> None:
         if self.persist_path is None:
             return
-        data = {k: (int(v) if self.spec(k).type == MAV_PARAM_TYPE_INT32 else v) for k, v in self.values.items()
+        data = {k: (int(v) if self.spec(k).type == INT32 else v) for k, v in self.values.items()
                 if v != self.defaults[k]}
         tmp = self.persist_path.with_name(self.persist_path.name + ".tmp")
         try:

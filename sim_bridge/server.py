@@ -1,6 +1,6 @@
 """The SITL vehicle on the wire: two MAVLink 2 UDP links, message handlers, streams, lockstep and real time.
 
-Links (DESIGN.md section 2, PX4 SITL conventions, instance N, system id N+1):
+Links (PX4 SITL conventions, ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``; instance N, system id N+1):
 
 * offboard API link: from local port 14580+N to 127.0.0.1:14540+N;
 * GCS link: from local port 18570+N to 127.0.0.1:14550.
@@ -13,7 +13,7 @@ errors_comm and errors_count1..4) and reported by a STATUSTEXT warning at
 most once a second.  The frames a link queues while handling one period or
 one burst of input leave in one datagram (PX4 batches its UDP sends too).
 
-Lockstep handshake (DESIGN.md section 8).  Each control period at
+Lockstep handshake (docs/architecture.md).  Each control period at
 simulation time t the vehicle latches its state, publishes the streams that
 are due (ODOMETRY with ``time_usec = t``) and, when locked, waits up to
 ``lockstep_timeout`` wall seconds for a SET_ATTITUDE_TARGET with
@@ -40,16 +40,19 @@ from __future__ import annotations
 import math
 import select
 import socket
-import struct
 import time
 from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import dialect
 from mavlink_defs.connection import Endpoint
 from mavlink_defs.gate import InboundGate
+from mavlink_defs.px4 import decode_custom_mode
+from mavlink_defs.tlog import TlogWriter
 from sim_bridge import telemetry
 from sim_bridge.params import decode_value, encode_value
-from sim_bridge.vehicle import RESULT, Vehicle, thrust_body_z
+from sim_bridge.vehicle import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, Vehicle, thrust_body_z
 
 __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 
@@ -130,7 +133,7 @@ class Link:
         self.sent += 1
         self.sent_by_name[msg.msgname] += 1
         if self.tlog is not None:
-            self.tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + buf)
+            self.tlog.write(buf)
         if self._out_len >= _DATAGRAM_MAX:
             self.flush()
 
@@ -190,7 +193,7 @@ class VehicleServer:
         vehicle.rx_rejected = self.gate.rejected
         if tlog_path:
             try:
-                self.tlog = open(tlog_path, "wb")
+                self.tlog = TlogWriter(tlog_path)
             except OSError as exc:
                 raise LinkError(f"--tlog {tlog_path}: cannot write: {exc.strerror}") from None
         self.truth = None
@@ -262,17 +265,19 @@ class VehicleServer:
 
     def _check_setpoint(self, msg):
         mask = msg.type_mask
-        if not (mask & 1) and not (mask & 2):
+        if not mask & (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE):
             return "body-rate set-points not supported; use type_mask 7"
-        if mask & 128:
+        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
             return "attitude ignored (type_mask 128)"
-        if (mask & 64) and not (mask & 32):
+        thrust_body = mask & ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET
+        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE and not thrust_body:
             return "thrust ignored (type_mask 64)"
         q = msg.q
         n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         if abs(n - 1.0) > 1e-3:
             return f"quaternion not normalized (|q| = {n:.4g})"
-        thrust = -thrust_body_z(msg) if mask & 32 else msg.thrust
+        thrust = -thrust_body_z(msg) if thrust_body else msg.thrust
         lo = -1.0 if self.v.prof.reverse_thrust else 0.0
         if not (lo <= thrust <= 1.0):
             return f"thrust {thrust:.4g} out of range [{lo:g}, 1]"
@@ -316,7 +321,7 @@ class VehicleServer:
             link.add_peer(addr)
             for msg in msgs:
                 if tlog is not None:
-                    tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
+                    tlog.write(msg)
                 h = handlers.get(msg.msgname)
                 if h is not None:
                     h(msg, link)
@@ -340,36 +345,36 @@ class VehicleServer:
     def _command(self, msg, link: Link, cmd: int, p: tuple) -> None:
         v = self.v
         send_after = []
-        if cmd == 511:      # SET_MESSAGE_INTERVAL
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(link, p[0], p[1])
-        elif cmd == 510:    # GET_MESSAGE_INTERVAL
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             name = self._stream_name(p[0])
             if name is None:
-                result = RESULT["FAILED"]
+                result = mavlink.MAV_RESULT_FAILED
             else:
                 iv = link.intervals.get(name, 0)
                 send_after.append(self.mod.MAVLink_message_interval_message(telemetry.MESSAGE_IDS[name],
                                                                             iv if iv > 0 else -1))
-                result = RESULT["ACCEPTED"]
-        elif cmd == 512:    # REQUEST_MESSAGE
+                result = mavlink.MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             name = self._message_name(p[0])
             if name is None:
-                result = RESULT["DENIED"]
+                result = mavlink.MAV_RESULT_DENIED
             else:
                 send_after.append(telemetry.BUILDERS[name](v, self.mod))
-                result = RESULT["ACCEPTED"]
-        elif cmd == 520:    # REQUEST_AUTOPILOT_CAPABILITIES
+                result = mavlink.MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             if p[0] == 1:
                 send_after.append(telemetry.autopilot_version(v, self.mod))
-                result = RESULT["ACCEPTED"]
+                result = mavlink.MAV_RESULT_ACCEPTED
             else:
-                result = RESULT["DENIED"]
-        elif cmd == 519:    # REQUEST_PROTOCOL_VERSION
+                result = mavlink.MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
             send_after.append(telemetry.protocol_version(v, self.mod))
-            result = RESULT["ACCEPTED"]
-        elif cmd == 410:    # GET_HOME_POSITION
+            result = mavlink.MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
             send_after.append(telemetry.home_position(v, self.mod))
-            result = RESULT["ACCEPTED"]
+            result = mavlink.MAV_RESULT_ACCEPTED
         else:
             result = v.command(int(cmd), p)
         self._ack(link, msg, cmd, result)
@@ -377,14 +382,9 @@ class VehicleServer:
             link.send(m)
         self._flush_events()
 
-    def _message_name(self, msgid) -> str | None:
-        if not math.isfinite(msgid):
-            return None
-        mid = int(msgid)
-        for name, i in telemetry.MESSAGE_IDS.items():
-            if i == mid:
-                return name
-        return None
+    @staticmethod
+    def _message_name(msgid) -> str | None:
+        return telemetry.MESSAGE_NAMES.get(int(msgid)) if math.isfinite(msgid) else None
 
     def _stream_name(self, msgid) -> str | None:
         name = self._message_name(msgid)
@@ -393,13 +393,13 @@ class VehicleServer:
     def _set_interval(self, link: Link, msgid, interval) -> int:
         name = self._stream_name(msgid)
         if name is None or not math.isfinite(interval):
-            return RESULT["FAILED"]
+            return mavlink.MAV_RESULT_FAILED
         if name == "HEARTBEAT":
-            return RESULT["DENIED"]  # PX4 sends HEARTBEAT at a fixed 1 Hz
+            return mavlink.MAV_RESULT_DENIED  # PX4 sends HEARTBEAT at a fixed 1 Hz
         if interval < -1 or interval > 2 ** 31 - 1:   # MESSAGE_INTERVAL reports it as int32 microseconds
-            return RESULT["DENIED"]
+            return mavlink.MAV_RESULT_DENIED
         link.set_interval(name, interval)
-        return RESULT["ACCEPTED"]
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _param_value(self, name: str, index: int):
         spec = self.v.params.specs[index]
@@ -447,10 +447,9 @@ class VehicleServer:
             lk.send(out)
 
     def _h_set_mode(self, msg, link) -> None:
-        if not (msg.base_mode & 1):
+        if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return
-        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
-        self.v.request_mode(main, sub)
+        self.v.request_mode(*decode_custom_mode(msg.custom_mode))
         self._flush_events()
 
     def _h_mission_list(self, msg, link) -> None:
@@ -458,8 +457,9 @@ class VehicleServer:
                                                          msg.mission_type))
 
     def _h_mission_clear(self, msg, link) -> None:
-        link.send(self.mod.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                       getattr(msg, "mission_type", 0)))
+        link.send(self.mod.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                       mavlink.MAV_MISSION_ACCEPTED,
+                                                       getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION)))
 
     def _h_timesync(self, msg, link) -> None:
         if msg.tc1 == 0:
@@ -473,7 +473,7 @@ class VehicleServer:
 
     # ------------------------------------------------------------------ outbound
     def _warn(self, text: str) -> None:
-        self.v.event(text, "WARNING")
+        self.v.event(text, mavlink.MAV_SEVERITY_WARNING)
         self._flush_events()
 
     def _flush_events(self) -> None:
@@ -495,8 +495,8 @@ class VehicleServer:
         total = sum(self._pending_rejects.values())
         top = ", ".join(f"{k} {n}" for k, n in self._pending_rejects.most_common(2))
         self._pending_rejects.clear()
-        self.v.event(f"Rejected {total} inbound: {top}", "WARNING")
-        self.v.event(f"last: {self._last_reject}", "WARNING")
+        self.v.event(f"Rejected {total} inbound: {top}", mavlink.MAV_SEVERITY_WARNING)
+        self.v.event(f"last: {self._last_reject}", mavlink.MAV_SEVERITY_WARNING)
 
     def publish(self) -> bool:
         """Send every stream that is due at the current time; True if ODOMETRY went out on the offboard link."""

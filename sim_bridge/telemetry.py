@@ -7,18 +7,21 @@ follows the MAVLink definition as PX4 fills it: pose in MAV_FRAME_LOCAL_NED,
 twist in the child frame MAV_FRAME_BODY_FRD (so vx, vy, vz are body-frame
 velocities; LOCAL_POSITION_NED has the NED ones), body rates FRD.
 
-Default rates (Hz) are PX4's (reference/px4-mavlink-brief.md section 4):
-the onboard-mode link for the offboard API, and the SITL-tuned GCS link.
+Default rates (Hz) are PX4's (``src/modules/mavlink/mavlink_main.cpp``,
+``Mavlink::configure_streams_to_default``): the onboard-mode link for the offboard API, and the
+SITL-tuned GCS link (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``).
 """
 from __future__ import annotations
 
 import math
 
-from mavlink_defs import frames
-from mavlink_defs.px4 import MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR, base_mode_for, custom_mode
+from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "autopilot_version", "protocol_version",
-           "FLIGHT_SW_VERSION", "CAPABILITIES"]
+from mavlink_defs import dialect, frames
+from mavlink_defs.px4 import base_mode_for, custom_mode
+
+__all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "MESSAGE_NAMES",
+           "autopilot_version", "protocol_version", "FLIGHT_SW_VERSION", "CAPABILITIES"]
 
 # name: Hz (0 = off by default, but available through SET_MESSAGE_INTERVAL / REQUEST_MESSAGE)
 OFFBOARD_RATES = {
@@ -40,8 +43,6 @@ GCS_RATES = {
 WALL_PACED = frozenset({"ODOMETRY", "ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
                         "GLOBAL_POSITION_INT", "ADRC_ESO_STATE", "SIM_STATE"})
 
-MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD = 1, 12
-MAV_ESTIMATOR_TYPE_AUTOPILOT = 8
 _NAN = float("nan")
 _NAN_COV = [_NAN] + [0.0] * 20
 _EARTH_R = 6378137.0
@@ -49,16 +50,26 @@ _EARTH_R = 6378137.0
 # PX4's capability bits (MM send_autopilot_capabilities) that this vehicle really serves: PARAM_FLOAT,
 # COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2.  Not claimed: MISSION_* (only an empty
 # mission list is answered), FTP, FENCE, RALLY, SET_POSITION_TARGET_*, SET_ACTUATOR_TARGET.
-CAPABILITIES = 2 | 8 | 16 | 64 | 8192
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF   # reported as 1.15.0 release (type 255 = official)
 
-SENSORS = (1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | 33554432)
-PREARM_CHECK = 268435456
+# SYS_STATUS sensors present, enabled and healthy: the IMU, baro, GPS, the control loops, outputs, AHRS, battery.
+SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+           | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+           | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+           | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS
+           | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)
+PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
 def heartbeat(v, mod):
-    return mod.MAVLink_heartbeat_message(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base_mode_for(v.main, v.armed),
-                                         custom_mode(v.main, v.sub), v.system_status(), 3)
+    return mod.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                         base_mode_for(v.main, v.armed), custom_mode(v.main, v.sub),
+                                         v.system_status(), 3)   # mavlink_version: 3 (the field's fixed value)
 
 
 def _u16(n):
@@ -81,15 +92,16 @@ def sys_status(v, mod):
 
 
 def extended_sys_state(v, mod):
-    return mod.MAVLink_extended_sys_state_message(0, v.landed_state())
+    return mod.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, v.landed_state())
 
 
 def odometry(v, mod):
     (x, y, z), q, (vn, ve, vd), (p, qr, r), (roll, pitch, yaw) = v.published_state()
     # twist in the body FRD frame (child_frame_id): R^T v_ned
     bx, by, bz = _ned_to_body(q, vn, ve, vd)
-    return mod.MAVLink_odometry_message(v.t_us, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, x, y, z, list(q), bx, by, bz,
-                                        p, qr, r, _NAN_COV, _NAN_COV, v.reset_counter, MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+    return mod.MAVLink_odometry_message(v.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, z,
+                                        list(q), bx, by, bz, p, qr, r, _NAN_COV, _NAN_COV, v.reset_counter,
+                                        mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
 
 
 def attitude(v, mod):
@@ -144,8 +156,10 @@ def home_position(v, mod):
 
 def battery_status(v, mod):
     cells = [4050] * 4 + [65535] * 6
-    return mod.MAVLink_battery_status_message(0, 1, 1, 2500, cells, 500 if v.armed else 50, -1, -1, 95, 0, 1,
-                                              [0, 0, 0, 0], 0, 0)
+    return mod.MAVLink_battery_status_message(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+                                              cells, 500 if v.armed else 50, -1, -1, 95, 0,
+                                              mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0],
+                                              mavlink.MAV_BATTERY_MODE_UNKNOWN, 0)
 
 
 def sim_state(v, mod):
@@ -189,7 +203,7 @@ BUILDERS = {
     "PROTOCOL_VERSION": protocol_version,
 }
 
-MESSAGE_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ATTITUDE": 30,
-               "ATTITUDE_QUATERNION": 31, "ATTITUDE_TARGET": 83, "LOCAL_POSITION_NED": 32,
-               "GLOBAL_POSITION_INT": 33, "HOME_POSITION": 242, "BATTERY_STATUS": 147, "SIM_STATE": 108,
-               "ADRC_ESO_STATE": 54000, "AUTOPILOT_VERSION": 148, "PROTOCOL_VERSION": 300}
+# Message id of each message the vehicle builds (the dialect's MAVLINK_MSG_ID_*; ADRC_ESO_STATE is the project's).
+_DIALECT = dialect.load()
+MESSAGE_IDS = {name: getattr(_DIALECT, f"MAVLINK_MSG_ID_{name}") for name in BUILDERS}
+MESSAGE_NAMES = {i: name for name, i in MESSAGE_IDS.items()}

@@ -1,5 +1,5 @@
 """Benchmark of the control core (pytest-benchmark; with --benchmark-disable it runs once as a smoke test)."""
-from companion.experiment import load_experiment, run_experiment
+from sim_bridge.experiment import load_experiment, run_experiment
 
 
 def test_bench_setpoint_experiment_adrc_gpc(benchmark):
@@ -10,6 +10,6 @@ def test_bench_setpoint_experiment_adrc_gpc(benchmark):
 
 
 def test_bench_command_core_suite_runs():
-    from companion.bench import bench_core
+    from sim_bridge.bench.core import bench_core
     r = bench_core(repeat=1)
     assert r["setpoint_adrc_gpc_10s"]["median_s"] > 0 and r["periods"] == 2000

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from companion import cli
 from companion.mission import build_mission, load_mission
 from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, TYPE_MASK_ATTITUDE, ControlStep, VehicleState,
-                                attitude_setpoint, decode_odometry, resolve_controller_params)
+                                attitude_setpoint, decode_odometry)
+from companion.flightplan import plan_for
 from mavlink_defs import dialect
 from mavlink_defs.connection import free_udp_port as _free_port
 from mavlink_defs.frames import euler_to_quaternion, paper_euler_to_ned_quaternion, quaternion_to_euler
@@ -100,8 +101,7 @@ def _tilt(q):
 
 def test_step_stamps_and_saturation():
     m = load_mission("square")
-    params = resolve_controller_params(m)
-    c = ControlStep(m, params, hover_thrust=0.5)
+    c = ControlStep(plan_for(m), hover_thrust=0.5)
     lo, hi = m.limits.thrust
     c.start(_state(7_000_000, 0.0, 0.0, 0.0))
     assert c.mission_time(_state(7_000_000, 0, 0, 0)) == 0.0
@@ -125,12 +125,12 @@ def test_step_stamps_and_saturation():
 def test_unlimited_loop_is_the_paper_inversion():
     """limits: null flies eq. (4)-(6) as printed; the thrust on the wire is only guarded."""
     m = load_mission("setpoint")
-    c = ControlStep(m, resolve_controller_params(m), hover_thrust=0.05)
+    c = ControlStep(plan_for(m), hover_thrust=0.05)
     assert c.limits.unlimited and c.wire_range == (-1.0, 1.0)
     s0 = _state(0, 1.0, 1.0, 1.0)
     c.start(s0)
     res = c.step(s0)
-    ref = ControlStep(m, resolve_controller_params(m), hover_thrust=0.05).position
+    ref = ControlStep(plan_for(m), hover_thrust=0.05).position
     ref.reset(1.0, 1.0, 1.0)
     U1, phi_d, theta_d = ref.step((0.0, 0.0, 0.0), (1.0, 1.0, 1.0, 0.0))
     q, thrust = attitude_setpoint(phi_d, theta_d, 1.0, U1, 0.05)
@@ -139,7 +139,7 @@ def test_unlimited_loop_is_the_paper_inversion():
 
 def test_neutral_setpoints():
     m = load_mission("square")
-    c = ControlStep(m, resolve_controller_params(m), hover_thrust=0.5)
+    c = ControlStep(plan_for(m), hover_thrust=0.5)
     s = _state(12_345_678, 0.0, 0.0, 0.0, psi=0.7)
     hover = c.neutral(s)
     idle = c.neutral(s, idle=True)
@@ -151,7 +151,7 @@ def test_neutral_setpoints():
 def test_land_ends_on_the_ground():
     m = build_mission({"name": "hop", "segments": [{"type": "takeoff", "altitude": 1.0, "speed": 2.0, "settle": 0.5},
                                                    {"type": "land", "speed": 1.0, "timeout": 5.0}]}, "inline")
-    c = ControlStep(m, resolve_controller_params(m), hover_thrust=0.5)
+    c = ControlStep(plan_for(m), hover_thrust=0.5)
     t = 0
     c.start(_state(t, 0.0, 0.0, 0.0))
     events, z = [], 0.0
@@ -171,7 +171,7 @@ def test_land_ends_on_the_ground():
 
 def test_land_timeout_when_the_ground_is_not_reached():
     m = build_mission({"name": "stuck", "segments": [{"type": "land", "speed": 1.0, "timeout": 1.0}]}, "inline")
-    c = ControlStep(m, resolve_controller_params(m), hover_thrust=0.5)
+    c = ControlStep(plan_for(m), hover_thrust=0.5)
     c.start(_state(0, 0.0, 0.0, 0.0))
     ev = None
     for k in range(1, 1000):
@@ -185,7 +185,7 @@ def test_land_timeout_when_the_ground_is_not_reached():
 def test_euler_branch_followed_through_the_quaternion():
     """|theta| > pi/2 comes back from a quaternion as (phi+pi, pi-theta, psi+pi); the loop sees the continuous one."""
     m = load_mission("setpoint")
-    c = ControlStep(m, resolve_controller_params(m), hover_thrust=0.05)
+    c = ControlStep(plan_for(m), hover_thrust=0.05)
     path = [(-0.1 * k, 0.25 * k, 0.9 + 0.02 * k) for k in range(10)] + \
            [(-1.0 + 0.1 * k, 2.25 - 0.25 * k, 1.1 - 0.02 * k) for k in range(10)]
     t = 0
@@ -273,7 +273,7 @@ def test_vehicle_that_is_not_a_multicopter(capsys):
 def test_unwritable_output_path_is_bad_input_before_any_socket(tmp_path, flag):
     import subprocess
     import sys
-    p = subprocess.run([sys.executable, "-m", "companion.offboard_cli", "--connect", "udpin:127.0.0.1:9",
+    p = subprocess.run([sys.executable, "-m", "companion.offboard", "--connect", "udpin:127.0.0.1:9",
                         "--mission", "setpoint", flag, str(tmp_path / "missing" / "out.file")],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from companion.experiment import load_experiment, run_experiment
-from companion.paper import PAPER_IAE
-from companion.reproduce import load_configs, reproduce_tables
+from sim_bridge.experiment import load_experiment, run_experiment
+from sim_bridge.paper import PAPER_IAE
+from sim_bridge.reproduce import load_configs, reproduce_tables
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_same_seed_same_numbers_other_seed_other_numbers():
     cfg = load_experiment("disturbance")
     a = run_experiment(cfg, "adrc-gpc")
     b = run_experiment(cfg, "adrc-gpc")
-    c = run_experiment(cfg, "adrc-gpc", seed=cfg.seed + 1)
+    c = run_experiment(cfg, "adrc-gpc", seed=cfg.conditions.seed + 1)
     assert np.array_equal(a.state, b.state) and a.iae == b.iae
     assert not np.array_equal(a.state, c.state)
 

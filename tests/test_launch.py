@@ -19,10 +19,10 @@ import pytest
 import yaml
 
 from companion import cli
-from companion.experiment import LABELS, load_experiment, run_experiment
-from companion.paper import PAPER_IAE
-from companion.launch import read_flight_csv
-from companion.offboard import ROW_NAMES
+from companion.metrics import LABELS
+from companion.offboard import ROW_NAMES, read_flight_csv
+from sim_bridge.experiment import load_experiment, run_experiment
+from sim_bridge.paper import PAPER_IAE
 from mavlink_defs.connection import connect, free_udp_port as free_port
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
 
@@ -173,9 +173,14 @@ def test_setpoint_lockstep_equals_in_process_and_run_folder(launch):
     assert rows[0][3:7] == (0.0, 0.0, 0.0, 1.0) and rows[0][7:10] == (1.0, 1.0, 1.0)
     for png in ("position.png", "commands.png", "track.png"):
         assert (d / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # The vehicle conditions came from the experiment through the generated --config.
-    vcfg = yaml.safe_load((d / "vehicle.yaml").read_text())
-    assert vcfg["initial_position"] == [1.0, 1.0, 1.0] and vcfg["disturbance"]["kind"] == "none"
+    # The vehicle conditions came from the experiment through the run plan, which both processes read.
+    plan = yaml.safe_load((d / "plan.yaml").read_text())
+    cond = plan["vehicle"]["conditions"]
+    assert cond["initial_position"] == [1.0, 1.0, 1.0] and cond["disturbance"]["kind"] == "none"
+    assert plan["launch"]["controller"] == "adrc-gpc" and plan["experiment"]["name"] == "setpoint"
+    assert (d / "mission.yaml").read_text() == (ROOT / "companion" / "missions" / "setpoint.yaml").read_text()
+    for side in ("vehicle", "companion"):
+        assert str(d / "plan.yaml") in s["processes"][side]["argv"]
 
 
 @pytest.mark.parametrize("name, bounds", [
@@ -198,10 +203,10 @@ def test_paper_experiments_over_mavlink(launch, name, bounds):
             assert s["iae_estimate"][a] > s["iae"][a]
     assert "ground truth" in s["iae_source"]
     assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
-    vcfg = yaml.safe_load((pathlib.Path(s["run_dir"]) / "vehicle.yaml").read_text())
-    exp = load_experiment(name)
-    assert vcfg["disturbance"]["kind"] == "paper" and vcfg["perturbation"]["m"] == exp.perturbation.m
-    assert vcfg["noise"]["position_power"] == exp.noise.position_power and vcfg["seed"] == exp.seed
+    cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]
+    exp = load_experiment(name).conditions
+    assert cond["disturbance"]["kind"] == "paper" and cond["perturbation"]["m"] == exp.perturbation.m
+    assert cond["noise"]["position_power"] == exp.noise.position_power and cond["seed"] == exp.seed == s["seed"]
 
 
 def test_realistic_takeoff_square_land(launch):
@@ -311,7 +316,17 @@ def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
     out = tmp_path / "runs"
     bad = tmp_path / "bad.yaml"
     bad.write_text("segments: [{type: hold, duration: -2}]\n")
+    indoor = tmp_path / "indoor.yaml"
+    indoor.write_text("profile: indoor\nsegments: [{type: hold, duration: 1}]\n")
+    params = tmp_path / "params.yaml"
+    params.write_text("attitude: {gpc: {lamda: 1.0e-4}}\n")
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\x00\x01\x02\xff")
     cases = [(["--mission", "no-such-mission"], "no such mission"),
+             (["--mission", str(indoor)], "profile: unknown profile 'indoor'"),
+             (["--mission", "setpoint", "--params", str(params)], "attitude.gpc.lamda: unknown key"),
+             (["--mission", str(binary)], "binary content"),
+             (["--mission", "setpoint", "--instance", "255"], "--instance"),
              (["--mission", str(bad)], "segments[0].duration"),
              (["--mission", "setpoint", "--gcs-url", "udp:1.2.3.4"], "--gcs-url"),
              (["--mission", "setpoint", "--vehicle-param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T"),
@@ -323,3 +338,6 @@ def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
         lines = [l for l in err.splitlines() if l.strip()]
         assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, (args, err)
     assert not out.exists()
+    code = cli.main(["launch", "--mission", "setpoint", "--out", "/proc/no-runs-here"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--out /proc/no-runs-here: cannot create" in err

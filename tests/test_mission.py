@@ -7,7 +7,8 @@ import pytest
 import yaml
 
 from companion.control.schema import ConfigError
-from companion.experiment import load_experiment
+from companion.experiment import load_experiment_spec
+from companion.flightplan import load_flight_plan
 from companion.mission import (Circle, ExperimentSegment, Land, Pose, Takeoff, Timeline, Waypoints, build_mission,
                                load_mission, mission_experiment, shipped_missions)
 from companion.reference import reference_at
@@ -33,12 +34,13 @@ def test_paper_missions_take_conditions_from_the_experiment(name):
     m = load_mission(name)
     assert m.experiment == name and m.profile == "paper" and m.limits is None
     exp = mission_experiment(m)
-    assert exp == load_experiment(name)
+    assert exp == load_experiment_spec(name)
     # The mission's reference over the experiment window is the experiment's, sample for sample.
-    tl = Timeline(m, Pose(*exp.initial_position, 0.0), exp)
+    tl = Timeline(m, Pose(*exp.conditions["initial_position"], 0.0), exp)
     assert tl.total() == pytest.approx(exp.duration)
-    for k in range(0, int(exp.duration / exp.control.T), 97):
-        t = k * exp.control.T
+    T = exp.controller_params().T
+    for k in range(0, int(exp.duration / T), 97):
+        t = k * T
         assert tl.at(t)[1] == reference_at(exp.reference, t)
 
 
@@ -79,15 +81,20 @@ def test_bad_segments_name_file_key_and_problem(tmp_path, segments, key, words):
 
 def test_bad_header_values(tmp_path):
     seg = [{"type": "hold", "duration": 1}]
-    for data, key in (({"profile": "indoor", "segments": seg}, "profile"),
-                      ({"controller": "lqr", "segments": seg}, "controller"),
+    for data, key in (({"controller": "lqr", "segments": seg}, "controller"),
                       ({"limits": {"thrust": [0.5, 0.2]}, "segments": seg}, "limits.thrust"),
                       ({"limits": {"tilt_max": 2.0}, "segments": seg}, "limits.tilt_max"),
-                      ({"experiment": "no-such-experiment", "segments": seg}, "experiment")):
+                      ({"control": {"attitude": {"gpc": {"lamda": 1.0}}}, "segments": seg},
+                       "control.attitude.gpc.lamda")):
         p = write(tmp_path, data)
         with pytest.raises(ConfigError) as e:
             load_mission(str(p))
-        assert key in str(e.value), str(e.value)
+        assert key in str(e.value) and str(p) in str(e.value), str(e.value)
+    # The experiment a mission names is looked up when the flight is planned, and named in the error.
+    p = write(tmp_path, {"experiment": "no-such-experiment", "segments": seg})
+    with pytest.raises(ConfigError) as e:
+        load_flight_plan(str(p))
+    assert str(e.value).startswith(str(p)) and "experiment" in str(e.value) and "no-such-experiment" in str(e.value)
     p = write(tmp_path, "segments: [ {type: hold, duration: 1 ", name="broken.yaml")
     with pytest.raises(ConfigError) as e:
         load_mission(str(p))

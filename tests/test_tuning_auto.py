@@ -8,8 +8,9 @@ import yaml
 
 from companion.cli import main
 from companion.control.params import ControllerParams
-from companion.control.schema import load_file
-from companion.experiment import AXES, load_experiment, run_experiment
+from companion.config import load_file, load_overrides
+from companion.metrics import AXES
+from sim_bridge.experiment import load_experiment, run_experiment
 from companion.tuning.autotune import Infeasible, autotune
 from companion.tuning.spec import load_spec
 
@@ -18,7 +19,7 @@ SPEC = load_spec()
 
 
 def _fly(params: ControllerParams) -> dict:
-    return run_experiment(load_experiment("disturbance", control=params), "adrc-gpc").iae
+    return run_experiment(replace(load_experiment("disturbance"), control=params), "adrc-gpc").iae
 
 
 @pytest.fixture(scope="module")
@@ -134,9 +135,8 @@ def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
     assert params.attitude == load_file(ControllerParams, base).attitude     # the other loop is kept
     assert params.T == BASE.T
     assert list(tmp_path.glob(".tune-*")) == []                             # no temporary left behind
-    # The experiment runner loads it unchanged.
-    cfg = load_experiment("setpoint", control=params)
-    assert cfg.control == params
+    # The experiment runner loads it unchanged (a whole parameter file overrides every key).
+    assert load_experiment("setpoint", load_overrides(ControllerParams, out)).control == params
 
 
 def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):

@@ -18,7 +18,7 @@ import pytest
 
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams
-from companion.experiment import load_experiment, run_experiment
+from sim_bridge.experiment import load_experiment, run_experiment
 from companion.tuning.models import Geq, Geq_estimate, Geq_sampled, closed_loop_poles, eso_matrices, \
     phi_polynomials, sampled_geq_tf, sampled_response, step_closed_loop, step_phi, batched_step
 
@@ -39,7 +39,7 @@ def runs():
     for fb in ("estimate", "measurement"):
         c = replace(cfg, control=_params(fb))
         out[("paper", fb)] = run_experiment(c, "adrc-gpc")
-        out[("z", fb)] = run_experiment(replace(c, initial_position=(0.0, 0.0, 1.0)), "adrc-gpc")
+        out[("z", fb)] = run_experiment(replace(c, conditions=replace(c.conditions, initial_position=(0.0, 0.0, 1.0))), "adrc-gpc")
     return out
 
 

@@ -1,11 +1,11 @@
 """Benchmarks of the vehicle over real UDP (pytest-benchmark; the figures are in extra_info).
 
 With ``--benchmark-disable`` (the default suite) each runs once on a short run, as a smoke test;
-``pytest tests/test_vehicle_bench.py --benchmark-enable`` or ``python -m sim_bridge.bench`` measures.
+``pytest tests/test_vehicle_bench.py --benchmark-enable`` or ``python -m sim_bridge.bench.vehicle`` measures.
 """
 from __future__ import annotations
 
-from sim_bridge.bench import bench_lockstep, bench_realtime_jitter
+from sim_bridge.bench.vehicle import bench_lockstep, bench_realtime_jitter
 
 
 def test_bench_lockstep_speed(benchmark):

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.config import PROFILES, load_vehicle_config
 from sim_bridge.harness import READY_RE, Client, VehicleProcess, free_udp_port
@@ -137,7 +138,7 @@ def test_udpin_link_answers_whoever_talks():
     c = connect(f"udpout:127.0.0.1:{p}")
     try:
         assert vp.ready["offboard"] == ("127.0.0.1", p)
-        c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        c.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         assert c.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
     finally:
         c.close()

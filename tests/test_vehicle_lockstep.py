@@ -1,20 +1,23 @@
-"""Lockstep (DESIGN.md section 8): the vehicle is the clock; runs are deterministic and match the in-process runner."""
+"""Lockstep (docs/architecture.md): the vehicle is the clock; runs are deterministic and match the in-process runner."""
 from __future__ import annotations
 
+import time
 
+import numpy as np
 import pytest
-
 import yaml
+from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.cascade import PositionController
 from companion.control.schema import to_mapping
-import numpy as np
-
-from companion.experiment import iae, load_experiment, run_experiment
+from companion.metrics import iae
 from companion.reference import reference_at
 from mavlink_defs import frames
 from mavlink_defs.px4 import MainMode
+from sim_bridge.experiment import load_experiment, run_experiment
 from sim_bridge.harness import Client, Pilot, VehicleProcess, free_udp_port, odom_paper
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 
 
 def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="setpoint"):
@@ -25,8 +28,7 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
     cfg = load_experiment(experiment)
     T = cfg.control.T
     vcfg = tmp_path / f"vehicle-{experiment}-{seed}-{periods}.yaml"
-    cond = {"perturbation": to_mapping(cfg.perturbation), "disturbance": to_mapping(cfg.disturbance),
-            "noise": to_mapping(cfg.noise)}
+    cond = {k: to_mapping(getattr(cfg.conditions, k)) for k in ("perturbation", "disturbance", "noise")}
     if noise is not None:
         cond["noise"] = {"position_power": noise[0], "attitude_power": noise[1]}
     phys = {"conditions": cond,
@@ -39,17 +41,17 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
     try:
         assert c.wait("HEARTBEAT", 5) is not None
         hover = c.param_get("MPC_THR_HOVER").param_value
-        assert c.set_interval(331, 5000).result == 0
+        assert c.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == ACCEPTED
         p = Pilot(c)
         level = lambda m: (0.0, 0.0, 1.0, hover)
         p.fly(level, periods=30)
-        assert p.set_mode(level, MainMode.OFFBOARD).result == 0    # keep answering while waiting for the ACK
+        assert p.set_mode(level, MainMode.OFFBOARD).result == ACCEPTED    # keep answering while waiting for the ACK
         ack = p.arm(level)
-        assert ack.result == 0 and c.conn.mav.total_receive_errors == 0
+        assert ack.result == ACCEPTED and c.conn.mav.total_receive_errors == 0
         # The first ODOMETRY after the arm ACK is the first armed period: the configured initial state at rest
         # (the state is reset, so ODOMETRY.reset_counter steps).
         pos = PositionController(cfg.control.position, T)
-        pos.reset(*cfg.initial_position)
+        pos.reset(*cfg.conditions.initial_position)
         rows = []
         state = {"k": 0, "near": None}
 
@@ -57,7 +59,7 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
             x, y, z, phi, th, psi = odom_paper(m, near=state["near"])
             state["near"] = (phi, th, psi)
             k = state["k"]
-            rx, ry, rz, rpsi = reference_at(cfg.reference, k * T)
+            rx, ry, rz, rpsi = reference_at(cfg.spec.reference, k * T)
             rows.append((m.time_usec, m.reset_counter, m.x, m.y, m.z, *m.q, rx, ry, rz, rpsi, x, y, z, psi))
             U1, phi_d, theta_d = pos.step((rx, ry, rz), (x, y, z, psi))
             state["k"] = k + 1
@@ -83,7 +85,7 @@ def _iae(rows, T):
 
 def test_noise_free_lockstep_run_matches_the_in_process_runner(tmp_path):
     cfg = load_experiment("setpoint")
-    n = int(round(cfg.duration / cfg.control.T))
+    n = int(round(cfg.spec.duration / cfg.control.T))
     rows, rejected, _ = _fly_setpoint_experiment(tmp_path, n)
     assert len(rows) == n and not rejected
     assert rows[0][1] == 1                                     # reset_counter stepped at arming
@@ -98,8 +100,8 @@ def test_noise_free_lockstep_run_matches_the_in_process_runner(tmp_path):
 def test_noisy_disturbed_lockstep_run_matches_the_in_process_runner(tmp_path):
     """Table 3 conditions (perturbation, eq. (50) disturbance, noise): the first flight draws the same noise."""
     cfg = load_experiment("disturbance")
-    n = int(round(cfg.duration / cfg.control.T))
-    rows, rejected, _ = _fly_setpoint_experiment(tmp_path, n, seed=cfg.seed, experiment="disturbance")
+    n = int(round(cfg.spec.duration / cfg.control.T))
+    rows, rejected, _ = _fly_setpoint_experiment(tmp_path, n, seed=cfg.conditions.seed, experiment="disturbance")
     assert len(rows) == n and not rejected
     run = run_experiment(cfg, "adrc-gpc")
     # ODOMETRY carries the noisy estimate: compare it with the in-process measurements, sample by sample ...
@@ -135,11 +137,10 @@ def test_unlocked_vehicle_freewheels_on_simulation_time(tmp_path):
                          "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
     try:
         assert c.wait("HEARTBEAT", 5) is not None
-        assert c.set_interval(331, 5000).result == 0
+        assert c.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == ACCEPTED
         p = Pilot(c)
         p.fly(lambda m: (0.0, 0.0, 0.0, 0.0), periods=20)    # locks
         t_locked = p.odom.time_usec
-        import time
         t0 = time.monotonic()
         p.fly(lambda m: None, periods=200)                    # stop answering
         wall = time.monotonic() - t0

@@ -4,11 +4,14 @@ from __future__ import annotations
 import time
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs.px4 import AutoSubMode, MainMode, base_mode_for, custom_mode, decode_custom_mode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 
-ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED, TEMP_REJECTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED, UNSUPPORTED, FAILED = mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +35,8 @@ def _beat(c, cond=None):
     """The next HEARTBEAT (matching ``cond``); asks for one at once with REQUEST_MESSAGE(0)."""
     deadline = time.monotonic() + 3
     while time.monotonic() < deadline:
-        c.mav.command_long_send(c.target, 1, 512, 0, 0, 0, 0, 0, 0, 0, 0)
+        c.mav.command_long_send(c.target, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+                                0, 0, 0, 0, 0, 0)
         m = c.wait("HEARTBEAT", 0.3, cond)
         if m is not None:
             return m
@@ -44,9 +48,10 @@ def test_ready_line_and_heartbeat_fields(vehicle):
     assert vp.ready["sysid"] == 4                       # instance 3 -> system id 4
     for c in (off, gcs):
         hb = _beat(c)
-        assert (hb.type, hb.autopilot, hb.mavlink_version) == (2, 12, 3)
+        assert (hb.type, hb.autopilot, hb.mavlink_version) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 3)
         assert hb.get_srcSystem() == 4 and hb.get_srcComponent() == 1
-        assert hb.base_mode == 29 and hb.custom_mode == 0x03040000 and hb.system_status == 3  # disarmed Hold
+        assert hb.base_mode == 29 and hb.custom_mode == 0x03040000  # disarmed Hold
+        assert hb.system_status == mavlink.MAV_STATE_STANDBY
         assert decode_custom_mode(hb.custom_mode) == (MainMode.AUTO, AutoSubMode.LOITER)
 
 
@@ -86,8 +91,9 @@ def test_set_mode_message_and_command_int(vehicle):
     _, off, gcs = vehicle
     gcs.mav.set_mode_send(4, 1, custom_mode(MainMode.POSCTL))          # QGC's way
     _beat(gcs, lambda m: m.custom_mode == custom_mode(MainMode.POSCTL))
-    gcs.mav.command_int_send(4, 1, 0, 176, 0, 0, 1, MainMode.AUTO, AutoSubMode.LOITER, 0, 0, 0, 0)
-    ack = gcs.wait("COMMAND_ACK", 3, lambda m: m.command == 176)
+    gcs.mav.command_int_send(4, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_SET_MODE, 0, 0,
+                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.AUTO, AutoSubMode.LOITER, 0, 0, 0, 0)
+    ack = gcs.wait("COMMAND_ACK", 3, lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
     assert ack.result == ACCEPTED
     _beat(gcs, lambda m: m.custom_mode == custom_mode(MainMode.AUTO, AutoSubMode.LOITER))
 
@@ -100,18 +106,19 @@ def test_arming_into_offboard_needs_setpoints(vehicle):
     texts = [m.text for m in off.skipped if m.get_type() == "STATUSTEXT"]
     st = off.wait("STATUSTEXT", 2, lambda m: m.text.startswith("Arming denied"))
     assert st is not None or any(t.startswith("Arming denied") for t in texts)
-    assert not _beat(off).base_mode & 128
+    assert not _beat(off).base_mode & ARMED
     # Stream set-points (level, idle thrust on the ground), then arming is accepted.
     for _ in range(5):
         off.setpoint(0, 0.0, 0.0, 0.0, 0.1)
         time.sleep(0.02)
     assert off.arm().result == ACCEPTED
-    hb = _beat(off, lambda m: m.base_mode & 128)
-    assert hb.base_mode == 145 and hb.system_status == 4 and hb.custom_mode == custom_mode(MainMode.OFFBOARD)
+    hb = _beat(off, lambda m: m.base_mode & ARMED)
+    assert hb.base_mode == 145 and hb.custom_mode == custom_mode(MainMode.OFFBOARD)
+    assert hb.system_status == mavlink.MAV_STATE_ACTIVE
     assert off.arm().result == ACCEPTED                             # already armed: accepted
     # On the ground: disarm is accepted.
     assert off.arm(False).result == ACCEPTED
-    assert not _beat(off, lambda m: not m.base_mode & 128).base_mode & 128
+    assert not _beat(off, lambda m: not m.base_mode & ARMED).base_mode & ARMED
 
 
 def test_force_arm_and_force_disarm(vehicle):
@@ -122,45 +129,48 @@ def test_force_arm_and_force_disarm(vehicle):
     assert off.wait("ATTITUDE", 10, lambda m: m.time_boot_ms - t0 > 1200) is not None
     assert off.arm().result == TEMP_REJECTED
     assert off.arm(force=True).result == ACCEPTED                    # 21196: skip the checks
-    _beat(off, lambda m: m.base_mode & 128)
+    _beat(off, lambda m: m.base_mode & ARMED)
     assert off.arm(False, force=True).result == ACCEPTED
-    _beat(off, lambda m: not m.base_mode & 128)
-    assert off.command(400, 2.0).result == UNSUPPORTED               # param1 neither 0 nor 1
+    _beat(off, lambda m: not m.base_mode & ARMED)
+    assert off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 2.0).result == UNSUPPORTED   # param1 neither 0 nor 1
     assert off.set_mode(MainMode.AUTO, AutoSubMode.LOITER).result == ACCEPTED
 
 
 def test_other_commands(vehicle):
     _, off, _ = vehicle
-    assert off.command(183, 1, 1500).result == UNSUPPORTED          # DO_SET_SERVO: not a multicopter thing here
-    ack = off.command(512, 148)                                      # REQUEST_MESSAGE AUTOPILOT_VERSION
+    assert off.command(mavlink.MAV_CMD_DO_SET_SERVO, 1, 1500).result == UNSUPPORTED   # not a multicopter thing here
+    ack = off.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     assert ack.result == ACCEPTED
     av = off.wait("AUTOPILOT_VERSION", 3)
-    assert av.capabilities & 8192 and av.capabilities & 64 and av.capabilities & 16  # MAVLINK2, ATT, BYTEWISE
-    assert not av.capabilities & (32 | 4 | 128)                       # no FTP, missions, position targets
+    for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2, mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
+                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+        assert av.capabilities & cap
+    assert not av.capabilities & (mavlink.MAV_PROTOCOL_CAPABILITY_FTP | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
     assert (av.flight_sw_version >> 24, (av.flight_sw_version >> 16) & 0xFF) == (1, 15)
-    assert off.command(520, 1).result == ACCEPTED                    # legacy capabilities request
+    assert off.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == ACCEPTED   # the legacy request
     assert off.wait("AUTOPILOT_VERSION", 3) is not None
-    assert off.command(519).result == ACCEPTED
+    assert off.command(mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION).result == ACCEPTED
     pv = off.wait("PROTOCOL_VERSION", 3)
     assert (pv.version, pv.min_version, pv.max_version) == (200, 100, 200)
-    assert off.command(512, 242).result == ACCEPTED
+    assert off.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
     home = off.wait("HOME_POSITION", 3)
     assert home.latitude == round(47.397742 * 1e7) and home.altitude == 488000
-    assert off.command(512, 9999).result == DENIED
-    assert off.command(511, 9999, 1000).result == FAILED             # unknown stream
+    assert off.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999).result == DENIED
+    assert off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000).result == FAILED   # unknown stream
     # TIMESYNC request -> answer with our ts1 mirrored
     off.mav.timesync_send(0, 123456789)
     ts = off.wait("TIMESYNC", 3, lambda m: m.ts1 == 123456789)
     assert ts is not None and ts.tc1 > 0
-    off.mav.mission_request_list_send(4, 1, 0)
+    off.mav.mission_request_list_send(4, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     assert off.wait("MISSION_COUNT", 3).count == 0
 
 
 def test_command_to_another_system_gets_no_ack(vehicle):
     _, off, _ = vehicle
-    off.mav.command_long_send(9, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    off.mav.command_long_send(9, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     assert off.wait("COMMAND_ACK", 0.8) is None
-    assert not _beat(off).base_mode & 128
+    assert not _beat(off).base_mode & ARMED
 
 
 def test_several_clients_on_one_link(vehicle):
@@ -170,8 +180,9 @@ def test_several_clients_on_one_link(vehicle):
     host, port = vp.ready["offboard"]
     other = connect(f"udpout:{host}:{port}", source_system=254, source_component=191)
     try:
-        other.mav.heartbeat_send(6, 8, 0, 0, 0)                      # a GCS-type heartbeat: now a peer
-        other.mav.command_long_send(4, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+        other.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)   # now a peer
+        other.mav.command_long_send(4, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                    0, 0, 0, 0, 0, 0)
         ack = other.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
         assert ack is not None and ack.target_system == 254 and ack.result == ACCEPTED
         assert other.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None

@@ -6,6 +6,7 @@ import struct
 
 import pytest
 import yaml
+from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.params import ControllerParams
 from sim_bridge.config import load_vehicle_config
@@ -13,7 +14,7 @@ from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 from sim_bridge.params import PARAM_SPECS, ParamStore
 from sim_bridge.vehicle import Vehicle
 
-INT32, REAL32 = 6, 9
+INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 
 
 @pytest.fixture
@@ -132,13 +133,14 @@ def test_param_store_checks():
     assert s.set("MPC_THR_HOVER", math.nan)
 
 
-def test_airframe_attitude_loop_from_the_vehicle_config_unless_a_params_file_is_given(tmp_path):
-    """``attitude:`` in a vehicle config sets the airframe's attitude loop; ``--params`` takes precedence."""
+def test_airframe_attitude_loop_from_the_vehicle_config_and_a_params_file_over_it(tmp_path):
+    """``attitude:`` in a vehicle config sets the airframe's attitude loop; a partial ``--params`` file is
+    applied over it (what it gives wins, the rest stays the airframe's)."""
     cfg = tmp_path / "vehicle.yaml"
     cfg.write_text("attitude: {gpc: {lam: 1.0e-4}, eso: {omega_o: 40.0}}\n")
     params = tmp_path / "params.yaml"
     params.write_text("attitude: {gpc: {lam: 1.0e-6}}\n")
-    for extra, lam, wo in (([], 1e-4, 40.0), (["--params", params], 1e-6, 37.5)):
+    for extra, lam, wo in (([], 1e-4, 40.0), (["--params", params], 1e-6, 40.0)):
         po, pg = free_udp_port(), free_udp_port()
         off, gcs = Client(po), Client(pg)
         vp = VehicleProcess(["--profile", "realistic", "--realtime", "--config", cfg, *extra,

@@ -7,11 +7,14 @@ import os
 import socket
 import time
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from mavlink_defs import dialect
-from mavlink_defs.px4 import MainMode, custom_mode
+from mavlink_defs.px4 import FORCE_MAGIC, MainMode, custom_mode
 from sim_bridge.harness import Client, Pilot, VehicleProcess, free_udp_port
 
 mod = dialect.load()
+ACCEPTED, ARMED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 def _frames():
@@ -22,8 +25,9 @@ def _frames():
     bad_crc[-2] ^= 0x55
     unknown = bytearray(good().pack(mav))
     unknown[7:10] = b"\x42\x42\x42"
-    arm_other = mod.MAVLink_command_long_message(9, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0)
-    inf_cmd = mod.MAVLink_command_long_message(1, 1, 176, 0, 1, math.inf, 0, 0, 0, 0, 0)
+    arm_other = mod.MAVLink_command_long_message(9, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, FORCE_MAGIC,
+                                                0, 0, 0, 0, 0)
+    inf_cmd = mod.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, math.inf, 0, 0, 0, 0, 0)
     return {
         "garbage": os.urandom(40).replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00"),
         "bad_crc": bytes(bad_crc),
@@ -45,11 +49,11 @@ def test_hostile_datagrams_during_a_lockstep_flight():
     try:
         assert c.wait("HEARTBEAT", 5) and g.wait("HEARTBEAT", 5)
         hover = c.param_get("MPC_THR_HOVER").param_value
-        assert c.set_interval(331, 5000).result == 0
+        assert c.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == ACCEPTED
         p = Pilot(c)
         level = lambda m: (0.0, 0.0, 0.0, hover)
         p.fly(level, periods=30)
-        assert p.set_mode(level, MainMode.OFFBOARD).result == 0 and p.arm(level).result == 0
+        assert p.set_mode(level, MainMode.OFFBOARD).result == ACCEPTED and p.arm(level).result == ACCEPTED
         p.fly(level, periods=20)
         z0 = p.odom.z
         bad = _frames()
@@ -64,11 +68,11 @@ def test_hostile_datagrams_during_a_lockstep_flight():
             p.fly(level, periods=5)
         # The flight went on: still armed, OFFBOARD, hovering where it was, time advancing.
         beats = p.of_type("HEARTBEAT")
-        assert beats and all(b.base_mode & 128 and b.custom_mode == custom_mode(MainMode.OFFBOARD) for b in beats)
+        assert beats and all(b.base_mode & ARMED and b.custom_mode == custom_mode(MainMode.OFFBOARD) for b in beats)
         assert abs(p.odom.z - z0) < 1e-3
         assert vp.proc.poll() is None
         # Counted: SYS_STATUS errors_comm and its split (framing, other target, values, unknown).
-        c.set_interval(1, 5000)
+        c.set_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5000)
         st = p.fly(level, periods=50, until=lambda m: m.get_type() == "SYS_STATUS" and m.errors_comm >= sent)
         assert st is not None
         rounds = sent // len(bad)
@@ -79,7 +83,7 @@ def test_hostile_datagrams_during_a_lockstep_flight():
         # Warned, but at most once a second.
         warn = [m for m in p.msgs if m.get_type() == "STATUSTEXT" and m.text.startswith("Rejected")]
         assert 1 <= len(warn) <= 3
-        assert all(m.severity == 4 for m in warn)
+        assert all(m.severity == mavlink.MAV_SEVERITY_WARNING for m in warn)
     finally:
         attacker.close()
         vp.stop()

@@ -8,11 +8,14 @@ import time
 from collections import defaultdict
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import frames
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 
-ODOMETRY, ATTITUDE, SIM_STATE = 331, 30, 108
+ODOMETRY, ATTITUDE = mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ATTITUDE
+SIM_STATE = mavlink.MAVLINK_MSG_ID_SIM_STATE
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +51,7 @@ def _collect(c, seconds, types):
 def test_odometry_frames_and_content(paper):
     _, off, _, _ = paper
     m = off.wait("ODOMETRY", 3)
-    assert (m.frame_id, m.child_frame_id) == (1, 12)                  # LOCAL_NED pose, BODY_FRD twist
+    assert (m.frame_id, m.child_frame_id) == (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD)
     assert m.time_usec % 5000 == 0                                    # simulation time, control-period grid
     # The paper profile starts (frozen while disarmed) at (1, 1, 1) in the paper frame = (1, -1, -1) NED.
     assert (m.x, m.y, m.z) == pytest.approx((1.0, -1.0, -1.0), abs=0.02)
@@ -58,8 +61,8 @@ def test_odometry_frames_and_content(paper):
 
 def test_set_message_interval_changes_the_measured_rate(paper):
     _, off, _, _ = paper
-    assert off.set_interval(ODOMETRY, 5000).result == 0                # 200 Hz
-    assert off.set_interval(ATTITUDE, 50000).result == 0               # 20 Hz (default 100)
+    assert off.set_interval(ODOMETRY, 5000).result == ACCEPTED                # 200 Hz
+    assert off.set_interval(ATTITUDE, 50000).result == ACCEPTED               # 20 Hz (default 100)
     time.sleep(0.1)
     got = _collect(off, 1.0, {"ODOMETRY", "ATTITUDE"})
     odo, att = got["ODOMETRY"], got["ATTITUDE"]
@@ -69,22 +72,22 @@ def test_set_message_interval_changes_the_measured_rate(paper):
     odo, att = odo[2:], att[2:]          # skip what was queued before the change
     assert {b.time_usec - a.time_usec for a, b in zip(odo, odo[1:])} == {5000}
     assert {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:])} == {50}
-    off.command(510, ATTITUDE)                                          # GET_MESSAGE_INTERVAL
+    off.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, ATTITUDE)
     mi = off.wait("MESSAGE_INTERVAL", 2, lambda m: m.message_id == ATTITUDE)
     assert mi is not None and mi.interval_us == 50000
-    assert off.set_interval(ATTITUDE, -1).result == 0                   # stop
+    assert off.set_interval(ATTITUDE, -1).result == ACCEPTED                   # stop
     time.sleep(0.1)
     assert not _collect(off, 0.5, {"ATTITUDE"})["ATTITUDE"]
-    assert off.set_interval(ATTITUDE, 0).result == 0                    # back to the default 100 Hz
+    assert off.set_interval(ATTITUDE, 0).result == ACCEPTED                    # back to the default 100 Hz
     time.sleep(0.1)
     both = _collect(off, 0.5, {"ATTITUDE", "ODOMETRY"})
     assert 0.35 <= len(both["ATTITUDE"]) / max(len(both["ODOMETRY"]), 1) <= 0.65   # 100 Hz beside 200 Hz
-    assert off.set_interval(0, 2e6).result == 2                         # HEARTBEAT stays at 1 Hz
+    assert off.set_interval(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 2e6).result == mavlink.MAV_RESULT_DENIED  # 1 Hz
 
 
 def test_ground_truth_and_noisy_estimates(paper):
     _, off, gcs, _ = paper
-    assert gcs.set_interval(SIM_STATE, 20000).result == 0              # SIM_STATE is off until asked for
+    assert gcs.set_interval(SIM_STATE, 20000).result == ACCEPTED              # SIM_STATE is off until asked for
     got = _collect(gcs, 0.6, {"SIM_STATE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION",
                               "ADRC_ESO_STATE", "SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE",
                               "ATTITUDE_QUATERNION"})

@@ -5,7 +5,7 @@ inputs U_x, U_y and U_z - g (gravity compensation on z, Section III-B); eq.
 (4)-(6) turn them into the collective thrust U1 and the desired roll and
 pitch.  Optional limits (thrust range, tilt) model what a real vehicle
 allows; the limited values are fed back to the laws (``applied``) so that
-the ESOs see the input the vehicle really got (DESIGN.md section 6).
+the ESOs see the input the vehicle really got (docs/architecture.md, "Limits").
 
 Attitude loop (runs in the vehicle): three channel laws for phi, theta, psi
 give U2, U3, U4 of eq. (1).
@@ -46,7 +46,12 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
         return ADRCController(eso, loop.adrc.omega_c)
     if kind == "adrc-gpc":
         g: GPCParams = loop.gpc
-        return ADRCGPCController(eso, cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha), g.feedback)
+        design = cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
+        if g.constraints == "qp":
+            # Bounds on u reach the law through ADRCGPCController.set_input_bounds (None until given).
+            from .constrained import ConstrainedGPCLaw, design_constrained_gpc
+            design = ConstrainedGPCLaw(design_constrained_gpc(design, g.du_max), g.solver)
+        return ADRCGPCController(eso, design, g.feedback)
     raise ValueError(f"unknown controller kind {kind!r}")
 
 

@@ -19,6 +19,10 @@ Design (done once, :func:`design_gpc`):
 
 Runtime (:class:`GPCLaw`, O(1) per step): eq. (28) is exactly the difference
 equation T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).
+
+The prediction matrices G, F, H of eq. (22) are also available on their own
+(:func:`prediction_model`), for the constrained law of
+:mod:`companion.control.constrained`, which solves the cost (25) as a QP.
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ import numpy as np
 
 __all__ = [
     "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
-    "GPCDesign", "design_gpc", "GPCLaw",
+    "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw",
 ]
 
 
@@ -102,6 +106,42 @@ def double_integrator_diophantine(T: float, N: int) -> Diophantine:
     return Diophantine(E=E, F=F, H=H, g=g)
 
 
+@dataclass(frozen=True, eq=False)
+class PredictionModel:
+    """The matrices of eq. (22): Y = G U + F y(k) + H u0(k-1).
+
+    ``G`` is N x Nu (lower-triangular Toeplitz of g_1..g_N); row j-1 of ``F``
+    holds the coefficients of F_j(z^-1), applied to y(k), y(k-1), ...; row
+    j-1 of ``H`` those of H_j(z^-1), applied to u0(k-1), u0(k-2), ...
+    """
+
+    G: np.ndarray
+    F: np.ndarray
+    H: np.ndarray
+
+
+def _stack(rows) -> np.ndarray:
+    out = np.zeros((len(rows), max(r.size for r in rows)))
+    for i, r in enumerate(rows):
+        out[i, : r.size] = r
+    return out
+
+
+def prediction_model(T: float, N: int, Nu: int, A=None, B=None) -> PredictionModel:
+    """G, F, H of eq. (22) from the Diophantine solutions (20) (double integrator) or (18) (any A, B)."""
+    if A is None and B is None:
+        dio = double_integrator_diophantine(T, N)
+    else:
+        if A is None or B is None:
+            raise ValueError("give both A and B, or neither")
+        dio = solve_diophantine(A, B, N)
+    g = dio.g
+    G = np.zeros((N, Nu))
+    for i in range(Nu):
+        G[i:, i] = g[: N - i]
+    return PredictionModel(G=G, F=_stack(dio.F), H=_stack(dio.H))
+
+
 @dataclass(frozen=True)
 class GPCDesign:
     """A designed GPC law and its equivalent polynomials (all coefficient tuples in powers of z^-1)."""
@@ -151,17 +191,8 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     if not (0 <= alpha < 1):
         raise ValueError(f"alpha: value {alpha!r} out of range; allowed [0, 1)")
     N, Nu = int(N), int(Nu)
-    if A is None and B is None:
-        dio = double_integrator_diophantine(T, N)
-    else:
-        if A is None or B is None:
-            raise ValueError("give both A and B, or neither")
-        dio = solve_diophantine(A, B, N)
-    g = dio.g
-    # G: N x Nu lower-triangular Toeplitz of g_1..g_N.
-    G = np.zeros((N, Nu))
-    for i in range(Nu):
-        G[i:, i] = g[: N - i]
+    pm = prediction_model(T, N, Nu, A, B)
+    G, Fm, Hm = pm.G, pm.F, pm.H
     M = G.T @ G + lam * np.eye(Nu)
     # First row of M^-1 G^T: solve M^T x = e1 (M symmetric), then h = G x.
     e1 = np.zeros(Nu)
@@ -171,16 +202,8 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     j = np.arange(1, N + 1)
     a_j = alpha ** j
     P = float(h @ (1 - a_j))
-    nf = max(f.size for f in dio.F)
-    Fm = np.zeros((N, nf))
-    for r, f in enumerate(dio.F):
-        Fm[r, : f.size] = f
     Q = h @ Fm
     Q[0] -= float(h @ a_j)
-    nh = max(hh.size for hh in dio.H)
-    Hm = np.zeros((N, nh))
-    for r, hh in enumerate(dio.H):
-        Hm[r, : hh.size] = hh
     Tp = np.concatenate([[1.0], h @ Hm])
     return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
                      T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q))

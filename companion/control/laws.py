@@ -5,7 +5,7 @@ Every law has the same interface:
 * ``step(reference, measurement) -> u``: one control period;
 * ``applied(u)``: tell the law the input that was actually applied over the
   period just computed (after saturation).  ADRC and ADRC-GPC feed it to the
-  ESO (DESIGN.md section 6: a saturated loop stays stable only then); PID
+  ESO (a saturated loop stays stable only then: Herbst 2013); PID
   ignores it;
 * ``reset(y0)``: start at rest at output y0;
 * ``telemetry() -> (z1, z2, z3, u0)``: observer state and virtual input
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+from .constrained import ConstrainedGPCLaw
 from .eso import ESODesign, ExtendedStateObserver
 from .gpc import GPCDesign, GPCLaw
 
@@ -82,21 +83,63 @@ class ADRCController(_ObserverBased):
 
 
 class ADRCGPCController(_ObserverBased):
-    """ADRC-GPC: ESO compensation (eq. (12)) with the GPC law of eq. (28) on the compensated channel."""
+    """ADRC-GPC: ESO compensation (eq. (12)) with the GPC law of eq. (28) on the compensated channel.
 
-    __slots__ = ("gpc", "feedback", "_use_estimate")
+    ``gpc`` is a :class:`GPCDesign` (the unconstrained law of eq. (28)) or a
+    :class:`~companion.control.constrained.ConstrainedGPCLaw` (``gpc.constraints:
+    qp``: the cost (25) as a QP under input and input-rate limits).  With the
+    constrained law, :meth:`set_input_bounds` gives the limits of the real
+    input u; each period they become limits on u0 = b0 u + z3 (eq. (12)) with
+    the ESO's current z3, held over the control horizon.  The returned u is in
+    [lo, hi] exactly.  ``applied(u)`` still feeds the realized input back to
+    the ESO and to the GPC's past input (anti-windup under any further
+    limiting, Herbst 2013).
+    """
+
+    __slots__ = ("gpc", "feedback", "_use_estimate", "_qp", "_lo", "_hi")
 
     FEEDBACKS = ("estimate", "measurement")
 
-    def __init__(self, eso: ESODesign, gpc: GPCDesign, feedback: str = "estimate"):
+    def __init__(self, eso: ESODesign, gpc: GPCDesign | ConstrainedGPCLaw, feedback: str = "estimate"):
         super().__init__(eso)
-        if abs(gpc.T - eso.T) > 1e-12:
-            raise ValueError(f"ESO sample time {eso.T} differs from GPC sample time {gpc.T}")
+        self._qp = isinstance(gpc, ConstrainedGPCLaw)
+        T = gpc.design.T if self._qp else gpc.T
+        if abs(T - eso.T) > 1e-12:
+            raise ValueError(f"ESO sample time {eso.T} differs from GPC sample time {T}")
         if feedback not in self.FEEDBACKS:
             raise ValueError(f"feedback must be one of {', '.join(self.FEEDBACKS)}, got {feedback!r}")
-        self.gpc = GPCLaw(gpc)
+        self.gpc = gpc if self._qp else GPCLaw(gpc)
         self.feedback = feedback
         self._use_estimate = feedback == "estimate"
+        self._lo = self._hi = None
+
+    @property
+    def constrained(self) -> bool:
+        """True when the law takes input bounds (:meth:`set_input_bounds`)."""
+        return self._qp
+
+    def set_input_bounds(self, lo: float | None, hi: float | None) -> None:
+        """Limits on the real input u for the next periods (None: that side unbounded); kept until changed.
+
+        The position loop, whose limits depend on the state (thrust range and
+        tilt, eq. (3)-(6)), calls this every period before :meth:`step` with
+        the range of the channel's input: for z, u = U_z - g, so (U1_min - g,
+        U1_max - g) near level flight; for x and y, a box inside the tilt cone
+        |(U_x, U_y)| <= U_z tan(tilt_max), e.g. +-U_z tan(tilt_max) / sqrt(2)
+        with the U_z of the same period (step z first).  Limits that are not a
+        box per axis (the cone, the thrust norm) are still met by limiting
+        afterwards and calling :meth:`applied`.
+        """
+        if not self._qp:
+            raise ValueError("input bounds need the constrained GPC law (gpc.constraints: qp)")
+        for name, v in (("lo", lo), ("hi", hi)):
+            if v is not None and math.isnan(v):
+                raise ValueError(f"input bound {name} is NaN")
+        lo = None if lo is None or lo == -math.inf else float(lo)
+        hi = None if hi is None or hi == math.inf else float(hi)
+        if lo is not None and hi is not None and lo > hi:
+            raise ValueError(f"input bounds are inverted: lo {lo!r} > hi {hi!r}")
+        self._lo, self._hi = lo, hi
 
     def reset(self, y0: float = 0.0) -> None:
         super().reset(y0)
@@ -104,8 +147,22 @@ class ADRCGPCController(_ObserverBased):
 
     def step(self, reference: float, measurement: float) -> float:
         z1, _, z3 = self.eso.update(measurement, self._u_prev)
-        u0 = self.gpc.step(reference, z1 if self._use_estimate else measurement)
-        u = (u0 - z3) / self.b0
+        y = z1 if self._use_estimate else measurement
+        if not self._qp:
+            u0 = self.gpc.step(reference, y)
+            u = (u0 - z3) / self.b0
+        else:
+            lo, hi, b0 = self._lo, self._hi, self.b0
+            lo0 = None if lo is None else b0 * lo + z3
+            hi0 = None if hi is None else b0 * hi + z3
+            if b0 < 0:
+                lo0, hi0 = hi0, lo0
+            u0 = self.gpc.step(reference, y, lo0, hi0)
+            u = (u0 - z3) / b0
+            if lo is not None and u < lo:   # rounding of the conversion only
+                u = lo
+            if hi is not None and u > hi:
+                u = hi
         self._u0 = u0
         self._u_prev = u
         return u

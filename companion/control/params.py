@@ -8,7 +8,7 @@ all three laws, so the kind can be switched without losing the others:
       controller: adrc-gpc          # adrc-gpc | adrc | pid
       eso: {omega_o: 23.4, b0: 1.0}
       adrc: {omega_c: 2.8}
-      gpc: {N: 200, Nu: 20, lam: 0.001, alpha: 0.9}
+      gpc: {N: 200, Nu: 20, lam: 0.001, alpha: 0.9}   # + constraints: qp, solver, du_max
       pid: {x: {kp: 6, ki: 0, kd: 4}, y: {...}, z: {...}}
 
 A controller parameter file (as written by ``adrc-sitl tune auto``) is a
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .constrained import SOLVERS, require_osqp
 from .eso import DISCRETIZATIONS
 from .schema import ConfigError, field
 
@@ -50,10 +51,19 @@ class GPCParams:
     alpha: float = field(0.9, ge=0, lt=1, doc="reference softening factor, 0 <= alpha < 1 (eq. 24)")
     feedback: str = field("estimate", choices=("estimate", "measurement"),
                           doc="output the GPC law feeds back: ESO estimate z1, or the measured y (eq. 28)")
+    constraints: str = field("none", choices=("none", "qp"),
+                             doc="none: the closed-form law (28); qp: the cost (23) solved each period as a QP "
+                                 "under the input limits the loop gives at run time and du_max")
+    solver: str = field("active-set", choices=SOLVERS,
+                        doc="QP solver with constraints: qp: exact dual active-set (numpy), or OSQP (extra 'qp')")
+    du_max: float | None = field(None, gt=0,
+                                 doc="rate limit |u0(k) - u0(k-1)| per period with constraints: qp; null = none")
 
     def __post_init__(self):
         if self.Nu > self.N:
             raise ConfigError("", "Nu", f"value {self.Nu} out of range; allowed [1, N={self.N}] (Nu <= N)")
+        if self.constraints == "qp" and self.solver == "osqp":
+            require_osqp("solver")
 
 
 @dataclass(frozen=True)

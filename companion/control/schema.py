@@ -1,4 +1,4 @@
-"""Typed, validated parameter sets.
+"""Typed, validated parameter sets (pure: no files; reading YAML is :mod:`companion.config`'s job).
 
 Every configuration in the project (experiment files, vehicle files, mission
 files, controller parameter files) is YAML that is loaded into frozen
@@ -12,22 +12,25 @@ Range limits are declared next to the field with :func:`field`::
     class GPCParams:
         N: int = field(200, ge=1, doc="prediction horizon")
 
-This module is pure: :func:`build` works on mappings; :func:`load_yaml` is the
-one place that reads a YAML file and turns parse errors into
-:class:`ConfigError`.
+Partial overrides merge.  A mapping gives only the keys it changes; every
+other field keeps the value of the *base* it is built over: the given
+``base`` object, else the field's own default in its parent (so
+``attitude: {gpc: {lam: 1e-4}}`` keeps the attitude loop's N, Nu and alpha,
+not the GPC block's generic defaults).  :class:`Overrides` keeps such a
+partial mapping, validated, to apply over another base later (a mission's
+``control:`` block over an experiment's, a ``--params`` file over both).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import pathlib
 import types
 import typing
-from typing import Any, Mapping
+from typing import Any, Generic, Mapping, TypeVar
 
-import yaml
+__all__ = ["ConfigError", "field", "build", "to_mapping", "check", "Overrides", "field_default"]
 
-__all__ = ["ConfigError", "field", "build", "load_yaml", "load_file", "to_mapping", "check", "shipped_file"]
+T = TypeVar("T")
 
 
 class ConfigError(ValueError):
@@ -91,19 +94,26 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
-def _convert(value: Any, tp: Any, where: str, key: str) -> Any:
+def _convert(value: Any, tp: Any, where: str, key: str, base: Any = None) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if tp is Any:
         return value
+    if origin is Overrides:
+        if isinstance(value, Overrides):
+            return value
+        return Overrides(args[0], value, where, key)
     if origin is typing.Union or (hasattr(types, "UnionType") and isinstance(tp, types.UnionType)):
         if value is None and type(None) in args:
             return None
+        real = [a for a in args if a is not type(None)]
+        if len(real) == 1:   # Optional[X]: X's own error says more than "does not fit"
+            return _convert(value, real[0], where, key, base)
         for arg in args:
             if arg is type(None):
                 continue
             try:
-                return _convert(value, arg, where, key)
+                return _convert(value, arg, where, key, base)
             except ConfigError:
                 continue
         raise ConfigError(where, key, f"value {value!r} does not fit {_type_name(tp)}")
@@ -116,7 +126,7 @@ def _convert(value: Any, tp: Any, where: str, key: str) -> Any:
             return value
         if not isinstance(value, Mapping):
             raise ConfigError(where, key, f"expected a mapping for {_type_name(tp)}, got {value!r}")
-        return build(tp, value, where, prefix=key)
+        return build(tp, value, where, prefix=key, base=base if isinstance(base, tp) else None)
     if origin in (tuple,):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(where, key, f"expected a list, got {value!r}")
@@ -158,8 +168,21 @@ def _convert(value: Any, tp: Any, where: str, key: str) -> Any:
     return value
 
 
-def build(cls: type, data: Mapping[str, Any] | None, where: str = "", prefix: str = ""):
-    """Build dataclass ``cls`` from ``data``; unknown keys, wrong types and out-of-range values raise."""
+def field_default(f: dataclasses.Field) -> Any:
+    """The default value of dataclass field ``f`` (a fresh one for a factory); MISSING if it has none."""
+    if f.default is not _MISSING:
+        return f.default
+    if f.default_factory is not _MISSING:
+        return f.default_factory()
+    return _MISSING
+
+
+def build(cls: type, data: Mapping[str, Any] | None, where: str = "", prefix: str = "", base: Any = None):
+    """Build dataclass ``cls`` from ``data``; unknown keys, wrong types and out-of-range values raise.
+
+    Fields missing from ``data`` keep ``base``'s values (an instance of ``cls``), else their defaults;
+    a nested mapping is merged the same way into the corresponding value of ``base`` or of the default.
+    """
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
@@ -174,9 +197,12 @@ def build(cls: type, data: Mapping[str, Any] | None, where: str = "", prefix: st
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
         if name in data:
-            value = _convert(data[name], hints[name], where, key)
+            under = getattr(base, name) if base is not None else field_default(f)
+            value = _convert(data[name], hints[name], where, key, None if under is _MISSING else under)
             check(value, f.metadata, where, key)
             kwargs[name] = value
+        elif base is not None:
+            kwargs[name] = getattr(base, name)
         elif f.default is _MISSING and f.default_factory is _MISSING:
             raise ConfigError(where, key, "required key is missing")
     try:
@@ -188,43 +214,10 @@ def build(cls: type, data: Mapping[str, Any] | None, where: str = "", prefix: st
     return obj
 
 
-def load_yaml(path: str | pathlib.Path) -> Any:
-    """Read a YAML file; a missing file or a parse error becomes one-line :class:`ConfigError`."""
-    p = pathlib.Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(str(p), "", "file not found") from None
-    except OSError as exc:
-        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        loc = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(str(p), "", f"invalid YAML: {loc}{problem}") from None
-
-
-def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.Path:
-    """A YAML file shipped in ``folder`` by name (its stem), or a path to one."""
-    p = pathlib.Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    cand = pathlib.Path(folder) / f"{name_or_path}.yaml"
-    if cand.exists():
-        return cand
-    names = ", ".join(sorted(q.stem for q in pathlib.Path(folder).glob("*.yaml")))
-    raise ConfigError(str(name_or_path), "", f"no such {what}; shipped: {names}, or give a .yaml path")
-
-
-def load_file(cls: type, path: str | pathlib.Path):
-    """Load and validate a YAML file into dataclass ``cls``."""
-    return build(cls, load_yaml(path), str(path))
-
-
 def to_mapping(obj: Any) -> Any:
     """Plain data (dicts, lists, scalars) from a dataclass tree, suitable for YAML/JSON."""
+    if isinstance(obj, Overrides):
+        return to_mapping(obj.data)
     if dataclasses.is_dataclass(obj):
         return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (list, tuple)):
@@ -232,3 +225,38 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: to_mapping(v) for k, v in obj.items()}
     return obj
+
+
+class Overrides(Generic[T]):
+    """A partial mapping for dataclass ``T``, validated when read, applied over a base later.
+
+    ``Overrides(cls, data, where, key)`` checks ``data`` by building ``cls`` over its defaults (so an
+    unknown key or a bad value fails at load, naming the file and key); :meth:`apply` builds it over
+    any ``base`` instance: the keys it gives win, every other value is the base's.
+    """
+
+    __slots__ = ("cls", "data", "where", "key")
+
+    def __init__(self, cls: type, data: Mapping[str, Any] | None, where: str = "", key: str = ""):
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ConfigError(where, key, f"expected a mapping, got {data!r}")
+        self.cls, self.data, self.where, self.key = cls, dict(data), where, key
+        build(cls, self.data, where, key)
+
+    def apply(self, base: T | None = None) -> T:
+        return build(self.cls, self.data, self.where, self.key, base=base)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Overrides) and (self.cls, self.data) == (other.cls, other.data)
+
+    def __repr__(self) -> str:
+        return f"Overrides({self.cls.__name__}, {self.data!r})"
+
+
+def __getattr__(name):   # TEMPORARY during the move of file reading to companion.config
+    if name in ("load_yaml", "load_file", "shipped_file"):
+        import companion.config as _c
+        return getattr(_c, name)
+    raise AttributeError(name)

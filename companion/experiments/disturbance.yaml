@@ -3,19 +3,20 @@ name: disturbance
 description: "Set-point (1,1,1) -> (0,0,0), psi_d = 1, with +10% parameters, noise and eq. (50) disturbances (Table 3)"
 paper_table: 3
 duration: 10.0
-physics_dt: 0.001
-seed: 1
-initial_position: [1.0, 1.0, 1.0]
-initial_attitude: [0.0, 0.0, 0.0]
 reference: {kind: step, position: [0.0, 0.0, 0.0], psi: 1.0}
-# "The model parameters in Table 1 are perturbed by 10%": the paper gives no direction.
-# Assumption: every Table 1 parameter of the true vehicle is 10% larger than the nominal one
-# the controllers and the nominal allocation assume (g is a constant, not perturbed).
-perturbation: {m: 0.1, kf: 0.1, Jx: 0.1, Jy: 0.1, Jz: 0.1, kc: 0.1}
-disturbance: {kind: paper}      # eq. (50) on the attitude accelerations
-# Noise powers of Section V-B, Simulink band-limited white noise with sample time T:
-# variance = power / Ts -> sigma 3.16e-3 m (position) and 4.47e-3 rad (attitude).
-noise: {position_power: 5.0e-8, attitude_power: 1.0e-7, sample_time: 0.005}
 inversion: paper
 controllers: [pid, adrc, adrc-gpc]
 control: {T: 0.005}
+conditions:                 # the simulated vehicle's (sim_bridge VehicleConditions)
+  physics_dt: 0.001
+  seed: 1
+  initial_position: [1.0, 1.0, 1.0]
+  initial_attitude: [0.0, 0.0, 0.0]
+  # "The model parameters in Table 1 are perturbed by 10%": the paper gives no direction.
+  # Assumption: every Table 1 parameter of the true vehicle is 10% larger than the nominal one
+  # the controllers and the nominal allocation assume (g is a constant, not perturbed).
+  perturbation: {m: 0.1, kf: 0.1, Jx: 0.1, Jy: 0.1, Jz: 0.1, kc: 0.1}
+  disturbance: {kind: paper}      # eq. (50) on the attitude accelerations
+  # Noise powers of Section V-B, Simulink band-limited white noise with sample time T:
+  # variance = power / Ts -> sigma 3.16e-3 m (position) and 4.47e-3 rad (attitude).
+  noise: {position_power: 5.0e-8, attitude_power: 1.0e-7, sample_time: 0.005}

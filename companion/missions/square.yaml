@@ -4,7 +4,7 @@ name: square
 description: "Realistic profile: take off to 2 m, 2 m square at 0.5 m/s, slow yaw turn, land"
 profile: realistic
 controller: adrc-gpc
-# Saturation (DESIGN.md section 6).  The realistic vehicle of Table 1 has little angular authority
+# Saturation (docs/architecture.md, "Limits").  The realistic vehicle of Table 1 has little angular authority
 # (rotor voltages 0..9.8 V, J = 1.25 kg m^2: about 8 rad/s^2 in pitch, 0.3 rad/s^2 in yaw), so the
 # position loop keeps the tilt small and leaves thrust headroom for the attitude loop: at full
 # collective thrust no rotor can speed up to make a torque.

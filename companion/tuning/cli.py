@@ -35,7 +35,8 @@ import yaml
 from companion.cli import UsageError
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
-from companion.control.schema import ConfigError, build, load_file, to_mapping
+from companion.config import load_file
+from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
 from .eso_select import select_omega_o

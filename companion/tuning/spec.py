@@ -46,7 +46,7 @@ search defaults to ``objective: speed`` (the fastest design that meets
 every bound).
 
 Every range is ``[min, max]`` (min == max fixes the value); the uncertainty
-grid puts ``grid`` linearly spaced values in each range (DESIGN.md section 7).
+grid puts ``grid`` linearly spaced values in each range (the intervals of eq. (35)-(37)).
 """
 from __future__ import annotations
 
@@ -54,7 +54,8 @@ import math
 import pathlib
 from dataclasses import dataclass
 
-from companion.control.schema import ConfigError, build, field, load_yaml
+from companion.config import load_yaml
+from companion.control.schema import ConfigError, build, field
 
 __all__ = [
     "TransferSpec", "PositionPlantSet", "AttitudePlantSet", "ESOCriterion", "QFTSpec", "SearchSpec",

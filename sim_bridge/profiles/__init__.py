@@ -1,1 +1,1 @@
-"""Vehicle profiles (DESIGN.md section 6): paper.yaml and realistic.yaml, loaded by sim_bridge.config."""
+"""Vehicle profiles (docs/architecture.md, "Vehicle profiles"): paper.yaml and realistic.yaml, loaded by sim_bridge.config."""

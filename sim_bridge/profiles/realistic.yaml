@@ -1,4 +1,4 @@
-# A vehicle with the limits of a real multicopter (DESIGN.md section 6).
+# A vehicle with the limits of a real multicopter (docs/architecture.md, "Vehicle profiles").
 name: realistic
 profile:
   reverse_thrust: false     # thrust 0..1

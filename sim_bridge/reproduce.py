@@ -1,7 +1,7 @@
 """Reproduce Tables 2-4 of the paper in-process (set-point, disturbance rejection, circle).
 
 Flies each experiment of ``companion/experiments/`` with PID, ADRC and
-ADRC-GPC through :func:`companion.experiment.run_experiment`, prints our IAE
+ADRC-GPC through :func:`sim_bridge.experiment.run_experiment`, prints our IAE
 beside the paper's with the relative error of each cell, and writes a run
 folder: one CSV per experiment and controller, PNG figures (analogues of
 Fig. 13-19) and ``results.json`` (the same object ``--json`` prints).
@@ -13,13 +13,14 @@ import math
 import pathlib
 import sys
 import time
-from dataclasses import replace
 
+from companion.config import load_overrides
 from companion.control.params import ControllerParams
-from companion.control.schema import load_file
-from companion.experiment import AXES, LABELS, ExperimentConfig, load_experiment, run_experiment
-from companion.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
+from companion.control.schema import Overrides
+from companion.metrics import AXES, LABELS
 from companion.runfolder import dumps, make_run_dir, write_csv, write_json
+from sim_bridge.experiment import Experiment, load_experiment, run_experiment
+from sim_bridge.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
 
 __all__ = ["add_arguments", "run", "load_configs", "reproduce_tables", "format_table"]
 
@@ -41,29 +42,31 @@ def _rel(ours: float, paper: float) -> float:
     return (ours - paper) / paper if paper and math.isfinite(paper) else math.nan
 
 
-def load_configs(tables=(2, 3, 4), experiments=(), params: ControllerParams | None = None,
-                 seed: int | None = None) -> list[ExperimentConfig]:
-    """Validated experiment configurations: the shipped ones behind ``tables``, or the given files."""
+def load_configs(tables=(2, 3, 4), experiments=(), params: Overrides | None = None,
+                 seed: int | None = None) -> list[Experiment]:
+    """Validated experiments: the shipped ones behind ``tables``, or the given files; ``params`` (a partial
+    controller parameter file) applied over each experiment's own parameters."""
     names = list(experiments) or [EXPERIMENT_OF_TABLE[t] for t in tables]
-    cfgs = [load_experiment(n, control=params) for n in names]
-    return [replace(c, seed=seed) if seed is not None else c for c in cfgs]
+    exps = [load_experiment(n, params) for n in names]
+    return [e.with_seed(seed) if seed is not None else e for e in exps]
 
 
-def reproduce_tables(cfgs: list[ExperimentConfig], run_dir: pathlib.Path | None = None, plots: bool = True,
+def reproduce_tables(cfgs: list[Experiment], run_dir: pathlib.Path | None = None, plots: bool = True,
                      progress=None) -> dict:
     """Fly every configuration with each of its controllers; return the JSON-shaped result.
 
     A configuration's ``paper_table`` selects the paper column; without one the key is its name.
     """
     out = {"tables": {}, "experiments": {}}
-    for cfg in cfgs:
+    for exp in cfgs:
+        cfg = exp.spec
         table = cfg.paper_table
         key = str(table) if table is not None else cfg.name
         runs = []
         cells = {}
         for kind in cfg.controllers:
             t0 = time.perf_counter()
-            res = run_experiment(cfg, kind)
+            res = run_experiment(exp, kind)
             runs.append(res)
             if progress:
                 progress(f"{key} ({cfg.name}): {LABELS[kind]:8s} done in {time.perf_counter() - t0:.2f} s")
@@ -74,10 +77,10 @@ def reproduce_tables(cfgs: list[ExperimentConfig], run_dir: pathlib.Path | None 
                 names, data = res.columns()
                 write_csv(run_dir / f"{cfg.name}_{kind}.csv", names, data)
         out["tables"][key] = cells
-        out["experiments"][key] = {"name": cfg.name, "duration": cfg.duration, "seed": cfg.seed,
+        out["experiments"][key] = {"name": cfg.name, "duration": cfg.duration, "seed": exp.conditions.seed,
                                    "description": cfg.description}
         if run_dir is not None and plots:
-            from companion.plots import PlotsUnavailable, plot_experiment
+            from companion.plots import PlotsUnavailable
             try:
                 plot_experiment(runs, run_dir, cfg.name)
             except PlotsUnavailable as exc:
@@ -106,7 +109,7 @@ def format_table(table: str, cells: dict) -> str:
 
 
 def run(args) -> int:
-    params = load_file(ControllerParams, args.params) if args.params else None
+    params = load_overrides(ControllerParams, args.params) if args.params else None
     tables = tuple(dict.fromkeys(args.table)) if args.table else (2, 3, 4)
     cfgs = load_configs(tables, args.experiment or (), params, args.seed)  # all input checked before any write
     run_dir = make_run_dir(args.out, "reproduce")
@@ -125,3 +128,49 @@ def run(args) -> int:
             print()
         print(f"err = (ours - paper) / paper.  Run folder: {run_dir}")
     return 0
+
+
+def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path]:
+    """Analogues of the paper's Fig. 13-19 for one experiment: position loops, attitude loops, 3D path."""
+    from companion.plots import pyplot, save_figure
+    plt = pyplot()
+    out_dir = pathlib.Path(out_dir)
+    written = []
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, (ax, lab) in enumerate(zip(axes, ("x (m)", "y (m)", "z (m)"))):
+        ax.plot(runs[0].t, runs[0].reference[:, i], "k--", lw=1.2, label="reference")
+        for r in runs:
+            ax.plot(r.t, r.state[:, i], lw=1.0, label=r.label)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    written.append(save_figure(fig, out_dir / f"{name}_position.png", f"{name}: position loops (paper frame, z up)"))
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, (ax, lab) in enumerate(zip(axes, ("phi (rad)", "theta (rad)", "psi (rad)"))):
+        for r in runs:
+            line, = ax.plot(r.t, r.state[:, 3 + i], lw=1.0, label=r.label)
+            if i < 2:
+                ax.plot(r.t, r.command[:, 4 + i], ":", lw=0.8, color=line.get_color())
+        if i == 2:
+            ax.plot(runs[0].t, runs[0].reference[:, 3], "k--", lw=1.2, label="reference")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t (s)  (dotted: desired roll/pitch from eq. (5)-(6))")
+    written.append(save_figure(fig, out_dir / f"{name}_attitude.png", f"{name}: attitude loops"))
+
+    if runs[0].experiment.spec.reference.kind == "circle":
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        ax.plot(runs[0].reference[:, 0], runs[0].reference[:, 1], runs[0].reference[:, 2], "k--", lw=1.2,
+                label="reference")
+        for r in runs:
+            ax.plot(r.state[:, 0], r.state[:, 1], r.state[:, 2], lw=1.0, label=r.label)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.legend(fontsize=8)
+        written.append(save_figure(fig, out_dir / f"{name}_3d.png", f"{name}: 3D trajectory"))
+    return written

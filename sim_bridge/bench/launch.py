@@ -16,14 +16,13 @@ from __future__ import annotations
 import argparse
 import pathlib
 import statistics
-import struct
 import tempfile
 
-__all__ = ["run", "bench_lockstep", "bench_realtime", "read_tlog", "answer_latencies"]
+__all__ = ["run", "bench_lockstep", "bench_realtime", "answer_latencies"]
 
 
 def _args(mission: str, out: str, realtime: bool) -> argparse.Namespace:
-    from companion.launch import add_arguments
+    from sim_bridge.launch import add_arguments
     p = argparse.ArgumentParser()
     add_arguments(p)
     argv = ["--mission", mission, "--out", out, "--no-plots", "--gcs-url", "udpout:127.0.0.1:9"]
@@ -34,38 +33,18 @@ def _args(mission: str, out: str, realtime: bool) -> argparse.Namespace:
 
 def _launch(mission: str, realtime: bool, root: str) -> dict:
     import io
-    from companion.launch import launch, prepare
     from companion.runfolder import make_run_dir
-    spec = prepare(_args(mission, root, realtime))
-    run_dir = make_run_dir(spec.out, spec.mission.name)
-    return launch(spec, run_dir, err=io.StringIO())
-
-
-def read_tlog(path):
-    """(wall time in us, message) for every frame of a .tlog, decoded with the project's dialect."""
-    from mavlink_defs.gate import InboundGate
-    gate = InboundGate(None)
-    data = pathlib.Path(path).read_bytes()
-    i, n = 0, len(data)
-    while i + 9 <= n:
-        t = struct.unpack_from(">Q", data, i)[0]
-        j = i + 8
-        magic = data[j]
-        if magic == 0xFD and j + 3 <= n:
-            size = 12 + data[j + 1] + (13 if data[j + 2] & 1 else 0)
-        elif magic == 0xFE and j + 2 <= n:
-            size = 8 + data[j + 1]
-        else:
-            break
-        for msg in gate.feed(data[j:j + size]):
-            yield t, msg
-        i = j + size
+    from sim_bridge.launch import launch, plan_from_args
+    plan = plan_from_args(_args(mission, root, realtime))
+    run_dir = make_run_dir(plan.out, plan.mission.name)
+    return launch(plan, run_dir, err=io.StringIO())
 
 
 def answer_latencies(vehicle_tlog) -> list[float]:
     """Per state: us from the vehicle sending ODOMETRY(t) to it receiving the setpoint stamped t."""
     sent: dict[int, int] = {}
     out = []
+    from mavlink_defs.tlog import read_tlog
     for t, msg in read_tlog(vehicle_tlog):
         name = msg.get_type()
         if name == "ODOMETRY":

@@ -19,6 +19,9 @@ from __future__ import annotations
 import statistics
 import time
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlink_defs.px4 import BASE_MODE_ARMED, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 from sim_bridge.telemetry import MESSAGE_IDS, OFFBOARD_RATES
 
@@ -60,17 +63,18 @@ def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int =
                 if m is None:
                     raise RuntimeError(f"vehicle stopped sending ODOMETRY (run {run}, period {n})")
                 if m.get_type() == "HEARTBEAT":
-                    armed = bool(m.base_mode & 128)
+                    armed = bool(m.base_mode & BASE_MODE_ARMED)
                     continue
                 if t0 is None:
                     t0 = time.perf_counter()
                 # Hover: thrust = MPC_THR_HOVER of the paper profile, level attitude.
-                mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.05)
+                mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, TYPE_MASK_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
+                                             0.0, 0.0, 0.0, 0.05)
                 n += 1
                 if run == 0 and n == 200:
-                    mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)   # OFFBOARD
+                    mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MainMode.OFFBOARD, 0, 0, 0, 0, 0)
                 if run == 0 and n == 400:
-                    mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)   # arm
+                    mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             rates.append(periods / (time.perf_counter() - t0))
         if not armed:
             raise RuntimeError("the vehicle did not arm in OFFBOARD")

@@ -4,8 +4,13 @@
 adrc-gpc|adrc|pid] [--params params.yaml]`` waits for the vehicle's heartbeat, checks it is
 a multicopter, reads MPC_THR_HOVER, sets the ODOMETRY rate to the control period, streams
 setpoints, enters OFFBOARD, arms, flies the mission (position loop of Fig. 2, eq. (3)-(6),
-in :mod:`companion.offboard`), lands or finishes, disarms.  Exit codes: see
-:data:`companion.offboard.EXIT_CODES` (0 only when the mission completed).
+in :mod:`companion.offboard.step`), lands or finishes, disarms.  Exit codes: see
+:data:`companion.offboard.EXIT_CODES` (0 only when the mission completed).  ``python -m
+companion.offboard`` is the same command.
+
+What it flies is resolved once (:mod:`companion.flightplan`): from the mission file, the
+experiment it names and ``--params`` (partial, over the mission's), or from the ``mission``,
+``experiment`` and ``control`` blocks of a run plan written by ``adrc-sitl launch`` (``--plan``).
 """
 from __future__ import annotations
 
@@ -13,12 +18,13 @@ import argparse
 import signal
 import sys
 
-from companion.control.params import CONTROLLER_KINDS, ControllerParams
-from companion.control.schema import load_file
-from companion.mission import load_mission, mission_experiment
-from companion.offboard import (COMPANION_COMPID, COMPANION_SYSID, EXIT_CODES, EXIT_TERMINATED, EXIT_USAGE,
-                                ClientOptions, OffboardClient, TlogWriter, resolve_controller_params)
+from companion.control.params import CONTROLLER_KINDS
+from companion.flightplan import flight_plan_from_run_plan, load_flight_plan, read_run_plan
+from companion.metrics import AXES
+from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID, ClientOptions, OffboardClient
+from companion.offboard.phases import EXIT_CODES, EXIT_TERMINATED, EXIT_USAGE
 from companion.runfolder import check_writable, dumps
+from mavlink_defs.tlog import TlogWriter
 
 __all__ = ["add_arguments", "run", "open_link"]
 
@@ -27,12 +33,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
                    help="vehicle link: udpin:HOST:PORT (listen; PX4 SITL sends to 14540) or udpout:HOST:PORT "
                         "(default: udpin:0.0.0.0:14540)")
-    p.add_argument("--mission", required=True, metavar="MISSION",
-                   help="a shipped mission (setpoint, disturbance, circle, square) or a mission .yaml")
+    p.add_argument("--mission", metavar="MISSION",
+                   help="a shipped mission (setpoint, disturbance, circle, square) or a mission .yaml "
+                        "(required unless --plan)")
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="position-loop law (default: the mission's)")
     p.add_argument("--params", metavar="PARAMS.yaml",
-                   help="controller parameter file (the shape 'tune auto' writes; default: the mission's "
-                        "experiment, else the paper's values)")
+                   help="controller parameter file (the shape 'tune auto' writes; partial: applied over the "
+                        "mission's and its experiment's parameters, which are over the paper's values)")
+    p.add_argument("--plan", metavar="plan.yaml",
+                   help="fly the mission of a run plan written by 'adrc-sitl launch' (its mission, experiment "
+                        "and control blocks); excludes --mission, --controller and --params")
     p.add_argument("--tlog", metavar="PATH", help="write this side's MAVLink traffic (both directions) as a .tlog")
     p.add_argument("--csv", metavar="PATH", help="write reference, state and commands per control period")
     p.add_argument("--result", metavar="PATH", help="write the flight result as JSON")
@@ -76,10 +86,17 @@ def run(args) -> int:
         parse_url(args.connect, "--connect")
     except EndpointError as exc:
         raise UsageError(str(exc)) from None
-    mission = load_mission(args.mission)
-    params = load_file(ControllerParams, args.params) if args.params else None
-    params = resolve_controller_params(mission, params, args.controller)
-    experiment = mission_experiment(mission)
+    if args.plan is not None:
+        given = [f for f, v in (("--mission", args.mission), ("--controller", args.controller),
+                                ("--params", args.params)) if v is not None]
+        if given:
+            raise UsageError(f"--plan {args.plan}: cannot be combined with {', '.join(given)} (the plan is resolved)")
+        plan = flight_plan_from_run_plan(read_run_plan(args.plan), args.plan)
+    elif args.mission is None:
+        raise UsageError("--mission is required (or --plan)")
+    else:
+        plan = load_flight_plan(args.mission, args.params, args.controller)
+    mission = plan.mission
     for flag, path in (("--tlog", args.tlog), ("--csv", args.csv), ("--result", args.result)):
         check_writable(flag, path)   # before any socket is opened: bad input loses nothing
     conn = open_link(args.connect)
@@ -95,8 +112,8 @@ def run(args) -> int:
             out.flush()
 
     tlog = TlogWriter(args.tlog) if args.tlog else None
-    client = OffboardClient(conn, mission, params, url=args.connect, options=opts, tlog=tlog, csv_path=args.csv,
-                            log=log, on_status=on_status, experiment=experiment)
+    client = OffboardClient(conn, plan, url=args.connect, options=opts, tlog=tlog, csv_path=args.csv,
+                            log=log, on_status=on_status)
     previous = signal.signal(signal.SIGTERM, lambda *_: client.request_stop(EXIT_TERMINATED, "terminated"))
     try:
         log(f"mission {mission.name} ({len(mission.segments)} segments), waiting for a vehicle on {args.connect}")
@@ -115,7 +132,7 @@ def run(args) -> int:
         print(f"adrc-sitl companion: error: {result.reason}", file=sys.stderr)
         return EXIT_USAGE
     iae = doc["iae"]
-    summary = " ".join(f"{a} {iae[a]:.4f}" for a in ("x", "y", "z", "psi"))
+    summary = " ".join(f"{a} {iae[a]:.4f}" for a in AXES)
     log(f"{result.reason} (exit {result.exit_code}: {EXIT_CODES.get(result.exit_code, '?')}); "
         f"IAE {summary}; time in offboard {result.time_in_offboard:.2f} s")
     if not machine:
@@ -125,7 +142,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m companion.offboard_cli`` = ``adrc-sitl companion``."""
+    """``python -m companion.offboard`` = ``adrc-sitl companion``."""
     from companion.cli import standalone_main
     return standalone_main("companion", sys.modules[__name__], argv)
 

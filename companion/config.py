@@ -1,0 +1,121 @@
+"""Configuration files: YAML read once, validated into the typed dataclasses of the schema.
+
+The one place that reads configuration from disk (the laws and their
+parameter types in :mod:`companion.control` never do).  Every error is one
+line naming the file, the key path, the value and what is allowed
+(:class:`companion.control.schema.ConfigError`).
+
+Controller parameters are resolved here, once per process, from layers of
+partial overrides (:class:`companion.control.schema.Overrides`), each
+applied over the result of the one before::
+
+    the paper's values (companion.control.params)
+      < the airframe's attitude loop (a vehicle profile or --config, when known)
+      < the experiment's control:      (a paper experiment the mission flies)
+      < the mission's control:
+      < a --params file                (e.g. written by ``adrc-sitl tune auto``)
+
+then ``--controller`` (else the mission's ``controller``) picks the
+position-loop law; a mission that flies a paper experiment uses the same law
+in both loops, as the paper's comparisons do.
+
+Set ``ADRC_SITL_TRACE_CONFIG=1`` to have every parse of a file reported on
+stderr (``config: parsed PATH``); :data:`PARSES` counts them in-process.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+import sys
+from collections import Counter
+from dataclasses import replace
+from typing import Any, Iterable
+
+import yaml
+
+from companion.control.params import AttitudeLoopParams, ControllerParams
+from companion.control.schema import ConfigError, Overrides, build
+
+__all__ = ["load_yaml", "load_mapping", "load_file", "load_overrides", "shipped_file", "PARSES",
+           "resolve_control"]
+
+PARSES: Counter = Counter()   # resolved path -> times parsed in this process
+_TRACE = bool(os.environ.get("ADRC_SITL_TRACE_CONFIG"))
+
+
+def load_yaml(path: str | os.PathLike) -> Any:
+    """Parse a YAML file; a missing, unreadable, binary or malformed file is a one-line ConfigError."""
+    p = pathlib.Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(str(p), "", "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(str(p), "", "is a directory, not a YAML file") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
+    if b"\x00" in raw:
+        raise ConfigError(str(p), "", f"binary content (NUL byte at {raw.index(0)}); expected YAML text")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), "", f"not a UTF-8 text file (byte {exc.start}); expected YAML") from None
+    PARSES[str(p.resolve())] += 1
+    if _TRACE:
+        print(f"config: parsed {p.resolve()}", file=sys.stderr, flush=True)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        loc = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(str(p), "", f"invalid YAML: {loc}{problem}") from None
+
+
+def load_mapping(path: str | os.PathLike) -> dict:
+    """A YAML file whose top level must be a mapping (an empty file is an empty mapping)."""
+    data = load_yaml(path)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "", f"expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def load_file(cls: type, path: str | os.PathLike, base: Any = None):
+    """Load and validate a YAML file into dataclass ``cls`` (over ``base``, when given)."""
+    return build(cls, load_mapping(path), str(path), base=base)
+
+
+def load_overrides(cls: type, path: str | os.PathLike) -> Overrides:
+    """A YAML file as a validated partial override of ``cls`` (e.g. a ``--params`` file)."""
+    return Overrides(cls, load_mapping(path), str(path))
+
+
+def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.Path:
+    """A YAML file shipped in ``folder`` by name (its stem), or a path to one."""
+    p = pathlib.Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    cand = pathlib.Path(folder) / f"{name_or_path}.yaml"
+    if cand.exists():
+        return cand
+    names = ", ".join(sorted(q.stem for q in pathlib.Path(folder).glob("*.yaml")))
+    raise ConfigError(str(name_or_path), "", f"no such {what}; shipped: {names}, or give a .yaml path")
+
+
+def resolve_control(layers: Iterable[Overrides | None], position_law: str, both_loops: bool = False,
+                    airframe: AttitudeLoopParams | None = None) -> ControllerParams:
+    """Controller parameters from the layers above (None entries skipped), resolved once.
+
+    ``position_law`` is the position loop's controller kind; ``both_loops`` gives the attitude loop the
+    same law (a paper experiment); ``airframe`` is the vehicle's own attitude loop, when known.
+    """
+    params = ControllerParams() if airframe is None else ControllerParams(attitude=airframe)
+    for layer in layers:
+        if layer is not None:
+            params = layer.apply(params)
+    params = replace(params, position=replace(params.position, controller=position_law))
+    if both_loops:
+        params = replace(params, attitude=replace(params.attitude, controller=position_law))
+    return params

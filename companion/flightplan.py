@@ -1,0 +1,85 @@
+"""What one companion process flies, resolved once: the mission, its paper experiment, both loops' parameters.
+
+Two sources, one result (:class:`FlightPlan`):
+
+* files (``adrc-sitl companion --mission M [--params P] [--controller C]``):
+  the mission file, the experiment file it names and the ``--params`` file,
+  each parsed once, layered as :func:`companion.config.resolve_control` says;
+* a run plan (``--plan plan.yaml``, written by ``adrc-sitl launch``): the
+  same three things already resolved, in the blocks ``mission``,
+  ``experiment`` and ``control``.  The vehicle reads the ``vehicle`` and
+  ``control`` blocks of the same file; nothing is resolved twice.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from companion.config import load_mapping, load_overrides, resolve_control
+from companion.control.params import AttitudeLoopParams, ControllerParams
+from companion.control.schema import ConfigError, Overrides, build, to_mapping
+from companion.experiment import ExperimentSpec, experiment_spec
+from companion.mission import Mission, build_mission, mission_experiment, mission_path, mission_to_mapping
+
+__all__ = ["FlightPlan", "plan_for", "load_flight_plan", "flight_plan_from_run_plan", "read_run_plan",
+           "RUN_PLAN_BLOCKS"]
+
+RUN_PLAN_BLOCKS = ("mission", "experiment", "control", "vehicle", "launch")
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    mission: Mission
+    experiment: ExperimentSpec | None
+    control: ControllerParams
+
+    @property
+    def controller(self) -> str:
+        """The position loop's law."""
+        return self.control.position.controller
+
+    def blocks(self) -> dict:
+        """The run-plan blocks this plan is read back from (:func:`flight_plan_from_run_plan`)."""
+        exp = None
+        if self.experiment is not None:
+            exp = {k: v for k, v in to_mapping(self.experiment).items() if k != "conditions"}
+        return {"mission": mission_to_mapping(self.mission), "experiment": exp, "control": to_mapping(self.control)}
+
+
+def plan_for(mission: Mission, where: str = "", params: Overrides | None = None, controller: str | None = None,
+             airframe: AttitudeLoopParams | None = None) -> FlightPlan:
+    """The flight of a built mission: its experiment read (if it names one), the parameters layered."""
+    exp = mission_experiment(mission, where)
+    layers = [exp.control if exp is not None else None, mission.control, params]
+    control = resolve_control(layers, controller or mission.controller, both_loops=exp is not None,
+                              airframe=airframe)
+    return FlightPlan(mission, exp, control)
+
+
+def load_flight_plan(mission: str, params: str | None = None, controller: str | None = None,
+                     airframe: AttitudeLoopParams | None = None) -> FlightPlan:
+    """From files: a shipped mission name or a mission file, an optional ``--params`` file and law."""
+    path = mission_path(mission)
+    m = build_mission(load_mapping(path), str(path), default_name=path.stem)
+    return plan_for(m, str(path), load_overrides(ControllerParams, params) if params else None, controller,
+                    airframe)
+
+
+def read_run_plan(path) -> dict:
+    """A run plan file's blocks (parsed once), checked for its top-level shape."""
+    data = load_mapping(path)
+    for k in data:
+        if k not in RUN_PLAN_BLOCKS:
+            raise ConfigError(str(path), str(k), f"unknown key; allowed keys: {', '.join(RUN_PLAN_BLOCKS)}")
+    for k in ("mission", "control"):
+        if k not in data:
+            raise ConfigError(str(path), k, "required key is missing (is this a plan written by launch?)")
+    return data
+
+
+def flight_plan_from_run_plan(data: Mapping[str, Any], where: str) -> FlightPlan:
+    """The companion's part of a run plan: its mission, experiment and control blocks."""
+    mission = build_mission(data["mission"], f"{where}: mission")
+    raw_exp = data.get("experiment")
+    exp = experiment_spec(raw_exp, where, "experiment") if raw_exp is not None else None
+    return FlightPlan(mission, exp, build(ControllerParams, data["control"], where, "control"))

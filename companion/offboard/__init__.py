@@ -1,0 +1,35 @@
+"""The offboard companion: the paper's position loop flown over MAVLink against a PX4-like vehicle.
+
+* :mod:`~companion.offboard.phases` - the offboard phases (heartbeat, parameters,
+  stream interval, pre-arm streaming, OFFBOARD, arming, mission, disarm or
+  hand-over) as a pure transition function with an explicit table;
+* :mod:`~companion.offboard.step` - the per-state control step (pure): paper-frame
+  state, position loop, attitude setpoint stamped with the state's time;
+* :mod:`~companion.offboard.record` - the flight record (CSV rows, metrics, result);
+* :mod:`~companion.offboard.client` - :class:`OffboardClient`, the I/O: the MAVLink
+  link, clocks, timers and retries, feeding events to the phases and carrying out
+  their actions;
+* :mod:`~companion.offboard.cli` - ``adrc-sitl companion`` (= ``python -m companion.offboard``).
+
+Exit codes of a flight (:data:`EXIT_CODES`): 0 completed, 1 failed, 2 bad input
+or no vehicle, 3 feedback lost, 4 taken over (mode change or disarm by someone
+else), 5 refused by the vehicle, 130/143 interrupted / terminated.
+"""
+from __future__ import annotations
+
+from companion.metrics import error_metrics
+from companion.offboard.client import (COMPANION_COMPID, COMPANION_SYSID, TYPE_MASK_ATTITUDE, ClientOptions,
+                                       OffboardClient)
+from companion.offboard.phases import (EXIT_CODES, EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK,
+                                       EXIT_REFUSED, EXIT_TAKEN_OVER, EXIT_TERMINATED, EXIT_USAGE)
+from companion.offboard.record import ROW_NAMES, FlightCsv, FlightResult, flight_metrics, read_flight_csv
+from companion.offboard.step import (ControlStep, Setpoint, StepResult, VehicleState, attitude_setpoint,
+                                     decode_odometry)
+
+__all__ = [
+    "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
+    "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_CODES", "VehicleState", "Setpoint", "StepResult",
+    "ControlStep", "decode_odometry", "attitude_setpoint", "flight_metrics", "error_metrics", "ROW_NAMES",
+    "FlightCsv", "read_flight_csv", "ClientOptions", "FlightResult", "OffboardClient",
+    "COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE",
+]

@@ -1,0 +1,384 @@
+"""The companion's MAVLink side: one event loop over a MAVLink 2 UDP link, and nothing but I/O.
+
+:class:`OffboardClient` reads the link (``select``), passes every datagram
+through the inbound gate, turns what the vehicle says into events of the phase
+machine (:mod:`companion.offboard.phases`) and carries out its actions:
+commands (sent again until their COMMAND_ACK comes), parameter reads, stream
+intervals, setpoints (the control step of :mod:`companion.offboard.step`),
+log lines, the end of the flight.  It keeps the wall clock: the heartbeat wait,
+command and parameter retries, the feedback watchdog and the resume wait are
+its timers (vehicle time reaches the phases with each state).
+
+It answers exactly one setpoint per state and never paces itself: the vehicle
+is the clock.  It stops streaming when the feedback stops (the vehicle's
+offboard-loss failsafe then takes over).
+"""
+from __future__ import annotations
+
+import gc
+import math
+import select
+import sys
+import time
+from array import array
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.flightplan import FlightPlan
+from companion.offboard import phases as ph
+from companion.offboard.phases import (EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
+                                       ClientOptions, State, transition)
+from companion.offboard.record import FlightCsv, FlightResult, flight_metrics, percentiles
+from companion.offboard.step import ControlStep, Setpoint, VehicleState, decode_odometry
+from mavlink_defs.px4 import TYPE_MASK_ATTITUDE, decode_custom_mode, mode_name
+from mavlink_defs.tlog import TlogWriter
+
+__all__ = ["COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE", "ClientOptions", "OffboardClient"]
+
+COMPANION_SYSID = 245                                  # an offboard script's own system id (not the vehicle's)
+COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+# Heartbeats of these are never the vehicle's autopilot.
+_NOT_AUTOPILOTS = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
+                   mavlink.MAV_TYPE_ADSB)
+_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+class _Stop(Exception):
+    def __init__(self, code: int, reason: str):
+        super().__init__(reason)
+        self.code = code
+        self.reason = reason
+
+
+class OffboardClient:
+    """The companion's MAVLink side: handshake, OFFBOARD entry, one setpoint per state, monitoring."""
+
+    def __init__(self, conn, plan: FlightPlan, url: str = "", options: ClientOptions = ClientOptions(),
+                 tlog: TlogWriter | None = None, csv_path=None, log=None, on_status=None):
+        from mavlink_defs.gate import InboundGate
+        self.conn = conn
+        self.url = url
+        self.plan = plan
+        self.mission = mission = plan.mission
+        self.params = params = plan.control
+        self.opts = options
+        self.tlog = tlog
+        self.csv_path = csv_path
+        self._csv: FlightCsv | None = None
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.on_status = on_status
+        self.gate = InboundGate(COMPANION_SYSID, COMPANION_COMPID, module=getattr(conn, "dialect_module", None))
+        self.mav = conn.mav
+        if tlog is not None:
+            self.mav.set_send_callback(tlog.write)
+        self.ph = ph.start(ph.PhaseConfig(
+            period=params.T, controller=params.position.controller, takes_off=mission.takes_off,
+            lands=mission.lands, loiter=mission.finish == "loiter" and not mission.lands, link=url, options=options))
+        self._do = {ph.UseVehicle: self._use_vehicle, ph.ReadParam: self._read_param, ph.UseHover: self._use_hover,
+                    ph.SetInterval: self._set_interval, ph.SendCommand: self._command,
+                    ph.SendNeutral: self._send_neutral, ph.StartMission: self._start_mission, ph.Fly: self._fly,
+                    ph.ResumeLaws: self._resume_laws, ph.Log: self._log, ph.Stop: self._stop}
+        self.target = None              # (sysid, compid) of the vehicle's autopilot
+        self.vehicle_type = None
+        self.hover: float | None = None
+        self.control: ControlStep | None = None
+        self.stop_flag: tuple[int, str] | None = None
+        self.landed_state: int | None = None
+        self.main_mode: int | None = None
+        self.mode_text: str | None = None
+        self.armed: bool | None = None
+        self.pending: dict[int, tuple] = {}   # command -> (params, sent_wall, tries, note)
+        self._param: str | None = None        # the parameter being read
+        self._param_sent = (0.0, 0)
+        self._t_rx = 0
+        self._last_state_wall: float | None = None
+        self._last_state: VehicleState | None = None
+        self._lost_since: float | None = None
+        self._hb_next = 0.0
+        self._status_next = 0.0
+        self._flush_next = 0.0
+        self._seg_last = -1
+        self.states = 0
+        self.setpoints = 0
+        self.first_mission_usec: int | None = None
+        self.last_mission_usec: int | None = None
+        self.latency_ns = array("q")
+        self.mode_history: list[str] = []
+        self.epoch: dict[str, float] = {"start": time.time()}   # wall-clock marks, comparable across processes
+
+    @property
+    def phase(self) -> str:
+        return self.ph.phase
+
+    def _feed(self, event) -> None:
+        """One event through the phase machine, then its actions in order."""
+        self.ph, actions = transition(self.ph, event)
+        for action in actions:
+            self._do[type(action)](action)
+
+    # -- the actions -------------------------------------------------------------------------------
+    def _use_vehicle(self, a: ph.UseVehicle) -> None:
+        self.target = (a.system, a.component)
+        self.epoch["heartbeat"] = time.time()
+        self.vehicle_type = a.type_name
+
+    def _read_param(self, a: ph.ReadParam) -> None:
+        self._param = a.name
+        self._param_sent = (0.0, 0)
+        self._timers(time.monotonic())       # the request (and the companion's heartbeat) go out now
+
+    def _use_hover(self, a: ph.UseHover) -> None:
+        self.hover = a.value
+        self.control = ControlStep(self.plan, a.value)
+        if self.csv_path is not None and self._csv is None:
+            self._csv = FlightCsv(self.csv_path)
+        gc.collect()
+        gc.freeze()     # start-up objects out of the collector's way: no long pauses once streaming
+
+    def _set_interval(self, a: ph.SetInterval) -> None:
+        if a.await_ack:
+            self._command(ph.SendCommand(ph.SET_INTERVAL, (a.message_id, a.interval_us)))
+        else:
+            self.mav.command_long_send(self.target[0], self.target[1], ph.SET_INTERVAL, 0, a.message_id,
+                                       a.interval_us, 0, 0, 0, 0, 0)
+
+    def _command(self, a: ph.SendCommand) -> None:
+        p = tuple(a.params) + (0.0,) * (7 - len(a.params))
+        self.pending[a.command] = (p, time.monotonic(), 1, a.note)
+        self.mav.command_long_send(self.target[0], self.target[1], a.command, 0, *p)
+
+    def _send_setpoint(self, sp: Setpoint) -> None:
+        ts, tc = self.target
+        self.mav.set_attitude_target_send(sp.time_boot_ms, ts, tc, TYPE_MASK_ATTITUDE, sp.q, 0.0, 0.0, 0.0,
+                                          sp.thrust)
+        self.setpoints += 1
+
+    def _send_neutral(self, a: ph.SendNeutral) -> None:
+        self._send_setpoint(self.control.neutral(self._last_state, idle=a.idle))
+
+    def _start_mission(self, a: ph.StartMission) -> None:
+        state = self._last_state
+        self.control.start(state)
+        self.epoch["mission_start"] = time.time()
+        self.first_mission_usec = state.time_usec
+
+    def _fly(self, a: ph.Fly) -> None:
+        c, state = self.control, self._last_state
+        landed = None if self.landed_state is None else self.landed_state == _ON_GROUND
+        res = c.step(state, landed)
+        self._send_setpoint(res.setpoint)
+        self.latency_ns.append(time.perf_counter_ns() - self._t_rx)
+        if res.event is None:
+            self.last_mission_usec = state.time_usec
+            if self._csv is not None:
+                self._csv.write(c.last_row)
+        if res.segment != self._seg_last and res.segment < len(self.mission.segments):
+            self.log(f"segment {c.segment_name(res.segment)} at t = {c.mission_time(state):.2f} s")
+        self._seg_last = res.segment
+        if res.event is not None:
+            self.epoch["mission_end"] = time.time()
+            self._feed(ph.MissionEvent(res.event, c.mission_time(state)))
+
+    def _resume_laws(self, a: ph.ResumeLaws) -> None:
+        self.control.resume(self._last_state)
+
+    def _log(self, a: ph.Log) -> None:
+        self.log(a.text)
+
+    def _stop(self, a: ph.Stop) -> None:
+        raise _Stop(a.code, a.reason)
+
+    def _heartbeat(self) -> None:
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                mavlink.MAV_STATE_ACTIVE)
+
+    # -- the loop --------------------------------------------------------------------------------
+    def run(self) -> FlightResult:
+        self._t_start = time.monotonic()
+        code, reason = EXIT_FAILED, "not started"
+        try:
+            self._loop()
+        except _Stop as stop:
+            code, reason = stop.code, stop.reason
+        except KeyboardInterrupt:
+            code, reason = EXIT_INTERRUPTED, "interrupted"
+        finally:
+            if self._csv is not None:
+                self._csv.close()
+            if self.tlog is not None:
+                self.tlog.close()
+        return self._result(code, reason)
+
+    def request_stop(self, code: int, reason: str) -> None:
+        """Ask the loop to end at its next turn (a signal handler may call this)."""
+        self.stop_flag = (code, reason)
+
+    def _loop(self) -> None:
+        port = self.conn.port
+        recv = self.conn.recv
+        feed = self.gate.feed
+        while True:
+            if self.stop_flag is not None:
+                raise _Stop(*self.stop_flag)
+            now = time.monotonic()
+            self._timers(now)
+            r, _, _ = select.select([port], [], [], 0.05)
+            if not r:
+                continue
+            while True:
+                data = recv()
+                if not data:
+                    break
+                t_rx = time.perf_counter_ns()
+                for msg in feed(data):
+                    if self.tlog is not None:
+                        self.tlog.write(msg)
+                    self._handle(msg, t_rx)
+
+    def _timers(self, now: float) -> None:
+        opts = self.opts
+        phase = self.ph.phase
+        if phase == "heartbeat":
+            if now - self._t_start > opts.heartbeat_timeout:
+                raise _Stop(EXIT_USAGE, f"no HEARTBEAT from a vehicle on {self.url or 'the link'} "
+                                        f"within {opts.heartbeat_timeout:g} s")
+            return
+        if now >= self._hb_next:
+            self._heartbeat()
+            self._hb_next = now + 1.0
+        if phase == "params":
+            sent, tries = self._param_sent
+            if now - sent > opts.command_timeout:
+                if tries >= opts.command_retries:
+                    raise _Stop(EXIT_FAILED, f"the vehicle does not answer PARAM_REQUEST_READ {self._param}")
+                self.mav.param_request_read_send(self.target[0], self.target[1], self._param.encode(), -1)
+                self._param_sent = (now, tries + 1)
+        for cmd, (p, sent, tries, note) in list(self.pending.items()):
+            if now - sent > opts.command_timeout:
+                if tries >= opts.command_retries:
+                    raise _Stop(EXIT_FAILED, f"no COMMAND_ACK for command {cmd}{note} after {tries} tries")
+                self.pending[cmd] = (p, now, tries + 1, note)
+                self.mav.command_long_send(self.target[0], self.target[1], cmd, tries, *p)
+        # Feedback watchdog (wall clock: in lockstep the vehicle's clock stops with the link).
+        if self._last_state_wall is not None and not self.ph.lost:
+            gap = now - self._last_state_wall
+            if gap > opts.feedback_timeout:
+                self._feed(ph.FeedbackLost(gap, self._mission_time()))
+                if self.ph.lost:
+                    self._lost_since = now
+        if self.ph.lost and now - self._lost_since > opts.resume_timeout:
+            raise _Stop(EXIT_FEEDBACK_LOST, f"feedback lost and not back within {opts.resume_timeout:g} s")
+        if now >= self._flush_next:
+            self._flush_next = now + 0.25      # a killed process leaves at most this much unwritten
+            if self._csv is not None:
+                self._csv.flush()
+            if self.tlog is not None:
+                self.tlog.flush()
+        if self.on_status is not None and now >= self._status_next:
+            self._status_next = now + self.opts.status_period
+            self.on_status(self.status())
+
+    def _mission_time(self) -> float | None:
+        c = self.control
+        if c is not None and c.started and self._last_state is not None:
+            return c.mission_time(self._last_state)
+        return None
+
+    def status(self) -> dict:
+        c = self.control
+        st = {"phase": self.ph.phase, "mode": self.mode_text,
+              "armed": self.armed, "states": self.states}
+        if c is not None and c.started and self._last_state is not None:
+            st["t"] = round(c.mission_time(self._last_state), 3)
+            st["segment"] = c.segment_name(self._seg_last)
+            r = c.last_row
+            if r is not None:
+                st["error"] = round(math.sqrt((r[3] - r[7]) ** 2 + (r[4] - r[8]) ** 2 + (r[5] - r[9]) ** 2), 4)
+                st["position"] = [round(r[7], 3), round(r[8], 3), round(r[9], 3)]
+        return st
+
+    # -- what the vehicle says -> events ------------------------------------------------------------
+    def _handle(self, msg, t_rx: int) -> None:
+        if msg.get_msgId() == _ODOMETRY:
+            if self.target is not None and msg.get_srcSystem() == self.target[0]:
+                self._on_state(msg, t_rx)
+            return
+        name = msg.get_type()
+        if name == "HEARTBEAT":
+            self._on_heartbeat(msg)
+            return
+        if self.target is None or (msg.get_srcSystem(), msg.get_srcComponent()) != tuple(self.target):
+            return   # only the vehicle's autopilot answers commands and parameters (as MAVSDK matches ACKs)
+        if name == "COMMAND_ACK":
+            self._on_ack(msg)
+        elif name == "PARAM_VALUE":
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            if pid.rstrip("\x00") == self._param:
+                self._feed(ph.HoverParam(float(msg.param_value)))
+        elif name == "EXTENDED_SYS_STATE":
+            self.landed_state = msg.landed_state
+        elif name == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            self._feed(ph.VehicleText(text.rstrip("\x00")))
+
+    def _on_heartbeat(self, msg) -> None:
+        comp = msg.get_srcComponent()
+        if self.target is None:
+            if (comp != mavlink.MAV_COMP_ID_AUTOPILOT1 or msg.type in _NOT_AUTOPILOTS
+                    or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID):
+                return  # not an autopilot (a GCS, a companion, a gimbal, ...)
+            self._feed(ph.VehicleFound(msg.get_srcSystem(), comp, msg.type, msg.autopilot))
+        if (msg.get_srcSystem(), comp) != self.target:
+            return
+        custom = msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        main, sub = decode_custom_mode(msg.custom_mode) if custom else (0, 0)
+        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        name = mode_name(main, sub)
+        if main != self.main_mode or armed != self.armed:
+            self.mode_history.append(f"{name}{' armed' if armed else ''}")
+        self.main_mode, self.armed, self.mode_text = main, armed, name
+        self._feed(ph.ModeSeen(main, armed, name))
+
+    def _on_ack(self, msg) -> None:
+        if msg.command not in self.pending:
+            return
+        self._feed(ph.Ack(msg.command, msg.result))
+        for cmd in [c for c in self.pending if c not in self.ph.awaiting]:
+            del self.pending[cmd]          # answered: no more retries
+
+    def _on_state(self, msg, t_rx: int) -> None:
+        try:
+            state = decode_odometry(msg)
+        except ValueError:
+            return   # a quaternion with no direction: not a state
+        now = time.monotonic()
+        self._last_state = state
+        self._t_rx = t_rx
+        if self.ph.lost:
+            self._feed(ph.FeedbackBack(now - self._lost_since))
+            self._lost_since = None
+        self._last_state_wall = now
+        self.states += 1
+        self._feed(State(state.time_usec))
+
+    # -- the result --------------------------------------------------------------------------------
+    def _result(self, code: int, reason: str) -> FlightResult:
+        c = self.control
+        T = self.params.T
+        metrics = c.metrics() if c is not None else flight_metrics([], T)
+        t_off = 0.0
+        if self.first_mission_usec is not None and self.last_mission_usec is not None:
+            t_off = (self.last_mission_usec - self.first_mission_usec) * 1e-6 + T
+        info = {
+            "vehicle": {"system": self.target[0] if self.target else None, "type": self.vehicle_type,
+                        "MPC_THR_HOVER": self.hover},
+            "experiment": self.mission.experiment, "T": T,
+            "states_received": self.states, "setpoints_sent": self.setpoints,
+            "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
+            "rejected_inbound": dict(self.gate.rejected),
+            "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],
+            "wall_time": time.monotonic() - self._t_start, "epoch": dict(self.epoch, end=time.time()),
+        }
+        return FlightResult(code, reason, code == EXIT_OK, self.mission.name, self.params.position.controller,
+                            metrics, t_off, info)

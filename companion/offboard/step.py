@@ -1,0 +1,262 @@
+"""The companion's per-state control step (pure: no sockets, no clocks).
+
+For each state message (ODOMETRY: pose in MAV_FRAME_LOCAL_NED, twist in the
+body FRD frame) :class:`ControlStep` decodes the paper-frame state (x North,
+y West, z Up; ZYX Euler angles: docs/architecture.md, "Frames"), evaluates the
+mission reference, runs the position loop (virtual inputs and their inversion,
+eq. (3)-(6), with ADRC-GPC eq. (12)+(28), ADRC eq. (9)-(12) or PID per channel)
+under the mission's saturation (the ESOs see the input actually applied), and
+returns the attitude setpoint as an NED quaternion and normalized thrust
+U1 * MPC_THR_HOVER / g, stamped with the state's time (lockstep: the vehicle
+integrates only once it has the setpoint for its state).  It also keeps the
+flight record's running figures (IAE of eq. (49), peak error).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
+from companion.metrics import AXES
+from companion.flightplan import FlightPlan
+from companion.mission import Land, Pose, Timeline, segment_type
+from companion.offboard.record import flight_metrics
+from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
+                                 paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
+                                 thrust_to_normalized)
+
+__all__ = ["VehicleState", "decode_odometry", "Setpoint", "StepResult", "attitude_setpoint",
+           "ControlStep"]
+
+_BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
+
+
+# The per-state values are named tuples: immutable like frozen dataclasses, and built in a quarter of the time.
+
+class VehicleState(NamedTuple):
+    """One state message in the paper frame (x North, y West, z Up; ZYX Euler angles)."""
+
+    time_usec: int
+    x: float
+    y: float
+    z: float
+    phi: float
+    theta: float
+    psi: float
+    vx: float = 0.0
+    vy: float = 0.0
+    vz: float = 0.0
+
+
+def decode_odometry(msg) -> VehicleState:
+    """ODOMETRY (pose in MAV_FRAME_LOCAL_NED, velocity in the body FRD frame) -> paper-frame state."""
+    q = tuple(msg.q)
+    n = quaternion_norm(q)
+    if not (n > 0 and math.isfinite(n)):
+        raise ValueError(f"ODOMETRY quaternion {q} has no direction")
+    q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+    phi, theta, psi = ned_quaternion_to_paper_euler(q)
+    x, y, z = ned_to_paper((msg.x, msg.y, msg.z))
+    v = (msg.vx, msg.vy, msg.vz)
+    if getattr(msg, "child_frame_id", 0) in _BODY_FRAMES:     # rotate the body twist into NED
+        v = quaternion_rotate(q, v)
+    vx, vy, vz = ned_to_paper(v)
+    return VehicleState(int(msg.time_usec), float(x), float(y), float(z), phi, theta, psi, vx, vy, vz)
+
+
+def attitude_setpoint(phi: float, theta: float, psi: float, U1: float, hover_thrust: float, g: float = GRAVITY):
+    """Paper-frame desired attitude and thrust U1 (m/s^2) -> (NED quaternion, normalized thrust)."""
+    return paper_euler_to_ned_quaternion(phi, theta, psi), thrust_to_normalized(U1, hover_thrust, g)
+
+
+class Setpoint(NamedTuple):
+    """A SET_ATTITUDE_TARGET's content: stamp (ms, the state's), NED quaternion, normalized thrust."""
+
+    time_boot_ms: int
+    q: tuple
+    thrust: float
+
+
+class StepResult(NamedTuple):
+    """A control step's setpoint, and the mission's end (``event``) if this state ended it."""
+
+    setpoint: Setpoint
+    event: str | None = None       # None, "landed", "complete", "land_timeout"
+    segment: int = 0
+    error: float = 0.0             # position error norm |r - p| at this state, m
+
+
+class ControlStep:
+    """Per-state control step of the companion (pure): position loop, frames, stamps, flight record.
+
+    ``plan`` is what the companion flies (:class:`companion.flightplan.FlightPlan`): the mission, its
+    paper experiment (of which only the reference, duration and inversion are used) and the position
+    loop's parameters.  ``gravity`` defaults to the paper's g (Table 1).
+    """
+
+    LANDED_Z = 0.05        # m above the ground the vehicle must be within to count as landed
+    LANDED_VZ = 0.1        # m/s
+    LANDED_HOLD = 0.5      # s both must hold
+
+    def __init__(self, plan: FlightPlan, hover_thrust: float, gravity: float | None = None,
+                 keep_rows: bool = False):
+        if not (0 < hover_thrust <= 1 and math.isfinite(hover_thrust)):
+            raise ValueError(f"MPC_THR_HOVER {hover_thrust!r} out of range; allowed (0, 1]")
+        self.mission = mission = plan.mission
+        self.params = params = plan.control
+        self.experiment = plan.experiment
+        self.hover = float(hover_thrust)
+        self.g = float(GRAVITY if gravity is None else gravity)
+        self.T = params.T
+        lim = mission.limits
+        scale = self.g / self.hover                     # U1 (m/s^2) per unit of normalized thrust
+        if lim is None:
+            self.limits = ThrustLimits()
+            self.wire_range = (-1.0, 1.0)
+        else:
+            self.limits = ThrustLimits(u1_min=lim.thrust[0] * scale, u1_max=lim.thrust[1] * scale,
+                                       tilt_max=lim.tilt_max)
+            self.wire_range = tuple(lim.thrust)
+        inversion = mission.inversion or (self.experiment.inversion if self.experiment is not None else "exact")
+        exact = inversion == "exact"
+        self.position = PositionController(params.position, self.T, limits=self.limits, exact_inversion=exact,
+                                           gravity=self.g)
+        self.timeline: Timeline | None = None
+        self.t0_usec: int | None = None
+        self.keep_rows = keep_rows
+        self.rows: list[tuple] = []          # every row, when keep_rows
+        self.last_row: tuple | None = None
+        self._abs_sum = [0.0, 0.0, 0.0, 0.0]
+        self._peak = [0.0, 0.0, 0.0, 0.0]
+        self.samples = 0
+        self.clamped = 0
+        self.saturated_steps = 0
+        self._euler_prev: tuple | None = None
+        self._landed_since: float | None = None
+        self.complete = False
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _continuous(self, state: VehicleState) -> tuple[float, float, float]:
+        """ZYX Euler angles continuous in time.
+
+        A quaternion gives a rotation, not an Euler triplet: (phi, theta, psi) and
+        (phi + pi, pi - theta, psi + pi) are the same attitude, and each angle is known
+        modulo 2 pi.  The angles eq. (1) integrates are continuous, and |theta| may pass
+        pi/2 in an aggressive transient, so of the equivalent triplets the one nearest the
+        previous sample is taken (the loop uses psi; phi and theta go to the record).
+        """
+        phi, theta, psi = state.phi, state.theta, state.psi
+        if self._euler_prev is not None:
+            phi, theta, psi = nearest_euler((phi, theta, psi), self._euler_prev)
+        self._euler_prev = (phi, theta, psi)
+        return phi, theta, psi
+
+    def _setpoint(self, stamp_usec: int, phi: float, theta: float, psi: float, U1: float) -> tuple[Setpoint, float]:
+        q, thrust = attitude_setpoint(phi, theta, psi, U1, self.hover, self.g)
+        lo, hi = self.wire_range
+        if thrust < lo or thrust > hi:
+            if thrust < lo - 1e-9 or thrust > hi + 1e-9:
+                self.clamped += 1
+            thrust = min(max(thrust, lo), hi)
+        return Setpoint(stamp_usec // 1000, q, thrust), thrust
+
+    @property
+    def started(self) -> bool:
+        return self.timeline is not None
+
+    def mission_time(self, state: VehicleState) -> float:
+        return (state.time_usec - self.t0_usec) * 1e-6
+
+    # -- the three kinds of setpoint -----------------------------------------------------------
+    def neutral(self, state: VehicleState, idle: bool = False) -> Setpoint:
+        """Level attitude at the measured yaw; hover thrust (U1 = g), or the lowest thrust allowed when idle."""
+        U1 = self.g
+        if idle:
+            U1 = max(self.wire_range[0], 0.0) * self.g / self.hover
+        sp, _ = self._setpoint(state.time_usec, 0.0, 0.0, state.psi, U1)
+        return sp
+
+    def start(self, state: VehicleState) -> None:
+        """Begin the mission at this state: the laws start at rest here and mission time 0 is its stamp."""
+        _, _, psi = self._continuous(state)
+        self.position.reset(state.x, state.y, state.z)
+        self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment)
+        self.t0_usec = state.time_usec
+        self._landed_since = None
+
+    def resume(self, state: VehicleState) -> None:
+        """Restart the laws at rest at this state after a gap in feedback (mission time keeps running)."""
+        self._continuous(state)
+        self.position.reset(state.x, state.y, state.z)
+
+    def step(self, state: VehicleState, landed: bool | None = None) -> StepResult:
+        """One control period at this state; ``landed`` is the vehicle's own landed state if known."""
+        tl = self.timeline
+        n = len(tl.segments)
+        tau = self.mission_time(state)
+        phi, theta, psi = self._continuous(state)
+        i = tl.index_at(tau)
+        if i < n and isinstance(tl.segments[i], Land):
+            if self._is_landed(state, tau, landed):
+                tl.finish_segment(i, tau)
+                i = tl.index_at(tau)
+                if i >= n:
+                    self.complete = True
+                    return StepResult(self.neutral(state, idle=True), "landed", i)
+            elif tl.open_overrun(i, tau):
+                return StepResult(self.neutral(state, idle=True), "land_timeout", i)
+        if i >= n:
+            self.complete = True
+            return StepResult(self.neutral(state, idle=self.mission.lands), "complete", i)
+        _, (rx, ry, rz, rpsi) = tl.at(tau)
+        U1, phi_d, theta_d = self.position.step((rx, ry, rz), (state.x, state.y, state.z, psi))
+        sat = self.position.saturated
+        if sat:
+            self.saturated_steps += 1
+        sp, thrust = self._setpoint(state.time_usec, phi_d, theta_d, rpsi, U1)
+        row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
+               state.vx, state.vy, state.vz, U1, phi_d, theta_d, rpsi, thrust, 1 if sat else 0)
+        self.last_row = row
+        if self.keep_rows:
+            self.rows.append(row)
+        self.samples += 1
+        acc, peak = self._abs_sum, self._peak
+        for k, e in enumerate((abs(rx - state.x), abs(ry - state.y), abs(rz - state.z), abs(rpsi - psi))):
+            acc[k] += e
+            if e > peak[k]:
+                peak[k] = e
+        err = math.sqrt((rx - state.x) ** 2 + (ry - state.y) ** 2 + (rz - state.z) ** 2)
+        return StepResult(sp, None, i, err)
+
+    def metrics(self) -> dict:
+        """IAE per axis (eq. (49), rectangle rule as the in-process runner), peak |error|, time flown."""
+        if not self.samples:
+            return flight_metrics([], self.T)
+        return {"iae": {a: v * self.T for a, v in zip(AXES, self._abs_sum)},
+                "peak_error": dict(zip(AXES, self._peak)), "duration": self.samples * self.T,
+                "samples": self.samples}
+
+    def _is_landed(self, state: VehicleState, tau: float, landed: bool | None) -> bool:
+        ground = self.timeline.ctx.ground_z
+        seg_i = self.timeline.index_at(tau)
+        # Only after the reference has reached the ground: a landing gear touching early does not count.
+        seg = self.timeline.segments[seg_i]
+        start = self.timeline.starts[seg_i]
+        if start.z - seg.speed * (tau - self.timeline.t0[seg_i]) > ground:
+            self._landed_since = None
+            return False
+        near = state.z - ground < self.LANDED_Z and abs(state.vz) < self.LANDED_VZ
+        if landed is True or near:
+            if self._landed_since is None:
+                self._landed_since = tau
+            return tau - self._landed_since >= self.LANDED_HOLD
+        self._landed_since = None
+        return False
+
+    def segment_name(self, i: int) -> str:
+        segs = self.mission.segments
+        if i >= len(segs):
+            return "done"
+        return f"{i + 1}/{len(segs)} {segment_type(segs[i])}"

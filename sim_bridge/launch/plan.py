@@ -1,0 +1,176 @@
+"""The run plan: a launch's inputs resolved once, before any process starts or any file is written.
+
+``adrc-sitl launch`` reads each input file once (the mission, the paper
+experiment it names, the vehicle profile, a ``--params`` file), layers the
+controller parameters (:func:`companion.config.resolve_control`), merges the
+experiment's ``conditions:`` block, the seed and ``--vehicle-param`` values
+into the profile's vehicle configuration, validates the whole, and writes it
+to the run folder as ``plan.yaml``:
+
+=============  ==============================================================
+``mission``    the mission, as :func:`companion.mission.build_mission` reads it
+``experiment`` the controller's side of the paper experiment (or null)
+``control``    both loops' parameters, fully resolved
+``vehicle``    the vehicle configuration (profile, conditions, parameters), resolved
+``launch``     how the run was started (profile, lockstep, seed, controller)
+=============  ==============================================================
+
+Both child processes read this one file (``--plan``): the companion its
+``mission``, ``experiment`` and ``control`` blocks, the vehicle its
+``vehicle`` and ``control`` blocks.
+"""
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass
+
+import yaml
+
+from companion.cli import UsageError
+from companion.config import load_mapping, load_overrides, resolve_control
+from companion.control.params import ControllerParams
+from companion.control.schema import ConfigError, to_mapping
+from companion.experiment import experiment_path, experiment_spec
+from companion.flightplan import FlightPlan
+from companion.mission import Pose, Timeline, build_mission, mission_path
+from companion.runfolder import atomic_write_text
+from mavlink_defs.connection import INSTANCES, EndpointError, parse_url
+from sim_bridge.conditions import check_control_period
+from sim_bridge.config import VehicleConfig, check_profile, load_profile_data, merge, vehicle_config_from_mapping
+
+__all__ = ["RunPlan", "plan_from_args", "PLAN_FILE"]
+
+PLAN_FILE = "plan.yaml"
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    flight: FlightPlan
+    vehicle: VehicleConfig
+    profile: str
+    mission_file: pathlib.Path
+    realtime: bool
+    instance: int
+    gcs_url: str
+    feedback_timeout: float | None
+    timeout: float
+    flight_time: float
+    out: pathlib.Path
+    plots: bool
+    json: bool
+
+    @property
+    def mission(self):
+        return self.flight.mission
+
+    @property
+    def experiment(self):
+        return self.flight.experiment
+
+    @property
+    def control(self) -> ControllerParams:
+        return self.flight.control
+
+    @property
+    def controller(self) -> str:
+        return self.flight.controller
+
+    def blocks(self) -> dict:
+        return dict(self.flight.blocks(), vehicle=to_mapping(self.vehicle),
+                    launch={"profile": self.profile, "lockstep": not self.realtime, "controller": self.controller,
+                            "seed": self.vehicle.conditions.seed, "instance": self.instance,
+                            "mission_file": str(self.mission_file)})
+
+    def write(self, run_dir: pathlib.Path) -> pathlib.Path:
+        head = "# adrc-sitl launch: the run's inputs, resolved once; both processes read this file (--plan)\n"
+        return atomic_write_text(run_dir / PLAN_FILE, head + yaml.safe_dump(self.blocks(), sort_keys=False))
+
+
+def _positive(value, flag: str):
+    if value is not None and not value > 0:
+        raise UsageError(f"{flag}: value {value} out of range; allowed > 0")
+    return value
+
+
+def _vehicle_params(items) -> dict:
+    """``NAME=VALUE`` strings -> {name: value}, each checked against the vehicle's parameter table."""
+    from sim_bridge.params import ParamStore
+    store = ParamStore()
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip().upper()
+        try:
+            value = float(text)
+        except ValueError:
+            value = None
+        if not sep or value is None:
+            raise UsageError(f"--vehicle-param {item!r}: expected NAME=NUMBER")
+        if value.is_integer():
+            value = int(value)
+        err = store.check(name, value)
+        if err:
+            raise UsageError(f"--vehicle-param {name}: {err}")
+        out[name] = value
+    return out
+
+
+def plan_from_args(args) -> RunPlan:
+    """Resolve ``adrc-sitl launch``'s arguments into a :class:`RunPlan` (each input file parsed once)."""
+    try:
+        gcs_url = str(parse_url(args.gcs_url, "--gcs-url"))
+    except EndpointError as exc:
+        raise UsageError(str(exc)) from None
+    if args.instance not in INSTANCES:
+        raise UsageError(f"--instance: value {args.instance} out of range; allowed "
+                         f"{INSTANCES.start}..{INSTANCES.stop - 1}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed: value {args.seed} out of range; allowed >= 0")
+    _positive(args.timeout, "--timeout")
+    _positive(args.feedback_timeout, "--feedback-timeout")
+    vehicle_params = _vehicle_params(args.vehicle_param)
+
+    mission_file = mission_path(args.mission)
+    where = str(mission_file)
+    mission = build_mission(load_mapping(mission_file), where, default_name=mission_file.stem)
+    experiment, conditions = None, {}
+    if mission.experiment is not None:
+        try:
+            exp_file = experiment_path(mission.experiment)
+            experiment = experiment_spec(load_mapping(exp_file), str(exp_file))
+        except ConfigError as exc:
+            raise ConfigError(where, "experiment", f"{mission.experiment!r}: {exc}") from None
+        conditions = experiment.conditions
+    if args.profile is not None:
+        profile = check_profile(args.profile)
+    else:
+        profile = check_profile(mission.profile, where, "profile")
+
+    # The vehicle: its profile, the experiment's conditions, the seed and the given parameters.
+    data = merge(load_profile_data(profile), {"name": mission.name})
+    if conditions:
+        data = merge(data, {"conditions": conditions})
+    if args.seed is not None:
+        data = merge(data, {"conditions": {"seed": args.seed}})
+    if vehicle_params:
+        data = merge(data, {"params": vehicle_params})
+    vwhere = f"{where} (vehicle: profile {profile}" + (f" + experiment {mission.experiment})" if experiment else ")")
+    vehicle = vehicle_config_from_mapping(data, vwhere)
+
+    params = load_overrides(ControllerParams, args.params) if args.params else None
+    control = resolve_control([experiment.control if experiment else None, mission.control, params],
+                              args.controller or mission.controller, both_loops=experiment is not None,
+                              airframe=vehicle.attitude)
+    try:
+        check_control_period(control.T, vehicle.conditions.physics_dt)
+    except ConfigError as exc:
+        raise ConfigError(args.params or where, exc.key, exc.problem) from None
+
+    flight = FlightPlan(mission, experiment, control)
+    start = Pose(*vehicle.conditions.initial_position, 0.0)
+    flight_time = Timeline(mission, start, experiment).max_total()
+    realtime = bool(args.realtime)
+    # Lockstep runs at tens of times real time; allow real time plus start-up either way.
+    timeout = args.timeout if args.timeout is not None else 60.0 + flight_time * (1.5 if realtime else 1.0)
+    return RunPlan(flight, vehicle, profile, mission_file, realtime, args.instance, gcs_url, args.feedback_timeout,
+                   timeout, flight_time, pathlib.Path(args.out), not args.no_plots, bool(args.json))

@@ -1,0 +1,368 @@
+"""The SITL vehicle without I/O: the PX4 rules composed with the physics, the noise and the attitude loop.
+
+One control period T (docs/architecture.md), in the order of the in-process runner
+:mod:`sim_bridge.experiment`:
+
+1. :meth:`Vehicle.begin_period` latches the arming state and mode that the period flies with,
+   samples the measurement noise and forms the measured outputs at time t (these feed ODOMETRY
+   and the attitude loop alike);
+2. the wire publishes the state for t; the companion's position loop, eq. (3)-(6), answers with
+   a SET_ATTITUDE_TARGET (:meth:`Vehicle.on_setpoint`);
+3. :meth:`Vehicle.step` runs the attitude loop (ADRC-GPC, ADRC or PID, parameter ATT_CTRL) on the
+   set-point, or on the navigator's reference through the built-in position loop, and the measured
+   attitude, integrates eq. (1)-(2) to t + T, then runs the land detector, the navigator's
+   completions, auto-disarm and the offboard-loss failsafe on the state at t + T.
+
+Commands change the reported :class:`.commander.Status` at once (the ACK says so) but take effect
+on the physics at the next period boundary, so a lockstep run does not depend on when, within a
+period, a command arrived.  The rules are :mod:`.commander`, :mod:`.failsafe`,
+:mod:`.land_detector` and :mod:`.navigator`.
+
+Frames: the physics and the laws use the paper frame (NWU, eq. (1)); everything on the wire is
+NED/FRD via :mod:`mavlink_defs.frames`.
+"""
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
+from companion.control.params import ControllerParams
+from mavlink_defs import frames
+from mavlink_defs.px4 import MainMode
+from sim_bridge.conditions import check_control_period
+from sim_bridge.config import VehicleConfig
+from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics
+from sim_bridge.params import ATT_CTRL_KINDS, ParamStore
+
+from . import commander, failsafe, land_detector, navigator
+from .commander import OFFBOARD, Event, Status
+
+__all__ = ["Vehicle", "thrust_body_z", "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET"]
+
+# type_mask bit "use thrust_body, not thrust" (common.xml; newer than the installed pymavlink's copy).
+ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET = 32
+_LEVEL_IDLE = (0.0, 0.0, 0.0, 0.0)
+
+
+class Vehicle:
+    """State, PX4 rules, attitude loop and physics of one vehicle (sans I/O)."""
+
+    def __init__(self, cfg: VehicleConfig, control: ControllerParams | None = None, sysid: int = 1, compid: int = 1):
+        control = control or ControllerParams()
+        self.cfg = cfg
+        self.control = control
+        self.sysid, self.compid = int(sysid), int(compid)
+        self.T = float(control.T)
+        self.T_us = int(round(self.T * 1e6))
+        cond = cfg.conditions
+        check_control_period(self.T, cond.physics_dt)
+        self.prof = cfg.profile
+        self.g = cond.vehicle.g
+        self.params = ParamStore(control.attitude, overrides=cfg.params, persist_path=cfg.param_file,
+                                 where="config params", T=float(control.T))
+        self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
+                                     voltage_limits=self.prof.voltage_limits,
+                                     ground_z=0.0 if self.prof.ground else None)
+        self.dyn.reset(cond.initial_position, cond.initial_attitude)
+        self.noise = MeasurementNoise(cond.noise, [cond.seed, 0])   # disarmed periods; a flight re-seeds
+        self._flights = 0
+        self.att = AttitudeController(self.params.attitude_params(), self.T)
+        self.att.reset(*cond.initial_attitude)
+        self._att_dirty = False
+        self.pos: PositionController | None = None
+        self.t_us = 0
+        # Reported status (changes at once) and latched state (what the physics flies this period).
+        self.status = Status(landed=bool(self.prof.ground and self.dyn.s[2] <= 1e-9))
+        self._l_armed = False
+        self._l_mode = (self.status.main, self.status.sub)
+        self._l_behaviour = self.status.behaviour
+        self.nav: navigator.Reference | None = None    # the auto behaviour's reference, while one flies
+        # Offboard set-point (paper frame) and signal.
+        self.sp = None          # (phi_d, theta_d, psi_d, U1)
+        self.sp_q = (1.0, 0.0, 0.0, 0.0)
+        self.sp_thrust = 0.0
+        self.sp_stamp_ms = -1
+        self.sp_time_us = None  # sim time of the last offboard signal
+        self.setpoints = 0
+        self.events: list[Event] = []
+        self.rx_rejected: Counter = Counter()   # the link layer's gate counts (SYS_STATUS errors_*)
+        self.meas = (0.0,) * 6
+        # Called with (time_usec, true state) once per armed control period, if set (ground-truth record).
+        self.truth_sink = None
+        self.att_ref = _LEVEL_IDLE    # (phi_d, theta_d, psi_d, U1) tracked last period
+        self.commanded = _LEVEL_IDLE
+        self.reset_counter = 0   # ODOMETRY.reset_counter: +1 whenever the state is reset (paper profile, arming)
+        self._period = 0
+        self._pub = (None, None)
+
+    # ------------------------------------------------------------------ the reported status
+    armed = property(lambda self: self.status.armed)
+    main = property(lambda self: self.status.main)
+    sub = property(lambda self: self.status.sub)
+    terminated = property(lambda self: self.status.terminated)
+    failsafe = property(lambda self: self.status.failsafe)
+    landed = property(lambda self: self.status.landed)
+    took_off = property(lambda self: self.status.took_off)
+    behaviour = property(lambda self: self.status.behaviour)
+
+    @property
+    def hover(self) -> float:
+        return self.params.get("MPC_THR_HOVER")
+
+    @property
+    def u1_max(self) -> float:
+        return self.g / self.hover
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.t_us // 1000
+
+    def event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.events.append(Event(severity, text[:50]))
+
+    def drain_events(self) -> list[Event]:
+        ev, self.events = self.events, []
+        return ev
+
+    def _apply(self, status: Status, events) -> None:
+        self.status = status
+        if events:
+            self.events.extend(events)
+
+    def system_status(self) -> int:
+        return commander.system_status(self.status)
+
+    def landed_state(self) -> int:
+        return land_detector.landed_state(self.status, self.prof.ground)
+
+    def offboard_signal_ok(self) -> bool:
+        return commander.offboard_signal_ok(self.sp_time_us, self.t_us, self.params.get("COM_OF_LOSS_T"))
+
+    def arming_blocker(self) -> str | None:
+        return commander.arming_blocker(self.status, self.offboard_signal_ok())
+
+    # ------------------------------------------------------------------ offboard set-points
+    def on_setpoint(self, msg) -> None:
+        """An accepted SET_ATTITUDE_TARGET (the gate has checked target, finiteness, q and thrust)."""
+        if msg.type_mask & ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET:
+            thrust = -thrust_body_z(msg)
+        else:
+            thrust = float(msg.thrust)
+        q = tuple(float(c) for c in msg.q)
+        phi, theta, psi = frames.ned_quaternion_to_paper_euler(q)
+        self.sp_q = q
+        self.sp_thrust = thrust
+        self.sp = (phi, theta, psi, frames.normalized_to_thrust(thrust, self.hover, self.g))
+        self.sp_stamp_ms = int(msg.time_boot_ms)
+        self.sp_time_us = self.t_us
+        self.setpoints += 1
+
+    # ------------------------------------------------------------------ commands
+    def command(self, cmd: int, p: tuple) -> int:
+        """A flight command (COMMAND_LONG/INT ``cmd``, params p[0..6]); returns the MAV_RESULT.
+
+        Message requests and intervals are the link's business (:mod:`sim_bridge.server`).
+        """
+        out = commander.command(self.status, int(cmd), p, now_us=self.t_us, signal_ok=self.offboard_signal_ok(),
+                                ground=self.prof.ground, home_alt=self.cfg.home.alt)
+        self._apply(out.status, out.events)
+        return out.result
+
+    def request_mode(self, main: int, sub: int) -> int:
+        """A user's change to PX4 mode (main, sub) (SET_MODE); returns the MAV_RESULT."""
+        out = commander.request_mode(self.status, main, sub, signal_ok=self.offboard_signal_ok())
+        self._apply(out.status, out.events)
+        return out.result
+
+    def _diverged(self) -> None:
+        """The control loops commanded a non-finite or absurd input: terminate the flight, as PX4 would."""
+        self.event("Control loop diverged: flight termination", mavlink.MAV_SEVERITY_CRITICAL)
+        self.status = commander.set_mode(self.status, MainMode.TERMINATION, 0)
+        self._att_dirty = True          # rebuild the attitude law from scratch before any later flight
+        self.commanded = _LEVEL_IDLE
+        try:
+            self.dyn.advance(self.commanded, self.T)
+        except ValueError:
+            pass                        # the state itself is no longer finite: leave it where it is
+
+    # ------------------------------------------------------------------ parameters
+    def set_param(self, name: str, value: float) -> str | None:
+        if name == "MPC_THR_HOVER" and self.armed:
+            # It scales the thrust set-points (U1_max = g / MPC_THR_HOVER); a change in flight would make
+            # the companion's and the vehicle's thrust disagree.
+            return "MPC_THR_HOVER cannot change while armed"
+        err = self.params.set(name, value)
+        if err is None and self.params.persist_error:
+            self.event(self.params.persist_error, mavlink.MAV_SEVERITY_WARNING)
+        if err is None and name.startswith("ATT_"):
+            self._att_dirty = True
+        return err
+
+    def controller_kind(self) -> str:
+        return ATT_CTRL_KINDS[int(self.params.get("ATT_CTRL"))]
+
+    # ------------------------------------------------------------------ the period
+    def begin_period(self) -> None:
+        """Latch arming and mode for the period at t, and form the measurement at t."""
+        dyn = self.dyn
+        s = self.status
+        mode = (s.main, s.sub)
+        if s.armed != self._l_armed:
+            if s.armed:
+                self._on_arm_latched()
+            else:
+                self._on_disarm_latched()
+            self._l_armed = s.armed
+            self._l_mode = None
+        if self._att_dirty:
+            self._att_dirty = False
+            self.att = AttitudeController(self.params.attitude_params(), self.T)
+            self.att.reset(*dyn.s[3:6])
+        x = dyn.s
+        nz = self.noise.sample()
+        self.meas = (x[0] + nz[0], x[1] + nz[1], x[2] + nz[2], x[3] + nz[3], x[4] + nz[4], x[5] + nz[5])
+        if self.truth_sink is not None and self._l_armed:
+            self.truth_sink(self.t_us, x)
+        self._period += 1
+        if mode != self._l_mode:
+            self._l_mode = mode
+            self._l_behaviour = commander.behaviour(*mode)
+            if self._l_armed:
+                self._enter_behaviour(self._l_behaviour)
+
+    def _on_arm_latched(self) -> None:
+        cond = self.cfg.conditions
+        # Each flight draws its noise from its own seeded stream, so a run does not depend on how long the
+        # vehicle freewheeled before it: the first flight uses ``seed`` itself (as the in-process runner).
+        self._flights += 1
+        self.noise = MeasurementNoise(cond.noise, cond.seed if self._flights == 1 else [cond.seed, self._flights])
+        if self.prof.freeze_disarmed:
+            # The experiment starts here: the configured initial state at rest, disturbance time 0.
+            self.dyn.reset(cond.initial_position, cond.initial_attitude, t=0.0)
+            self.att.reset(*cond.initial_attitude)
+            self.reset_counter = (self.reset_counter + 1) & 0xFF
+        else:
+            self.att.reset(*self.dyn.s[3:6])
+        self.status = replace(self.status, arm_t_us=self.t_us)   # COM_DISARM_PRFLT counts from the first armed period
+
+    def _on_disarm_latched(self) -> None:
+        if self.prof.freeze_disarmed:
+            self.dyn.reset(self.cfg.conditions.initial_position, self.cfg.conditions.initial_attitude, t=0.0)
+        self.nav = None
+
+    def _enter_behaviour(self, b: str) -> None:
+        """Start the navigator's reference for behaviour ``b`` (a fresh one at the measured state)."""
+        fresh = self.nav is None
+        self.nav = navigator.enter(self.nav, b, self.meas, self.status.takeoff_alt, self.params.get("MIS_TAKEOFF_ALT"))
+        if self.nav is None:
+            return
+        if self.pos is None:
+            lim = ThrustLimits(u1_min=None if self.prof.reverse_thrust else 0.0, u1_max=self.u1_max,
+                               tilt_max=self.prof.tilt_max)
+            self.pos = PositionController(self.control.position, self.T, limits=lim, gravity=self.g)
+        if fresh:
+            self.pos.reset(*self.meas[:3])
+
+    def _reference(self):
+        """(phi_d, theta_d, psi_d, U1) the attitude loop tracks this period."""
+        m = self.meas
+        if self._l_behaviour == OFFBOARD:
+            if self.sp is None:
+                return (0.0, 0.0, m[5], 0.0)
+            # The quaternion fixes yaw modulo 2 pi: take the turn closest to the measured yaw.
+            phi_d, theta_d, psi_d, U1 = self.sp
+            return (phi_d, theta_d, frames.wrap_near(psi_d, m[5]), U1)
+        if self.nav is None:
+            return (0.0, 0.0, m[5], 0.0)
+        a = self.nav = navigator.advance(self.nav, self.T, self.params.values, self.prof.ground)
+        U1, phi_d, theta_d = self.pos.step((a.x, a.y, a.z), (m[0], m[1], m[2], m[5]))
+        return phi_d, theta_d, a.psi, U1
+
+    def step(self) -> None:
+        """Attitude loop on the latched set-point, then integrate eq. (1) over T and apply the rules at t + T."""
+        dyn = self.dyn
+        if self._l_armed and not self.status.terminated:
+            phi_d, theta_d, psi_d, U1 = self._reference()
+            tilt = self.prof.tilt_max
+            if tilt is not None:
+                phi_d = min(max(phi_d, -tilt), tilt)
+                theta_d = min(max(theta_d, -tilt), tilt)
+            m = self.meas
+            U2, U3, U4 = self.att.step((phi_d, theta_d, psi_d), (m[3], m[4], m[5]))
+            self.att_ref = (phi_d, theta_d, psi_d, U1)
+            self.commanded = (U1, U2, U3, U4)
+            try:
+                dyn.advance(self.commanded, self.T)
+            except ValueError:
+                self._diverged()
+            else:
+                if self.prof.voltage_limits is not None:
+                    _, a2, a3, a4 = dyn.nominal_inputs_from_voltages()
+                    self.att.applied(a2, a3, a4)
+        elif self._l_armed or not self.prof.freeze_disarmed:
+            self.commanded = _LEVEL_IDLE
+            dyn.advance(self.commanded, self.T)
+        self.t_us += self.T_us
+        self._apply_rules()
+
+    def _apply_rules(self) -> None:
+        """PX4's rules on the true state at t + T: land detector; then, armed, the navigator's completions,
+        auto-disarm and the offboard-loss failsafe (Commander::run: handleAutoDisarm before
+        handleModeIntentionAndFailsafe)."""
+        t = self.t_us
+        x = self.dyn.s
+        ground = self.prof.ground
+        s, events = land_detector.update(self.status, t, x[2], x[8], self.dyn.on_ground, ground=ground,
+                                         landing=self.nav is not None and self._l_armed)
+        if s.armed:
+            params = self.params.values
+            s, ev = navigator.update(s, self.nav, x[0], x[1], x[2])
+            events += ev
+            s, ev = land_detector.auto_disarm(s, t, params, ground=ground)
+            events += ev
+            if s.armed:
+                s, ev = failsafe.update(s, t, self.offboard_signal_ok(), self.sp_time_us, params)
+                events += ev
+        self._apply(s, events)
+
+    # ------------------------------------------------------------------ state for telemetry
+    def published_state(self):
+        """Measured (estimate) state in NED/FRD: position, quaternion, NED velocity, FRD rates, NED Euler angles."""
+        if self._pub[0] == self._period:
+            return self._pub[1]
+        out = self._ned_state(self.meas)
+        self._pub = (self._period, out)
+        return out
+
+    def true_state(self):
+        """The same for the true pose (ground truth, no noise)."""
+        return self._ned_state(self.dyn.s)
+
+    def _ned_state(self, pose):
+        """(pos, q, vel, rates, euler) in NED/FRD for paper-frame ``pose`` (x, y, z, phi, theta, psi);
+        velocity and rates are the true ones (the estimate's noise is on the pose only)."""
+        s = self.dyn.s
+        roll, pitch, yaw = frames.paper_euler_to_ned_euler(pose[3], pose[4], pose[5])
+        return (frames.paper_to_ned(pose[0:3]), frames.euler_to_quaternion(roll, pitch, yaw),
+                frames.paper_to_ned(s[6:9]), frames.paper_rates_to_frd_body_rates(s[3], s[4], s[9], s[10], s[11]),
+                (roll, pitch, yaw))
+
+    def attitude_target_ned(self):
+        """(q, thrust) of what the attitude loop tracks, NED, thrust normalized (a norm: >= 0)."""
+        phi_d, theta_d, psi_d, U1 = self.att_ref
+        q = frames.paper_euler_to_ned_quaternion(phi_d, theta_d, psi_d)
+        return q, abs(frames.thrust_to_normalized(U1, self.hover, self.g))
+
+
+def thrust_body_z(msg) -> float:
+    """thrust_body[2] of a SET_ATTITUDE_TARGET (MAVLink 2 extension; not in the binding's fields)."""
+    buf = bytes(msg.get_msgbuf())
+    v2 = buf[0] == mavlink.PROTOCOL_MARKER_V2
+    signed = 13 if (v2 and len(buf) > 2 and buf[2] & mavlink.MAVLINK_IFLAG_SIGNED) else 0
+    payload = buf[10:len(buf) - 2 - signed] if v2 else buf[6:len(buf) - 2]
+    payload = payload + bytes(max(0, 51 - len(payload)))
+    return struct.unpack_from("<f", payload, 47)[0]
