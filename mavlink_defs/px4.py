@@ -12,7 +12,8 @@ from pymavlink.dialects.v20 import common as _mavlink
 
 __all__ = ["MainMode", "AutoSubMode", "PosctlSubMode", "custom_mode", "decode_custom_mode", "mode_name",
            "mode_from_name", "base_mode_for", "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MODE_NAMES",
-           "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC", "TYPE_MASK_ATTITUDE"]
+           "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC", "TYPE_MASK_ATTITUDE",
+           "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET"]
 
 MAV_TYPE_QUADROTOR = _mavlink.MAV_TYPE_QUADROTOR
 MAV_AUTOPILOT_PX4 = _mavlink.MAV_AUTOPILOT_PX4
@@ -22,6 +23,8 @@ _STABILIZE, _GUIDED = _mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED, _mavlink.MAV_MOD
 _AUTO, _MANUAL = _mavlink.MAV_MODE_FLAG_AUTO_ENABLED, _mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force
 # SET_ATTITUDE_TARGET flown by attitude and thrust only: PX4 ignores q when a body rate is not ignored.
+# type_mask bit 5 (MAVLink 2 extension thrust_body): not named in every pymavlink release.
+ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET = getattr(_mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
 TYPE_MASK_ATTITUDE = (_mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                       | _mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                       | _mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)

@@ -25,7 +25,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.params import CONTROLLER_KINDS, AttitudeLoopParams
 from companion.control.eso import DISCRETIZATIONS
-from companion.control.schema import ConfigError, build, load_yaml
+from companion.config import load_yaml
+from companion.control.schema import ConfigError, build
 
 __all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
 

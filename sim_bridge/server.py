@@ -48,11 +48,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_defs import dialect
 from mavlink_defs.connection import Endpoint
 from mavlink_defs.gate import InboundGate
-from mavlink_defs.px4 import decode_custom_mode
+from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, decode_custom_mode
 from mavlink_defs.tlog import TlogWriter
 from sim_bridge import telemetry
 from sim_bridge.params import decode_value, encode_value
-from sim_bridge.vehicle import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, Vehicle, thrust_body_z
+from sim_bridge.vehicle import Vehicle, thrust_body_z
 
 __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 

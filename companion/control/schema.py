@@ -254,9 +254,3 @@ class Overrides(Generic[T]):
     def __repr__(self) -> str:
         return f"Overrides({self.cls.__name__}, {self.data!r})"
 
-
-def __getattr__(name):   # TEMPORARY during the move of file reading to companion.config
-    if name in ("load_yaml", "load_file", "shipped_file"):
-        import companion.config as _c
-        return getattr(_c, name)
-    raise AttributeError(name)

@@ -8,6 +8,6 @@
   measurement noise and the attitude loop, one control period at a time.
 """
 from .commander import Event, Status
-from .core import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, Vehicle, thrust_body_z
+from .core import Vehicle, thrust_body_z
 
-__all__ = ["Vehicle", "Event", "Status", "thrust_body_z", "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET"]
+__all__ = ["Vehicle", "Event", "Status", "thrust_body_z"]

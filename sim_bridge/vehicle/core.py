@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
 from companion.control.params import ControllerParams
 from mavlink_defs import frames
-from mavlink_defs.px4 import MainMode
+from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics
@@ -41,10 +41,8 @@ from sim_bridge.params import ATT_CTRL_KINDS, ParamStore
 from . import commander, failsafe, land_detector, navigator
 from .commander import OFFBOARD, Event, Status
 
-__all__ = ["Vehicle", "thrust_body_z", "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET"]
+__all__ = ["Vehicle", "thrust_body_z"]
 
-# type_mask bit "use thrust_body, not thrust" (common.xml; newer than the installed pymavlink's copy).
-ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET = 32
 _LEVEL_IDLE = (0.0, 0.0, 0.0, 0.0)
 
 
