@@ -46,11 +46,13 @@ says (the wire range is then only guarded, never expected to bind).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
+from companion.acceptance import DEFAULTS, Acceptance
 from companion.config import load_mapping, shipped_file
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, field, to_mapping
@@ -60,7 +62,7 @@ from companion.reference import ReferenceParams, reference_at
 __all__ = [
     "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8",
     "Yaw", "Takeoff", "Land", "ExperimentSegment", "Pose", "Timeline", "mission_path", "load_mission",
-    "build_mission", "mission_experiment", "shipped_missions", "mission_to_mapping", "segment_type",
+    "build_mission", "mission_experiment", "shipped_missions", "mission_to_mapping", "segment_type", "acceptance",
 ]
 
 MISSION_DIR = pathlib.Path(__file__).parent / "missions"
@@ -87,10 +89,21 @@ def _psi(value: float | None, start: Pose) -> float:
 
 
 # --------------------------------------------------------------------------- segments
-# Every segment has duration_from(start) (None: ends on an event), reference(tau, start, ctx)
-# and end(start, ctx) (the pose its reference ends at).
+# Every segment has duration_from(start) (None: ends on an event), reference(tau, start, ctx),
+# end(start, ctx) (the pose its reference ends at), settle_time(start, ctx) (how long its reference
+# holds still at the end: the window the settle criteria look at; None: it never does) and ``accept``.
 
-class _Timed:
+@dataclass(frozen=True)
+class _Segment:
+    accept: Overrides[Acceptance] | None = dataclasses.field(
+        default=None, kw_only=True,
+        metadata={"doc": "acceptance criteria over this segment type's defaults (companion.acceptance)"})
+
+    def settle_time(self, start: Pose, ctx) -> float | None:
+        return None
+
+
+class _Timed(_Segment):
     """A segment of fixed length (``duration``) that ends where its reference is at that time."""
 
     def duration_from(self, start: Pose, ctx) -> float:
@@ -110,6 +123,9 @@ class Hold(_Timed):
         x, y, z = self.position if self.position is not None else start.position
         return x, y, z, _psi(self.psi, start)
 
+    def settle_time(self, start: Pose, ctx) -> float:
+        return self.duration
+
 
 @dataclass(frozen=True)
 class Step(_Timed):
@@ -121,9 +137,12 @@ class Step(_Timed):
         x, y, z = self.position
         return x, y, z, _psi(self.psi, start)
 
+    def settle_time(self, start: Pose, ctx) -> float:
+        return self.duration
+
 
 @dataclass(frozen=True)
-class Waypoints:
+class Waypoints(_Segment):
     points: tuple[Vec3, ...] = field(doc="m, flown in order from where the segment starts")
     speed: float = field(1.0, gt=0, le=100, doc="m/s along the path")
     dwell: float = field(0.0, ge=0, le=86400, doc="s to hold the last point")
@@ -158,6 +177,9 @@ class Waypoints:
 
     def end(self, start: Pose, ctx) -> Pose:
         return Pose(*self.points[-1], _psi(self.psi, start))
+
+    def settle_time(self, start: Pose, ctx) -> float | None:
+        return self.dwell if self.dwell > 0 else None
 
 
 @dataclass(frozen=True)
@@ -218,9 +240,13 @@ class Yaw(_Timed):
     def end(self, start: Pose, ctx) -> Pose:
         return Pose(start.x, start.y, start.z, self.psi)
 
+    def settle_time(self, start: Pose, ctx) -> float | None:
+        turning = abs(self.psi - start.psi) / self.rate if self.rate is not None else 0.0
+        return self.duration - turning if self.duration > turning else None
+
 
 @dataclass(frozen=True)
-class Takeoff:
+class Takeoff(_Segment):
     altitude: float = field(gt=0, le=1000, doc="m above the point where the segment starts")
     speed: float = field(1.0, gt=0, le=20, doc="climb rate, m/s")
     settle: float = field(1.0, ge=0, le=600, doc="s to hold at the altitude")
@@ -235,9 +261,12 @@ class Takeoff:
     def end(self, start: Pose, ctx) -> Pose:
         return Pose(start.x, start.y, start.z + self.altitude, _psi(self.psi, start))
 
+    def settle_time(self, start: Pose, ctx) -> float | None:
+        return self.settle if self.settle > 0 else None
+
 
 @dataclass(frozen=True)
-class Land:
+class Land(_Segment):
     speed: float = field(0.5, gt=0, le=10, doc="descent rate, m/s")
     timeout: float = field(10.0, gt=0, le=600, doc="s allowed after the reference reaches the ground")
     below: float = field(0.2, ge=0, le=5, doc="m the reference ends below the ground, to press the vehicle down")
@@ -276,6 +305,12 @@ _TYPE_NAMES = {cls: name for name, cls in SEGMENT_TYPES.items()}
 
 def segment_type(seg) -> str:
     return _TYPE_NAMES[type(seg)]
+
+
+def acceptance(seg) -> Acceptance:
+    """The segment's acceptance criteria: its type's defaults with its ``accept:`` applied."""
+    base = DEFAULTS[segment_type(seg)]
+    return seg.accept.apply(base) if seg.accept is not None else base
 
 
 # --------------------------------------------------------------------------- mission

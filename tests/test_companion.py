@@ -107,10 +107,12 @@ def test_step_stamps_and_saturation():
     assert c.mission_time(_state(7_000_000, 0, 0, 0)) == 0.0
     t = 7_000_000
     thrusts, tilts = [], []
-    # A state far from the reference (3 m off, falling): the loop saturates.
+    # A state far from the reference (0.8 m off, falling; within the take-off's 2 m divergence bound):
+    # the loop saturates.
     for k in range(400):
         t += 5000
-        res = c.step(_state(t + 3, 3.0, -3.0, 0.5, vz=-1.0))
+        res = c.step(_state(t + 3, 0.8, -0.8, 0.5, vz=-1.0))
+        assert res.event is None
         assert res.setpoint.time_boot_ms == (t + 3) // 1000
         thrusts.append(res.setpoint.thrust)
         tilts.append(_tilt(res.setpoint.q))
@@ -119,7 +121,7 @@ def test_step_stamps_and_saturation():
     assert max(tilts) <= m.limits.tilt_max + 1e-9
     assert max(tilts) == pytest.approx(m.limits.tilt_max, abs=1e-6)
     assert c.saturated_steps > 0 and c.clamped == 0
-    assert c.samples == 400 and c.metrics()["peak_error"]["x"] == pytest.approx(3.0)
+    assert c.samples == 400 and c.metrics()["peak_error"]["x"] == pytest.approx(0.8)
 
 
 def test_unlimited_loop_is_the_paper_inversion():
@@ -278,3 +280,83 @@ def test_unwritable_output_path_is_bad_input_before_any_socket(tmp_path, flag):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert "does not exist" in p.stderr and flag in p.stderr and "Traceback" not in p.stderr
+
+
+# --------------------------------------------------------------------------- acceptance: honest outcomes
+
+def _fly(mission: dict, state_at, hover=0.5, periods=None):
+    """Run the control step over ``state_at(tau) -> VehicleState fields`` until the mission ends."""
+    m = build_mission(mission, "inline")
+    c = ControlStep(plan_for(m), hover_thrust=hover)
+    c.start(_state(0, *state_at(0.0)[:3]))
+    for k in range(1, periods or 100_000):
+        t = k * 5000
+        x, y, z, *rest = state_at(t * 1e-6)
+        res = c.step(VehicleState(t, x, y, z, *(rest + [0.0] * (3 - len(rest)))))
+        if res.event:
+            return c, res.event
+    return c, None
+
+
+HOP = [{"type": "takeoff", "altitude": 1.0, "speed": 1.0, "settle": 1.0},
+       {"type": "hold", "duration": 4.0}]
+
+
+def test_a_takeoff_that_never_leaves_the_ground_fails():
+    c, ev = _fly({"name": "hop", "segments": HOP}, lambda t: (0.0, 0.0, 0.0))
+    assert ev == "complete"      # flown to the end (1 m below the hold: inside its 2 m divergence bound)
+    assert c.outcomes[0]["type"] == "takeoff" and not c.outcomes[0]["criteria"]["reach"]["passed"]
+    assert c.outcomes[0]["criteria"]["reach"]["measured"] == pytest.approx(1.0, abs=1e-6)
+    assert c.failure().startswith("segment 1/2 takeoff: reach 1 > 0.3")
+
+
+def _tracking(t, dz=0.0, tilt=0.0):
+    """A vehicle that follows the hop's reference exactly (plus a z offset and a roll)."""
+    return (0.0, 0.0, min(t, 1.0) + dz, tilt, 0.0, 0.0)
+
+
+def test_a_vehicle_that_follows_the_mission_passes_every_criterion():
+    c, ev = _fly({"name": "hop", "segments": HOP}, _tracking)
+    assert ev == "complete" and c.failure() == ""
+    assert [o["type"] for o in c.outcomes] == ["takeoff", "hold"] and all(o["passed"] for o in c.outcomes)
+    assert set(c.outcomes[1]["criteria"]) == {"max_error", "settle_error", "settle_yaw", "tilt_pp", "max_tilt",
+                                              "clearance"}
+
+
+def test_ground_contact_in_the_air_fails():
+    def dips(t):
+        return _tracking(t, dz=-0.99 if 3.0 < t < 3.2 else 0.0)
+    c, ev = _fly({"name": "hop", "segments": HOP}, dips)
+    assert ev == "complete"
+    crit = c.outcomes[1]["criteria"]
+    assert not crit["clearance"]["passed"] and crit["clearance"]["measured"] == pytest.approx(0.01, abs=1e-6)
+    assert "clearance 0.01 < 0.05" in c.failure()
+
+
+def test_a_limit_cycle_in_a_hold_fails():
+    def swings(t):
+        return _tracking(t, tilt=0.1 * math.sin(2 * math.pi * t) if t > 2.0 else 0.0)
+    c, ev = _fly({"name": "hop", "segments": HOP}, swings)
+    crit = c.outcomes[1]["criteria"]
+    # The tilt is the angle from the vertical, |roll| here: it swings 0 .. 0.1 rad.
+    assert not crit["tilt_pp"]["passed"] and crit["tilt_pp"]["measured"] == pytest.approx(0.1, abs=0.005)
+    assert crit["settle_error"]["passed"]          # position fine: only the oscillation fails
+
+
+def test_divergence_ends_the_flight_at_once():
+    def runs_away(t):
+        return (0.0, 0.0, min(t, 1.0) + max(0.0, t - 2.5) * 5.0)
+    c, ev = _fly({"name": "hop", "segments": HOP}, runs_away)
+    assert ev == "diverged"
+    crit = c.outcomes[-1]["criteria"]
+    assert not crit["max_error"]["passed"] and 2.0 < crit["max_error"]["measured"] < 2.1
+    assert c.mission_time(_state(int(c.last_row[1]), 0, 0, 0)) < 3.0
+
+
+def test_a_segments_accept_key_overrides_its_defaults():
+    segs = [HOP[0], dict(HOP[1], accept={"tilt_pp": 0.5, "settle_error": None})]
+    c, _ = _fly({"name": "hop", "segments": segs}, lambda t: _tracking(t, tilt=0.1 * math.sin(2 * math.pi * t)))
+    crit = c.outcomes[1]["criteria"]
+    assert crit["tilt_pp"]["limit"] == 0.5 and crit["tilt_pp"]["passed"] and "settle_error" not in crit
+    with pytest.raises(Exception, match=r"segments\[1\]\.accept\.tilt_ppp: unknown key"):
+        build_mission({"segments": [HOP[0], dict(HOP[1], accept={"tilt_ppp": 1})]}, "inline")

@@ -198,8 +198,11 @@ def test_feedback_loss_companion_stops_and_the_vehicle_lands(rig):
 
 
 def test_feedback_gap_resume(rig):
+    # The link is under test here, not the tracking: the paper's laws on this airframe settle the hover
+    # within about 0.15 m after the gap (the realistic airframe's known limit), so the hold accepts 0.3 m.
     mission = dict(HOVER, segments=[{"type": "takeoff", "altitude": 1.5, "speed": 1.5, "settle": 0.5},
-                                    {"type": "hold", "duration": 8.0}, {"type": "land", "speed": 1.0}])
+                                    {"type": "hold", "duration": 8.0, "accept": {"settle_error": 0.3}},
+                                    {"type": "land", "speed": 1.0}])
     vehicle, companion, relay, gcs = rig(mission, com_fail_act_t=25.0, cut_for=1.5, feedback_timeout=0.5)
     out, err = companion.communicate(timeout=60)
     assert relay.cut_at is not None

@@ -210,17 +210,26 @@ def test_paper_experiments_over_mavlink(launch, name, bounds):
 
 
 def test_realistic_takeoff_square_land(launch):
-    r = launch("--mission", "square")
+    """PID flies the realistic square to every criterion; the paper's ADRC-GPC limit-cycles against the
+    airframe's limits and the run says so (exit 1, the criterion named), though it lands and disarms."""
+    r = launch("--mission", "square", "--controller", "pid")
     assert r.wait() == 0, r.stderr()
     s = r.summary()
     assert s["completed"] and s["profile"] == "realistic"
+    assert [seg["type"] for seg in s["segments"]] == ["takeoff", "waypoints", "yaw", "land"]
+    assert all(seg["passed"] for seg in s["segments"]), s["segments"]
     for a in ("x", "y", "z"):
         assert s["iae"][a] < 4.0 and s["peak_error"][a] < 0.6, (a, s["iae"][a], s["peak_error"][a])
     assert s["time_in_offboard"] > 25.0
+    assert "landed at" in r.stderr()
+    r = launch("--mission", "square")
+    assert r.wait() == 1, r.stderr()
+    s = r.summary()
+    assert not s["completed"] and s["exit_code"] == 1 and s["controller"] == "adrc-gpc"
+    assert s["outcome"].startswith("mission failed: segment 2/4 waypoints: settle_error")
+    failed = {name for seg in s["segments"] for name, c in seg["criteria"].items() if not c["passed"]}
+    assert {"settle_error", "tilt_pp"} <= failed and "clearance" not in failed
     assert "landed at" in r.stderr() and s["companion"]["saturated_steps"] > 0
-    rows = read_flight_csv(pathlib.Path(s["run_dir"]) / "flight.csv")
-    top = max(row[9] for row in rows)
-    assert 1.8 < top < 2.5 and rows[-1][9] < 0.1       # took off to about 2 m, ended on the ground
 
 
 # --------------------------------------------------------------------------- a ground station takes over

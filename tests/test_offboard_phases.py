@@ -238,25 +238,23 @@ def test_disarm_by_someone_else_is_a_take_over():
     assert acts == [Stop(EXIT_TAKEN_OVER, "vehicle disarmed on its own during the mission; companion stopped")]
 
 
-def test_offboard_counts_as_seen_only_when_armed():
+def test_a_heartbeat_after_the_arm_ack_that_is_not_offboard_armed_is_a_take_over():
+    """OFFBOARD and arm were both ACKed: the vehicle is in OFFBOARD and armed, so the first heartbeat that says
+    otherwise (a mode change 0.05 s after arming, before the mission's first state) ends the flight."""
     s = reach("starting")
-    s, acts = feed(s, ModeSeen(MainMode.OFFBOARD, False, "OFFBOARD"), State(T0 + 2 * PREARM_US))
-    assert s.phase == "mission" and not s.offboard_seen
+    assert s.offboard_seen
     _, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
+    _, acts = feed(s, ModeSeen(MainMode.OFFBOARD, False, "OFFBOARD"))
+    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
+    # The same in the mission, before any heartbeat confirmed OFFBOARD.
+    s, _ = feed(s, State(T0 + 2 * PREARM_US))
+    assert s.phase == "mission"
+    _, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
+    # A heartbeat that agrees changes nothing.
+    _, acts = feed(s, IN_OFFBOARD)
     assert acts == []
-
-
-def test_no_take_over_before_offboard_was_seen_armed():
-    # The heartbeat saying OFFBOARD + armed may come after the mission's first state.
-    s = start(config())
-    for ev, _ in START:
-        if ev is not IN_OFFBOARD:
-            s, _ = transition(s, ev)
-    assert s.phase == "mission" and not s.offboard_seen
-    s, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
-    assert acts == []
-    s, acts = feed(s, IN_OFFBOARD, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
-    assert stops(acts)[0].code == EXIT_TAKEN_OVER
 
 
 # --------------------------------------------------------------------------- feedback loss and resume
@@ -391,6 +389,27 @@ def test_landing_with_loiter_finish_still_disarms():
 def test_a_disarm_ack_after_a_hand_over_request_is_ignored():
     s, _ = feed(reach("mission", loiter=True), MissionEvent("complete", 20.0))
     assert feed(s, Ack(ARM_DISARM, ACCEPTED)) == (s, [])
+
+
+# --------------------------------------------------------------------------- acceptance
+
+def test_a_mission_that_missed_its_criteria_fails_after_the_normal_end():
+    s, acts = feed(reach("mission", lands=True), MissionEvent("landed", 12.0, "segment 2/3 hold: tilt_pp 0.2 > 0.05"))
+    assert commands(acts) == [DISARM_CMD] and "acceptance failed: segment 2/3 hold" in acts[0].text
+    _, acts = feed(s, Ack(ARM_DISARM, ACCEPTED))
+    assert acts == [Stop(EXIT_FAILED, "mission failed: segment 2/3 hold: tilt_pp 0.2 > 0.05")]
+    # Handed over at the end: the same verdict, whatever the vehicle answers.
+    s, _ = feed(reach("mission", loiter=True), MissionEvent("complete", 20.0, "segment 1/1 hold: settle_error 1 > 0.1"))
+    assert stops(feed(s, Ack(SET_MODE, ACCEPTED))[1])[0].code == EXIT_FAILED
+    assert stops(feed(s, Ack(SET_MODE, DENIED))[1])[0].code == EXIT_FAILED
+
+
+def test_divergence_hands_over_to_position_hold_and_fails():
+    s, acts = feed(reach("mission", lands=True), MissionEvent("diverged", 3.2, "segment 2/3 hold: max_error 2.1 > 2"))
+    assert commands(acts) == [LOITER_CMD] and s.phase == "handover" and "diverged at t = 3.20 s" in acts[0].text
+    _, acts = feed(s, Ack(SET_MODE, ACCEPTED))
+    assert acts == [Stop(EXIT_FAILED, "mission failed: segment 2/3 hold: max_error 2.1 > 2 "
+                                      "(vehicle handed over to AUTO_LOITER)")]
 
 
 # --------------------------------------------------------------------------- the table itself

@@ -82,6 +82,10 @@ def invert_virtual_inputs(Ux: float, Uy: float, Uz: float, psi: float, exact: bo
     return U1, phi, theta
 
 
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
 @dataclass(frozen=True)
 class ThrustLimits:
     """What the vehicle accepts: U1 in [u1_min, u1_max] (m/s^2) and tilt <= tilt_max (rad); None = unlimited."""
@@ -110,6 +114,10 @@ class PositionController:
                          make_channel(kind, params, params.pid.y, T),
                          make_channel(kind, params, params.pid.z, T))
         self.saturated = False
+        self._bounded = not limits.unlimited and getattr(self.channels[0], "constrained", False)
+        self._u1_range = (limits.u1_min if limits.u1_min is not None else -math.inf,
+                          limits.u1_max if limits.u1_max is not None else math.inf)
+        self._tilt_box = math.tan(limits.tilt_max) / math.sqrt(2.0) if limits.tilt_max is not None else math.inf
 
     def reset(self, x: float, y: float, z: float) -> None:
         for ch, v in zip(self.channels, (x, y, z)):
@@ -119,9 +127,21 @@ class PositionController:
         rx, ry, rz = reference
         x, y, z, psi = measurement
         cx, cy, cz = self.channels
-        ux = cx.step(rx, x)
-        uy = cy.step(ry, y)
-        uz = cz.step(rz, z) + self.g
+        if self._bounded:
+            # Constrained GPC (gpc.constraints: qp): the limits enter the laws' cost.  z first: its input
+            # range is the thrust range; x and y then get the box inside the tilt cone at this U_z.
+            lo, hi = self._u1_range
+            cz.set_input_bounds(_finite(lo - self.g), _finite(hi - self.g))
+            uz = cz.step(rz, z) + self.g
+            b = _finite(max(uz, 0.0) * self._tilt_box)
+            cx.set_input_bounds(None if b is None else -b, b)
+            cy.set_input_bounds(None if b is None else -b, b)
+            ux = cx.step(rx, x)
+            uy = cy.step(ry, y)
+        else:
+            ux = cx.step(rx, x)
+            uy = cy.step(ry, y)
+            uz = cz.step(rz, z) + self.g
         lim = self.limits
         if lim.unlimited:
             self.saturated = False

@@ -178,7 +178,7 @@ class OffboardClient:
         self._seg_last = res.segment
         if res.event is not None:
             self.epoch["mission_end"] = time.time()
-            self._feed(ph.MissionEvent(res.event, c.mission_time(state)))
+            self._feed(ph.MissionEvent(res.event, c.mission_time(state), c.failure()))
 
     def _resume_laws(self, a: ph.ResumeLaws) -> None:
         self.control.resume(self._last_state)
@@ -375,6 +375,7 @@ class OffboardClient:
                         "MPC_THR_HOVER": self.hover},
             "experiment": self.mission.experiment, "T": T,
             "states_received": self.states, "setpoints_sent": self.setpoints,
+            "segments": c.outcomes if c else [],
             "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
             "rejected_inbound": dict(self.gate.rejected),
             "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],

@@ -28,28 +28,31 @@ prearm     State                                prearm     SendNeutral (idle on 
 prearm     State, prearm_time after the first   mode       SendNeutral, Log, SendCommand OFFBOARD
 mode       Ack DO_SET_MODE accepted             arm        Log, SendCommand arm
 mode       Ack DO_SET_MODE refused              mode       retry refusal_retry s later; Stop 5 after refusals
-arm        Ack ARM accepted                     starting   Log
+arm        Ack ARM accepted                     starting   Log (OFFBOARD and armed from now on: the vehicle
+                                                           ACKed both)
 arm        Ack ARM refused                      arm        retry refusal_retry s later; Stop 5 after refusals
 mode, arm  State                                           SendNeutral; RetryDue once the retry time is reached
 mode, arm  RetryDue                                        SendCommand OFFBOARD / arm
-starting   ModeSeen OFFBOARD armed                         (OFFBOARD seen)
 starting   State                                mission    StartMission, Fly
 mission    State                                           Fly
-mission    ModeSeen, OFFBOARD seen: left it                Stop 4 (not while the feedback is lost)
-           or disarmed
+starting,  ModeSeen, OFFBOARD seen: left it                Stop 4 (not while the feedback is lost)
+mission    or disarmed
 mission    ModeSeen after a feedback gap                   disarmed: Stop 3; not OFFBOARD: Log, OFFBOARD
 mission    Ack DO_SET_MODE accepted / refused              Log / Stop 3
-mission    MissionEvent landed, complete        disarm     Log, SendCommand disarm
+mission    MissionEvent landed, complete        disarm     Log, SendCommand disarm (a failed acceptance
+                                                           criterion is kept for the end)
 mission    MissionEvent complete, finish loiter handover   Log, SendCommand AUTO_LOITER
            (the mission ends in the air)
+mission    MissionEvent diverged                handover   Log, SendCommand AUTO_LOITER (position hold)
 mission    MissionEvent land_timeout                       Stop 1
 disarm     State                                           SendNeutral (idle if the mission lands)
-disarm     Ack ARM accepted                                Stop 0
+disarm     Ack ARM accepted                                Stop 0, or Stop 1 when a criterion failed
 disarm     Ack ARM refused                                 the mission ends in the air and the disarm was
                                                            not forced: Log, SendCommand forced disarm;
                                                            else Stop 5
 handover   State                                           SendNeutral
-handover   Ack DO_SET_MODE accepted / refused              Stop 0 / Stop 5
+handover   Ack DO_SET_MODE accepted / refused              Stop 0 / Stop 5; Stop 1 either way when a
+                                                           criterion failed (or the flight diverged)
 streaming  FeedbackLost                                    Log; Stop 3, or (resume) Log waiting
 streaming  FeedbackBack                                    Log; in mission ResumeLaws (the next ModeSeen
                                                            decides about OFFBOARD)
@@ -170,6 +173,7 @@ class PhaseState:
     resumed: bool = False                   # the feedback came back after a gap
     lost: bool = False                      # the feedback is lost
     last_text: str = ""                     # the vehicle's last STATUSTEXT
+    failure: str = ""                       # the acceptance criterion the mission missed, if any
 
 
 def start(config: PhaseConfig) -> PhaseState:
@@ -236,9 +240,11 @@ class FeedbackBack:
 
 @dataclass(frozen=True, slots=True)
 class MissionEvent:
-    """The control step ended the mission: ``landed``, ``complete`` or ``land_timeout``."""
+    """The control step ended the mission: ``landed``, ``complete``, ``land_timeout`` or ``diverged``;
+    ``failure`` names the first acceptance criterion the flight missed ("" if none)."""
     kind: str
     mission_time: float
+    failure: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -414,7 +420,8 @@ def _offboard_answer(s: PhaseState, ev: Ack):
 def _arm_answer(s: PhaseState, ev: Ack):
     if ev.result != mavlink.MAV_RESULT_ACCEPTED:
         return _refused(s, "arming", ev.result)
-    return replace(s, phase="starting"), (Log("armed; mission starts"),)
+    # Both ACKs say the vehicle is in OFFBOARD and armed now: any heartbeat saying otherwise is a take-over.
+    return replace(s, phase="starting", offboard_seen=True), (Log("armed; mission starts"),)
 
 
 def _note_offboard(s: PhaseState, ev: ModeSeen):
@@ -465,10 +472,18 @@ def _offboard_again(s: PhaseState, ev: Ack):
 def _mission_end(s: PhaseState, ev: MissionEvent):
     if ev.kind == "land_timeout":
         return s, (Stop(EXIT_FAILED, "land: the vehicle did not reach the ground in time"),)
+    s = replace(s, failure=ev.failure)
+    if ev.kind == "diverged":
+        # Stop flying the mission and put the vehicle in PX4's position hold; the flight has failed.
+        s, cmd = _mode_command(replace(s, phase="handover"), "AUTO_LOITER")
+        return s, (Log(f"diverged at t = {ev.mission_time:.2f} s ({ev.failure}); handing over to AUTO_LOITER"),
+                   cmd)
     if ev.kind == "landed":
         log = Log(f"landed at t = {ev.mission_time:.2f} s; disarming")
     else:
         log = Log(f"mission complete at t = {ev.mission_time:.2f} s")
+    if ev.failure:
+        log = Log(f"{log.text}; acceptance failed: {ev.failure}")
     # From here on, mode and armed changes are ours: no ModeSeen row after the mission.
     if ev.kind == "complete" and s.config.loiter:
         s, cmd = _mode_command(replace(s, phase="handover"), "AUTO_LOITER")
@@ -477,13 +492,20 @@ def _mission_end(s: PhaseState, ev: MissionEvent):
     return s, (log, cmd)
 
 
+def _flown(s: PhaseState, done: str) -> Stop:
+    """The end of a mission the vehicle flew to the end: completed, or failed by its acceptance criteria."""
+    if s.failure:
+        return Stop(EXIT_FAILED, f"mission failed: {s.failure}" + (f" ({done})" if done else ""))
+    return Stop(EXIT_OK, "mission completed" + (f"; {done}" if done else ""))
+
+
 def _disarm_state(s: PhaseState, ev: State):
     return s, (SendNeutral(s.config.lands),)
 
 
 def _disarm_answer(s: PhaseState, ev: Ack):
     if ev.result == mavlink.MAV_RESULT_ACCEPTED:
-        return s, (Stop(EXIT_OK, "mission completed"),)
+        return s, (_flown(s, ""),)
     rname = result_name(ev.result)
     if not s.forced and not s.config.lands:
         s, cmd = _command(replace(s, forced=True), ARM_DISARM, 0.0, float(FORCE_MAGIC), note=" (forced disarm)")
@@ -497,9 +519,10 @@ def _handover_state(s: PhaseState, ev: State):
 
 def _handover_answer(s: PhaseState, ev: Ack):
     if ev.result == mavlink.MAV_RESULT_ACCEPTED:
-        return s, (Stop(EXIT_OK, "mission completed; vehicle handed over to AUTO_LOITER"),)
-    return s, (Stop(EXIT_REFUSED, f"vehicle refused AUTO_LOITER at the end of the mission: "
-                                  f"{result_name(ev.result)}"),)
+        return s, (_flown(s, "vehicle handed over to AUTO_LOITER"),)
+    refused = f"vehicle refused AUTO_LOITER at the end of the mission: {result_name(ev.result)}"
+    return s, (Stop(EXIT_FAILED, f"mission failed: {s.failure} ({refused})") if s.failure
+               else Stop(EXIT_REFUSED, refused),)
 
 
 def _feedback_lost(s: PhaseState, ev: FeedbackLost):
@@ -547,7 +570,7 @@ _ROWS = (
     (("mode", "arm"), RetryDue, _retry),
     ("mode", (Ack, SET_MODE), _offboard_answer),
     ("arm", (Ack, ARM_DISARM), _arm_answer),
-    ("starting", ModeSeen, _note_offboard),
+    ("starting", ModeSeen, _watch_mode),
     ("starting", State, _mission_start),
     ("mission", State, _fly),
     ("mission", ModeSeen, _watch_mode),

@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
 from companion.metrics import AXES
 from companion.flightplan import FlightPlan
-from companion.mission import Land, Pose, Timeline, segment_type
+from companion.acceptance import SegmentMonitor, evaluate
+from companion.mission import Land, Pose, Takeoff, Timeline, acceptance, segment_type
 from companion.offboard.record import flight_metrics
 from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
                                  paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
@@ -83,7 +84,7 @@ class StepResult(NamedTuple):
     """A control step's setpoint, and the mission's end (``event``) if this state ended it."""
 
     setpoint: Setpoint
-    event: str | None = None       # None, "landed", "complete", "land_timeout"
+    event: str | None = None       # None, "landed", "complete", "land_timeout", "diverged"
     segment: int = 0
     error: float = 0.0             # position error norm |r - p| at this state, m
 
@@ -136,6 +137,8 @@ class ControlStep:
         self._euler_prev: tuple | None = None
         self._landed_since: float | None = None
         self.complete = False
+        self.outcomes: list[dict] = []       # per finished segment: its acceptance criteria, measured
+        self._monitor: tuple[int, SegmentMonitor] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
     def _continuous(self, state: VehicleState) -> tuple[float, float, float]:
@@ -185,6 +188,8 @@ class ControlStep:
         self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment)
         self.t0_usec = state.time_usec
         self._landed_since = None
+        self.outcomes = []
+        self._monitor = None
 
     def resume(self, state: VehicleState) -> None:
         """Restart the laws at rest at this state after a gap in feedback (mission time keeps running)."""
@@ -203,11 +208,14 @@ class ControlStep:
                 tl.finish_segment(i, tau)
                 i = tl.index_at(tau)
                 if i >= n:
+                    self._finish_segment()
                     self.complete = True
                     return StepResult(self.neutral(state, idle=True), "landed", i)
             elif tl.open_overrun(i, tau):
+                self._finish_segment()
                 return StepResult(self.neutral(state, idle=True), "land_timeout", i)
         if i >= n:
+            self._finish_segment()
             self.complete = True
             return StepResult(self.neutral(state, idle=self.mission.lands), "complete", i)
         _, (rx, ry, rz, rpsi) = tl.at(tau)
@@ -228,7 +236,45 @@ class ControlStep:
             if e > peak[k]:
                 peak[k] = e
         err = math.sqrt((rx - state.x) ** 2 + (ry - state.y) ** 2 + (rz - state.z) ** 2)
+        if not self._watch(i, tau, err, rpsi - psi, phi, theta, state.z):
+            self._finish_segment()
+            return StepResult(self.neutral(state), "diverged", i, err)
         return StepResult(sp, None, i, err)
+
+    # -- acceptance -------------------------------------------------------------------------------
+    def _watch(self, i: int, tau: float, err: float, yaw_err: float, phi: float, theta: float, z: float) -> bool:
+        """Feed segment i's monitor (finishing the one before); False when the flight has diverged."""
+        if self._monitor is None or self._monitor[0] != i:
+            self._finish_segment()
+            tl = self.timeline
+            seg, start = tl.segments[i], tl.starts[i]
+            ground = tl.ctx.ground_z if self.mission.takes_off else None
+            self._monitor = (i, SegmentMonitor(acceptance(seg), ground, seg.end(start, tl.ctx).z,
+                                               seg.settle_time(start, tl.ctx)))
+        return self._monitor[1].add(tau, err, yaw_err, phi, theta, z)
+
+    def _finish_segment(self) -> None:
+        if self._monitor is None:
+            return
+        i, mon = self._monitor
+        self._monitor = None
+        seg = self.mission.segments[i]
+        air = not isinstance(seg, (Takeoff, Land))
+        results = evaluate(mon, clearance_applies=air)
+        self.outcomes.append({"segment": i + 1, "type": segment_type(seg),
+                              "passed": all(o.passed for o in results),
+                              "criteria": {o.criterion: {"limit": o.limit, "measured": o.measured,
+                                                         "passed": o.passed} for o in results}})
+
+    def failure(self) -> str:
+        """The first failed criterion of the flight as a sentence; "" when every segment passed."""
+        for out in self.outcomes:
+            for name, c in out["criteria"].items():
+                if not c["passed"]:
+                    rel = "<" if name == "clearance" else ">"
+                    return (f"segment {out['segment']}/{len(self.mission.segments)} {out['type']}: {name} "
+                            f"{c['measured']:.4g} {rel} {c['limit']:.4g}")
+        return ""
 
     def metrics(self) -> dict:
         """IAE per axis (eq. (49), rectangle rule as the in-process runner), peak |error|, time flown."""

@@ -35,11 +35,50 @@ def bench_core(repeat: int = 15) -> dict:
 
     per_phys = median_time(physics, repeat) / 200
     per_ctrl = median_time(control, repeat) / 200
+    limited = {kind: median_time(_limited_loops(cfg, kind), max(repeat, 10)) / 200 * 1e6 for kind in ("none", "qp")}
     return {
         "setpoint_adrc_gpc_10s": {"median_s": wall, "realtime_factor": exp.spec.duration / wall,
                                   "target_s": 0.050, "meets_target": wall <= 0.050},
         "physics_per_period_us": per_phys * 1e6,
         "control_both_loops_per_period_us": per_ctrl * 1e6,
+        # A 1 m step under a realistic airframe's limits (thrust 0..2 g, tilt 0.2 rad): clamping with the
+        # realized input fed back, and the constrained GPC (gpc.constraints: qp); the first 2000 periods.
+        "control_both_loops_limited_per_period_us": limited["none"],
+        "control_both_loops_limited_qp_per_period_us": limited["qp"],
         "periods": periods,
         "repeat": repeat,
     }
+
+
+def _limited_loops(cfg, constraints: str, periods: int = 200):
+    """``periods`` of both loops flying a 1 m step in x, y, z under a realistic airframe's limits (thrust
+    0..2 g, tilt 0.2 rad), with the position GPC clamped (realized input fed back) or constrained (QP).
+    The attitude is taken as tracked (the loops' cost, not the physics, is measured): the position state
+    integrates the realized virtual inputs of eq. (3)."""
+    import math
+    from dataclasses import replace
+
+    from companion.control.cascade import ThrustLimits, virtual_inputs
+    pos_params = replace(cfg.position, gpc=replace(cfg.position.gpc, constraints=constraints))
+    pos = PositionController(pos_params, cfg.T, limits=ThrustLimits(0.0, 2 * 9.8, 0.2), exact_inversion=True)
+    att = AttitudeController(cfg.attitude, cfg.T)
+    T, g = cfg.T, pos.g
+    state = {"p": [0.0, 0.0, 2.0], "v": [0.0, 0.0, 0.0], "k": 0}
+
+    def control():
+        p, v = state["p"], state["v"]
+        if state["k"] % 2000 == 0:          # a new flight every 10 s of flight: the step again
+            pos.reset(0.0, 0.0, 2.0)
+            att.reset(0.0, 0.0, 0.0)
+            p[:], v[:] = [0.0, 0.0, 2.0], [0.0, 0.0, 0.0]
+        for _ in range(periods):
+            U1, phi, theta = pos.step((1.0, 1.0, 3.0), (p[0], p[1], p[2], 0.0))
+            att.step((phi, theta, 0.0), (phi, theta, 0.0))
+            a = virtual_inputs(U1, phi, theta, 0.0)
+            for i in range(3):
+                v[i] += (a[i] - (g if i == 2 else 0.0)) * T
+                p[i] += v[i] * T
+        state["k"] += periods
+        if not all(math.isfinite(c) for c in p):
+            raise RuntimeError("the limited loop diverged")
+    return control

@@ -100,6 +100,7 @@ def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: f
         "iae_source": ("the vehicle's ground truth (truth.csv), as the in-process runner" if truth else
                        "the vehicle's estimate (ODOMETRY, with the configured measurement noise)"),
         "iae_estimate": metrics.get("iae"),
+        "segments": comp.get("segments", []) if comp else [],
         "time_in_offboard": comp.get("time_in_offboard") if comp else (len(rows) * T if rows else 0.0),
         "controller": plan.controller, "profile": plan.profile, "lockstep": not plan.realtime,
         "experiment": plan.mission.experiment,
