@@ -1,0 +1,48 @@
+"""A mission flown in one process (vehicle + the companion's control step, no sockets) flies as a lockstep launch."""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pytest
+
+from companion.flightplan import load_flight_plan
+from mavlink_defs.connection import free_udp_port
+from sim_bridge.config import load_vehicle_config
+from sim_bridge.inprocess import fly_mission
+from sim_bridge.launch import add_arguments, plan_from_args
+
+
+def test_the_realistic_square_in_process_pid_passes_adrc_gpc_does_not():
+    cfg = load_vehicle_config("realistic")
+    pid = fly_mission(load_flight_plan("square", controller="pid"), cfg, max_time=120)
+    assert pid.event == "landed" and pid.completed and pid.control.failure() == ""
+    assert [o["type"] for o in pid.control.outcomes] == ["takeoff", "waypoints", "yaw", "land"]
+    gpc = fly_mission(load_flight_plan("square"), cfg, max_time=120)
+    assert gpc.event == "landed" and not gpc.completed
+    assert gpc.control.failure().startswith("segment 2/4 waypoints: settle_error")
+    assert len(gpc.truth) >= gpc.control.samples       # the vehicle's truth covers every armed period
+
+
+@pytest.mark.slow
+def test_in_process_equals_a_lockstep_launch_of_the_same_plan(tmp_path):
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    plan = plan_from_args(parser.parse_args(["--mission", "disturbance"]))
+    here = fly_mission(plan.flight, plan.vehicle)
+    assert here.event == "complete" and here.completed
+    p = subprocess.run([sys.executable, "-m", "companion.cli", "launch", "--mission", "disturbance", "--json",
+                        "--no-plots", "--out", str(tmp_path), "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}"],
+                       capture_output=True, text=True, timeout=180)
+    assert p.returncode == 0, p.stderr[-2000:]
+    s = json.loads(p.stdout)
+    m = here.control.metrics()
+    assert s["samples"] == m["samples"] == 2000
+    # The same messages, packed and parsed the same way, in the same order.  They agree to 1e-6 relative; a
+    # difference of about 1e-7 in one velocity from the 12th period on is not explained yet.
+    for a, v in m["iae"].items():
+        assert s["iae_estimate"][a] == pytest.approx(v, rel=1e-6), a
+    assert [o["type"] for o in s["segments"]] == [o["type"] for o in here.control.outcomes] == ["experiment"]
+    assert s["segments"][0]["passed"] and here.control.outcomes[0]["passed"]
