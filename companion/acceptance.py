@@ -104,7 +104,10 @@ class SegmentMonitor:
 
     def add(self, tau: float, error: float, yaw_error: float, phi: float, theta: float, z: float) -> bool:
         """One state; returns False when the flight has diverged (max_error exceeded)."""
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+        c = math.cos(phi) * math.cos(theta)
+        tilt = math.acos(max(-1.0, min(1.0, c))) if c == c else math.inf
+        if error != error:
+            error = math.inf     # a non-finite error fails every criterion it enters
         self.samples += 1
         if error > self.max_error:
             self.max_error = error
@@ -117,7 +120,7 @@ class SegmentMonitor:
         while recent[0][0] < tau - self._window:
             recent.popleft()
         lim = self.accept.max_error
-        return lim is None or not error > lim     # NaN diverges too
+        return lim is None or error <= lim        # NaN or inf: diverged
 
 
 def evaluate(mon: SegmentMonitor, clearance_applies: bool) -> list[Outcome]:

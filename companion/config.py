@@ -15,8 +15,8 @@ applied over the result of the one before::
       < the mission's control:
       < a --params file                (e.g. written by ``adrc-sitl tune auto``)
 
-then ``--controller`` (else the mission's ``controller``) picks the
-position-loop law; a mission that flies a paper experiment uses the same law
+then ``--controller`` (else a layer's ``position.controller``, else the
+mission's ``controller``) picks the position-loop law; a mission that flies a paper experiment uses the same law
 in both loops, as the paper's comparisons do.
 
 Set ``ADRC_SITL_TRACE_CONFIG=1`` to have every parse of a file reported on
@@ -104,18 +104,25 @@ def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.
     raise ConfigError(str(name_or_path), "", f"no such {what}; shipped: {names}, or give a .yaml path")
 
 
-def resolve_control(layers: Iterable[Overrides | None], position_law: str, both_loops: bool = False,
+def resolve_control(layers: Iterable[Overrides | None], position_law: str | None = None,
+                    default_law: str = "adrc-gpc", both_loops: bool = False,
                     airframe: AttitudeLoopParams | None = None) -> ControllerParams:
     """Controller parameters from the layers above (None entries skipped), resolved once.
 
-    ``position_law`` is the position loop's controller kind; ``both_loops`` gives the attitude loop the
-    same law (a paper experiment); ``airframe`` is the vehicle's own attitude loop, when known.
+    The position loop's law is ``position_law`` (``--controller``) if given, else the topmost layer's
+    ``position.controller`` if one sets it, else ``default_law`` (the mission's ``controller``);
+    ``both_loops`` gives the attitude loop the same law (a paper experiment); ``airframe`` is the
+    vehicle's own attitude loop, when known.
     """
     params = ControllerParams() if airframe is None else ControllerParams(attitude=airframe)
+    layered_law = None
     for layer in layers:
         if layer is not None:
             params = layer.apply(params)
-    params = replace(params, position=replace(params.position, controller=position_law))
+            if "controller" in (layer.data.get("position") or {}):
+                layered_law = params.position.controller
+    law = position_law or layered_law or default_law
+    params = replace(params, position=replace(params.position, controller=law))
     if both_loops:
-        params = replace(params, attitude=replace(params.attitude, controller=position_law))
+        params = replace(params, attitude=replace(params.attitude, controller=law))
     return params

@@ -46,12 +46,16 @@ class FlightPlan:
         return {"mission": mission_to_mapping(self.mission), "experiment": exp, "control": to_mapping(self.control)}
 
 
+_READ = object()
+
+
 def plan_for(mission: Mission, where: str = "", params: Overrides | None = None, controller: str | None = None,
-             airframe: AttitudeLoopParams | None = None) -> FlightPlan:
-    """The flight of a built mission: its experiment read (if it names one), the parameters layered."""
-    exp = mission_experiment(mission, where)
+             airframe: AttitudeLoopParams | None = None, experiment=_READ) -> FlightPlan:
+    """The flight of a built mission: its experiment (read from its file unless given), the parameters
+    layered (:func:`companion.config.resolve_control`)."""
+    exp = mission_experiment(mission, where) if experiment is _READ else experiment
     layers = [exp.control if exp is not None else None, mission.control, params]
-    control = resolve_control(layers, controller or mission.controller, both_loops=exp is not None,
+    control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None,
                               airframe=airframe)
     return FlightPlan(mission, exp, control)
 

@@ -34,6 +34,8 @@ def check_writable(flag: str, path) -> None:
         raise UsageError(f"{flag} {path}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{flag} {path}: folder {parent} is not writable")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{flag} {path}: the file exists and is not writable")
 
 
 def make_run_dir(root: str | os.PathLike = "runs", label: str = "run") -> pathlib.Path:

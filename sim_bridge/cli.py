@@ -111,6 +111,9 @@ def build_server(args):
     if args.instance not in INSTANCES:
         raise _usage(f"--instance {args.instance}: allowed {INSTANCES.start}..{INSTANCES.stop - 1} "
                      "(system id N+1 <= 255)")
+    from companion.runfolder import check_writable
+    for flag, path in (("--tlog", args.tlog), ("--truth-csv", args.truth_csv)):
+        check_writable(flag, path)        # before anything is bound or written
     cfg, control = load_configuration(args)
     off_ep, gcs_ep, off_port, gcs_port = default_endpoints(args.instance)
     off_local = gcs_local = None

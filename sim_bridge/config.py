@@ -67,7 +67,7 @@ class VehicleConfig:
     lockstep_timeout: float = field(1.0, gt=0, le=60, doc="wall-clock wait for the setpoint stamped t, s")
     freewheel_speed: float = field(1.0, gt=0, le=100, doc="sim seconds per wall second while not locked to a companion")
     attitude: AttitudeLoopParams = field(default_factory=AttitudeLoopParams,
-                                         doc="the airframe's attitude loop, used when no --params file is given")
+                                         doc="the airframe's attitude loop: the base a partial --params file is applied over")
     params: dict[str, float] = field(default_factory=dict, doc="parameter values (PX4 names) at start")
     param_file: str | None = field(None, doc="YAML file that parameter changes persist to (read at start)")
 
@@ -110,7 +110,7 @@ def load_vehicle_config(profile: str = "realistic", config_path: str | None = No
     where = str(PROFILE_DIR / f"{profile}.yaml")
     if config_path is not None:
         over = load_mapping(config_path)
-        # Validate the user's file on its own first, so errors name it.
+        # Validated merged over the profile, with errors naming the user's file.
         data = merge(data, over)
         build(VehicleConfig, data, str(config_path))
         where = str(config_path)

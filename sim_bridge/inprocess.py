@@ -7,8 +7,8 @@ step (:class:`companion.offboard.step.ControlStep`) answers with the
 SET_ATTITUDE_TARGET stamped t; the vehicle runs its attitude loop and
 integrates to t + T.  Both messages are packed and parsed as on the wire
 (float32 fields, the vehicle's inbound gate), so only the sockets are missing.
-The OFFBOARD entry is the companion's: set-points streamed for 0.5 s, OFFBOARD,
-arm; the flight ends when the mission does (landed, complete, diverged, land
+The OFFBOARD entry is the companion's (its pre-arm streaming time, OFFBOARD,
+arm), without its take-over and feedback watch: nobody else is on this link; the flight ends when the mission does (landed, complete, diverged, land
 timeout) or after ``max_time``.
 
 It is the quick way to fly a design on the realistic airframe many times
@@ -23,17 +23,16 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.flightplan import FlightPlan
 from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID
+from companion.offboard.phases import ClientOptions
 from companion.offboard.step import ControlStep, decode_odometry
 from mavlink_defs import dialect
 from mavlink_defs.gate import InboundGate
-from mavlink_defs.px4 import TYPE_MASK_ATTITUDE, MainMode
+from mavlink_defs.px4 import BASE_MODE_CUSTOM, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge import telemetry
 from sim_bridge.config import VehicleConfig
 from sim_bridge.vehicle import Vehicle
 
 __all__ = ["InProcessFlight", "fly_mission"]
-
-PREARM_S = 0.5
 
 
 @dataclass
@@ -74,12 +73,12 @@ def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float 
         (msg,) = companion_gate.feed(bytes(odom.pack(to_companion)))
         return decode_odometry(msg)
 
-    periods = int(round(PREARM_S / v.T))
+    periods = int(round(ClientOptions().prearm_time / v.T))
     for _ in range(periods):                       # stream before asking for OFFBOARD (PX4 v1.14+)
         v.begin_period()
         answer(c.neutral(state(), idle=flight.mission.takes_off))
         v.step()
-    for cmd, p in ((mavlink.MAV_CMD_DO_SET_MODE, (1.0, float(MainMode.OFFBOARD))),
+    for cmd, p in ((mavlink.MAV_CMD_DO_SET_MODE, (float(BASE_MODE_CUSTOM), float(MainMode.OFFBOARD))),
                    (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
         result = v.command(cmd, p + (0.0,) * (7 - len(p)))
         if result != mavlink.MAV_RESULT_ACCEPTED:

@@ -111,6 +111,9 @@ def format_table(table: str, cells: dict) -> str:
 def run(args) -> int:
     params = load_overrides(ControllerParams, args.params) if args.params else None
     tables = tuple(dict.fromkeys(args.table)) if args.table else (2, 3, 4)
+    if args.seed is not None and args.seed < 0:
+        from companion.cli import UsageError
+        raise UsageError(f"--seed: value {args.seed} out of range; allowed >= 0")
     cfgs = load_configs(tables, args.experiment or (), params, args.seed)  # all input checked before any write
     run_dir = make_run_dir(args.out, "reproduce")
 

@@ -191,26 +191,27 @@ class VehicleServer:
         self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
         self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
         vehicle.rx_rejected = self.gate.rejected
-        if tlog_path:
-            try:
-                self.tlog = TlogWriter(tlog_path)
-            except OSError as exc:
-                raise LinkError(f"--tlog {tlog_path}: cannot write: {exc.strerror}") from None
         self.truth = None
-        if truth_path:
-            try:
-                self.truth = open(truth_path, "w", buffering=1 << 16)
-            except OSError as exc:
-                self.close()
-                raise LinkError(f"--truth-csv {truth_path}: cannot write: {exc.strerror}") from None
-            self.truth.write(",".join(TRUTH_COLUMNS) + "\n")
-            vehicle.truth_sink = self._write_truth
+        # Sockets first, files after: a port that cannot be bound leaves no empty log behind.
         try:
             self.offboard = self._open("offboard", offboard, offboard_local, telemetry.OFFBOARD_RATES)
             self.gcs = self._open("gcs", gcs, gcs_local, telemetry.GCS_RATES)
         except LinkError:
             self.close()
             raise
+        try:
+            if tlog_path:
+                self.tlog = TlogWriter(tlog_path)
+                for link in self.links:
+                    link.tlog = self.tlog
+            if truth_path:
+                self.truth = open(truth_path, "w", buffering=1 << 16)
+                self.truth.write(",".join(TRUTH_COLUMNS) + "\n")
+                vehicle.truth_sink = self._write_truth
+        except OSError as exc:
+            self.close()
+            flag = "--truth-csv" if self.tlog is not None or not tlog_path else "--tlog"
+            raise LinkError(f"{flag} {exc.filename}: cannot write: {exc.strerror}") from None
         self.locked = False
         self.lock_timeouts = 0
         self.periods = 0

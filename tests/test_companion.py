@@ -282,6 +282,21 @@ def test_unwritable_output_path_is_bad_input_before_any_socket(tmp_path, flag):
     assert "does not exist" in p.stderr and flag in p.stderr and "Traceback" not in p.stderr
 
 
+def test_a_read_only_output_file_is_bad_input_and_left_untouched(tmp_path):
+    import os
+    import subprocess
+    import sys
+    f = tmp_path / "old.tlog"
+    f.write_bytes(b"keep")
+    f.chmod(0o444)
+    if os.access(f, os.W_OK):
+        pytest.skip("running as a user who can write read-only files")
+    p = subprocess.run([sys.executable, "-m", "companion.offboard", "--connect", "udpin:127.0.0.1:9",
+                        "--mission", "setpoint", "--tlog", str(f)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "not writable" in p.stderr and "Traceback" not in p.stderr
+    assert f.read_bytes() == b"keep"
+
+
 # --------------------------------------------------------------------------- acceptance: honest outcomes
 
 def _fly(mission: dict, state_at, hover=0.5, periods=None):
@@ -360,3 +375,32 @@ def test_a_segments_accept_key_overrides_its_defaults():
     assert crit["tilt_pp"]["limit"] == 0.5 and crit["tilt_pp"]["passed"] and "settle_error" not in crit
     with pytest.raises(Exception, match=r"segments\[1\]\.accept\.tilt_ppp: unknown key"):
         build_mission({"segments": [HOP[0], dict(HOP[1], accept={"tilt_ppp": 1})]}, "inline")
+
+
+def test_segments_after_a_divergence_are_listed_as_not_flown():
+    segs = HOP + [{"type": "land", "speed": 1.0}]
+    c, ev = _fly({"name": "hop", "segments": segs},
+                 lambda t: (0.0, 0.0, min(t, 1.0) + max(0.0, t - 2.5) * 5.0))
+    assert ev == "diverged"
+    assert [(o["type"], o["passed"], o.get("flown", True)) for o in c.outcomes] == [
+        ("takeoff", True, True), ("hold", False, True), ("land", False, False)]
+
+
+def test_a_non_finite_position_is_no_state_and_a_non_finite_command_diverges():
+    m = MOD.MAVLink_odometry_message(1, 1, 8, 1.0, float("nan"), -1.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                     0.0, 0.0, 0.0, [float("nan")] * 21, [float("nan")] * 21, 0, 0, 0)
+    with pytest.raises(ValueError, match="not finite"):
+        decode_odometry(m)
+    from companion.acceptance import Acceptance, SegmentMonitor
+    mon = SegmentMonitor(Acceptance(max_error=1.0), None, None)
+    assert mon.add(0.0, 0.5, 0.0, 0.0, 0.0, 1.0)
+    assert not mon.add(0.005, float("nan"), 0.0, 0.0, 0.0, 1.0)     # NaN is divergence, not "fine"
+    assert mon.max_error == math.inf
+
+
+def test_yaw_error_is_taken_the_short_way_round():
+    segs = [{"type": "yaw", "psi": -3.1, "duration": 4.0}]
+    c, ev = _fly({"name": "turn", "segments": segs}, lambda t: (0.0, 0.0, 1.0, 0.0, 0.0, 3.1 if t < 0.01 else -3.1 + 2 * math.pi))
+    assert ev == "complete"
+    crit = c.outcomes[0]["criteria"]
+    assert crit["settle_yaw"]["passed"] and crit["settle_yaw"]["measured"] < 1e-9

@@ -171,3 +171,25 @@ def test_launch_plans_by_reading_each_input_file_once(tmp_path):
     assert plan.vehicle.conditions.seed == 3 and plan.vehicle.conditions.noise.position_power == 5e-8
     assert plan.control.attitude.gpc.lam == 1e-8 and plan.control.attitude.gpc.N == 1000
     assert plan.control.attitude.controller == plan.control.position.controller == "adrc-gpc"
+
+
+def test_the_position_law_is_cli_then_the_topmost_layer_then_the_mission(tmp_path):
+    seg = [{"type": "hold", "duration": 1.0}]
+    m = _write(tmp_path, "m.yaml", {"name": "m", "controller": "adrc", "segments": seg})
+    assert load_flight_plan(m).controller == "adrc"
+    pid = _write(tmp_path, "pid.yaml", {"position": {"controller": "pid"}})
+    assert load_flight_plan(m, params=pid).controller == "pid"             # a layer's law beats the default
+    assert load_flight_plan(m, params=pid, controller="adrc-gpc").controller == "adrc-gpc"   # --controller wins
+    inline = _write(tmp_path, "m2.yaml", {"name": "m2", "controller": "adrc",
+                                          "control": {"position": {"controller": "pid"}}, "segments": seg})
+    assert load_flight_plan(inline).controller == "pid"
+
+
+def test_a_rule_between_fields_is_checked_on_the_merged_values_not_at_load(tmp_path):
+    """N: 150 alone breaks Nu <= N over the attitude loop's own Nu = 200, but not over an airframe with
+    Nu = 10: the override is accepted at load and judged where it is applied."""
+    o = load_overrides(ControllerParams, _write(tmp_path, "p.yaml", {"attitude": {"gpc": {"N": 150}}}))
+    airframe = build(AttitudeLoopParams, {"gpc": {"N": 100, "Nu": 10}})
+    assert o.apply(ControllerParams(attitude=airframe)).attitude.gpc.N == 150
+    with pytest.raises(ConfigError, match=r"p\.yaml: attitude\.gpc\.Nu: value 200 out of range"):
+        o.apply(PAPER)

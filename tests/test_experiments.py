@@ -118,6 +118,13 @@ def test_bad_experiment_yaml_one_line_exit_2_nothing_written(tmp_path, text, nee
     assert not out.exists()
 
 
+def test_reproduce_refuses_a_negative_seed_before_writing(tmp_path):
+    out = tmp_path / "runs"
+    p = _cli("reproduce", "--table", "2", "--seed", "-1", "--out", str(out))
+    assert p.returncode == 2 and "--seed" in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
 def test_a_diverging_run_reports_infinite_iae_without_crashing():
     from dataclasses import replace
     cfg = load_experiment("setpoint")

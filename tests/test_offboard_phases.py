@@ -239,22 +239,27 @@ def test_disarm_by_someone_else_is_a_take_over():
 
 
 def test_a_heartbeat_after_the_arm_ack_that_is_not_offboard_armed_is_a_take_over():
-    """OFFBOARD and arm were both ACKed: the vehicle is in OFFBOARD and armed, so the first heartbeat that says
-    otherwise (a mode change 0.05 s after arming, before the mission's first state) ends the flight."""
+    """OFFBOARD and arm were both ACKed, so the vehicle is in OFFBOARD and armed: a mode change 0.05 s after
+    arming is a take-over even before the mission's first state.  PX4 publishes the ACK before its new
+    status, so one heartbeat with the old state is forgiven; the next one is not."""
     s = reach("starting")
     assert s.offboard_seen
-    _, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
-    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
-    _, acts = feed(s, ModeSeen(MainMode.OFFBOARD, False, "OFFBOARD"))
-    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
-    # The same in the mission, before any heartbeat confirmed OFFBOARD.
-    s, _ = feed(s, State(T0 + 2 * PREARM_US))
-    assert s.phase == "mission"
-    _, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
-    assert [a.code for a in acts if isinstance(a, Stop)] == [EXIT_TAKEN_OVER]
-    # A heartbeat that agrees changes nothing.
-    _, acts = feed(s, IN_OFFBOARD)
-    assert acts == []
+    s1, acts = feed(s, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert stops(acts) == []                                         # possibly stale: forgiven once
+    _, acts = feed(s1, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert [a.code for a in stops(acts)] == [EXIT_TAKEN_OVER]
+    _, acts = feed(s1, ModeSeen(MainMode.OFFBOARD, False, "OFFBOARD"))
+    assert [a.code for a in stops(acts)] == [EXIT_TAKEN_OVER]
+    # In the mission, before any heartbeat confirmed OFFBOARD: the same.
+    s2, _ = feed(s1, State(T0 + 2 * PREARM_US))
+    assert s2.phase == "mission"
+    _, acts = feed(s2, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert [a.code for a in stops(acts)] == [EXIT_TAKEN_OVER]
+    # Once a heartbeat agreed, the grace is gone: the first disagreeing one is a take-over.
+    s3, acts = feed(s, IN_OFFBOARD)
+    assert acts == [] and s3.stale_ok == 0
+    _, acts = feed(s3, ModeSeen(MainMode.POSCTL, True, "POSCTL"))
+    assert [a.code for a in stops(acts)] == [EXIT_TAKEN_OVER]
 
 
 # --------------------------------------------------------------------------- feedback loss and resume
@@ -350,9 +355,29 @@ def test_landed_disarm_refused_is_not_forced():
     assert acts == [Stop(EXIT_REFUSED, "vehicle refused to disarm: DENIED")]
 
 
-def test_land_timeout_fails():
-    _, acts = feed(reach("mission", lands=True), MissionEvent("land_timeout", 30.0))
-    assert acts == [Stop(EXIT_FAILED, "land: the vehicle did not reach the ground in time")]
+def test_land_timeout_hands_over_to_auto_land_and_fails():
+    s, acts = feed(reach("mission", lands=True), MissionEvent("land_timeout", 30.0))
+    assert commands(acts) == [SendCommand(SET_MODE, (1.0, float(MainMode.AUTO), float(AutoSubMode.LAND)),
+                                          " (AUTO_LAND)")] and s.phase == "handover"
+    _, acts = feed(s, Ack(SET_MODE, ACCEPTED))
+    assert acts == [Stop(EXIT_FAILED, "mission failed: land: the vehicle did not reach the ground in time "
+                                      "(vehicle handed over to AUTO_LAND)")]
+
+
+def test_a_failed_flight_that_then_loses_its_feedback_still_reports_the_failure():
+    s, _ = feed(reach("mission", lands=True), MissionEvent("landed", 12.0, "segment 2/3 hold: tilt_pp 0.2 > 0.05"))
+    _, acts = feed(s, FeedbackLost(1.2))
+    assert acts == [Stop(EXIT_FAILED, "mission failed: segment 2/3 hold: tilt_pp 0.2 > 0.05 (then feedback lost)")]
+
+
+def test_a_feedback_gap_before_the_first_mission_state_resumes_like_one_in_the_mission():
+    s = reach("starting", resume=True)
+    s, _ = feed(s, FeedbackLost(1.0))
+    s, acts = feed(s, FeedbackBack(2.0))
+    assert ResumeLaws() in acts and s.resumed and not s.offboard_seen
+    # The failsafe's hold shows in the next heartbeat: OFFBOARD is asked for again, no take-over.
+    _, acts = feed(s, ModeSeen(MainMode.AUTO, True, "AUTO_LOITER"))
+    assert stops(acts) == [] and commands(acts) == [OFFBOARD_CMD]
 
 
 def test_in_the_air_a_refused_disarm_is_forced_once():

@@ -130,13 +130,18 @@ def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "wrote" in text and "meets every bound" in text
-    params = load_file(ControllerParams, out)
+    data = yaml.safe_load(out.read_text())
+    assert set(data) == {"T", "position"} and "controller" not in data["position"]   # only the tuned loop
+    tuned = load_overrides(ControllerParams, out)
+    base_params = load_file(ControllerParams, base)
+    params = tuned.apply(base_params)
     assert params.position != BASE.position and params.position.controller == "adrc-gpc"
-    assert params.attitude == load_file(ControllerParams, base).attitude     # the other loop is kept
+    assert params.attitude == base_params.attitude                         # the other loop is the base's
     assert params.T == BASE.T
-    assert list(tmp_path.glob(".tune-*")) == []                             # no temporary left behind
-    # The experiment runner loads it unchanged (a whole parameter file overrides every key).
-    assert load_experiment("setpoint", load_overrides(ControllerParams, out)).control == params
+    assert list(tmp_path.glob(".tune-*")) == []                            # no temporary left behind
+    # Over an experiment it changes the position loop only.
+    flown = load_experiment("setpoint", tuned).control
+    assert flown.position == params.position and flown.attitude == BASE.attitude
 
 
 def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):

@@ -28,7 +28,8 @@ import types
 import typing
 from typing import Any, Generic, Mapping, TypeVar
 
-__all__ = ["ConfigError", "field", "build", "to_mapping", "check", "Overrides", "field_default"]
+__all__ = ["ConfigError", "CombinationError", "field", "build", "to_mapping", "check", "Overrides",
+           "field_default"]
 
 T = TypeVar("T")
 
@@ -46,6 +47,10 @@ class ConfigError(ValueError):
         prefix = f"{where}: " if where else ""
         keypart = f"{key}: " if key else ""
         super().__init__(f"{prefix}{keypart}{problem}")
+
+
+class CombinationError(ConfigError):
+    """Values each allowed on its own, refused together (a dataclass's own rule, e.g. Nu <= N)."""
 
 
 _MISSING = dataclasses.MISSING
@@ -210,7 +215,8 @@ def build(cls: type, data: Mapping[str, Any] | None, where: str = "", prefix: st
     except ConfigError as exc:
         if exc.where:
             raise
-        raise ConfigError(where, f"{prefix}.{exc.key}" if prefix and exc.key else (exc.key or prefix), exc.problem) from None
+        raise CombinationError(where, f"{prefix}.{exc.key}" if prefix and exc.key else (exc.key or prefix),
+                               exc.problem) from None
     return obj
 
 
@@ -232,7 +238,9 @@ class Overrides(Generic[T]):
 
     ``Overrides(cls, data, where, key)`` checks ``data`` by building ``cls`` over its defaults (so an
     unknown key or a bad value fails at load, naming the file and key); :meth:`apply` builds it over
-    any ``base`` instance: the keys it gives win, every other value is the base's.
+    any ``base`` instance: the keys it gives win, every other value is the base's.  A rule between
+    fields (Nu <= N) is checked where the override is applied, on the merged values: at load the
+    defaults are not the base it will meet.
     """
 
     __slots__ = ("cls", "data", "where", "key")
@@ -243,7 +251,10 @@ class Overrides(Generic[T]):
         if not isinstance(data, Mapping):
             raise ConfigError(where, key, f"expected a mapping, got {data!r}")
         self.cls, self.data, self.where, self.key = cls, dict(data), where, key
-        build(cls, self.data, where, key)
+        try:
+            build(cls, self.data, where, key)
+        except CombinationError:
+            pass
 
     def apply(self, base: T | None = None) -> T:
         return build(self.cls, self.data, self.where, self.key, base=base)

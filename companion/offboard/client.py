@@ -257,7 +257,8 @@ class OffboardClient:
         for cmd, (p, sent, tries, note) in list(self.pending.items()):
             if now - sent > opts.command_timeout:
                 if tries >= opts.command_retries:
-                    raise _Stop(EXIT_FAILED, f"no COMMAND_ACK for command {cmd}{note} after {tries} tries")
+                    name = mavlink.enums["MAV_CMD"][cmd].name if cmd in mavlink.enums["MAV_CMD"] else str(cmd)
+                    raise _Stop(EXIT_FAILED, f"no COMMAND_ACK for {name}{note} after {tries} tries")
                 self.pending[cmd] = (p, now, tries + 1, note)
                 self.mav.command_long_send(self.target[0], self.target[1], cmd, tries, *p)
         # Feedback watchdog (wall clock: in lockstep the vehicle's clock stops with the link).

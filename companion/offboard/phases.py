@@ -35,8 +35,8 @@ mode, arm  State                                           SendNeutral; RetryDue
 mode, arm  RetryDue                                        SendCommand OFFBOARD / arm
 starting   State                                mission    StartMission, Fly
 mission    State                                           Fly
-starting,  ModeSeen, OFFBOARD seen: left it                Stop 4 (not while the feedback is lost)
-mission    or disarmed
+starting,  ModeSeen, OFFBOARD seen: left it                Stop 4 (not while the feedback is lost; the
+mission    or disarmed                                     first heartbeat after the arm ACK may be stale)
 mission    ModeSeen after a feedback gap                   disarmed: Stop 3; not OFFBOARD: Log, OFFBOARD
 mission    Ack DO_SET_MODE accepted / refused              Log / Stop 3
 mission    MissionEvent landed, complete        disarm     Log, SendCommand disarm (a failed acceptance
@@ -44,7 +44,7 @@ mission    MissionEvent landed, complete        disarm     Log, SendCommand disa
 mission    MissionEvent complete, finish loiter handover   Log, SendCommand AUTO_LOITER
            (the mission ends in the air)
 mission    MissionEvent diverged                handover   Log, SendCommand AUTO_LOITER (position hold)
-mission    MissionEvent land_timeout                       Stop 1
+mission    MissionEvent land_timeout                handover   Log, SendCommand AUTO_LAND (then Stop 1)
 disarm     State                                           SendNeutral (idle if the mission lands)
 disarm     Ack ARM accepted                                Stop 0, or Stop 1 when a criterion failed
 disarm     Ack ARM refused                                 the mission ends in the air and the disarm was
@@ -53,9 +53,10 @@ disarm     Ack ARM refused                                 the mission ends in t
 handover   State                                           SendNeutral
 handover   Ack DO_SET_MODE accepted / refused              Stop 0 / Stop 5; Stop 1 either way when a
                                                            criterion failed (or the flight diverged)
-streaming  FeedbackLost                                    Log; Stop 3, or (resume) Log waiting
-streaming  FeedbackBack                                    Log; in mission ResumeLaws (the next ModeSeen
-                                                           decides about OFFBOARD)
+streaming  FeedbackLost                                    Log; Stop 3, or (resume) Log waiting; Stop 1
+                                                           when the flight had already failed
+streaming  FeedbackBack                                    Log; in starting and mission ResumeLaws (the
+                                                           next ModeSeen decides about OFFBOARD)
 any        VehicleText                                     Log
 =========  ===================================  =========  ==========================================
 
@@ -174,6 +175,8 @@ class PhaseState:
     lost: bool = False                      # the feedback is lost
     last_text: str = ""                     # the vehicle's last STATUSTEXT
     failure: str = ""                       # the acceptance criterion the mission missed, if any
+    stale_ok: int = 0                       # heartbeats after the arm ACK that may still show the old state
+    handover: str = "AUTO_LOITER"           # the mode the vehicle is handed over to at the end
 
 
 def start(config: PhaseConfig) -> PhaseState:
@@ -420,8 +423,9 @@ def _offboard_answer(s: PhaseState, ev: Ack):
 def _arm_answer(s: PhaseState, ev: Ack):
     if ev.result != mavlink.MAV_RESULT_ACCEPTED:
         return _refused(s, "arming", ev.result)
-    # Both ACKs say the vehicle is in OFFBOARD and armed now: any heartbeat saying otherwise is a take-over.
-    return replace(s, phase="starting", offboard_seen=True), (Log("armed; mission starts"),)
+    # Both ACKs say the vehicle is in OFFBOARD and armed now, so a heartbeat saying otherwise is a take-over;
+    # but PX4 may send one heartbeat with its old state after the ACK (the ACK is published first).
+    return replace(s, phase="starting", offboard_seen=True, stale_ok=1), (Log("armed; mission starts"),)
 
 
 def _note_offboard(s: PhaseState, ev: ModeSeen):
@@ -453,6 +457,10 @@ def _watch_mode(s: PhaseState, ev: ModeSeen):
     if s.offboard_seen:
         if s.lost:
             return s, acts    # the vehicle's failsafe acts while the feedback is away; decided when it is back
+        if s.stale_ok:
+            if not (offboard and ev.armed):
+                return replace(s, stale_ok=s.stale_ok - 1), acts   # sent before the vehicle's new state
+            s = replace(s, stale_ok=0)                             # confirmed: from now on, no grace
         if not offboard:
             return s, acts + (Stop(EXIT_TAKEN_OVER, f"vehicle left OFFBOARD on its own (now {ev.mode}): another "
                                                     "client or a failsafe took over; companion stopped"),)
@@ -471,7 +479,10 @@ def _offboard_again(s: PhaseState, ev: Ack):
 
 def _mission_end(s: PhaseState, ev: MissionEvent):
     if ev.kind == "land_timeout":
-        return s, (Stop(EXIT_FAILED, "land: the vehicle did not reach the ground in time"),)
+        # Leave the vehicle landing on its own (PX4's AUTO_LAND), not in OFFBOARD without setpoints.
+        s, cmd = _mode_command(replace(s, phase="handover", handover="AUTO_LAND",
+                                       failure="land: the vehicle did not reach the ground in time"), "AUTO_LAND")
+        return s, (Log("land: the vehicle did not reach the ground in time; handing over to AUTO_LAND"), cmd)
     s = replace(s, failure=ev.failure)
     if ev.kind == "diverged":
         # Stop flying the mission and put the vehicle in PX4's position hold; the flight has failed.
@@ -519,8 +530,8 @@ def _handover_state(s: PhaseState, ev: State):
 
 def _handover_answer(s: PhaseState, ev: Ack):
     if ev.result == mavlink.MAV_RESULT_ACCEPTED:
-        return s, (_flown(s, "vehicle handed over to AUTO_LOITER"),)
-    refused = f"vehicle refused AUTO_LOITER at the end of the mission: {result_name(ev.result)}"
+        return s, (_flown(s, f"vehicle handed over to {s.handover}"),)
+    refused = f"vehicle refused {s.handover} at the end of the mission: {result_name(ev.result)}"
     return s, (Stop(EXIT_FAILED, f"mission failed: {s.failure} ({refused})") if s.failure
                else Stop(EXIT_REFUSED, refused),)
 
@@ -528,6 +539,9 @@ def _handover_answer(s: PhaseState, ev: Ack):
 def _feedback_lost(s: PhaseState, ev: FeedbackLost):
     if s.lost:
         return s, _NONE
+    if s.failure:
+        # The flight had already failed (a criterion, a divergence): that is its outcome.
+        return replace(s, lost=True), (Stop(EXIT_FAILED, f"mission failed: {s.failure} (then feedback lost)"),)
     opts = s.config.options
     t = f" (mission time {ev.mission_time:.2f} s)" if ev.mission_time is not None else ""
     log = Log(f"feedback lost: no state message for {ev.gap:.2f} s{t}; "
@@ -581,8 +595,8 @@ _ROWS = (
     ("handover", State, _handover_state),
     ("handover", (Ack, SET_MODE), _handover_answer),
     (STREAMING, FeedbackLost, _feedback_lost),
-    (_AROUND_MISSION, FeedbackBack, _feedback_back),
-    ("mission", FeedbackBack, _feedback_back_in_mission),
+    (tuple(p for p in _AROUND_MISSION if p != "starting"), FeedbackBack, _feedback_back),
+    (("starting", "mission"), FeedbackBack, _feedback_back_in_mission),
     (PHASES, VehicleText, _vehicle_text),
 )
 

@@ -24,7 +24,7 @@ from companion.flightplan import FlightPlan
 from companion.acceptance import SegmentMonitor, evaluate
 from companion.mission import Land, Pose, Takeoff, Timeline, acceptance, segment_type
 from companion.offboard.record import flight_metrics
-from mavlink_defs.frames import (ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
+from mavlink_defs.frames import (wrap_near, ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
                                  paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
                                  thrust_to_normalized)
 
@@ -57,6 +57,8 @@ def decode_odometry(msg) -> VehicleState:
     n = quaternion_norm(q)
     if not (n > 0 and math.isfinite(n)):
         raise ValueError(f"ODOMETRY quaternion {q} has no direction")
+    if not (math.isfinite(msg.x) and math.isfinite(msg.y) and math.isfinite(msg.z)):
+        raise ValueError("ODOMETRY position is not finite (no valid estimate)")
     q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
     phi, theta, psi = ned_quaternion_to_paper_euler(q)
     x, y, z = ned_to_paper((msg.x, msg.y, msg.z))
@@ -213,6 +215,7 @@ class ControlStep:
                     return StepResult(self.neutral(state, idle=True), "landed", i)
             elif tl.open_overrun(i, tau):
                 self._finish_segment()
+                self._not_flown(i + 1)
                 return StepResult(self.neutral(state, idle=True), "land_timeout", i)
         if i >= n:
             self._finish_segment()
@@ -236,8 +239,11 @@ class ControlStep:
             if e > peak[k]:
                 peak[k] = e
         err = math.sqrt((rx - state.x) ** 2 + (ry - state.y) ** 2 + (rz - state.z) ** 2)
-        if not self._watch(i, tau, err, rpsi - psi, phi, theta, state.z):
+        if not math.isfinite(U1 + phi_d + theta_d):
+            err = math.inf      # the loop's output is no command: the flight has diverged
+        if not self._watch(i, tau, err, wrap_near(rpsi - psi, 0.0), phi, theta, state.z):
             self._finish_segment()
+            self._not_flown(i + 1)
             return StepResult(self.neutral(state), "diverged", i, err)
         return StepResult(sp, None, i, err)
 
@@ -265,6 +271,12 @@ class ControlStep:
                               "passed": all(o.passed for o in results),
                               "criteria": {o.criterion: {"limit": o.limit, "measured": o.measured,
                                                          "passed": o.passed} for o in results}})
+
+    def _not_flown(self, first: int) -> None:
+        """The segments from ``first`` on were never flown: each fails, with no criterion measured."""
+        for j in range(first, len(self.mission.segments)):
+            self.outcomes.append({"segment": j + 1, "type": segment_type(self.mission.segments[j]),
+                                  "passed": False, "flown": False, "criteria": {}})
 
     def failure(self) -> str:
         """The first failed criterion of the flight as a sentence; "" when every segment passed."""

@@ -35,7 +35,7 @@ import yaml
 from companion.cli import UsageError
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
-from companion.config import load_file
+from companion.config import load_file, load_overrides
 from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
@@ -317,18 +317,22 @@ def _run_qft(args) -> int:
 # --------------------------------------------------------------------------------------------------
 # auto
 
-def _write_params(path: pathlib.Path, params: ControllerParams, header: str) -> None:
-    """Write atomically (nothing half-written) and check that the file loads back unchanged."""
+def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, header: str) -> None:
+    """Write the tuned loop's block as a partial parameter file, atomically (nothing half-written), and check
+    that it applies over ``params`` without changing them (so it gives exactly the tuned loop over any base).
+
+    The law (``controller``) is not written: the mission or ``--controller`` chooses it."""
     from companion.runfolder import check_writable
     check_writable("--out", path)
     path = pathlib.Path(path)
     parent = path.parent if str(path.parent) else pathlib.Path(".")
-    text = header + yaml.safe_dump(to_mapping(params), sort_keys=False)
+    block = {k: v for k, v in to_mapping(getattr(params, loop)).items() if k != "controller"}
+    text = header + yaml.safe_dump({"T": params.T, loop: block}, sort_keys=False)
     fd, tmp = tempfile.mkstemp(prefix=".tune-", suffix=".yaml", dir=parent)
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
-        if load_file(ControllerParams, tmp) != params:
+        if load_overrides(ControllerParams, tmp).apply(params) != params:
             raise RuntimeError("the written parameter file does not load back unchanged")
         os.replace(tmp, path)
     except BaseException:
@@ -359,8 +363,9 @@ def _run_auto(args) -> int:
               f"(worst margin {m:.3f} dB, {spec_} at {w:g} rad/s),\n"
               f"# predicted step IAE {chk.extra['step_iae']:.4f} (base {chk.extra['base_step_iae']:.4f}), "
               f"noise gain {chk.noise_gain:.4g} (base {chk.extra['base_noise_gain']:.4g}).\n"
-              f"# The {'attitude' if args.loop == 'position' else 'position'} loop is kept from the base parameters.\n")
-    _write_params(pathlib.Path(args.out), out, header)
+              f"# Only the {args.loop} loop: a partial parameter file, applied over the mission's (and, here, the "
+              f"base's) parameters.\n")
+    _write_params(pathlib.Path(args.out), out, args.loop, header)
     if args.json:
         _print_json({"loop": args.loop, "out": str(args.out), "params": to_mapping(res.params), "met": chk.met,
                      "worst": {"spec": spec_, "omega": w, "margin_db": m}, "objective": chk.extra["objective"],

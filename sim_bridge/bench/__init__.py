@@ -43,10 +43,7 @@ def median_time(fn, repeat: int) -> float:
 
 def _resolve(name: str):
     module, func = SUITES[name]
-    try:
-        return getattr(importlib.import_module(module), func)
-    except (ModuleNotFoundError, AttributeError):
-        return None
+    return getattr(importlib.import_module(module), func)
 
 
 def _flatten(prefix: str, obj, rows: list) -> None:
@@ -62,9 +59,6 @@ def run(args) -> int:
     results = {}
     for name in suites:
         fn = _resolve(name)
-        if fn is None:
-            results[name] = {"skipped": "not available in this build"}
-            continue
         print(f"bench {name} ...", file=sys.stderr, flush=True)
         results[name] = fn(repeat=args.repeat)
     if args.json:

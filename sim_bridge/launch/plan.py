@@ -27,12 +27,11 @@ from dataclasses import dataclass
 import yaml
 
 from companion.cli import UsageError
-from companion.config import load_mapping, load_overrides, resolve_control
+from companion.config import load_mapping, load_overrides
 from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, to_mapping
-from companion.experiment import experiment_path, experiment_spec
-from companion.flightplan import FlightPlan
-from companion.mission import Pose, Timeline, build_mission, mission_path
+from companion.flightplan import FlightPlan, plan_for
+from companion.mission import Pose, Timeline, build_mission, mission_experiment, mission_path
 from companion.runfolder import atomic_write_text
 from mavlink_defs.connection import INSTANCES, EndpointError, parse_url
 from sim_bridge.conditions import check_control_period
@@ -133,14 +132,8 @@ def plan_from_args(args) -> RunPlan:
     mission_file = mission_path(args.mission)
     where = str(mission_file)
     mission = build_mission(load_mapping(mission_file), where, default_name=mission_file.stem)
-    experiment, conditions = None, {}
-    if mission.experiment is not None:
-        try:
-            exp_file = experiment_path(mission.experiment)
-            experiment = experiment_spec(load_mapping(exp_file), str(exp_file))
-        except ConfigError as exc:
-            raise ConfigError(where, "experiment", f"{mission.experiment!r}: {exc}") from None
-        conditions = experiment.conditions
+    experiment = mission_experiment(mission, where)
+    conditions = experiment.conditions if experiment is not None else {}
     if args.profile is not None:
         profile = check_profile(args.profile)
     else:
@@ -158,15 +151,12 @@ def plan_from_args(args) -> RunPlan:
     vehicle = vehicle_config_from_mapping(data, vwhere)
 
     params = load_overrides(ControllerParams, args.params) if args.params else None
-    control = resolve_control([experiment.control if experiment else None, mission.control, params],
-                              args.controller or mission.controller, both_loops=experiment is not None,
-                              airframe=vehicle.attitude)
+    flight = plan_for(mission, where, params, args.controller, vehicle.attitude, experiment=experiment)
     try:
-        check_control_period(control.T, vehicle.conditions.physics_dt)
+        check_control_period(flight.control.T, vehicle.conditions.physics_dt)
     except ConfigError as exc:
-        raise ConfigError(args.params or where, exc.key, exc.problem) from None
-
-    flight = FlightPlan(mission, experiment, control)
+        sources = " + ".join([where] + ([str(args.params)] if args.params else []))
+        raise ConfigError(sources, exc.key, exc.problem) from None
     start = Pose(*vehicle.conditions.initial_position, 0.0)
     flight_time = Timeline(mission, start, experiment).max_total()
     realtime = bool(args.realtime)
