@@ -339,7 +339,8 @@ def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
              (["--mission", str(bad)], "segments[0].duration"),
              (["--mission", "setpoint", "--gcs-url", "udp:1.2.3.4"], "--gcs-url"),
              (["--mission", "setpoint", "--vehicle-param", "COM_OF_LOSS_T=-5"], "COM_OF_LOSS_T"),
-             (["--mission", "setpoint", "--vehicle-param", "NO_SUCH_PARAM=1"], "unknown parameter")]
+             (["--mission", "setpoint", "--vehicle-param", "NO_SUCH_PARAM=1"], "unknown parameter"),
+             (["--mission", "setpoint", "--vehicle-param", "ATT_GPC_LAM=1e-4"], "attitude-loop parameter")]
     for args, words in cases:
         code = cli.main(["launch", "--out", str(out), *args])
         err = capsys.readouterr().err

@@ -88,7 +88,6 @@ class StepResult(NamedTuple):
     setpoint: Setpoint
     event: str | None = None       # None, "landed", "complete", "land_timeout", "diverged"
     segment: int = 0
-    error: float = 0.0             # position error norm |r - p| at this state, m
 
 
 class ControlStep:
@@ -244,8 +243,8 @@ class ControlStep:
         if not self._watch(i, tau, err, wrap_near(rpsi - psi, 0.0), phi, theta, state.z):
             self._finish_segment()
             self._not_flown(i + 1)
-            return StepResult(self.neutral(state), "diverged", i, err)
-        return StepResult(sp, None, i, err)
+            return StepResult(self.neutral(state), "diverged", i)
+        return StepResult(sp, None, i)
 
     # -- acceptance -------------------------------------------------------------------------------
     def _watch(self, i: int, tau: float, err: float, yaw_err: float, phi: float, theta: float, z: float) -> bool:

@@ -105,6 +105,10 @@ def _vehicle_params(items) -> dict:
             value = None
         if not sep or value is None:
             raise UsageError(f"--vehicle-param {item!r}: expected NAME=NUMBER")
+        if store.spec(name) is not None and store.spec(name).path:
+            # The attitude loop is part of the run plan's control block, layered once: not a second path.
+            raise UsageError(f"--vehicle-param {name}: an attitude-loop parameter; give it in a --params file "
+                             f"(attitude: ...) so the plan resolves it with the other layers")
         if value.is_integer():
             value = int(value)
         err = store.check(name, value)
