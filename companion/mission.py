@@ -321,11 +321,16 @@ class Limits:
 
     thrust: tuple[float, float] = field((0.0, 1.0), doc="normalized collective thrust range [min, max]")
     tilt_max: float | None = field(0.6, gt=0, lt=math.pi / 2, doc="rad; null = no tilt limit")
+    speed: float | None = field(None, gt=0, le=50, doc="m/s per axis the position loop's reference may move at; "
+                                                       "null = the mission's reference as it is")
+    accel: float | None = field(None, gt=0, le=50, doc="m/s^2 per axis for that reference (with speed)")
 
     def __post_init__(self):
         lo, hi = self.thrust
         if not (-1.0 <= lo < hi <= 1.0):
             raise ConfigError("", "thrust", f"value {list(self.thrust)} out of range; allowed -1 <= min < max <= 1")
+        if (self.speed is None) != (self.accel is None):
+            raise ConfigError("", "speed", "speed and accel go together (reference shaping); give both or neither")
 
 
 @dataclass(frozen=True)

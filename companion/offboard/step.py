@@ -19,6 +19,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
+from companion.control.shaping import ReferenceShaper
 from companion.metrics import AXES
 from companion.flightplan import FlightPlan
 from companion.acceptance import SegmentMonitor, evaluate
@@ -125,6 +126,9 @@ class ControlStep:
         exact = inversion == "exact"
         self.position = PositionController(params.position, self.T, limits=self.limits, exact_inversion=exact,
                                            gravity=self.g)
+        # The loop follows the mission's reference through a velocity/acceleration-limited shaper if asked.
+        self.shaper = (ReferenceShaper(lim.speed, lim.accel, self.T)
+                       if lim is not None and lim.speed is not None else None)
         self.timeline: Timeline | None = None
         self.t0_usec: int | None = None
         self.keep_rows = keep_rows
@@ -185,7 +189,7 @@ class ControlStep:
     def start(self, state: VehicleState) -> None:
         """Begin the mission at this state: the laws start at rest here and mission time 0 is its stamp."""
         _, _, psi = self._continuous(state)
-        self.position.reset(state.x, state.y, state.z)
+        self._reset_laws(state)
         self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment)
         self.t0_usec = state.time_usec
         self._landed_since = None
@@ -195,7 +199,12 @@ class ControlStep:
     def resume(self, state: VehicleState) -> None:
         """Restart the laws at rest at this state after a gap in feedback (mission time keeps running)."""
         self._continuous(state)
+        self._reset_laws(state)
+
+    def _reset_laws(self, state: VehicleState) -> None:
         self.position.reset(state.x, state.y, state.z)
+        if self.shaper is not None:
+            self.shaper.reset((state.x, state.y, state.z), (state.vx, state.vy, state.vz))
 
     def step(self, state: VehicleState, landed: bool | None = None) -> StepResult:
         """One control period at this state; ``landed`` is the vehicle's own landed state if known."""
@@ -221,7 +230,8 @@ class ControlStep:
             self.complete = True
             return StepResult(self.neutral(state, idle=self.mission.lands), "complete", i)
         _, (rx, ry, rz, rpsi) = tl.at(tau)
-        U1, phi_d, theta_d = self.position.step((rx, ry, rz), (state.x, state.y, state.z, psi))
+        target = (rx, ry, rz) if self.shaper is None else self.shaper.step((rx, ry, rz))
+        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi))
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1

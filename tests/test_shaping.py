@@ -1,0 +1,61 @@
+"""Reference shaping: velocity and acceleration limits on the position loop's reference."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.control.schema import ConfigError
+from companion.control.shaping import ReferenceShaper
+from companion.mission import build_mission
+
+
+@pytest.mark.parametrize("target, v_max, a_max", [((1.0, -2.0, 0.3), 1.0, 2.0), ((0.01, 5.0, -0.5), 0.5, 0.25)])
+def test_the_shaped_reference_keeps_its_limits_and_lands_on_the_target(target, v_max, a_max):
+    T = 0.005
+    s = ReferenceShaper(v_max, a_max, T)
+    s.reset((0.0, 0.0, 0.0))
+    r = np.array([s.step(target) for _ in range(int(60 / T))])
+    v = np.diff(np.vstack([[0.0, 0.0, 0.0], r]), axis=0) / T
+    a = np.diff(v, axis=0) / T
+    assert np.all(np.abs(v) <= v_max + 1e-9) and np.all(np.abs(a) <= a_max * (1 + 1e-6))
+    assert tuple(r[-1]) == target                                          # exactly there, and at rest
+    for i in range(3):                                                     # never past it
+        lo, hi = sorted((0.0, target[i]))
+        assert lo - 1e-12 <= r[:, i].min() and r[:, i].max() <= hi + 1e-12
+    # The time-optimal profile: a long move reaches v_max and takes about d / v_max + v_max / a_max.
+    d = max(abs(t) for t in target)
+    arrive = np.argmax(np.all(r == np.array(target), axis=1)) * T
+    expect = d / v_max + v_max / a_max if d > v_max ** 2 / a_max else 2 * (d / a_max) ** 0.5
+    assert arrive == pytest.approx(expect, rel=0.05, abs=0.05)
+
+
+def test_a_moving_start_is_brought_to_rest_within_its_limits():
+    s = ReferenceShaper(1.0, 1.0, 0.01)
+    s.reset((0.0, 0.0, 0.0), velocity=(3.0, 0.0, -0.5))     # faster than allowed: clipped to v_max
+    assert s.v == [1.0, 0.0, -0.5]
+    r = [s.step((0.0, 0.0, 0.0)) for _ in range(1000)]
+    assert r[-1] == (0.0, 0.0, 0.0) and max(p[0] for p in r) == pytest.approx(0.5, abs=0.02)   # v^2 / 2a
+
+
+def test_limits_take_speed_and_accel_together():
+    seg = [{"type": "hold", "duration": 1.0}]
+    m = build_mission({"limits": {"speed": 1.0, "accel": 2.0}, "segments": seg})
+    assert (m.limits.speed, m.limits.accel) == (1.0, 2.0)
+    with pytest.raises(ConfigError, match="speed and accel go together"):
+        build_mission({"limits": {"speed": 1.0}, "segments": seg}, "m.yaml")
+    with pytest.raises(ValueError):
+        ReferenceShaper(0.0, 1.0, 0.005)
+
+
+def test_the_control_step_flies_the_shaped_reference_and_records_the_missions():
+    from companion.flightplan import plan_for
+    from companion.offboard.step import ControlStep, VehicleState
+    seg = [{"type": "step", "position": [1.0, 0.0, 2.0], "duration": 5.0}]
+    shaped = ControlStep(plan_for(build_mission({"limits": {"speed": 0.5, "accel": 1.0}, "segments": seg})), 0.5)
+    plain = ControlStep(plan_for(build_mission({"segments": seg})), 0.5)
+    for c in (shaped, plain):
+        c.start(VehicleState(0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0))
+        c.step(VehicleState(5000, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0))
+    assert plain.shaper is None and shaped.shaper.r[0] == pytest.approx(1.0 * 0.005 ** 2, abs=1e-12)
+    assert shaped.last_row[3:6] == plain.last_row[3:6] == (1.0, 0.0, 2.0)       # the record keeps the mission's
+    assert abs(shaped.last_row[18]) < abs(plain.last_row[18])                   # but the loop flew a gentler one
