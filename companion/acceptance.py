@@ -65,8 +65,9 @@ DEFAULTS = {
     "circle": _PATH, "figure8": _PATH,
     "takeoff": Acceptance(max_error=2.0, reach=0.3, max_tilt=1.0, window=1.0),
     "land": Acceptance(max_error=2.0, max_tilt=1.0),
-    # The paper's experiments pitch past 90 degrees in their first 35 ms (Section V): divergence only.
-    "experiment": Acceptance(max_error=10.0),
+    # The paper's experiments pitch past 90 degrees in their first 35 ms (Section V): divergence only, and no
+    # ground contact when one is flown after a take-off (the paper's own runs have no ground).
+    "experiment": Acceptance(max_error=10.0, clearance=0.05),
 }
 
 

@@ -6,8 +6,9 @@ controllers need (the reference r(t), the run length and IAE window of eq.
 (49), eq. (6) as printed or exact, the laws compared, the controller
 parameters); its ``conditions:`` block is what the simulated vehicle flies in
 (initial state, perturbation, disturbance eq. (50), noise, seed).  The
-companion reads only the former and passes ``conditions`` on unread: the
-simulator validates it (``sim_bridge.experiment``).
+companion reads only the former, and of ``conditions`` only the initial pose
+(the origin of an experiment flown relative to where it starts); the
+simulator validates the block (``sim_bridge.experiment``).
 """
 from __future__ import annotations
 
@@ -36,12 +37,28 @@ class ExperimentSpec:
     controllers: tuple[str, ...] = ("pid", "adrc", "adrc-gpc")
     control: Overrides[ControllerParams] | None = field(None, doc="controller parameters over the paper's values")
     conditions: dict[str, Any] = field(default_factory=dict,
-                                       doc="the simulated vehicle's conditions (read by the simulator only)")
+                                       doc="the simulated vehicle's conditions (the companion reads only the initial pose)")
 
     def __post_init__(self):
         for c in self.controllers:
             if c not in CONTROLLER_KINDS:
                 raise ConfigError("", "controllers", f"value {c!r} not allowed; allowed one of {', '.join(CONTROLLER_KINDS)}")
+
+    @property
+    def initial_position(self) -> tuple[float, float, float]:
+        """Where the experiment starts (its ``conditions.initial_position``): the origin of a relative flight."""
+        return self._start("initial_position")
+
+    @property
+    def initial_attitude(self) -> tuple[float, float, float]:
+        return self._start("initial_attitude")
+
+    def _start(self, key: str) -> tuple[float, float, float]:
+        v = self.conditions.get(key, (0.0, 0.0, 0.0))
+        if not (isinstance(v, (list, tuple)) and len(v) == 3
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
+            raise ConfigError("", f"conditions.{key}", f"expected a list of 3 numbers, got {v!r}")
+        return tuple(float(c) for c in v)
 
     def controller_params(self) -> ControllerParams:
         """The paper's values with this experiment's ``control:`` applied."""

@@ -42,7 +42,10 @@ class FlightPlan:
         """The run-plan blocks this plan is read back from (:func:`flight_plan_from_run_plan`)."""
         exp = None
         if self.experiment is not None:
-            exp = {k: v for k, v in to_mapping(self.experiment).items() if k != "conditions"}
+            # Of the vehicle's conditions (in the vehicle block) the companion keeps only the experiment's start.
+            exp = to_mapping(self.experiment)
+            exp["conditions"] = {"initial_position": list(self.experiment.initial_position),
+                                 "initial_attitude": list(self.experiment.initial_attitude)}
         return {"mission": mission_to_mapping(self.mission), "experiment": exp, "control": to_mapping(self.control)}
 
 

@@ -288,12 +288,18 @@ class Land(_Segment):
 @dataclass(frozen=True)
 class ExperimentSegment(_Timed):
     duration: float | None = field(None, gt=0, le=86400, doc="s; default: the experiment's duration")
+    relative: bool = field(False, doc="fly the experiment from where the segment starts: its reference shifted "
+                                      "by (start - the experiment's initial pose); e.g. after a take-off")
 
     def duration_from(self, start: Pose, ctx) -> float:
         return self.duration if self.duration is not None else ctx.experiment.duration
 
     def reference(self, tau: float, start: Pose, ctx):
-        return reference_at(ctx.experiment.reference, tau)
+        x, y, z, psi = reference_at(ctx.experiment.reference, tau)
+        if not self.relative:
+            return x, y, z, psi
+        (x0, y0, z0), psi0 = ctx.experiment.initial_position, ctx.experiment.initial_attitude[2]
+        return x - x0 + start.x, y - y0 + start.y, z - z0 + start.z, psi - psi0 + start.psi
 
 
 SEGMENT_TYPES: dict[str, type] = {

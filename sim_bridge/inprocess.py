@@ -8,8 +8,9 @@ SET_ATTITUDE_TARGET stamped t; the vehicle runs its attitude loop and
 integrates to t + T.  Both messages are packed and parsed as on the wire
 (float32 fields, the vehicle's inbound gate), so only the sockets are missing.
 The OFFBOARD entry is the companion's (its pre-arm streaming time, OFFBOARD,
-arm), without its take-over and feedback watch: nobody else is on this link; the flight ends when the mission does (landed, complete, diverged, land
-timeout) or after ``max_time``.
+arm).  The flight ends when the mission does (landed, complete, diverged,
+land timeout), when the vehicle leaves OFFBOARD or disarms (``taken_over``: a
+failsafe or a crash, nobody else is on this link), or after ``max_time``.
 
 It is the quick way to fly a design on the realistic airframe many times
 (parameter sweeps, seeded draws), and the reference a lockstep launch of the
@@ -39,7 +40,7 @@ __all__ = ["InProcessFlight", "fly_mission"]
 class InProcessFlight:
     """What an in-process flight did: the companion's record and verdicts, the vehicle's truth."""
 
-    event: str | None          # how the mission ended (None: max_time reached first)
+    event: str | None          # how the mission ended, or "taken_over" (None: max_time reached first)
     control: ControlStep       # rows (keep_rows), outcomes, metrics(), failure()
     truth: list                # (time_usec, true paper-frame state) per armed period
     vehicle: Vehicle
@@ -96,5 +97,8 @@ def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float 
         k += 1
         if res.event is not None:
             event = res.event
+            break
+        if not v.armed or v.main != MainMode.OFFBOARD:
+            event = "taken_over"    # the vehicle left OFFBOARD or disarmed itself (a failsafe, a crash)
             break
     return InProcessFlight(event, c, truth, v)

@@ -46,3 +46,25 @@ def test_in_process_equals_a_lockstep_launch_of_the_same_plan(tmp_path):
         assert s["iae_estimate"][a] == pytest.approx(v, rel=1e-6), a
     assert [o["type"] for o in s["segments"]] == [o["type"] for o in here.control.outcomes] == ["experiment"]
     assert s["segments"][0]["passed"] and here.control.outcomes[0]["passed"]
+
+
+def test_a_relative_experiment_flies_from_the_hover_point_in_the_experiments_conditions():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    plan = plan_from_args(parser.parse_args(["--mission", "realistic-disturbance"]))
+    cond = plan.vehicle.conditions
+    assert cond.initial_position == (0.0, 0.0, 0.0)                           # on the ground, not at (1, 1, 1)
+    assert cond.noise.position_power == 5e-8 and cond.disturbance.kind == "paper" and cond.perturbation.m == 0.1
+    from companion.mission import Pose, Timeline
+    tl = Timeline(plan.mission, Pose(0.0, 0.0, 0.0, 0.0), plan.experiment)
+    # The experiment's step (1, 1, 1) -> (0, 0, 0), psi 0 -> 1, shifted to start at the hover point (0, 0, 2).
+    assert tl.at(tl.t0[1] + 0.1)[1] == pytest.approx((-1.0, -1.0, 1.0, 1.0))
+
+
+def test_the_realistic_setpoint_experiment_in_process_with_pid():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    plan = plan_from_args(parser.parse_args(["--mission", "realistic-setpoint", "--controller", "pid"]))
+    f = fly_mission(plan.flight, plan.vehicle, max_time=120)
+    assert f.event == "landed" and f.completed, f.control.failure()
+    assert [o["type"] for o in f.control.outcomes] == ["takeoff", "experiment", "land"]

@@ -137,7 +137,12 @@ def plan_from_args(args) -> RunPlan:
     where = str(mission_file)
     mission = build_mission(load_mapping(mission_file), where, default_name=mission_file.stem)
     experiment = mission_experiment(mission, where)
-    conditions = experiment.conditions if experiment is not None else {}
+    conditions = dict(experiment.conditions) if experiment is not None else {}
+    if any(getattr(seg, "relative", False) for seg in mission.segments):
+        # Flown from where the segment starts (after a take-off): the vehicle keeps its profile's initial state
+        # and flies in the experiment's noise, perturbation and disturbance.
+        for key in ("initial_position", "initial_attitude"):
+            conditions.pop(key, None)
     if args.profile is not None:
         profile = check_profile(args.profile)
     else:
