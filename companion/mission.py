@@ -348,7 +348,8 @@ class Mission:
     controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS, doc="position-loop law (--controller overrides)")
     limits: Limits | None = field(default_factory=Limits)
     finish: str = field("disarm", choices=("disarm", "loiter"),
-                        doc="after the last segment (unless it is a land): disarm, or hand over to AUTO_LOITER")
+                        doc="after the last segment (unless it is a land): disarm (handed over to AUTO_LOITER if the "
+                            "vehicle refuses to disarm in the air), or hand over to AUTO_LOITER")
     control: Overrides[ControllerParams] | None = field(None, doc="controller parameters (both loops) over the "
                                                               "experiment's and the paper's; partial")
     inversion: str | None = field(None, choices=(None, "paper", "exact"),

@@ -380,19 +380,16 @@ def test_a_feedback_gap_before_the_first_mission_state_resumes_like_one_in_the_m
     assert stops(acts) == [] and commands(acts) == [OFFBOARD_CMD]
 
 
-def test_in_the_air_a_refused_disarm_is_forced_once():
+def test_in_the_air_a_refused_disarm_hands_over_to_loiter_never_forces():
     s, acts = feed(reach("mission"), MissionEvent("complete", 20.0))
     assert acts == [Log("mission complete at t = 20.00 s"), DISARM_CMD] and s.phase == "disarm"
     s, acts = feed(s, State(T0 + 21_000_000))
     assert acts == [SendNeutral(idle=False)]               # in the air: hover thrust
     s, acts = feed(s, Ack(ARM_DISARM, DENIED))
-    assert acts == [Log("disarm DENIED; forcing (the mission ends in the air)"),
-                    SendCommand(ARM_DISARM, (0.0, float(FORCE_MAGIC)), " (forced disarm)")]
-    assert FORCE_MAGIC == 21196 and s.awaiting == {ARM_DISARM}
-    _, done = feed(s, Ack(ARM_DISARM, ACCEPTED))
-    assert done == [Stop(EXIT_OK, "mission completed")]
-    _, again = feed(s, Ack(ARM_DISARM, DENIED))
-    assert again == [Stop(EXIT_REFUSED, "vehicle refused to disarm: DENIED")]
+    assert acts == [Log("disarm DENIED in the air; handing over to AUTO_LOITER"), LOITER_CMD]
+    assert s.phase == "handover" and not any(FORCE_MAGIC in c.params for c in commands(acts))
+    _, done = feed(s, Ack(SET_MODE, ACCEPTED))
+    assert done == [Stop(EXIT_OK, "mission completed; vehicle handed over to AUTO_LOITER")]
 
 
 def test_hand_over_to_loiter():

@@ -47,8 +47,8 @@ mission    MissionEvent diverged                handover   Log, SendCommand AUTO
 mission    MissionEvent land_timeout                handover   Log, SendCommand AUTO_LAND (then Stop 1)
 disarm     State                                           SendNeutral (idle if the mission lands)
 disarm     Ack ARM accepted                                Stop 0, or Stop 1 when a criterion failed
-disarm     Ack ARM refused                                 the mission ends in the air and the disarm was
-                                                           not forced: Log, SendCommand forced disarm;
+disarm     Ack ARM refused                      handover   the mission ends in the air: Log, SendCommand
+                                                           AUTO_LOITER (never a forced disarm in the air);
                                                            else Stop 5
 handover   State                                           SendNeutral
 handover   Ack DO_SET_MODE accepted / refused              Stop 0 / Stop 5; Stop 1 either way when a
@@ -70,7 +70,7 @@ from dataclasses import dataclass, replace
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs.adrc_sitl import MAVLINK_MSG_ID_ADRC_ESO_STATE
-from mavlink_defs.px4 import FORCE_MAGIC, MainMode, mode_from_name
+from mavlink_defs.px4 import MainMode, mode_from_name
 
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
@@ -165,7 +165,6 @@ class PhaseState:
     config: PhaseConfig
     phase: str = "heartbeat"
     awaiting: frozenset = frozenset()       # commands whose COMMAND_ACK is awaited
-    forced: bool = False                    # the disarm awaited is the forced one
     refusals: int = 0
     retry_at_usec: int | None = None        # vehicle time of the next retry of a refused command
     prearm_t0_usec: int | None = None       # vehicle time of the first setpoint streamed
@@ -518,9 +517,11 @@ def _disarm_answer(s: PhaseState, ev: Ack):
     if ev.result == mavlink.MAV_RESULT_ACCEPTED:
         return s, (_flown(s, ""),)
     rname = result_name(ev.result)
-    if not s.forced and not s.config.lands:
-        s, cmd = _command(replace(s, forced=True), ARM_DISARM, 0.0, float(FORCE_MAGIC), note=" (forced disarm)")
-        return s, (Log(f"disarm {rname}; forcing (the mission ends in the air)"), cmd)
+    if not s.config.lands:
+        # The mission ends in the air and the vehicle will not disarm there (PX4 refuses while not landed):
+        # never force it (the vehicle would fall); hand it over to PX4's position hold instead.
+        s, cmd = _mode_command(replace(s, phase="handover", handover="AUTO_LOITER"), "AUTO_LOITER")
+        return s, (Log(f"disarm {rname} in the air; handing over to AUTO_LOITER"), cmd)
     return s, (Stop(EXIT_REFUSED, f"vehicle refused to disarm: {rname}"),)
 
 
