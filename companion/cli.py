@@ -21,7 +21,7 @@ import sys
 
 from companion.control.schema import ConfigError
 
-__all__ = ["main", "standalone_main", "UsageError", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
+__all__ = ["main", "standalone_main", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
            "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
@@ -34,6 +34,13 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 class UsageError(Exception):
     """Bad input that is not a configuration file problem (a CLI value, a URL): exit code 2."""
+
+
+def positive(value, flag: str):
+    """``value`` if it is None or > 0, else a UsageError naming ``flag``."""
+    if value is not None and not value > 0:
+        raise UsageError(f"{flag}: value {value!r} out of range; allowed > 0")
+    return value
 
 
 def commands() -> dict[str, str]:

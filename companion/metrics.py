@@ -21,7 +21,7 @@ def iae(t_step: float, reference, outputs) -> dict:
 
 
 def error_metrics(reference, outputs, t_step: float) -> dict:
-    """IAE (eq. (49)) and peak |r - y| per axis of (n, 4) reference and output arrays."""
+    """IAE (eq. (49), :func:`iae`) and peak |r - y| per axis of (n, 4) reference and output arrays."""
     err = np.abs(np.asarray(reference) - np.asarray(outputs))
-    return {"iae": {a: float(err[:, i].sum() * t_step) for i, a in enumerate(AXES)},
+    return {"iae": iae(t_step, reference, outputs),
             "peak_error": {a: float(err[:, i].max()) for i, a in enumerate(AXES)}}

@@ -104,15 +104,13 @@ def vehicle_config_from_mapping(data: Mapping[str, Any], where: str, prefix: str
 
 
 def load_vehicle_config(profile: str = "realistic", config_path: str | None = None,
-                        seed: int | None = None, profile_data: Mapping[str, Any] | None = None) -> VehicleConfig:
-    """The profile, with ``config_path`` merged over it, validated; ``seed`` overrides the conditions' seed."""
-    data = dict(profile_data) if profile_data is not None else load_profile_data(profile)
+                        seed: int | None = None) -> VehicleConfig:
+    """The profile, with ``config_path`` merged over it and ``seed`` over the conditions' seed, validated once
+    (errors name the user's file when there is one)."""
+    data = load_profile_data(profile)
     where = str(PROFILE_DIR / f"{profile}.yaml")
     if config_path is not None:
-        over = load_mapping(config_path)
-        # Validated merged over the profile, with errors naming the user's file.
-        data = merge(data, over)
-        build(VehicleConfig, data, str(config_path))
+        data = merge(data, load_mapping(config_path))
         where = str(config_path)
     if seed is not None:
         data = merge(data, {"conditions": {"seed": seed}})

@@ -404,3 +404,13 @@ def test_yaw_error_is_taken_the_short_way_round():
     assert ev == "complete"
     crit = c.outcomes[0]["criteria"]
     assert crit["settle_yaw"]["passed"] and crit["settle_yaw"]["measured"] < 1e-9
+
+
+def test_steps_after_a_divergence_repeat_the_end_and_judge_nothing_again():
+    c, ev = _fly({"name": "hop", "segments": HOP}, lambda t: (0.0, 0.0, min(t, 1.0) + max(0.0, t - 2.5) * 5.0))
+    assert ev == "diverged"
+    judged = list(c.outcomes)
+    for k in range(5):
+        res = c.step(_state(10_000_000 + k * 5000, 0.0, 0.0, 50.0))
+        assert res.event == "diverged"
+    assert c.outcomes == judged

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.offboard.phases import (
     ARM_DISARM, EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_OK, EXIT_REFUSED, EXIT_TAKEN_OVER, EXIT_USAGE, PHASES,
     SET_INTERVAL, SET_MODE, TRANSITIONS, TRIMMED_STREAMS, Ack, ClientOptions, FeedbackBack, FeedbackLost, Fly,
-    HoverParam, Log, MissionEvent, ModeSeen, PhaseConfig, ReadParam, ResumeLaws, RetryDue, SendCommand,
+    HoverParam, Log, MissionEvent, ModeSeen, PhaseConfig, ReadParam, ResumeLaws, SendCommand,
     SendNeutral, SetInterval, StartMission, State, Stop, UseHover, UseVehicle, VehicleFound, VehicleText,
     result_name, start, transition)
 from mavlink_defs.adrc_sitl import MAVLINK_MSG_ID_ADRC_ESO_STATE
@@ -198,12 +198,6 @@ def test_refusal_is_retried_after_refusal_retry_of_vehicle_time(phase, command, 
     assert acts == [SendNeutral(idle=True), retried] and s.awaiting == {command}
     s, acts = feed(s, State(t + RETRY_US + 5000))       # asked once, not on every state
     assert not commands(acts)
-
-
-def test_retry_due_asks_again_at_once():
-    s, _ = feed(reach("mode"), Ack(SET_MODE, DENIED))
-    s, acts = feed(s, RetryDue())
-    assert acts == [OFFBOARD_CMD] and s.retry_at_usec is None
 
 
 @pytest.mark.parametrize("phase, command, what", [("mode", SET_MODE, "OFFBOARD"), ("arm", ARM_DISARM, "arming")])

@@ -69,19 +69,13 @@ def open_link(url: str):
         raise UsageError(str(exc)) from None
 
 
-def _positive(value: float, flag: str) -> float:
-    from companion.cli import UsageError
-    if not (value > 0):
-        raise UsageError(f"{flag}: value {value!r} out of range; allowed > 0")
-    return value
-
-
 def run(args) -> int:
     from mavlink_defs.connection import EndpointError, parse_url
     from companion.cli import UsageError
-    opts = ClientOptions(heartbeat_timeout=_positive(args.heartbeat_timeout, "--heartbeat-timeout"),
-                         feedback_timeout=_positive(args.feedback_timeout, "--feedback-timeout"),
-                         resume=args.resume, resume_timeout=_positive(args.resume_timeout, "--resume-timeout"))
+    from companion.cli import positive
+    opts = ClientOptions(heartbeat_timeout=positive(args.heartbeat_timeout, "--heartbeat-timeout"),
+                         feedback_timeout=positive(args.feedback_timeout, "--feedback-timeout"),
+                         resume=args.resume, resume_timeout=positive(args.resume_timeout, "--resume-timeout"))
     try:
         parse_url(args.connect, "--connect")
     except EndpointError as exc:

@@ -31,8 +31,8 @@ mode       Ack DO_SET_MODE refused              mode       retry refusal_retry s
 arm        Ack ARM accepted                     starting   Log (OFFBOARD and armed from now on: the vehicle
                                                            ACKed both)
 arm        Ack ARM refused                      arm        retry refusal_retry s later; Stop 5 after refusals
-mode, arm  State                                           SendNeutral; RetryDue once the retry time is reached
-mode, arm  RetryDue                                        SendCommand OFFBOARD / arm
+mode, arm  State                                           SendNeutral; once the retry time is reached,
+                                                           SendCommand OFFBOARD / arm again
 starting   State                                mission    StartMission, Fly
 mission    State                                           Fly
 starting,  ModeSeen, OFFBOARD seen: left it                Stop 4 (not while the feedback is lost; the
@@ -78,7 +78,7 @@ __all__ = [
     "STREAMING", "result_name", "ClientOptions", "PhaseConfig", "PhaseState", "start", "transition", "TRANSITIONS",
     # events
     "VehicleFound", "HoverParam", "Ack", "State", "ModeSeen", "VehicleText", "FeedbackLost", "FeedbackBack",
-    "MissionEvent", "RetryDue",
+    "MissionEvent",
     # actions
     "UseVehicle", "ReadParam", "UseHover", "SetInterval", "SendCommand", "SendNeutral", "StartMission", "Fly",
     "ResumeLaws", "Log", "Stop",
@@ -249,11 +249,6 @@ class MissionEvent:
     failure: str = ""
 
 
-@dataclass(frozen=True, slots=True)
-class RetryDue:
-    """The refused command is to be asked for again."""
-
-
 # --------------------------------------------------------------------------- actions
 
 @dataclass(frozen=True, slots=True)
@@ -401,15 +396,15 @@ def _answer_wait_state(s: PhaseState, ev: State):
     s = replace(s, t_usec=ev.time_usec)
     acts = (SendNeutral(s.config.takes_off),)
     if s.retry_at_usec is not None and ev.time_usec >= s.retry_at_usec:
-        s, more = _retry(s, RetryDue())
-        acts += more
+        s, cmd = _retry(s)
+        acts += (cmd,)
     return s, acts
 
 
-def _retry(s: PhaseState, ev: RetryDue):
+def _retry(s: PhaseState) -> tuple[PhaseState, SendCommand]:
+    """Ask again for the command the vehicle refused (OFFBOARD or arm)."""
     s = replace(s, retry_at_usec=None)
-    s, cmd = _mode_command(s, "OFFBOARD") if s.phase == "mode" else _arm(s)
-    return s, (cmd,)
+    return _mode_command(s, "OFFBOARD") if s.phase == "mode" else _arm(s)
 
 
 def _offboard_answer(s: PhaseState, ev: Ack):
@@ -582,7 +577,6 @@ _ROWS = (
     ("interval", (Ack, SET_INTERVAL), _interval_answer),
     ("prearm", State, _prearm_state),
     (("mode", "arm"), State, _answer_wait_state),
-    (("mode", "arm"), RetryDue, _retry),
     ("mode", (Ack, SET_MODE), _offboard_answer),
     ("arm", (Ack, ARM_DISARM), _arm_answer),
     ("starting", ModeSeen, _watch_mode),

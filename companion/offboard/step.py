@@ -142,6 +142,7 @@ class ControlStep:
         self._euler_prev: tuple | None = None
         self._landed_since: float | None = None
         self.complete = False
+        self.aborted: str | None = None      # "diverged" / "land_timeout": the mission ended unflown
         self.outcomes: list[dict] = []       # per finished segment: its acceptance criteria, measured
         self._monitor: tuple[int, SegmentMonitor] | None = None
 
@@ -195,6 +196,7 @@ class ControlStep:
         self._landed_since = None
         self.outcomes = []
         self._monitor = None
+        self.aborted = None
 
     def resume(self, state: VehicleState) -> None:
         """Restart the laws at rest at this state after a gap in feedback (mission time keeps running)."""
@@ -208,6 +210,9 @@ class ControlStep:
 
     def step(self, state: VehicleState, landed: bool | None = None) -> StepResult:
         """One control period at this state; ``landed`` is the vehicle's own landed state if known."""
+        if self.aborted is not None:      # asked again after the end: the same answer, nothing re-judged
+            return StepResult(self.neutral(state, idle=self.aborted == "land_timeout"), self.aborted,
+                              len(self.mission.segments))
         tl = self.timeline
         n = len(tl.segments)
         tau = self.mission_time(state)
@@ -222,8 +227,7 @@ class ControlStep:
                     self.complete = True
                     return StepResult(self.neutral(state, idle=True), "landed", i)
             elif tl.open_overrun(i, tau):
-                self._finish_segment()
-                self._not_flown(i + 1)
+                self._abort(i, "land_timeout")
                 return StepResult(self.neutral(state, idle=True), "land_timeout", i)
         if i >= n:
             self._finish_segment()
@@ -251,8 +255,7 @@ class ControlStep:
         if not math.isfinite(U1 + phi_d + theta_d):
             err = math.inf      # the loop's output is no command: the flight has diverged
         if not self._watch(i, tau, err, wrap_near(rpsi - psi, 0.0), phi, theta, state.z):
-            self._finish_segment()
-            self._not_flown(i + 1)
+            self._abort(i, "diverged")
             return StepResult(self.neutral(state), "diverged", i)
         return StepResult(sp, None, i)
 
@@ -281,9 +284,12 @@ class ControlStep:
                               "criteria": {o.criterion: {"limit": o.limit, "measured": o.measured,
                                                          "passed": o.passed} for o in results}})
 
-    def _not_flown(self, first: int) -> None:
-        """The segments from ``first`` on were never flown: each fails, with no criterion measured."""
-        for j in range(first, len(self.mission.segments)):
+    def _abort(self, i: int, why: str) -> None:
+        """The mission ends in segment i: judge it; the segments after it were never flown, and each fails
+        with no criterion measured."""
+        self._finish_segment()
+        self.aborted = why
+        for j in range(i + 1, len(self.mission.segments)):
             self.outcomes.append({"segment": j + 1, "type": segment_type(self.mission.segments[j]),
                                   "passed": False, "flown": False, "criteria": {}})
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import yaml
 
-from companion.cli import UsageError
+from companion.cli import UsageError, positive
 from companion.config import load_mapping, load_overrides
 from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, to_mapping
@@ -85,12 +85,6 @@ class RunPlan:
         return atomic_write_text(run_dir / PLAN_FILE, head + yaml.safe_dump(self.blocks(), sort_keys=False))
 
 
-def _positive(value, flag: str):
-    if value is not None and not value > 0:
-        raise UsageError(f"{flag}: value {value} out of range; allowed > 0")
-    return value
-
-
 def _vehicle_params(items) -> dict:
     """``NAME=VALUE`` strings -> {name: value}, each checked against the vehicle's parameter table."""
     from sim_bridge.params import ParamStore
@@ -129,8 +123,8 @@ def plan_from_args(args) -> RunPlan:
                          f"{INSTANCES.start}..{INSTANCES.stop - 1}")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed: value {args.seed} out of range; allowed >= 0")
-    _positive(args.timeout, "--timeout")
-    _positive(args.feedback_timeout, "--feedback-timeout")
+    positive(args.timeout, "--timeout")
+    positive(args.feedback_timeout, "--feedback-timeout")
     vehicle_params = _vehicle_params(args.vehicle_param)
 
     mission_file = mission_path(args.mission)
