@@ -10,7 +10,9 @@ partial overrides (:class:`companion.control.schema.Overrides`), each
 applied over the result of the one before::
 
     the paper's values (companion.control.params)
-      < the airframe's attitude loop (a vehicle profile or --config, when known)
+      < the airframe's design (companion/airframes/<profile>.yaml, written by ``adrc-sitl tune auto``
+        for the vehicle profile the mission names or --profile gives; none for the paper profile)
+      < the vehicle's own attitude loop (a vehicle config's ``attitude:``, when given)
       < the experiment's control:      (a paper experiment the mission flies)
       < the mission's control:
       < a --params file                (e.g. written by ``adrc-sitl tune auto``)
@@ -33,11 +35,11 @@ from typing import Any, Iterable
 
 import yaml
 
-from companion.control.params import AttitudeLoopParams, ControllerParams
+from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, Overrides, build
 
 __all__ = ["load_yaml", "load_mapping", "load_file", "load_overrides", "shipped_file", "PARSES",
-           "resolve_control"]
+           "resolve_control", "airframe_layers", "AIRFRAME_DIR"]
 
 PARSES: Counter = Counter()   # resolved path -> times parsed in this process
 _TRACE = bool(os.environ.get("ADRC_SITL_TRACE_CONFIG"))
@@ -104,17 +106,33 @@ def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.
     raise ConfigError(str(name_or_path), "", f"no such {what}; shipped: {names}, or give a .yaml path")
 
 
+AIRFRAME_DIR = pathlib.Path(__file__).resolve().parent / "airframes"
+
+
+def airframe_layers(profile: str | None, vehicle_attitude=None) -> list[Overrides | None]:
+    """The two airframe layers: the shipped design for ``profile`` (None when there is none: the paper's
+    values) and a vehicle config's own attitude loop (``vehicle_attitude``, a partial AttitudeLoopParams
+    override or None)."""
+    design = None
+    if profile:
+        path = AIRFRAME_DIR / f"{profile}.yaml"
+        if path.exists():
+            design = load_overrides(ControllerParams, path)
+    own = None
+    if vehicle_attitude is not None:
+        own = Overrides(ControllerParams, {"attitude": vehicle_attitude.data}, vehicle_attitude.where, "attitude")
+    return [design, own]
+
+
 def resolve_control(layers: Iterable[Overrides | None], position_law: str | None = None,
-                    default_law: str = "adrc-gpc", both_loops: bool = False,
-                    airframe: AttitudeLoopParams | None = None) -> ControllerParams:
+                    default_law: str = "adrc-gpc", both_loops: bool = False) -> ControllerParams:
     """Controller parameters from the layers above (None entries skipped), resolved once.
 
     The position loop's law is ``position_law`` (``--controller``) if given, else the topmost layer's
     ``position.controller`` if one sets it, else ``default_law`` (the mission's ``controller``);
-    ``both_loops`` gives the attitude loop the same law (a paper experiment); ``airframe`` is the
-    vehicle's own attitude loop, when known.
+    ``both_loops`` gives the attitude loop the same law (a paper experiment).
     """
-    params = ControllerParams() if airframe is None else ControllerParams(attitude=airframe)
+    params = ControllerParams()
     layered_law = None
     for layer in layers:
         if layer is not None:

@@ -15,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from companion.config import load_mapping, load_overrides, resolve_control
-from companion.control.params import AttitudeLoopParams, ControllerParams
+from companion.config import airframe_layers, load_mapping, load_overrides, resolve_control
+from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, to_mapping
 from companion.experiment import ExperimentSpec, experiment_spec
 from companion.mission import Mission, build_mission, mission_experiment, mission_path, mission_to_mapping
@@ -53,23 +53,25 @@ _READ = object()
 
 
 def plan_for(mission: Mission, where: str = "", params: Overrides | None = None, controller: str | None = None,
-             airframe: AttitudeLoopParams | None = None, experiment=_READ) -> FlightPlan:
+             profile: str | None = None, vehicle_attitude: Overrides | None = None,
+             experiment=_READ) -> FlightPlan:
     """The flight of a built mission: its experiment (read from its file unless given), the parameters
-    layered (:func:`companion.config.resolve_control`)."""
+    layered (:func:`companion.config.resolve_control`) over the airframe's design for ``profile`` (default:
+    the mission's) and the vehicle's own attitude loop, when given."""
     exp = mission_experiment(mission, where) if experiment is _READ else experiment
-    layers = [exp.control if exp is not None else None, mission.control, params]
-    control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None,
-                              airframe=airframe)
+    layers = [*airframe_layers(profile or mission.profile, vehicle_attitude),
+              exp.control if exp is not None else None, mission.control, params]
+    control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None)
     return FlightPlan(mission, exp, control)
 
 
 def load_flight_plan(mission: str, params: str | None = None, controller: str | None = None,
-                     airframe: AttitudeLoopParams | None = None) -> FlightPlan:
+                     profile: str | None = None) -> FlightPlan:
     """From files: a shipped mission name or a mission file, an optional ``--params`` file and law."""
     path = mission_path(mission)
     m = build_mission(load_mapping(path), str(path), default_name=path.stem)
     return plan_for(m, str(path), load_overrides(ControllerParams, params) if params else None, controller,
-                    airframe)
+                    profile)
 
 
 def read_run_plan(path) -> dict:

@@ -330,6 +330,8 @@ class Limits:
     speed: float | None = field(None, gt=0, le=50, doc="m/s per axis the position loop's reference may move at; "
                                                        "null = the mission's reference as it is")
     accel: float | None = field(None, gt=0, le=50, doc="m/s^2 per axis for that reference (with speed)")
+    yaw_rate: float | None = field(None, gt=0, le=20, doc="rad/s the yaw set-point may turn at; null = as it is")
+    yaw_accel: float | None = field(None, gt=0, le=100, doc="rad/s^2 for that set-point (with yaw_rate)")
 
     def __post_init__(self):
         lo, hi = self.thrust
@@ -337,6 +339,9 @@ class Limits:
             raise ConfigError("", "thrust", f"value {list(self.thrust)} out of range; allowed -1 <= min < max <= 1")
         if (self.speed is None) != (self.accel is None):
             raise ConfigError("", "speed", "speed and accel go together (reference shaping); give both or neither")
+        if (self.yaw_rate is None) != (self.yaw_accel is None):
+            raise ConfigError("", "yaw_rate", "yaw_rate and yaw_accel go together (yaw set-point shaping); give both "
+                                              "or neither")
 
 
 @dataclass(frozen=True)

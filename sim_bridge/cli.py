@@ -27,7 +27,7 @@ import gc
 import signal
 import sys
 
-from companion.config import load_overrides
+from companion.config import airframe_layers, load_overrides, resolve_control
 from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, build
 from mavlink_defs.connection import EndpointError, parse_url
@@ -95,11 +95,11 @@ def load_configuration(args):
     if args.seed is not None and args.seed < 0:
         raise _usage(f"--seed {args.seed}: allowed >= 0")
     cfg = load_vehicle_config(profile, args.config, args.seed)
-    # The attitude loop: the airframe's (the profile and --config), with a --params file applied over it.
-    control = ControllerParams(attitude=cfg.attitude)
+    # The attitude loop: the profile's shipped design, the config's own attitude loop, a --params file over them.
+    layers = airframe_layers(profile, cfg.attitude)
     if args.params:
-        control = load_overrides(ControllerParams, args.params).apply(control)
-    return cfg, control
+        layers.append(load_overrides(ControllerParams, args.params))
+    return cfg, resolve_control(layers)
 
 
 def build_server(args):

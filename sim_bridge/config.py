@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 from companion.config import load_mapping
 from companion.control.params import AttitudeLoopParams
-from companion.control.schema import ConfigError, build, field
+from companion.control.schema import ConfigError, Overrides, build, field
 from sim_bridge.conditions import VehicleConditions
 
 __all__ = ["VehicleProfile", "HomeParams", "VehicleConfig", "PROFILE_DIR", "PROFILES", "load_vehicle_config",
@@ -66,8 +66,9 @@ class VehicleConfig:
     home: HomeParams = field(default_factory=HomeParams)
     lockstep_timeout: float = field(1.0, gt=0, le=60, doc="wall-clock wait for the setpoint stamped t, s")
     freewheel_speed: float = field(1.0, gt=0, le=100, doc="sim seconds per wall second while not locked to a companion")
-    attitude: AttitudeLoopParams = field(default_factory=AttitudeLoopParams,
-                                         doc="the airframe's attitude loop: the base a partial --params file is applied over")
+    attitude: Overrides[AttitudeLoopParams] | None = field(
+        None, doc="the vehicle's own attitude loop, over the profile's shipped design (companion/airframes); "
+                  "partial: what it gives wins")
     params: dict[str, float] = field(default_factory=dict, doc="parameter values (PX4 names) at start")
     param_file: str | None = field(None, doc="YAML file that parameter changes persist to (read at start)")
 

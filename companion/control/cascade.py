@@ -22,6 +22,7 @@ from .eso import design_eso
 from .gpc import GPCDesign, design_gpc
 from .laws import ADRCController, ADRCGPCController, PIDController
 from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams
+from .shaping import TiltFilter
 
 __all__ = [
     "GRAVITY", "ThrustLimits", "virtual_inputs", "invert_virtual_inputs", "make_channel",
@@ -118,12 +119,21 @@ class PositionController:
         self._u1_range = (limits.u1_min if limits.u1_min is not None else -math.inf,
                           limits.u1_max if limits.u1_max is not None else math.inf)
         self._tilt_box = math.tan(limits.tilt_max) / math.sqrt(2.0) if limits.tilt_max is not None else math.inf
+        self.tilt_filter = TiltFilter(params.tilt_filter, T) if params.tilt_filter > 0 else None
 
     def reset(self, x: float, y: float, z: float) -> None:
         for ch, v in zip(self.channels, (x, y, z)):
             ch.reset(v)
+        if self.tilt_filter is not None:
+            self.tilt_filter.reset()
 
     def step(self, reference, measurement) -> tuple[float, float, float]:
+        U1, phi_d, theta_d = self._step(reference, measurement)
+        if self.tilt_filter is not None:
+            phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))
+        return U1, phi_d, theta_d
+
+    def _step(self, reference, measurement) -> tuple[float, float, float]:
         rx, ry, rz = reference
         x, y, z, psi = measurement
         cx, cy, cz = self.channels

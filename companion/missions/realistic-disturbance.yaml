@@ -7,9 +7,6 @@ experiment: disturbance
 profile: realistic
 controller: adrc-gpc
 limits: {thrust: [0.0, 0.8], tilt_max: 0.2}
-control:
-  # As the square mission: the paper's attitude weighting asks for far more torque than the rotors give.
-  attitude: {gpc: {lam: 1.0e-4}}
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
   - {type: experiment, relative: true}

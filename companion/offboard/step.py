@@ -129,6 +129,8 @@ class ControlStep:
         # The loop follows the mission's reference through a velocity/acceleration-limited shaper if asked.
         self.shaper = (ReferenceShaper(lim.speed, lim.accel, self.T)
                        if lim is not None and lim.speed is not None else None)
+        self.yaw_shaper = (ReferenceShaper(lim.yaw_rate, lim.yaw_accel, self.T, axes=1)
+                           if lim is not None and lim.yaw_rate is not None else None)
         self.timeline: Timeline | None = None
         self.t0_usec: int | None = None
         self.keep_rows = keep_rows
@@ -207,6 +209,8 @@ class ControlStep:
         self.position.reset(state.x, state.y, state.z)
         if self.shaper is not None:
             self.shaper.reset((state.x, state.y, state.z), (state.vx, state.vy, state.vz))
+        if self.yaw_shaper is not None:
+            self.yaw_shaper.reset((state.psi if self._euler_prev is None else self._euler_prev[2],))
 
     def step(self, state: VehicleState, landed: bool | None = None) -> StepResult:
         """One control period at this state; ``landed`` is the vehicle's own landed state if known."""
@@ -235,13 +239,14 @@ class ControlStep:
             return StepResult(self.neutral(state, idle=self.mission.lands), "complete", i)
         _, (rx, ry, rz, rpsi) = tl.at(tau)
         target = (rx, ry, rz) if self.shaper is None else self.shaper.step((rx, ry, rz))
+        psi_d = rpsi if self.yaw_shaper is None else self.yaw_shaper.step((rpsi,))[0]
         U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi))
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1
-        sp, thrust = self._setpoint(state.time_usec, phi_d, theta_d, rpsi, U1)
+        sp, thrust = self._setpoint(state.time_usec, phi_d, theta_d, psi_d, U1)
         row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
-               state.vx, state.vy, state.vz, U1, phi_d, theta_d, rpsi, thrust, 1 if sat else 0)
+               state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0)
         self.last_row = row
         if self.keep_rows:
             self.rows.append(row)

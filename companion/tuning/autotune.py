@@ -56,8 +56,9 @@ from companion.control.gpc import GPCDesign, design_gpc, double_integrator_dioph
 
 from .eso_select import ESOInterval, select_omega_o
 from .models import C_response, phi_polynomials, sampled_geq_tf, step_iae
-from .qft import QFTCheck, SPEC_EQUATION, SPEC_KEY, SPECS, check_design, closed_loop_margins, make_templates, \
-    noise_frequencies, noise_gain, tracking_margins
+from .cascade import actuator_margins, cascade_frequencies, limit_frequencies, position_limit_margins
+from .qft import QFTCheck, SPEC_EQUATION, SPECS, check_design, closed_loop_margins, make_templates, \
+    noise_frequencies, noise_gain, spec_path, tracking_margins
 
 __all__ = ["TuneResult", "Infeasible", "gpc_family", "rank_margins", "autotune"]
 
@@ -186,8 +187,14 @@ def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> l
     return [rows[i] for i in feas] + [rows[i] for i in infeas]
 
 
-def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> TuneResult:
+def autotune(tuning, base, T: float, loop: str = "position", progress=None, cascade=None,
+             attitude=None) -> TuneResult:
     """Search GPC (and ESO) parameters for a loop; ``base`` is its PositionLoopParams / AttitudeLoopParams.
+
+    The limit specifications (:mod:`companion.tuning.cascade`) are constraints: the loop's actuator limit
+    (``tuning.qft.actuator``), and for the position loop, when ``cascade`` (a CascadeSpec) turns them on,
+    the time-scale separation and the noise -> attitude command cap against the given attitude loop
+    (``attitude``, a :class:`companion.tuning.cascade.AttitudeSide` on the cascade grid).
 
     Raises :class:`Infeasible` (the message names the bound and the frequency) when no candidate
     meets every bound under the caps.
@@ -216,12 +223,39 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
     w_noise = noise_frequencies(tuning.eso.omega_n, T)
 
     templates_by_wo = {}
+    limit_templates = {}
+    actuator = qft.actuator if qft.actuator.u_max > 0 else None
+    with_cascade = loop == "position" and cascade is not None and attitude is not None and \
+        (cascade.ratio > 0 or cascade.noise_command > 0)
     for wo in wos:
         tp = make_templates(tuning, float(wo), interval, T, b0=b0, discretization=disc, feedback=fb)
         tn = make_templates(tuning, float(wo), interval, T, omega=w_noise, b0=b0, discretization=disc,
                             feedback=fb, noise=True)
         mask_all = np.array([any(np.isclose(x, f) for f in qft.frequencies) for x in tp.omega])
         templates_by_wo[float(wo)] = (tp, tn, mask_all)
+        lt = {}
+        if actuator is not None:
+            lt["actuator"] = make_templates(tuning, float(wo), interval, T, omega=limit_frequencies(T, actuator.points),
+                                            b0=b0, discretization=disc, feedback=fb, noise=True)
+        if with_cascade:
+            lt["cascade"] = make_templates(tuning, float(wo), interval, T, omega=cascade_frequencies(T, cascade.points),
+                                           b0=b0, discretization=disc, feedback=fb, noise=True)
+        limit_templates[float(wo)] = lt
+
+    def limit_margin(wo, q0, q1, t1, P):
+        """The worst dB slack over the limit specifications that are on, per candidate (n,); +inf if none."""
+        worst = np.full(np.size(q0), np.inf)
+        lt = limit_templates[float(wo)]
+        if "actuator" in lt:
+            C, Fp = _responses(q0, q1, t1, P, lt["actuator"].omega, T)
+            worst = np.minimum(worst, actuator_margins(C, Fp, lt["actuator"], actuator).min(axis=1))
+        if "cascade" in lt:
+            C, _ = _responses(q0, q1, t1, P, lt["cascade"].omega, T)
+            m = position_limit_margins(C, lt["cascade"], attitude, cascade, getattr(base, "tilt_filter", 0.0))
+            for key in ("cascade", "noise_command"):
+                if key in m:
+                    worst = np.minimum(worst, m[key] if m[key].ndim == 1 else m[key].min(axis=1))
+        return worst
 
     # Speed: the predicted IAE of the nominal unit step (exact sampled loop, eq. (45), (49)).
     n_steps = max(1, int(round(srch.horizon / T)))
@@ -247,6 +281,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
 
     n_eval = 0
     lowest = {"noise": (math.inf, None), "iae": (math.inf, None)}
+    best_limit = [-math.inf, None]
 
     def evaluate(wo, N, Nu, lls, als) -> list:
         """Rows of the (lambda, alpha) candidates within the caps."""
@@ -275,6 +310,17 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
         keep &= iae <= iae_tol
         if not keep.any():
             return out
+        if limit_templates[float(wo)]:
+            idx = np.flatnonzero(keep)
+            lm = np.full(ng.size, -np.inf)
+            for chunk in np.array_split(idx, max(1, idx.size // 128)):
+                lm[chunk] = limit_margin(wo, q0[chunk], q1[chunk], t1[chunk], P[chunk])
+            i = int(np.argmax(lm))
+            if lm[i] > best_limit[0]:
+                best_limit[:] = [float(lm[i]), _Row(None, math.nan, float(wo), N, Nu, float(ll_of[i]), float(al_of[i]))]
+            keep &= lm >= 0.0
+            if not keep.any():
+                return out
         idx = np.flatnonzero(keep)
         for chunk in np.array_split(idx, max(1, idx.size // 512)):
             C, Fp = _responses(q0[chunk], q1[chunk], t1[chunk], P[chunk], tp.omega, T)
@@ -288,7 +334,8 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
 
     pool = []
     # The base design competes too (first, so that it wins ties): auto never returns a worse one.
-    if base_noise <= cap_tol and base_iae <= iae_tol:
+    base_limit = float(limit_margin(base_wo, *(np.array([v]) for v in (bq[0], bq[1], bt[1], base_design.P)))[0])
+    if base_noise <= cap_tol and base_iae <= iae_tol and base_limit >= 0.0:
         tp, _, mask_all = templates_by_wo[float(base_wo)]
         C = C_response(base_design, tp.omega)[None]
         Fp = (base_design.P / (bq[0] + bq[1] * np.exp(-1j * tp.omega * T)))[None]
@@ -301,6 +348,12 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
         if progress:
             progress(f"{loop}: coarse grid done for omega_o = {wo:.4g} ({n_eval} candidates)")
     if not pool:
+        if best_limit[1] is not None:
+            v, r = best_limit
+            names = " and ".join(n for n, on in (("qft.actuator", actuator is not None),
+                                                 ("cascade", with_cascade)) if on)
+            raise Infeasible(f"{loop}: no candidate within the noise and speed caps meets the limit specifications "
+                             f"({names}): best worst-case slack {v:.2f} dB at " + _fmt_params(r.params()))
         if lowest["iae"][1] is not None:
             v, r = lowest["iae"]
             raise Infeasible(f"{loop}.search.step_iae: no candidate within the noise cap {cap:.4g} keeps the "
@@ -348,7 +401,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None) -> T
     need = srch.min_margin_db if objective == "speed" else 0.0
     if not chk.met or m < need:
         caps = f"noise gain <= {cap:.4g}" + (f", step IAE <= {iae_cap:.4g}" if math.isfinite(iae_cap) else "")
-        raise Infeasible(f"{loop}.qft.{SPEC_KEY[spec]}: the {spec} bound {SPEC_EQUATION[spec]} cannot be met at "
+        raise Infeasible(f"{spec_path(loop, spec)}: the {spec} bound {SPEC_EQUATION[spec]} cannot be met at "
                          f"w = {w:g} rad/s: best margin {m:.2f} dB (needed {need:g}) over the search space with "
                          f"{caps} (best candidate " + _fmt_params(r.params()) + ")", (spec, w, m), r.params())
     params = replace(base, controller="adrc-gpc",

@@ -39,8 +39,9 @@ from companion.config import load_file, load_overrides
 from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
+from .cascade import attitude_side, cascade_frequencies, limit_checks, loop_templates
 from .eso_select import select_omega_o
-from .qft import SPECS, check_design, make_templates, noise_frequencies
+from .qft import SPECS, check_design, make_templates, noise_frequencies, spec_path
 from .spec import LOOPS, PLANT_MODELS, load_spec
 
 __all__ = ["add_arguments", "run", "gpc_json", "qft_report"]
@@ -252,10 +253,29 @@ def qft_report(chk, loop: str, params, iv, tuning) -> dict:
             "params": {"omega_o": params.eso.omega_o, "N": params.gpc.N, "Nu": params.gpc.Nu,
                        "lam": params.gpc.lam, "alpha": params.gpc.alpha},
             "met": chk.met, "stable": chk.stable, "max_pole": chk.max_pole, "noise_gain": _num(chk.noise_gain),
-            "worst": {"spec": spec, "omega": w, "margin_db": m}, "frequencies": freqs}
+            "worst": {"spec": spec, "omega": w, "margin_db": m}, "frequencies": freqs,
+            "limits": {name: {"met": bool(np.all(lim.margin_db >= 0)), "worst_margin_db": lim.worst[1],
+                              "worst_omega": lim.worst[0], **{k: _num(v) for k, v in lim.detail.items()},
+                              "omega": [float(x) for x in lim.omega],
+                              "margin_db": [_num(x) for x in lim.margin_db]}
+                       for name, lim in chk.limits.items()}}
 
 
-def _check(args, tuning, params: ControllerParams, loop: str):
+def _intervals(args, spec, params: ControllerParams) -> dict:
+    """loop -> the admissible omega_o interval, for the loops the limit specifications need."""
+    out = {}
+    for name in LOOPS:
+        iv = _interval(args, spec.loop(name), name, getattr(params, name).eso.b0)
+        out[name] = (iv.omega_o_min, iv.omega_o_max)
+    return out
+
+
+def _limits(args, spec, params: ControllerParams, loop: str) -> dict:
+    on = spec.loop(loop).qft.actuator.u_max > 0 or spec.cascade.ratio > 0 or spec.cascade.noise_command > 0
+    return limit_checks(spec, params, loop, _intervals(args, spec, params)) if on else {}
+
+
+def _check(args, spec, tuning, params: ControllerParams, loop: str):
     lp = getattr(params, loop)
     T = params.T
     _check_nyquist(args, tuning, loop, T)
@@ -268,6 +288,7 @@ def _check(args, tuning, params: ControllerParams, loop: str):
                         omega=noise_frequencies(tuning.eso.omega_n, T), b0=lp.eso.b0,
                         discretization=lp.eso.discretization, feedback=g.feedback, noise=True)
     chk = check_design(d, tp, tuning.qft, lp.eso.b0, lp.eso.discretization, noise_templates=tn)
+    chk.limits = _limits(args, replace(spec, **{loop: tuning}), params, loop)
     return lp, d, iv, tp, chk
 
 
@@ -288,6 +309,7 @@ def _print_check(chk, loop, lp, iv, tuning) -> None:
             m = chk.margins[s][i]
             cells.append(f"{m:9.2f}{'!' if m < 0 else ' '}" if np.isfinite(m) else f"{'-':>9} ")
         print(f"  {w:9.3g} " + " ".join(cells))
+    _print_limits(chk)
     spec, w, m = chk.worst()
     print(f"  sampled closed loop: {'stable' if chk.stable else 'UNSTABLE'} for every template plant "
           f"(max |pole| {chk.max_pole:.5f}); noise gain max|u/n| = {chk.noise_gain:.4g}")
@@ -296,13 +318,31 @@ def _print_check(chk, loop, lp, iv, tuning) -> None:
     print(f"  worst margin {m:.2f} dB ({spec} at {w:g} rad/s): {verdict}")
 
 
+def _print_limits(chk) -> None:
+    """The limit specifications' rows (companion.tuning.cascade), when the spec turns them on."""
+    for name, lim in chk.limits.items():
+        w, m = lim.worst
+        d = lim.detail
+        mark = "" if m >= 0 else "!"
+        if name == "actuator":
+            print(f"  actuator limit: peak command max|R u/r| {d['peak_command']:.4g} at {d['at']:.3g} rad/s "
+                  f"<= u_max {d['u_max']:g}: worst margin {m:.2f} dB{mark}")
+        elif name == "cascade":
+            print(f"  cascade: attitude crossover {d['attitude_crossover']:.3g} rad/s / position crossover "
+                  f"{d['position_crossover']:.3g} rad/s = {d['achieved_ratio']:.3g} >= {d['ratio']:g}: "
+                  f"margin {m:.2f} dB{mark}")
+        else:
+            print(f"  noise to command: max|u_att / n_pos| {d['peak_gain']:.4g} (rad/s^2)/m at {d['at']:.3g} rad/s "
+                  f"<= {d['cap']:g}: worst margin {m:.2f} dB at {w:.3g} rad/s{mark}")
+
+
 def _run_qft(args) -> int:
     spec = _spec(args)
     tuning = spec.loop(args.loop)
     if args.model:
         tuning = replace(tuning, qft=replace(tuning.qft, model=args.model))
     params = _params(args.params)
-    lp, d, iv, tp, chk = _check(args, tuning, params, args.loop)
+    lp, d, iv, tp, chk = _check(args, spec, tuning, params, args.loop)
     if args.json:
         _print_json(qft_report(chk, args.loop, lp, iv, tuning))
     else:
@@ -349,14 +389,34 @@ def _run_auto(args) -> int:
     base = _params(args.params)
     _check_nyquist(args, tuning, args.loop, base.T)
     progress = (lambda msg: print(msg, file=sys.stderr)) if args.verbose else None
+    cas = spec.cascade
+    att = None
+    if args.loop == "position" and (cas.ratio > 0 or cas.noise_command > 0):
+        # The inner loop is designed first: the position loop is searched against the given attitude loop.
+        w = cascade_frequencies(base.T, cas.points)
+        iv_att = _interval(args, spec.attitude, "attitude", base.attitude.eso.b0)
+        g = base.attitude.gpc
+        att = attitude_side(design_gpc(base.T, g.N, g.Nu, g.lam, g.alpha),
+                            loop_templates(spec.attitude, base.attitude, (iv_att.omega_o_min, iv_att.omega_o_max),
+                                           base.T, w))
     try:
-        res = autotune(tuning, getattr(base, args.loop), base.T, args.loop, progress=progress)
+        res = autotune(tuning, getattr(base, args.loop), base.T, args.loop, progress=progress, cascade=cas,
+                       attitude=att)
+        out = replace(base, **{args.loop: res.params})
+        chk = res.check
+        chk.limits = _limits(args, spec, out, args.loop)
+        if args.loop == "attitude":
+            # The inner loop is designed first: the cascade specifications bind when the position loop is tuned
+            # against it (and tune qft checks the pair).
+            chk.limits = {k: v for k, v in chk.limits.items() if k == "actuator"}
     except ConfigError as exc:
         _reraise(args, exc)
     except Infeasible as exc:
         raise ConfigError(_where(args), "", f"infeasible tuning: {exc}") from None
-    out = replace(base, **{args.loop: res.params})
-    chk = res.check
+    if not chk.met:
+        name, w, m = chk.worst()
+        raise ConfigError(_where(args), spec_path(args.loop, name),
+                          f"infeasible tuning: the tuned design misses {name} at {w:.4g} rad/s ({m:.2f} dB)")
     spec_, w, m = chk.worst()
     g = res.params.gpc
     header = (f"# adrc-sitl tune auto --loop {args.loop}: objective {chk.extra['objective']}, every QFT bound met "

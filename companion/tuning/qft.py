@@ -58,12 +58,20 @@ __all__ = [
     "SPECS", "SPEC_EQUATION", "SPEC_KEY", "Templates", "make_templates", "phase_grid", "quadratic",
     "forbidden_intervals", "merge_intervals", "Bounds", "bounds_at", "compute_bounds",
     "closed_loop_margins", "tracking_margins", "signed_distance_db", "QFTCheck", "check_design",
-    "noise_frequencies", "noise_gain",
+    "noise_frequencies", "noise_gain", "spec_path",
 ]
 
 SPECS = ("stability", "output", "input")
-SPEC_EQUATION = {"stability": "(38)", "output": "(40)", "input": "(41)", "tracking": "(44)"}
-SPEC_KEY = {"stability": "W_s", "output": "delta2", "input": "delta3", "tracking": "tracking_lower/tracking_upper"}
+SPEC_EQUATION = {"stability": "(38)", "output": "(40)", "input": "(41)", "tracking": "(44)",
+                 "actuator": "(actuator limit)", "cascade": "(cascade)", "noise_command": "(noise to command)"}
+SPEC_KEY = {"stability": "W_s", "output": "delta2", "input": "delta3", "tracking": "tracking_lower/tracking_upper",
+            "actuator": "actuator.u_max", "cascade": "cascade.ratio", "noise_command": "cascade.noise_command"}
+
+
+def spec_path(loop: str, spec: str) -> str:
+    """Where a specification lives in a tuning spec file: the loop's ``qft`` block, or the top-level
+    ``cascade`` block (the two loops together)."""
+    return SPEC_KEY[spec] if spec in ("cascade", "noise_command") else f"{loop}.qft.{SPEC_KEY[spec]}"
 
 
 @dataclass(frozen=True)
@@ -379,24 +387,24 @@ class QFTCheck:
     model: str
     noise_gain: float = float("nan")    # max |u / n| over the noise band (see noise_gain)
     extra: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=dict)    # name -> companion.tuning.cascade.LimitCheck
+
+    def _rows(self):
+        for spec, v in self.margins.items():
+            yield from ((spec, float(w), float(m)) for w, m in zip(self.omega, v) if np.isfinite(m))
+        for name, lim in self.limits.items():
+            yield from ((name, float(w), float(m)) for w, m in zip(lim.omega, lim.margin_db))
 
     @property
     def met(self) -> bool:
-        vals = np.concatenate([v[np.isfinite(v)] for v in self.margins.values()])
-        return bool(self.stable and np.all(vals >= 0))
+        return bool(self.stable and all(m >= 0 for _, _, m in self._rows()))
 
     def worst(self) -> tuple[str, float, float]:
-        """(spec, frequency, margin) of the smallest margin."""
-        best = ("", float("nan"), np.inf)
-        for spec, v in self.margins.items():
-            for w, m in zip(self.omega, v):
-                if np.isfinite(m) and m < best[2]:
-                    best = (spec, float(w), float(m))
-        return best
+        """(spec, frequency, margin) of the smallest margin (the limit specifications included)."""
+        return min(self._rows(), key=lambda r: r[2], default=("", float("nan"), np.inf))
 
     def failures(self) -> list[tuple[str, float, float]]:
-        return [(spec, float(w), float(m)) for spec, v in self.margins.items()
-                for w, m in zip(self.omega, v) if np.isfinite(m) and m < 0]
+        return [r for r in self._rows() if r[2] < 0]
 
 
 def check_design(design: GPCDesign, templates: Templates, qft: QFTSpec, b0: float = 1.0,

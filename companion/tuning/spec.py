@@ -54,13 +54,13 @@ import math
 import pathlib
 from dataclasses import dataclass
 
-from companion.config import load_yaml
+from companion.config import load_yaml, shipped_file
 from companion.control.schema import ConfigError, build, field
 
 __all__ = [
     "TransferSpec", "PositionPlantSet", "AttitudePlantSet", "ESOCriterion", "QFTSpec", "SearchSpec",
     "PositionTuning", "AttitudeTuning", "TuningSpec", "LOOPS", "NOISE_MODELS", "PLANT_MODELS",
-    "TEMPLATE_OMEGA_O", "OBJECTIVES", "load_spec", "check_range", "plant_samples",
+    "TEMPLATE_OMEGA_O", "OBJECTIVES", "load_spec", "check_range", "plant_samples", "ActuatorSpec", "CascadeSpec",
 ]
 
 LOOPS = ("position", "attitude")
@@ -180,6 +180,42 @@ _PAPER_FREQUENCIES = (0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 20.0)
 
 
 @dataclass(frozen=True)
+class ActuatorSpec:
+    """Actuator limit: the command a reference may ask for, max_k |R(jw) u / r (jw)| <= u_max, per frequency.
+
+    u / r is the exact sampled loop's reference -> plant input path (the ESO's compensation included) for every
+    template plant; R(s) is the largest reference amplitude the loop is given at each frequency (for the attitude
+    loop of a position-controlled vehicle: the tilt limit, rolled off above the position loop's bandwidth).
+    ``u_max`` 0 turns the check off (the paper states no actuator limit).
+    """
+
+    u_max: float = field(0.0, ge=0, doc="largest plant input the actuators realize (rad/s^2 or m/s^2); 0: off")
+    reference: TransferSpec = field(default_factory=lambda: TransferSpec((1.0,), (1.0,)),
+                                    doc="reference amplitude spectrum |R(jw)| (rad or m)")
+    points: int = field(40, ge=2, le=2000, doc="log-spaced frequencies from 0.1 rad/s to pi/T")
+
+
+@dataclass(frozen=True)
+class CascadeSpec:
+    """Specifications of the two loops together (:mod:`companion.tuning.cascade`).
+
+    * ``ratio``: time-scale separation, the attitude loop's gain crossover at least ``ratio`` times the position
+      loop's (worst cases over the two templates); 0: off.
+    * ``noise_command``: the position-measurement noise -> attitude command path, position loop (noise -> u_p),
+      the small-angle inversion (1 / g) and the attitude loop's reference -> input path, capped per frequency
+      over the noise band up to pi/T, in (rad/s^2) per m; 0: off.
+
+    ``tune auto`` designs the inner loop first: both are constraints when the position loop is tuned (the
+    attitude loop given), and both are checked by ``tune qft`` for either loop.
+    """
+
+    ratio: float = field(0.0, ge=0, doc="attitude crossover / position crossover at least this; 0: off")
+    noise_command: float = field(0.0, ge=0, doc="cap on |u_att / n_pos| per frequency, (rad/s^2)/m; 0: off")
+    gravity: float = field(9.81, gt=0, doc="m/s^2, the small-angle inversion phi_d = u_p / g")
+    points: int = field(60, ge=2, le=2000, doc="log-spaced frequencies from 0.05 rad/s to pi/T")
+
+
+@dataclass(frozen=True)
 class QFTSpec:
     """Eq. (38)-(47): frequencies, the three bounds' specifications, tracking bounds, models."""
 
@@ -201,6 +237,7 @@ class QFTSpec:
     template_omega_o: str = field("interval", choices=TEMPLATE_OMEGA_O,
                                   doc="interval: omega_o gridded over the admissible interval (the paper's set); "
                                       "design: omega_o fixed at the loop's value")
+    actuator: ActuatorSpec = field(default_factory=ActuatorSpec, doc="actuator limit (off unless u_max > 0)")
 
     def __post_init__(self):
         _check_frequencies("frequencies", self.frequencies)
@@ -284,6 +321,7 @@ class AttitudeTuning:
 class TuningSpec:
     position: PositionTuning = field(default_factory=PositionTuning)
     attitude: AttitudeTuning = field(default_factory=AttitudeTuning)
+    cascade: CascadeSpec = field(default_factory=CascadeSpec)
 
     def loop(self, name: str):
         if name not in LOOPS:
@@ -315,8 +353,13 @@ def plant_samples(plant_set) -> dict:
     return {"kf": table[:, 0], "inertia": table[:, 1], "b": table[:, 2], "a": table[:, 0] / table[:, 1]}
 
 
+SPEC_DIR = pathlib.Path(__file__).resolve().parent / "specs"
+
+
 def load_spec(path: str | pathlib.Path | None = None) -> TuningSpec:
-    """The paper's specifications, or a spec file's (validated; one-line :class:`ConfigError` on bad input)."""
+    """The paper's specifications, or a spec file's: a path or the name of a shipped one (``realistic``)
+    (validated; one-line :class:`ConfigError` on bad input)."""
     if path is None:
         return TuningSpec()
+    path = shipped_file(str(path), SPEC_DIR, "tuning spec")
     return build(TuningSpec, load_yaml(path), str(path))

@@ -154,7 +154,7 @@ def plan_from_args(args) -> RunPlan:
     vehicle = vehicle_config_from_mapping(data, vwhere)
 
     params = load_overrides(ControllerParams, args.params) if args.params else None
-    flight = plan_for(mission, where, params, args.controller, vehicle.attitude, experiment=experiment)
+    flight = plan_for(mission, where, params, args.controller, profile, vehicle.attitude, experiment=experiment)
     try:
         check_control_period(flight.control.T, vehicle.conditions.physics_dt)
     except ConfigError as exc:

@@ -1,0 +1,1 @@
+"""Controller designs per vehicle profile (written by ``adrc-sitl tune auto``): companion/airframes/<profile>.yaml."""

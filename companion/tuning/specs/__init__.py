@@ -1,0 +1,1 @@
+"""Shipped tuning specifications (``adrc-sitl tune ... --spec NAME``)."""
