@@ -82,9 +82,9 @@ def test_unknown_keys_are_still_refused_with_their_path(tmp_path):
 @pytest.mark.parametrize("data, changed", OVERRIDES)
 def test_a_missions_control_block_and_params_layer_over_the_paper(tmp_path, data, changed):
     seg = [{"type": "hold", "duration": 1.0}]
-    m = _write(tmp_path, "m.yaml", {"name": "m", "control": data, "segments": seg})
+    m = _write(tmp_path, "m.yaml", {"name": "m", "profile": "paper", "control": data, "segments": seg})
     assert _changed(PAPER, load_flight_plan(m).control) == changed
-    plain = _write(tmp_path, "plain.yaml", {"name": "plain", "segments": seg})
+    plain = _write(tmp_path, "plain.yaml", {"name": "plain", "profile": "paper", "segments": seg})
     p = _write(tmp_path, "params.yaml", data)
     assert _changed(PAPER, load_flight_plan(plain, params=p).control) == changed
     # --params over a mission's block: both apply, the file's key wins where both set one.
@@ -92,12 +92,13 @@ def test_a_missions_control_block_and_params_layer_over_the_paper(tmp_path, data
     assert sorted(_changed(PAPER, both.control)) == sorted(changed + ["attitude.adrc.omega_c"])
 
 
-def test_the_shipped_square_mission_flies_the_papers_attitude_loop_but_lambda():
+def test_the_shipped_square_mission_flies_the_realistic_airframes_design_and_the_paper_profile_the_papers():
+    from companion.config import AIRFRAME_DIR
+    design = load_overrides(ControllerParams, AIRFRAME_DIR / "realistic.yaml").apply(PAPER)
     plan = load_flight_plan("square")
-    att = plan.control.attitude
-    assert att.gpc.lam == 1e-4
-    assert (att.gpc.N, att.gpc.Nu, att.gpc.alpha, att.eso.omega_o) == (1000, 200, 0.4, 37.5)
-    assert plan.control.position == replace(PAPER.position, controller="adrc-gpc")
+    assert plan.control == replace(design, position=replace(design.position, controller="adrc-gpc"))
+    assert plan.control.attitude != PAPER.attitude and plan.control.position.gpc != PAPER.position.gpc
+    assert load_flight_plan("square", profile="paper").control == PAPER
 
 
 def test_a_run_plan_reads_back_to_the_same_flight():
@@ -119,9 +120,10 @@ def _vehicle_args(**kw):
 def test_the_vehicles_params_file_merges_over_the_airframe(tmp_path, data, changed):
     from sim_bridge.cli import load_configuration
     cfg = _write(tmp_path, "vehicle.yaml", {"attitude": {"adrc": {"omega_c": 70.0}}})
-    _, airframe = load_configuration(_vehicle_args(config=cfg))
+    _, airframe = load_configuration(_vehicle_args(config=cfg, profile="paper"))
     assert _changed(PAPER.attitude, airframe.attitude) == ["adrc.omega_c"]
-    _, control = load_configuration(_vehicle_args(config=cfg, params=_write(tmp_path, "p.yaml", data)))
+    _, control = load_configuration(_vehicle_args(config=cfg, profile="paper",
+                                                  params=_write(tmp_path, "p.yaml", data)))
     assert _changed(airframe, control) == changed
 
 

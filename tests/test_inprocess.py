@@ -15,15 +15,15 @@ from sim_bridge.inprocess import fly_mission
 from sim_bridge.launch import add_arguments, plan_from_args
 
 
-def test_the_realistic_square_in_process_pid_passes_adrc_gpc_does_not():
+def test_the_realistic_square_in_process_with_the_airframes_design_and_with_the_papers_laws():
     cfg = load_vehicle_config("realistic")
-    pid = fly_mission(load_flight_plan("square", controller="pid"), cfg, max_time=120)
-    assert pid.event == "landed" and pid.completed and pid.control.failure() == ""
-    assert [o["type"] for o in pid.control.outcomes] == ["takeoff", "waypoints", "yaw", "land"]
     gpc = fly_mission(load_flight_plan("square"), cfg, max_time=120)
-    assert gpc.event == "landed" and not gpc.completed
-    assert gpc.control.failure().startswith("segment 2/4 waypoints: settle_error")
+    assert gpc.event == "landed" and gpc.completed and gpc.control.failure() == ""
+    assert [o["type"] for o in gpc.control.outcomes] == ["takeoff", "waypoints", "yaw", "land"]
     assert len(gpc.truth) >= gpc.control.samples       # the vehicle's truth covers every armed period
+    # The paper's laws (the airframe's design not applied): an honest failure (they diverge in the square).
+    paper = fly_mission(load_flight_plan("square", profile="paper"), cfg, max_time=120)
+    assert not paper.completed and paper.control.failure().startswith("segment 2/4 waypoints: ")
 
 
 @pytest.mark.slow

@@ -13,12 +13,15 @@ import signal
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 import time
 
 import pytest
 import yaml
 
 from companion import cli
+from companion.control.params import ControllerParams
+from companion.control.schema import to_mapping
 from companion.metrics import LABELS
 from companion.offboard import ROW_NAMES, read_flight_csv
 from sim_bridge.experiment import load_experiment, run_experiment
@@ -209,20 +212,26 @@ def test_paper_experiments_over_mavlink(launch, name, bounds):
     assert cond["noise"]["position_power"] == exp.noise.position_power and cond["seed"] == exp.seed == s["seed"]
 
 
-def test_realistic_takeoff_square_land(launch):
-    """PID flies the realistic square to every criterion; the paper's ADRC-GPC limit-cycles against the
-    airframe's limits and the run says so (exit 1, the criterion named), though it lands and disarms."""
-    r = launch("--mission", "square", "--controller", "pid")
+def test_realistic_takeoff_square_land(launch, tmp_path):
+    """The realistic airframe's design flies the square to every criterion over the wire (ADRC-GPC, nothing
+    overridden); the paper's laws (attitude lambda 1e-4) limit-cycle against the airframe's limits and the
+    run says so (exit 1, the criterion named), though it lands and disarms."""
+    r = launch("--mission", "square")
     assert r.wait() == 0, r.stderr()
     s = r.summary()
-    assert s["completed"] and s["profile"] == "realistic"
+    assert s["completed"] and s["profile"] == "realistic" and s["controller"] == "adrc-gpc"
     assert [seg["type"] for seg in s["segments"]] == ["takeoff", "waypoints", "yaw", "land"]
     assert all(seg["passed"] for seg in s["segments"]), s["segments"]
+    hold = s["segments"][1]["criteria"]
+    assert hold["settle_error"]["limit"] == 0.05 and hold["tilt_pp"]["limit"] == 0.02
     for a in ("x", "y", "z"):
         assert s["iae"][a] < 4.0 and s["peak_error"][a] < 0.6, (a, s["iae"][a], s["peak_error"][a])
     assert s["time_in_offboard"] > 25.0
     assert "landed at" in r.stderr()
-    r = launch("--mission", "square")
+    paper = tmp_path / "paper.yaml"
+    paper.write_text(yaml.safe_dump(to_mapping(replace(ControllerParams(), attitude=replace(
+        ControllerParams().attitude, gpc=replace(ControllerParams().attitude.gpc, lam=1e-4))))))
+    r = launch("--mission", "square", "--params", str(paper))
     assert r.wait() == 1, r.stderr()
     s = r.summary()
     assert not s["completed"] and s["exit_code"] == 1 and s["controller"] == "adrc-gpc"

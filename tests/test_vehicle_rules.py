@@ -424,6 +424,7 @@ def test_rtl_reaching_home_lands():
     assert navigator.update(s, ref, 0.3, 0.1, 2.0) == (s, ())
     home, ev = navigator.update(s, ref, 0.2, 0.2, 2.0)
     assert (home.main, home.sub) == (AUTO, LAND) and ev == ()
+    assert navigator.update(s, ref, 0.2, 0.2, 2.0, vx=-0.5) == (s, ())                   # passing through
     assert navigator.update(s, None, 0.0, 0.0, 2.0) == (s, ())                          # nothing flying
 
 

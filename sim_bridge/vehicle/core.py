@@ -318,7 +318,7 @@ class Vehicle:
                                          landing=self.nav is not None and self._l_armed)
         if s.armed:
             params = self.params.values
-            s, ev = navigator.update(s, self.nav, x[0], x[1], x[2])
+            s, ev = navigator.update(s, self.nav, x[0], x[1], x[2], x[6], x[7])
             events += ev
             s, ev = land_detector.auto_disarm(s, t, params, ground=ground)
             events += ev

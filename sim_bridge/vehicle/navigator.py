@@ -15,8 +15,9 @@ the multicopter position controller flies; this vehicle's position loop is the p
 
 Completion (:func:`update`): a takeoff within 15 cm of its altitude switches to AUTO_LOITER, as
 Commander.cpp does when the navigator reports the takeoff finished ("Transition mode to loiter or
-auto-mission after takeoff is completed", COM_TAKEOFF_ACT 0); a return within 30 cm of home
-switches to AUTO_LAND (PX4's RTL lands as its last phase; this vehicle reports that phase as LAND).
+auto-mission after takeoff is completed", COM_TAKEOFF_ACT 0); a return within 30 cm of home, the
+vehicle slower than 0.3 m/s there (PX4 descends once the return point is reached and the vehicle
+holds it, not while it passes through), switches to AUTO_LAND (PX4's RTL lands as its last phase; this vehicle reports that phase as LAND).
 Between auto behaviours the reference carries over (bumpless); from OFFBOARD or the ground a new
 one starts at the measured state.
 """
@@ -35,7 +36,8 @@ from .commander import LAND, OFFBOARD, RTL, TAKEOFF, TERMINATE, Event, Status
 __all__ = ["Reference", "TAKEOFF_REACHED", "HOME_REACHED", "enter", "advance", "update"]
 
 TAKEOFF_REACHED = 0.15     # m below the takeoff altitude: takeoff complete
-HOME_REACHED = 0.3         # m from home (horizontally): return complete
+HOME_REACHED = 0.3         # m from home (horizontally): return complete ...
+HOME_STOPPED = 0.3         # m/s horizontal speed: ... once the vehicle has stopped there
 
 _AUTO, _SUB_TAKEOFF, _SUB_RTL = int(MainMode.AUTO), int(AutoSubMode.TAKEOFF), int(AutoSubMode.RTL)
 
@@ -87,13 +89,16 @@ def advance(ref: Reference, T: float, params: Mapping[str, float], ground: bool)
     return ref
 
 
-def update(s: Status, ref: Reference | None, x: float, y: float, z: float) -> tuple[Status, tuple[Event, ...]]:
-    """The mode change a completed takeoff or return causes, for the true position (x, y, z)."""
+def update(s: Status, ref: Reference | None, x: float, y: float, z: float, vx: float = 0.0,
+           vy: float = 0.0) -> tuple[Status, tuple[Event, ...]]:
+    """The mode change a completed takeoff or return causes, for the true position (x, y, z) and horizontal
+    velocity (vx, vy): a return completes at home with the vehicle stopped, not passing through it."""
     if ref is None or s.main != _AUTO:
         return s, ()
     if ref.kind == TAKEOFF and s.sub == _SUB_TAKEOFF and z >= ref.alt - TAKEOFF_REACHED:
         return (commander.set_mode(s, MainMode.AUTO, AutoSubMode.LOITER),
                 (Event(mavlink.MAV_SEVERITY_INFO, "Takeoff complete"),))
-    if ref.kind == RTL and s.sub == _SUB_RTL and math.hypot(x, y) < HOME_REACHED:
+    if ref.kind == RTL and s.sub == _SUB_RTL and math.hypot(x, y) < HOME_REACHED and \
+            math.hypot(vx, vy) < HOME_STOPPED:
         return commander.set_mode(s, MainMode.AUTO, AutoSubMode.LAND), ()
     return s, ()
