@@ -114,3 +114,22 @@ def test_the_tilt_filter_is_the_response_it_states():
     assert tilt_filter_response(0.0, [w], T)[0] == 1.0
     f.reset((0.1, -0.2))
     assert f.step((0.1, -0.2)) == pytest.approx((0.1, -0.2))
+
+
+def test_robustness_draws_are_seeded_and_within_the_spread():
+    from sim_bridge.robustness import PERTURBED, perturbations
+    a, b = perturbations(50, 0.2, 7), perturbations(50, 0.2, 7)
+    assert a == b and a != perturbations(50, 0.2, 8)
+    vals = np.array([[getattr(p, k) for k in PERTURBED] for p in a])
+    assert np.all(np.abs(vals) <= 0.2) and vals.std() > 0.05
+
+
+@pytest.mark.slow
+def test_adrc_gpc_is_stable_on_every_drawn_realistic_vehicle():
+    """25 of the 200 draws the README's table flies (seed 2026): every one takes off, flies the paper's
+    set-point experiment to its criteria and lands; the IAE spread stays near the nominal vehicle's."""
+    from sim_bridge.robustness import fly_draws, perturbations, summarize
+    results = fly_draws("realistic-setpoint", perturbations(200, 0.2, 2026)[:25], "adrc-gpc")
+    s = summarize(results)
+    assert s["stable"] == 1.0 and s["completed"] == 1.0, s["unstable"]
+    assert s["iae"]["x"]["max"] < 3.0 and s["iae"]["z"]["max"] < 3.0

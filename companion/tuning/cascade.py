@@ -39,7 +39,7 @@ from .qft import Templates, make_templates
 __all__ = [
     "LIMIT_SPECS", "LimitCheck", "AttitudeSide", "limit_frequencies", "cascade_frequencies", "reference_to_input",
     "noise_to_input", "crossover", "actuator_margins", "loop_templates", "attitude_side", "position_limit_margins",
-    "limit_checks",
+    "limit_checks", "design_of",
 ]
 
 LIMIT_SPECS = ("actuator", "cascade", "noise_command")
@@ -156,7 +156,8 @@ class LimitCheck:
         return float(self.omega[i]), float(self.margin_db[i])
 
 
-def _design(lp, T: float):
+def design_of(lp, T: float):
+    """The GPC design of a loop's parameters ``lp`` at period T."""
     g = lp.gpc
     return design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
 
@@ -173,7 +174,7 @@ def limit_checks(spec, params, loop: str, intervals: dict) -> dict:
     if act.u_max > 0:
         w = limit_frequencies(T, act.points)
         t = loop_templates(tuning, lp, intervals[loop], T, w)
-        d = _design(lp, T)
+        d = design_of(lp, T)
         C, Fp = C_response(d, w)[None], Fp_response(d, w)[None]
         ur = reference_to_input(C, Fp, t)[0].max(axis=-1) * act.reference.magnitude(w)
         out["actuator"] = LimitCheck("actuator", w, actuator_margins(C, Fp, t, act)[0],
@@ -182,10 +183,10 @@ def limit_checks(spec, params, loop: str, intervals: dict) -> dict:
     cas = spec.cascade
     if cas.ratio > 0 or cas.noise_command > 0:
         w = cascade_frequencies(T, cas.points)
-        att = attitude_side(_design(params.attitude, T),
+        att = attitude_side(design_of(params.attitude, T),
                             loop_templates(spec.attitude, params.attitude, intervals["attitude"], T, w))
         tp = loop_templates(spec.position, params.position, intervals["position"], T, w)
-        m = position_limit_margins(C_response(_design(params.position, T), w)[None], tp, att, cas,
+        m = position_limit_margins(C_response(design_of(params.position, T), w)[None], tp, att, cas,
                                    params.position.tilt_filter)
         if "cascade" in m:
             wp = float(m["crossover"][0])

@@ -12,8 +12,9 @@ Sub-subcommands:
 * ``auto --loop position|attitude --out FILE``: search the parameters and
   write a controller parameter file (the other loop is kept).
 
-``--spec FILE`` replaces the paper's tuning specifications
-(:mod:`companion.tuning.spec`); ``--plot DIR`` writes the PNG figures
+``--spec FILE|NAME`` replaces the paper's tuning specifications
+(:mod:`companion.tuning.spec`; ``realistic`` is shipped: the realistic airframe's, with the limit
+specifications of :mod:`companion.tuning.cascade`); ``--plot DIR`` writes the PNG figures
 (Fig. 8-9 for ``eso``, Fig. 10-12 for ``qft``).  Bad input (spec or
 parameter files, values, an unreachable or infeasible specification) is one
 line on stderr and exit code 2.
@@ -35,14 +36,14 @@ import yaml
 from companion.cli import UsageError
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
-from companion.config import load_file, load_overrides
+from companion.config import load_file, load_overrides, shipped_file
 from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
-from .cascade import attitude_side, cascade_frequencies, limit_checks, loop_templates
+from .cascade import attitude_side, cascade_frequencies, design_of, limit_checks, loop_templates
 from .eso_select import select_omega_o
 from .qft import SPECS, check_design, make_templates, noise_frequencies, spec_path
-from .spec import LOOPS, PLANT_MODELS, load_spec
+from .spec import LOOPS, PLANT_MODELS, SPEC_DIR, load_spec
 
 __all__ = ["add_arguments", "run", "gpc_json", "qft_report"]
 
@@ -103,7 +104,9 @@ def _spec(args):
 
 
 def _where(args) -> str:
-    return args.spec if getattr(args, "spec", None) else "tuning spec (paper defaults)"
+    if not getattr(args, "spec", None):
+        return "tuning spec (paper defaults)"
+    return str(shipped_file(args.spec, SPEC_DIR, "tuning spec"))
 
 
 def _reraise(args, exc: ConfigError):
@@ -395,8 +398,7 @@ def _run_auto(args) -> int:
         # The inner loop is designed first: the position loop is searched against the given attitude loop.
         w = cascade_frequencies(base.T, cas.points)
         iv_att = _interval(args, spec.attitude, "attitude", base.attitude.eso.b0)
-        g = base.attitude.gpc
-        att = attitude_side(design_gpc(base.T, g.N, g.Nu, g.lam, g.alpha),
+        att = attitude_side(design_of(base.attitude, base.T),
                             loop_templates(spec.attitude, base.attitude, (iv_att.omega_o_min, iv_att.omega_o_max),
                                            base.T, w))
     try:

@@ -45,6 +45,11 @@ on the sampled loop); no design at its speed meets W_s, so the attitude
 search defaults to ``objective: speed`` (the fastest design that meets
 every bound).
 
+Limits the paper does not state (off unless a spec turns them on; :mod:`companion.tuning.cascade`):
+``<loop>.qft.actuator`` (the command a reference asks for within the actuator's authority) and the
+top-level ``cascade`` block (time-scale separation of the two loops, the position-noise ->
+attitude-command path).  ``--spec realistic`` (``specs/realistic.yaml``) is the realistic airframe's.
+
 Every range is ``[min, max]`` (min == max fixes the value); the uncertainty
 grid puts ``grid`` linearly spaced values in each range (the intervals of eq. (35)-(37)).
 """
