@@ -3,7 +3,7 @@
 Each subcommand is a module that provides ``add_arguments(parser)`` and
 ``run(args) -> int``.  Subcommands are registered as entry points of the
 group ``adrc_sitl.commands`` (``pyproject.toml``): the companion's own
-(``companion``, ``tune``) and the simulator's (``vehicle``, ``launch``,
+(``companion``, ``tune``, ``keygen``) and the simulator's (``vehicle``, ``launch``,
 ``reproduce``, ``bench``, in :mod:`sim_bridge`).  This dispatcher imports only
 the module of the subcommand it runs, and knows the simulator's commands only
 through their registration, so ``adrc-sitl companion`` on a companion
@@ -26,8 +26,8 @@ __all__ = ["main", "standalone_main", "UsageError", "positive", "commands", "EXI
 
 GROUP = "adrc_sitl.commands"
 # The companion's own subcommands (also registered; listed here so they start without an entry-point scan).
-OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli"}
-ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "bench")
+OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli", "keygen": "companion.keygen"}
+ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "bench", "keygen")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 

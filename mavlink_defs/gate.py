@@ -22,8 +22,10 @@ reason             what was wrong
 
 Validators are per message type, ``fn(msg) -> None | str`` (a reason text);
 they run after the generic checks.  The signing policy hook
-``signing(frame_bytes, signed) -> bool`` is where MAVLink 2 signing will
-plug in; by default every well-formed frame passes.
+``signing(frame_bytes, signed) -> bool`` (:class:`mavlink_defs.signing.SignatureCheck`
+when a key is given) runs on every frame with a valid checksum; by default every
+well-formed frame passes.  Frames it refuses are also counted per message type
+(:attr:`InboundGate.refused_unsigned`), with the policy's reason in the detail.
 """
 from __future__ import annotations
 
@@ -75,6 +77,7 @@ class InboundGate:
         self.signing: Callable[[bytes, bool], bool] | None = None
         self.validators: dict[str, list[Callable]] = {}
         self.rejected: Counter = Counter()
+        self.refused_unsigned: Counter = Counter()    # message name -> frames the signing policy refused
         self.accepted = 0
         self._mav = self.mod.MAVLink(None, 0, 0)
         if hasattr(type(self._mav), "decode_generated"):      # the fast decoder of dialect.load()
@@ -171,7 +174,9 @@ class InboundGate:
             i += total
             junk = False
             if self.signing is not None and not self.signing(frame, bool(iflags & _SIGNED)):
-                self._reject("bad_signature", cls.msgname, source)
+                self.refused_unsigned[cls.msgname] += 1
+                why = getattr(self.signing, "why", "")
+                self._reject("bad_signature", f"{cls.msgname} ({why})" if why else cls.msgname, source)
                 continue
             try:
                 # The checksum was verified above; a decoder that can skip it is told so.

@@ -58,6 +58,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--tlog", metavar="PATH", help="write the vehicle-side MAVLink log (.tlog)")
     parser.add_argument("--truth-csv", metavar="PATH",
                         help="write the true paper-frame pose of every armed control period (CSV, no noise)")
+    parser.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key file (adrc-sitl keygen): "
+                        "accept only frames signed with it, sign every frame sent")
+    parser.add_argument("--unsigned-readonly", action="store_true",
+                        help="with --signing-key: still answer unsigned read-only requests (heartbeats, parameter "
+                             "and mission reads, TIMESYNC, PING)")
 
 
 def _usage(msg: str):
@@ -111,9 +116,13 @@ def build_server(args):
     if args.instance not in INSTANCES:
         raise _usage(f"--instance {args.instance}: allowed {INSTANCES.start}..{INSTANCES.stop - 1} "
                      "(system id N+1 <= 255)")
+    from companion.keygen import signing_key
     from companion.runfolder import check_writable
     for flag, path in (("--tlog", args.tlog), ("--truth-csv", args.truth_csv)):
         check_writable(flag, path)        # before anything is bound or written
+    key = signing_key(args.signing_key)
+    if args.unsigned_readonly and key is None:
+        raise _usage("--unsigned-readonly: only with --signing-key")
     cfg, control = load_configuration(args)
     off_ep, gcs_ep, off_port, gcs_port = default_endpoints(args.instance)
     off_local = gcs_local = None
@@ -143,7 +152,8 @@ def build_server(args):
         raise ConfigError(args.params or "params", "", str(exc)) from None
     try:
         return VehicleServer(vehicle, off_ep, gcs_ep, off_local, gcs_local, lockstep=args.lockstep,
-                             tlog_path=args.tlog, truth_path=args.truth_csv)
+                             tlog_path=args.tlog, truth_path=args.truth_csv, signing_key=key,
+                             unsigned_readonly=args.unsigned_readonly)
     except LinkError as exc:
         raise _usage(str(exc)) from None
 

@@ -48,6 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_defs import dialect
 from mavlink_defs.connection import Endpoint
 from mavlink_defs.gate import InboundGate
+from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, decode_custom_mode
 from mavlink_defs.tlog import TlogWriter
 from sim_bridge import telemetry
@@ -177,7 +178,7 @@ class VehicleServer:
 
     def __init__(self, vehicle: Vehicle, offboard: Endpoint, gcs: Endpoint, offboard_local: tuple[str, int] | None,
                  gcs_local: tuple[str, int] | None, lockstep: bool = True, tlog_path: str | None = None,
-                 truth_path: str | None = None):
+                 truth_path: str | None = None, signing_key: bytes | None = None, unsigned_readonly: bool = False):
         self.v = vehicle
         self.mod = dialect.load()
         self.lockstep = lockstep
@@ -199,6 +200,13 @@ class VehicleServer:
         except LinkError:
             self.close()
             raise
+        self.signed = signing_key is not None
+        if self.signed:
+            # MAVLink 2 signing (mavlink_defs.signing): commanding messages only signed with the key; the
+            # read-only requests unsigned only if asked; every frame sent signed (link ids 1, 2).
+            self.gate.signing = SignatureCheck(signing_key, READ_ONLY if unsigned_readonly else ())
+            for link_id, link in enumerate(self.links, start=1):
+                enable_signing(link.mav, signing_key, link_id)
         try:
             if tlog_path:
                 self.tlog = TlogWriter(tlog_path)

@@ -27,6 +27,7 @@ from companion.offboard import ROW_NAMES, read_flight_csv
 from sim_bridge.experiment import load_experiment, run_experiment
 from sim_bridge.paper import PAPER_IAE
 from mavlink_defs.connection import connect, free_udp_port as free_port
+from mavlink_defs.signing import enable_signing, write_key
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -244,32 +245,43 @@ def test_realistic_takeoff_square_land(launch, tmp_path):
 # --------------------------------------------------------------------------- a ground station takes over
 
 def test_ground_station_sees_offboard_then_takes_over(launch, tmp_path):
+    """A ground station without the run's signing key is refused (counted and reported); with it, its
+    mode change takes the vehicle over and the companion reports the take-over."""
+    key_file = tmp_path / "gcs.key"
+    key = write_key(key_file)
     gcs_port = free_port()
     gcs = connect(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
     try:
-        r = launch("--mission", str(long_mission(tmp_path)), gcs_port=gcs_port)
+        r = launch("--mission", str(long_mission(tmp_path)), "--signing-key", str(key_file), gcs_port=gcs_port)
         seen = {"offboard_armed": False, "position": False}
         deadline = time.monotonic() + 30
-        sent = False
+        unsigned_sent = signed_sent = refused = False
+        main, sub = mode_from_name("AUTO_LOITER")
         while time.monotonic() < deadline and r.p.poll() is None:
             m = gcs.recv_match(blocking=True, timeout=0.5)
             if m is None:
                 continue
             t = m.get_type()
             if t == "HEARTBEAT" and m.get_srcComponent() == 1:
-                main, _ = decode_custom_mode(m.custom_mode)
-                if main == MainMode.OFFBOARD and m.base_mode & 128:
+                mode, _ = decode_custom_mode(m.custom_mode)
+                if mode == MainMode.OFFBOARD and m.base_mode & 128:
                     seen["offboard_armed"] = True
             elif t in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
                 seen["position"] = True
-            if all(seen.values()) and not sent:
-                main, sub = mode_from_name("AUTO_LOITER")
+            elif t == "STATUSTEXT" and "COMMAND_LONG (unsigned)" in m.text:
+                refused = True
+            if all(seen.values()) and not unsigned_sent:
                 gcs.mav.command_long_send(m.get_srcSystem(), 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
-                sent = True
-            if sent and t == "COMMAND_ACK" and m.command == 176:
+                unsigned_sent = True
+            if t == "COMMAND_ACK" and m.command == 176:
+                assert signed_sent, "an unsigned DO_SET_MODE was answered"
                 assert m.result == 0
                 break
-        assert seen == {"offboard_armed": True, "position": True} and sent
+            if refused and not signed_sent:
+                enable_signing(gcs.mav, key, link_id=7)
+                gcs.mav.command_long_send(m.get_srcSystem(), 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
+                signed_sent = True
+        assert seen == {"offboard_armed": True, "position": True} and refused and signed_sent
         code = r.wait(30)
     finally:
         gcs.close()

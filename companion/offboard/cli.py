@@ -55,6 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="after a feedback loss, wait for the feedback and resume instead of exiting")
     p.add_argument("--resume-timeout", type=float, default=30.0, metavar="S",
                    help="with --resume: how long to wait for the feedback (default 30)")
+    p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key file (adrc-sitl keygen): sign every "
+                   "frame, accept only frames signed with it from the vehicle")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's first heartbeat (default 10)")
 
@@ -93,6 +95,8 @@ def run(args) -> int:
     mission = plan.mission
     for flag, path in (("--tlog", args.tlog), ("--csv", args.csv), ("--result", args.result)):
         check_writable(flag, path)   # before any socket is opened: bad input loses nothing
+    from companion.keygen import signing_key
+    key = signing_key(args.signing_key)
     conn = open_link(args.connect)
     machine = args.status_json
     out = sys.stdout
@@ -107,7 +111,7 @@ def run(args) -> int:
 
     tlog = TlogWriter(args.tlog) if args.tlog else None
     client = OffboardClient(conn, plan, url=args.connect, options=opts, tlog=tlog, csv_path=args.csv,
-                            log=log, on_status=on_status)
+                            log=log, on_status=on_status, signing_key=key)
     previous = signal.signal(signal.SIGTERM, lambda *_: client.request_stop(EXIT_TERMINATED, "terminated"))
     try:
         log(f"mission {mission.name} ({len(mission.segments)} segments), waiting for a vehicle on {args.connect}")

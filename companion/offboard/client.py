@@ -55,7 +55,8 @@ class OffboardClient:
     """The companion's MAVLink side: handshake, OFFBOARD entry, one setpoint per state, monitoring."""
 
     def __init__(self, conn, plan: FlightPlan, url: str = "", options: ClientOptions = ClientOptions(),
-                 tlog: TlogWriter | None = None, csv_path=None, log=None, on_status=None):
+                 tlog: TlogWriter | None = None, csv_path=None, log=None, on_status=None,
+                 signing_key: bytes | None = None):
         from mavlink_defs.gate import InboundGate
         self.conn = conn
         self.url = url
@@ -70,6 +71,14 @@ class OffboardClient:
         self.on_status = on_status
         self.gate = InboundGate(COMPANION_SYSID, COMPANION_COMPID, module=getattr(conn, "dialect_module", None))
         self.mav = conn.mav
+        self.signing = None
+        if signing_key is not None:
+            # MAVLink 2 signing: every frame sent signed; only signed frames accepted, and once the vehicle is
+            # found only those of its autopilot (mavlink_defs.signing).
+            from mavlink_defs.signing import SignatureCheck, enable_signing
+            self.signing = SignatureCheck(signing_key)
+            self.gate.signing = self.signing
+            enable_signing(self.mav, signing_key, link_id=1)
         if tlog is not None:
             self.mav.set_send_callback(tlog.write)
         self.ph = ph.start(ph.PhaseConfig(
@@ -120,6 +129,8 @@ class OffboardClient:
     # -- the actions -------------------------------------------------------------------------------
     def _use_vehicle(self, a: ph.UseVehicle) -> None:
         self.target = (a.system, a.component)
+        if self.signing is not None:
+            self.signing.sources = frozenset((self.target,))
         self.epoch["heartbeat"] = time.time()
         self.vehicle_type = a.type_name
 
@@ -378,7 +389,7 @@ class OffboardClient:
             "states_received": self.states, "setpoints_sent": self.setpoints,
             "segments": c.outcomes if c else [],
             "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
-            "rejected_inbound": dict(self.gate.rejected),
+            "rejected_inbound": dict(self.gate.rejected), "signed": self.signing is not None,
             "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],
             "wall_time": time.monotonic() - self._t_start, "epoch": dict(self.epoch, end=time.time()),
         }

@@ -60,6 +60,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--feedback-timeout", type=float, default=None, metavar="S",
                    help="companion: seconds without state before it stops streaming")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    sign = p.add_mutually_exclusive_group()
+    sign.add_argument("--signing-key", metavar="KEY",
+                      help="MAVLink 2 signing key file for both links (default: a new key per run, signing.key in "
+                           "the run folder; a ground station must sign with it to command the vehicle)")
+    sign.add_argument("--no-signing", action="store_true",
+                      help="no message signing: anyone who can reach the ports can command the vehicle")
 
 
 def launch(plan: RunPlan, run_dir: pathlib.Path, err=sys.stderr) -> dict:

@@ -57,6 +57,8 @@ class RunPlan:
     out: pathlib.Path
     plots: bool
     json: bool
+    signing_key: pathlib.Path | None = None    # a given key file; None: a new key per run (unless unsigned)
+    signing: bool = True
 
     @property
     def mission(self):
@@ -78,7 +80,9 @@ class RunPlan:
         return dict(self.flight.blocks(), vehicle=to_mapping(self.vehicle),
                     launch={"profile": self.profile, "lockstep": not self.realtime, "controller": self.controller,
                             "seed": self.vehicle.conditions.seed, "instance": self.instance,
-                            "mission_file": str(self.mission_file)})
+                            "mission_file": str(self.mission_file),
+                            "signing": (str(self.signing_key) if self.signing_key else "per run") if self.signing
+                            else False})
 
     def write(self, run_dir: pathlib.Path) -> pathlib.Path:
         head = "# adrc-sitl launch: the run's inputs, resolved once; both processes read this file (--plan)\n"
@@ -165,5 +169,9 @@ def plan_from_args(args) -> RunPlan:
     realtime = bool(args.realtime)
     # Lockstep runs at tens of times real time; allow real time plus start-up either way.
     timeout = args.timeout if args.timeout is not None else 60.0 + flight_time * (1.5 if realtime else 1.0)
+    if args.signing_key is not None:
+        from companion.keygen import signing_key
+        signing_key(args.signing_key)         # a bad key file is refused before anything starts
     return RunPlan(flight, vehicle, profile, mission_file, realtime, args.instance, gcs_url, args.feedback_timeout,
-                   timeout, flight_time, pathlib.Path(args.out), not args.no_plots, bool(args.json))
+                   timeout, flight_time, pathlib.Path(args.out), not args.no_plots, bool(args.json),
+                   pathlib.Path(args.signing_key) if args.signing_key else None, not args.no_signing)

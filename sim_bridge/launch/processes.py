@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from mavlink_defs.connection import free_udp_port
+from mavlink_defs.signing import write_key
 
 __all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT"]
@@ -41,6 +42,7 @@ class RunFiles:
     companion_log: str = "companion.log"
     companion_result: str = "companion.json"
     summary: str = "summary.json"
+    signing_key: str = "signing.key"
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -187,6 +189,13 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
         "--result", str(run_dir / files.companion_result), "--status-json"]
     if plan.feedback_timeout is not None:
         out.companion_argv += ["--feedback-timeout", str(plan.feedback_timeout)]
+    if plan.signing:
+        key = plan.signing_key
+        if key is None:
+            key = run_dir / files.signing_key
+            write_key(key)                    # mode 0600, for this run only
+        out.vehicle_argv += ["--signing-key", str(key)]
+        out.companion_argv += ["--signing-key", str(key)]
     ready = threading.Event()
     ready_line: list[str] = []
     vehicle_err: list[str] = []
