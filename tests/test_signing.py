@@ -220,7 +220,8 @@ def test_a_rogue_client_cannot_fly_a_signed_vehicle(signed_vehicle):
 @pytest.mark.parametrize("signed", [False, True])
 def test_a_companion_with_a_key_ignores_an_unsigned_vehicle(tmp_path, signed):
     """A fake PX4 heartbeat on the companion's port: unsigned, the companion never takes it for its vehicle
-    (no HEARTBEAT from a vehicle, exit 2); signed with the key, it does (and asks for MPC_THR_HOVER)."""
+    (no HEARTBEAT from a vehicle, exit 2); signed with the key, it does (then gives up: the fake never
+    answers its parameter request)."""
     key_path = tmp_path / "key"
     key = write_key(key_path)
     port = free_udp_port()
@@ -234,7 +235,7 @@ def test_a_companion_with_a_key_ignores_an_unsigned_vehicle(tmp_path, signed):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         import time
-        deadline = time.monotonic() + 2.5
+        deadline = time.monotonic() + 30     # the companion ends by itself: no vehicle, or no answer to it
         while time.monotonic() < deadline and p.poll() is None:
             hb = mod.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
                                                mavlink.MAV_STATE_STANDBY, 3)
