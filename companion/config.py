@@ -72,6 +72,9 @@ def load_yaml(path: str | os.PathLike) -> Any:
         loc = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(str(p), "", f"invalid YAML: {loc}{problem}") from None
+    except RecursionError:
+        raise ConfigError(str(p), "", "invalid YAML: nested too deeply (no configuration needs more than a few "
+                                      "levels)") from None
 
 
 def load_mapping(path: str | os.PathLike) -> dict:

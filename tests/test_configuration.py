@@ -151,6 +151,7 @@ def test_reproduce_with_a_partial_params_file_keeps_the_other_values(tmp_path):
     (b"\xff\xfegarbage", "not a UTF-8 text file"),
     (b"[1, 2\n", "invalid YAML: line 2"),
     (b"- a\n- b\n", "expected a mapping at the top level"),
+    (b"a: " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested too deeply"),
 ])
 def test_broken_or_binary_yaml_is_one_line(tmp_path, content, words):
     p = tmp_path / "bad.yaml"
