@@ -104,6 +104,10 @@ def connect(url: str, source_system: int = 255, source_component: int = 190, wha
         raise EndpointError(f"{what} {url}: cannot resolve host: {exc.strerror}") from None
     except OSError as exc:
         raise EndpointError(f"{what} {url}: cannot open: {exc.strerror or exc}") from None
+    if ep.mode == "udpin":
+        # pymavlink binds udpin sockets with SO_REUSEADDR, which lets a second socket bind the same port and
+        # take its datagrams; cleared, a later bind of the port fails (EADDRINUSE) instead.
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
     conn.mav = mod.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     conn.mav.robust_parsing = conn.robust_parsing
     conn.WIRE_PROTOCOL_VERSION = mod.WIRE_PROTOCOL_VERSION

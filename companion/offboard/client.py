@@ -42,6 +42,7 @@ _NOT_AUTOPILOTS = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, ma
                    mavlink.MAV_TYPE_ADSB)
 _ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+_UDP_MAX = 65535
 
 
 class _Stop(Exception):
@@ -89,6 +90,9 @@ class OffboardClient:
                     ph.SendNeutral: self._send_neutral, ph.StartMission: self._start_mission, ph.Fly: self._fly,
                     ph.ResumeLaws: self._resume_laws, ph.Log: self._log, ph.Stop: self._stop}
         self.target = None              # (sysid, compid) of the vehicle's autopilot
+        self.vehicle_addr = None        # its UDP address: once found, nothing else is read or written to
+        self.foreign = 0                # datagrams from other addresses, dropped
+        self._rx_addr = None
         self.vehicle_type = None
         self.hover: float | None = None
         self.control: ControlStep | None = None
@@ -129,6 +133,12 @@ class OffboardClient:
     # -- the actions -------------------------------------------------------------------------------
     def _use_vehicle(self, a: ph.UseVehicle) -> None:
         self.target = (a.system, a.component)
+        # Follow this vehicle only: its address is the one the companion reads from and writes to (pymavlink's
+        # udpin would answer every sender, and a sender of a spoofed HEARTBEAT would be heard as the vehicle).
+        self.vehicle_addr = self._rx_addr
+        if self.vehicle_addr is not None and hasattr(self.conn, "clients"):
+            self.conn.clients = {self.vehicle_addr}
+            self.conn.clients_last_alive = {self.vehicle_addr: time.time()}
         if self.signing is not None:
             self.signing.sources = frozenset((self.target,))
         self.epoch["heartbeat"] = time.time()
@@ -227,7 +237,7 @@ class OffboardClient:
 
     def _loop(self) -> None:
         port = self.conn.port
-        recv = self.conn.recv
+        recvfrom = port.recvfrom
         feed = self.gate.feed
         while True:
             if self.stop_flag is not None:
@@ -238,11 +248,21 @@ class OffboardClient:
             if not r:
                 continue
             while True:
-                data = recv()
-                if not data:
+                try:
+                    data, addr = recvfrom(_UDP_MAX)
+                except (BlockingIOError, InterruptedError):
                     break
+                except OSError:
+                    break          # e.g. an ICMP port-unreachable reported on the socket
+                if self.vehicle_addr is not None and addr != self.vehicle_addr:
+                    if not self.foreign:
+                        self.log(f"ignoring datagrams from {addr[0]}:{addr[1]}: not the vehicle's address "
+                                 f"{self.vehicle_addr[0]}:{self.vehicle_addr[1]}")
+                    self.foreign += 1
+                    continue
+                self._rx_addr = addr
                 t_rx = time.perf_counter_ns()
-                for msg in feed(data):
+                for msg in feed(data, addr):
                     if self.tlog is not None:
                         self.tlog.write(msg)
                     self._handle(msg, t_rx)
@@ -390,6 +410,7 @@ class OffboardClient:
             "segments": c.outcomes if c else [],
             "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
             "rejected_inbound": dict(self.gate.rejected), "signed": self.signing is not None,
+            "foreign_datagrams": self.foreign,
             "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],
             "wall_time": time.monotonic() - self._t_start, "epoch": dict(self.epoch, end=time.time()),
         }

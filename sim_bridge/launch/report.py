@@ -115,7 +115,8 @@ def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: f
         "processes": {"vehicle": {"pid": out.vehicle_pid, "exit": out.vehicle_exit, "argv": out.vehicle_argv},
                       "companion": {"pid": out.companion_pid, "exit": crc, "argv": out.companion_argv}},
         "companion": {k: comp[k] for k in ("latency_us", "states_received", "setpoints_sent", "saturated_steps",
-                                           "thrust_clamped", "rejected_inbound", "modes", "vehicle")
+                                           "thrust_clamped", "rejected_inbound", "foreign_datagrams", "signed", "modes",
+                                           "vehicle")
                       if comp and k in comp},
         "files": {k: v for k, v in files.as_dict().items() if (run_dir / v).exists() or k == "summary"},
         "run_dir": str(run_dir),

@@ -1,0 +1,110 @@
+"""Without signing, the companion follows the vehicle it found: spoofed heartbeats and states from another
+address, and a second socket on its port, change nothing in the flight (lockstep: to the last digit)."""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import yaml
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlink_defs import dialect
+from mavlink_defs.connection import free_udp_port
+from mavlink_defs.px4 import MainMode, custom_mode
+
+
+def _mission(tmp_path):
+    p = tmp_path / "hold.yaml"
+    p.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
+                                 "segments": [{"type": "hold", "duration": 100.0, "position": [1.0, 1.0, 1.0]}]}))
+    return p
+
+
+def _launch(tmp_path, name, attack=None):
+    argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--no-plots", "--no-signing",
+            "--out", str(tmp_path / name), "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}",
+            "--mission", str(_mission(tmp_path))]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    done = threading.Event()
+    lines: list = []
+
+    def read_err():
+        for line in p.stderr:
+            lines.append(line)
+            if "mission starts" in line and attack is not None and not done.is_set():
+                done.set()
+                threading.Thread(target=attack, args=(p.pid,), daemon=True).start()
+
+    t = threading.Thread(target=read_err, daemon=True)
+    t.start()
+    try:
+        out = p.stdout.read()
+        p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    t.join(5)
+    assert p.returncode == 0, "".join(lines)[-3000:]
+    return json.loads(out), done.is_set()
+
+
+def _companion_port(launch_pid: int) -> int:
+    """The companion's UDP port, from the command line of launch's companion child."""
+    children = open(f"/proc/{launch_pid}/task/{launch_pid}/children").read().split()
+    for pid in children:
+        argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        if b"companion.offboard" in argv:
+            url = argv[argv.index(b"--connect") + 1].decode()
+            return int(url.rsplit(":", 1)[1])
+    raise LookupError("no companion child")
+
+
+@pytest.mark.slow
+def test_spoofed_vehicle_messages_and_a_port_thief_change_nothing(tmp_path):
+    clean, _ = _launch(tmp_path, "clean")
+    result = {}
+
+    def attack(launch_pid):
+        try:
+            _attack(launch_pid)
+        except BaseException as exc:        # reported by the assertion below
+            result["error"] = repr(exc)
+
+    def _attack(launch_pid):
+        port = _companion_port(launch_pid)
+        thief = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        thief.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            thief.bind(("127.0.0.1", port))
+            result["thief"] = "bound"
+        except OSError as exc:
+            result["thief"] = exc.errno
+        finally:
+            thief.close()
+        mod = dialect.load()
+        spoof = mod.MAVLink(None, 1, 1)                  # the vehicle's ids, from another address
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for k in range(300):
+                if k % 6 == 0:
+                    hb = mod.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 129,
+                                                       custom_mode(MainMode.POSCTL), mavlink.MAV_STATE_ACTIVE, 3)
+                    s.sendto(bytes(hb.pack(spoof)), ("127.0.0.1", port))
+                od = mod.MAVLink_odometry_message(int(k * 4e3), 1, 12, 1.0, -1.0, -2.5, [1, 0, 0, 0], 0, 0, 0, 0, 0,
+                                                  0, [float("nan")] * 21, [float("nan")] * 21, 0, 0, 0)
+                s.sendto(bytes(od.pack(spoof)), ("127.0.0.1", port))
+                time.sleep(0.004)
+        finally:
+            s.close()
+        result["sent"] = True
+
+    attacked, started = _launch(tmp_path, "attacked", attack)
+    assert started and result.get("sent") and result["thief"] == 98, result        # EADDRINUSE: the port is exclusive
+    assert attacked["completed"] and attacked["exit_code"] == 0
+    assert attacked["companion"]["foreign_datagrams"] >= 300
+    assert attacked["iae"] == clean["iae"]                                     # the flight did not notice
