@@ -21,7 +21,7 @@ import sys
 
 from companion.control.schema import ConfigError
 
-__all__ = ["main", "standalone_main", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
+__all__ = ["main", "standalone_main", "die_with_parent", "PARENT_ENV", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
            "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
@@ -97,8 +97,29 @@ def main(argv=None) -> int:
     return _run_guarded(args.command, args._run, args)
 
 
+PARENT_ENV = "ADRC_SITL_PARENT_PID"
+
+
+def die_with_parent() -> None:
+    """When started by ``launch`` (``ADRC_SITL_PARENT_PID`` set): ask the kernel for SIGTERM when that parent
+    dies, even by SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``), and end now if it is already gone."""
+    import os
+    want = os.environ.get(PARENT_ENV)
+    if not want or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)     # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return
+    if str(os.getppid()) != want:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def standalone_main(command: str, module, argv=None) -> int:
     """``python -m <module>`` = ``adrc-sitl <command>`` (same arguments, errors and exit codes)."""
+    die_with_parent()
     parser = argparse.ArgumentParser(prog=f"adrc-sitl {command}", description=_summary(module) or command)
     module.add_arguments(parser)
     return _run_guarded(command, module.run, parser.parse_args(argv))

@@ -312,6 +312,19 @@ def test_killing_either_process_ends_the_other(launch, tmp_path, victim, code):
         assert mavlogdump_types(d / f"{side}.tlog").get("ODOMETRY", 0) > 50
 
 
+def test_sigkill_of_launch_ends_its_children_within_a_second(launch, tmp_path):
+    """launch killed outright cannot stop its children: the kernel signals them (PR_SET_PDEATHSIG)."""
+    r = launch("--mission", str(long_mission(tmp_path)))
+    assert r.flying.wait(30), r.stderr()
+    children = dict(r.pids)
+    assert set(children) == {"vehicle", "companion"}
+    os.kill(r.p.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline and any(alive(pid) for pid in children.values()):
+        time.sleep(0.02)
+    assert not any(alive(pid) for pid in children.values()), children
+
+
 def test_ctrl_c_ends_both_and_leaves_the_folder(launch, tmp_path):
     r = launch("--mission", str(long_mission(tmp_path)))
     assert r.flying.wait(30), r.stderr()

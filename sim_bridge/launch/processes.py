@@ -18,6 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from companion.cli import PARENT_ENV
 from mavlink_defs.connection import free_udp_port
 from mavlink_defs.signing import write_key
 
@@ -56,7 +57,8 @@ class ChildProcess:
         self.argv = argv
         self.log = open(log_path, "w", buffering=1)
         self.lock = threading.Lock()
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # The child ends with launch even if launch is killed (companion.cli.die_with_parent).
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_ENV: str(os.getpid())})
         self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                   env=env, start_new_session=True, text=True, bufsize=1)
         self.pid = self.p.pid
