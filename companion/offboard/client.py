@@ -43,6 +43,7 @@ _NOT_AUTOPILOTS = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, ma
 _ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 _UDP_MAX = 65535
+_BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdog) run between batches
 
 
 class _Stop(Exception):
@@ -92,6 +93,8 @@ class OffboardClient:
         self.target = None              # (sysid, compid) of the vehicle's autopilot
         self.vehicle_addr = None        # its UDP address: once found, nothing else is read or written to
         self.foreign = 0                # datagrams from other addresses, dropped
+        self.stale_states = 0           # states superseded by a newer one before they were answered
+        self._last_sp: Setpoint | None = None
         self._rx_addr = None
         self.vehicle_type = None
         self.hover: float | None = None
@@ -170,10 +173,15 @@ class OffboardClient:
         self.mav.command_long_send(self.target[0], self.target[1], a.command, 0, *p)
 
     def _send_setpoint(self, sp: Setpoint) -> None:
+        self._last_sp = sp
+        self._resend()
+        self.setpoints += 1
+
+    def _resend(self) -> None:
+        sp = self._last_sp
         ts, tc = self.target
         self.mav.set_attitude_target_send(sp.time_boot_ms, ts, tc, TYPE_MASK_ATTITUDE, sp.q, 0.0, 0.0, 0.0,
                                           sp.thrust)
-        self.setpoints += 1
 
     def _send_neutral(self, a: ph.SendNeutral) -> None:
         self._send_setpoint(self.control.neutral(self._last_state, idle=a.idle))
@@ -247,7 +255,8 @@ class OffboardClient:
             r, _, _ = select.select([port], [], [], 0.05)
             if not r:
                 continue
-            while True:
+            batch = []
+            while len(batch) < _BATCH_MAX:
                 try:
                     data, addr = recvfrom(_UDP_MAX)
                 except (BlockingIOError, InterruptedError):
@@ -261,11 +270,20 @@ class OffboardClient:
                     self.foreign += 1
                     continue
                 self._rx_addr = addr
-                t_rx = time.perf_counter_ns()
-                for msg in feed(data, addr):
-                    if self.tlog is not None:
-                        self.tlog.write(msg)
-                    self._handle(msg, t_rx)
+                batch.extend(feed(data, addr))
+            if not batch:
+                continue
+            t_rx = time.perf_counter_ns()
+            # Of the states queued since the last turn only the newest is answered: the others are stale (the
+            # companion was stopped, or slow), and a set-point for them would be replayed history.
+            newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
+            for i, msg in enumerate(batch):
+                if self.tlog is not None:
+                    self.tlog.write(msg)
+                if i < newest and msg.get_msgId() == _ODOMETRY:
+                    self.stale_states += 1
+                    continue
+                self._handle(msg, t_rx)
 
     def _timers(self, now: float) -> None:
         opts = self.opts
@@ -384,6 +402,13 @@ class OffboardClient:
             state = decode_odometry(msg)
         except ValueError:
             return   # a quaternion with no direction: not a state
+        last = self._last_state
+        if last is not None and state.time_usec <= last.time_usec:
+            if state.time_usec == last.time_usec and self._last_sp is not None:
+                self._resend()         # the same state again (the set-point was lost): the same answer
+            else:
+                self.stale_states += 1      # out of order: older than one already answered
+            return
         now = time.monotonic()
         self._last_state = state
         self._t_rx = t_rx
@@ -410,7 +435,7 @@ class OffboardClient:
             "segments": c.outcomes if c else [],
             "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
             "rejected_inbound": dict(self.gate.rejected), "signed": self.signing is not None,
-            "foreign_datagrams": self.foreign,
+            "foreign_datagrams": self.foreign, "stale_states": self.stale_states,
             "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],
             "wall_time": time.monotonic() - self._t_start, "epoch": dict(self.epoch, end=time.time()),
         }
