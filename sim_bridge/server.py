@@ -46,7 +46,7 @@ from collections import Counter
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import dialect
-from mavlink_defs.connection import Endpoint
+from mavlink_defs.connection import PEER_TIMEOUT, Endpoint
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, decode_custom_mode
@@ -60,6 +60,9 @@ __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
+MAX_PEERS = 8                  # learned peers per link (the default destination is always served besides)
+MAX_DATAGRAMS = 256            # datagrams handled per link and poll
+MAX_STRANGER_DATAGRAMS = 32    # ... of which from senders that are not (yet) peers
 _SPIN = 0.0004   # real time: poll without sleeping this long before each period (select overshoots)
 
 
@@ -113,16 +116,36 @@ class Link:
         self.tlog = tlog
         self.sent = 0
         self.received = 0
+        self.dropped = 0         # datagrams of strangers beyond the per-poll budget, not parsed
+        self.expired_at = 0.0
         self.sent_by_name: Counter = Counter()
         self._out: list = []
         self._out_len = 0
         self.next_any = 0   # earliest due time of any stream (skip the table until then)
 
-    def add_peer(self, addr) -> None:
-        if addr not in self.peers:
-            self.peers[addr] = time.monotonic()
-            if addr != self.dest:
-                self._targets.append(addr)
+    def add_peer(self, addr, now: float) -> bool:
+        """Note a sender of valid frames as a peer (telemetry goes to it too).  Peers silent for PEER_TIMEOUT s
+        expire; at most MAX_PEERS are kept, so one frame each from many senders cannot multiply the telemetry.
+        Returns False when the table is full of live peers (the sender is not added)."""
+        if addr in self.peers:
+            self.peers[addr] = now
+            return True
+        if len(self.peers) >= MAX_PEERS:
+            self.expire(now)
+            if len(self.peers) >= MAX_PEERS:
+                return False
+        self.peers[addr] = now
+        if addr != self.dest:
+            self._targets.append(addr)
+        return True
+
+    def expire(self, now: float) -> None:
+        self.expired_at = now
+        old = [a for a, seen in self.peers.items() if now - seen > PEER_TIMEOUT]
+        if old:
+            for a in old:
+                del self.peers[a]
+            self._targets = ([self.dest] if self.dest else []) + [a for a in self.peers if a != self.dest]
 
     def send(self, msg) -> None:
         """Queue ``msg``; queued frames leave in one datagram at :meth:`flush` (as PX4 batches UDP sends)."""
@@ -189,6 +212,7 @@ class VehicleServer:
         self._last_reject = ""
         self._wall0 = time.monotonic()
         self._refused_stamp = -1
+        self._sp_sources: dict = {}       # (sysid, compid) -> (last accepted stamp, vehicle time it came)
         self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
         self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
         vehicle.rx_rejected = self.gate.rejected
@@ -273,6 +297,12 @@ class VehicleServer:
         return why
 
     def _check_setpoint(self, msg):
+        last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
+        if last is not None and msg.time_boot_ms < last[0] and \
+                self.v.t_us - last[1] < self.v.params.get("COM_OF_LOSS_T") * 1e6:
+            # Older than this sender's last one while its stream is live: queued or replayed history.  (Stamps
+            # are the sender's clock, as in PX4; a sender that restarts after a loss starts a new stream.)
+            return f"stale: stamped {msg.time_boot_ms} ms, older than the sender's last ({last[0]} ms)"
         mask = msg.type_mask
         if not mask & (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                        | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE):
@@ -312,11 +342,19 @@ class VehicleServer:
             link.flush()
 
     def _drain(self, link: Link) -> None:
+        """Handle what has arrived on ``link``, at most MAX_DATAGRAMS per call (the rest waits for the next
+        poll: a flood cannot hold the control period); datagrams from senders that are not peers count
+        against a smaller budget, so a flood of strangers cannot crowd the peers out either."""
         feed = self.gate.feed
         recv = link.sock.recvfrom
         handlers = self.handlers
         tlog = self.tlog
-        while True:
+        peers = link.peers
+        now = time.monotonic()
+        if now - link.expired_at > 1.0:
+            link.expire(now)
+        strangers = 0
+        for _ in range(MAX_DATAGRAMS):
             try:
                 data, addr = recv(_UDP_MAX)
             except (BlockingIOError, InterruptedError):
@@ -324,10 +362,15 @@ class VehicleServer:
             except OSError:
                 return  # e.g. ICMP port unreachable reported on some systems
             link.received += 1
+            if addr not in peers and addr != link.dest:
+                strangers += 1
+                if strangers > MAX_STRANGER_DATAGRAMS:
+                    link.dropped += 1
+                    continue
             msgs = feed(data, addr)
             if not msgs:
                 continue
-            link.add_peer(addr)
+            link.add_peer(addr, now)
             for msg in msgs:
                 if tlog is not None:
                     tlog.write(msg)
@@ -341,6 +384,10 @@ class VehicleServer:
                                                        msg.get_srcComponent()))
 
     def _h_setpoint(self, msg, link) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src not in self._sp_sources and len(self._sp_sources) >= MAX_PEERS:
+            self._sp_sources.clear()          # bounded: many one-off senders cannot grow the table
+        self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us)
         self.v.on_setpoint(msg)
 
     def _h_command_long(self, msg, link) -> None:
