@@ -18,7 +18,7 @@ import math
 import os
 import pathlib
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import yaml
 from pymavlink.dialects.v20 import common as mavlink
@@ -29,6 +29,10 @@ from companion.config import load_yaml
 from companion.control.schema import ConfigError, build
 
 __all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
+
+# N Nu of an attitude GPC designed within one control period (200 x 20: 0.7 ms; 1000 x 200: 10 ms; the
+# vehicle designs larger ones on a worker thread: 5000 x 2000 takes 0.5 s).
+SYNC_DESIGN_MAX = 40_000
 
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
 # Integer types a client may send an INT32 parameter in: all travel bytewise in the float field.
@@ -196,6 +200,10 @@ class ParamStore:
             except ConfigError as exc:
                 return exc.problem
             if self.T is not None:
+                if att.controller == "adrc-gpc" and att.gpc.N * att.gpc.Nu > SYNC_DESIGN_MAX:
+                    # A large GPC design is made off the control loop, and checked there (the vehicle keeps its
+                    # law and says so if it fails); here everything else, with a one-step GPC.
+                    att = replace(att, gpc=replace(att.gpc, N=1, Nu=1))
                 from companion.control.cascade import AttitudeController
                 try:
                     AttitudeController(att, self.T)

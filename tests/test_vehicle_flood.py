@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 import time
 
@@ -61,3 +62,36 @@ def test_twenty_thousand_one_frame_senders_leave_the_real_time_vehicle_on_time()
         vp.stop()
         off.close()
         gcs.close()
+
+
+def test_a_huge_gpc_redesign_does_not_stall_the_real_time_loop():
+    """PARAM_SET ATT_GPC_N 5000 then ATT_GPC_NU 2000 (a 0.4 s design): designed off the control loop, so the
+    real-time vehicle keeps its clock (a synchronous design loses 0.4 s of its 3) and the new law is in place
+    soon after."""
+    po, pg = free_udp_port(), free_udp_port()
+    off, gcs = Client(po), Client(pg)
+    vp = VehicleProcess(["--profile", "realistic", "--realtime", "--offboard-url", f"udpout:127.0.0.1:{po}",
+                         "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+    try:
+        assert off.wait("HEARTBEAT", 5) is not None
+        assert off.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.wait("HEARTBEAT", 5) is not None          # (the GCS link now knows the vehicle's address)
+        INT32 = mavlink.MAV_PARAM_TYPE_INT32
+        echoes = []
+        for name, value in (("ATT_GPC_N", 5000), ("ATT_GPC_NU", 2000)):
+            t0 = time.monotonic()
+            m = gcs.param_set(name, value, INT32)
+            echoes.append(time.monotonic() - t0)
+            assert m is not None and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == value
+        # The loop that answers PARAM_SET is the control loop: designed in it, the answer to ATT_GPC_NU takes
+        # 0.55-0.62 s (measured); off it, a few periods.
+        assert max(echoes) < 0.1, echoes
+        assert _rate(off, 1.0) > 0.97
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()
+
+
+def _int_bits(v: int) -> float:
+    return struct.unpack("<f", struct.pack("<i", v))[0]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 import struct
 
 import pytest
@@ -118,6 +119,11 @@ def test_gpc_change_redesigns_the_law_at_once():
     assert v.set_param("ATT_GPC_N", 400) is None
     assert v.set_param("ATT_GPC_LAM", 1e-6) is None
     v.begin_period()
+    # N Nu = 80 000: designed off the control loop, the old law flying until the new one is ready.
+    deadline = time.monotonic() + 10
+    while v.att.channels[0] is law and time.monotonic() < deadline:
+        time.sleep(0.001)
+        v.begin_period()
     new = v.att.channels[0]
     assert new is not law and new.gpc.design.N == 400 and new.gpc.design.lam == pytest.approx(1e-6)
     assert v.set_param("ATT_CTRL", 1) is None

@@ -24,6 +24,7 @@ NED/FRD via :mod:`mavlink_defs.frames`.
 from __future__ import annotations
 
 import struct
+import threading
 from collections import Counter
 from dataclasses import replace
 
@@ -36,7 +37,7 @@ from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics
-from sim_bridge.params import ATT_CTRL_KINDS, ParamStore
+from sim_bridge.params import ATT_CTRL_KINDS, SYNC_DESIGN_MAX, ParamStore
 
 from . import commander, failsafe, land_detector, navigator
 from .commander import OFFBOARD, Event, Status
@@ -71,6 +72,9 @@ class Vehicle:
         self.att = AttitudeController(self.params.attitude_params(), self.T)
         self.att.reset(*cond.initial_attitude)
         self._att_dirty = False
+        self._att_next: list = []       # [generation, law or error text] of a design made off the control loop
+        self._att_gen = 0
+        self._att_values = dict(self.params.values)    # the parameters the law in use was built from
         self.pos: PositionController | None = None
         self.t_us = 0
         # Reported status (changes at once) and latched state (what the physics flies this period).
@@ -200,6 +204,26 @@ class Vehicle:
             self._att_dirty = True
         return err
 
+    def _redesign(self) -> None:
+        """Build the attitude law for the current parameters.  A small design (N Nu <= SYNC_DESIGN_MAX: a few
+        ms) is made here; a larger one (N = 5000, Nu = 2000 takes 0.5 s) on a worker thread while the old law
+        keeps flying, swapped in at the first period boundary after it is done (the newest request wins)."""
+        self._att_gen += 1
+        gen, params, values = self._att_gen, self.params.attitude_params(), dict(self.params.values)
+        if params.gpc.N * params.gpc.Nu <= SYNC_DESIGN_MAX or params.controller != "adrc-gpc":
+            self._att_next = [gen, AttitudeController(params, self.T), values]
+            return
+
+        def work():
+            try:
+                law = AttitudeController(params, self.T)    # LAPACK releases the GIL: the control loop runs on
+            except ValueError as exc:
+                law = str(exc)
+            if gen == self._att_gen:
+                self._att_next = [gen, law, values]
+
+        threading.Thread(target=work, name="attitude-design", daemon=True).start()
+
     def controller_kind(self) -> str:
         return ATT_CTRL_KINDS[int(self.params.get("ATT_CTRL"))]
 
@@ -218,8 +242,18 @@ class Vehicle:
             self._l_mode = None
         if self._att_dirty:
             self._att_dirty = False
-            self.att = AttitudeController(self.params.attitude_params(), self.T)
-            self.att.reset(*dyn.s[3:6])
+            self._redesign()
+        if self._att_next and self._att_next[0] == self._att_gen:
+            _, law, values = self._att_next
+            self._att_next = []
+            if isinstance(law, str):
+                # The design failed: keep the law in use and the parameters it was built from.
+                self.params.values.update(self._att_values)
+                self.event(f"Attitude law not changed: {law}"[:50], mavlink.MAV_SEVERITY_WARNING)
+            else:
+                self.att = law
+                self._att_values = values
+                self.att.reset(*dyn.s[3:6])
         x = dyn.s
         nz = self.noise.sample()
         self.meas = (x[0] + nz[0], x[1] + nz[1], x[2] + nz[2], x[3] + nz[3], x[4] + nz[4], x[5] + nz[5])
