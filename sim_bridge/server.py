@@ -60,6 +60,7 @@ __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
+RESEND_AFTER = 0.005           # s of wall clock before a lockstep vehicle sends the same ODOMETRY again
 MAX_PEERS = 8                  # learned peers per link (the default destination is always served besides)
 MAX_DATAGRAMS = 256            # datagrams handled per link and poll
 MAX_STRANGER_DATAGRAMS = 32    # ... of which from senders that are not (yet) peers
@@ -246,6 +247,8 @@ class VehicleServer:
             raise LinkError(f"{flag} {exc.filename}: cannot write: {exc.strerror}") from None
         self.locked = False
         self.lock_timeouts = 0
+        self.resends = 0              # ODOMETRY sent again while waiting for its set-point (loss recovery)
+        self._unlocked_at_ms = -1     # stamp of the period lockstep timed out at, while free-running
         self.periods = 0
         self.handlers = {
             "SET_ATTITUDE_TARGET": self._h_setpoint, "COMMAND_LONG": self._h_command_long,
@@ -385,6 +388,9 @@ class VehicleServer:
 
     def _h_setpoint(self, msg, link) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        last = self._sp_sources.get(src)
+        if last is not None and last[0] == msg.time_boot_ms == self.v.sp_stamp_ms:
+            return                            # the same set-point again (an answer to a repeated ODOMETRY)
         if src not in self._sp_sources and len(self._sp_sources) >= MAX_PEERS:
             self._sp_sources.clear()          # bounded: many one-off senders cannot grow the table
         self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us)
@@ -606,22 +612,41 @@ class VehicleServer:
             self.flush()
             t_ms = v.t_us // 1000
             if lockstep and self.locked and odom:
-                deadline = time.monotonic() + timeout
+                # Wait for the set-point stamped t.  A lost ODOMETRY or set-point is recovered in milliseconds:
+                # the same ODOMETRY goes out again every RESEND_AFTER s (the companion answers a repeated state
+                # with the same set-point), so loss costs wall time, never the result.
+                now = time.monotonic()
+                deadline = now + timeout
+                resend_at = now + RESEND_AFTER
                 while v.sp_stamp_ms != t_ms and self._refused_stamp != t_ms:
-                    remaining = deadline - time.monotonic()
+                    now = time.monotonic()
+                    remaining = deadline - now
                     if remaining <= 0:
                         self.locked = False
                         self.lock_timeouts += 1
+                        self._unlocked_at_ms = t_ms
                         anchor_wall, anchor_t = time.monotonic(), v.t_us
+                        self._warn(f"Lockstep: no set-point for {timeout:g} s; free-running")
                         break
-                    self.poll(remaining)
+                    if now >= resend_at:
+                        self.offboard.send(telemetry.odometry(v, self.mod))
+                        self.offboard.flush()
+                        self.resends += 1
+                        resend_at = now + RESEND_AFTER
+                    self.poll(min(remaining, max(resend_at - now, 0.0)))
             else:
                 sp = speed if lockstep else 1.0
                 wake = anchor_wall + (v.t_us + v.T_us - anchor_t) / 1e6 / sp
                 while True:
                     now = time.monotonic()
-                    if lockstep and odom and v.sp_stamp_ms == t_ms:
+                    if lockstep and odom and (v.sp_stamp_ms == t_ms or
+                                              v.sp_stamp_ms > self._unlocked_at_ms >= 0):
+                        # Locked: an answer to this state, or (after a lock timeout) to any state published
+                        # since: a slow link must not leave lockstep running as real time.
+                        if not self.locked and self._unlocked_at_ms >= 0:
+                            self._warn("Lockstep: set-points are back; locked")
                         self.locked = True
+                        self._unlocked_at_ms = -1
                         break
                     if now >= wake:
                         if now - wake > 0.25:  # fell far behind (stopped process, slow host): re-anchor

@@ -1,0 +1,80 @@
+"""Lockstep through an impaired link (``adrc-sitl netem``): loss and delay cost wall time, not the result."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from sim_bridge.harness import VehicleProcess, free_udp_port
+from sim_bridge.netem import Impairment
+
+
+def test_impairment_decisions_are_seeded_and_do_what_they_say():
+    a = Impairment(loss=0.3, delay_ms=10, jitter_ms=5, duplicate=0.2, reorder=0.1, outages=[(1.0, 0.5)], seed=4)
+    b = Impairment(loss=0.3, delay_ms=10, jitter_ms=5, duplicate=0.2, reorder=0.1, outages=[(1.0, 0.5)], seed=4)
+    da = [a.decide(0.1) for _ in range(5000)]
+    assert da == [b.decide(0.1) for _ in range(5000)]
+    n = len(da)
+    assert 0.25 < sum(1 for d in da if not d) / n < 0.35
+    assert 0.15 < sum(1 for d in da if len(d) == 2) / sum(1 for d in da if d) < 0.25
+    flat = [x for d in da for x in d]
+    assert min(flat) >= 0.005 - 1e-12 and max(flat) <= 0.015 + 0.011 + 1e-12
+    assert a.decide(1.2) == [] and a.decide(1.49) == []
+    assert Impairment(seed=1).decide(0.0) == [0.0]
+
+
+def _mission(tmp_path):
+    p = tmp_path / "step.yaml"
+    p.write_text(yaml.safe_dump({"name": "step", "profile": "paper", "limits": None,
+                                 "segments": [{"type": "step", "position": [0.1, -0.1, 0.1], "psi": 0.05,
+                                               "duration": 1.5, "accept": {"settle_error": 1.0, "settle_yaw": 1.0, "tilt_pp": 3.0, "max_tilt": 3.0}}]}))
+    return p
+
+
+def _fly(tmp_path, name, netem_args=None):
+    """Vehicle and companion in lockstep, through the proxy when ``netem_args`` are given; the companion's result."""
+    c_port, g_port = free_udp_port(), free_udp_port()
+    to_vehicle = c_port if netem_args is None else free_udp_port()
+    procs = []
+    vp = VehicleProcess(["--profile", "paper", "--lockstep", "--offboard-url", f"udpout:127.0.0.1:{to_vehicle}",
+                         "--gcs-url", f"udpout:127.0.0.1:{g_port}"])
+    try:
+        if netem_args is not None:
+            net = subprocess.Popen([sys.executable, "-m", "companion.cli", "netem", "--listen",
+                                    f"127.0.0.1:{to_vehicle}", "--to", f"127.0.0.1:{c_port}", *netem_args],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(net)
+            assert net.stdout.readline().startswith("READY")
+        result = tmp_path / f"{name}.json"
+        t0 = time.monotonic()
+        comp = subprocess.run([sys.executable, "-m", "companion.cli", "companion", "--mission", str(_mission(tmp_path)),
+                               "--connect", f"udpin:127.0.0.1:{c_port}", "--result", str(result),
+                               "--csv", str(tmp_path / f"{name}.csv")],
+                              capture_output=True, text=True, timeout=120)
+        wall = time.monotonic() - t0
+        assert comp.returncode == 0, comp.stderr[-3000:]
+        return json.loads(result.read_text()), wall
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(10)
+        vp.stop()
+
+
+@pytest.mark.slow
+def test_lockstep_through_5_percent_loss_and_10_ms_delay_flies_the_clean_run(tmp_path):
+    """Every lost state or set-point is recovered within milliseconds (the vehicle sends the state again, the
+    companion answers it again), so the flight is the clean one.  Not to the last digit: the period in which
+    the arm command takes effect depends on when it arrives (measured: IAE x 0.3905 against 0.3915, the
+    mission starting one frozen period later)."""
+    clean, wall_clean = _fly(tmp_path, "clean")
+    lossy, wall_lossy = _fly(tmp_path, "lossy", ["--loss", "0.05", "--delay", "10", "--seed", "7"])
+    assert lossy["completed"] and clean["completed"]
+    for a in ("x", "y", "z"):
+        assert lossy["iae"][a] == pytest.approx(clean["iae"][a], rel=0.01), (lossy["iae"], clean["iae"])
+    # 300 periods, each at least one 20 ms round trip: the loss adds milliseconds, not seconds.
+    assert wall_lossy < wall_clean + 300 * 0.05, (wall_clean, wall_lossy)
