@@ -252,8 +252,14 @@ def test_after_com_fail_act_t_each_com_obl_rc_act_action(act, mode):
     name = failsafe.ACTIONS[act][2]
     assert texts(ev) == [f"Failsafe: offboard lost, {name}"] and ev[0].severity == mavlink.MAV_SEVERITY_CRITICAL
     assert s.terminated == (act == 6)
-    # The action stays: a signal coming back now does not return to OFFBOARD.
-    assert _fs(s, 14 * SEC, signal_ok=True, last_us=14 * SEC) == (s, ())
+    # PX4's mode fallback clears when its condition clears (framework.cpp, WhenConditionClears): a signal
+    # coming back returns to OFFBOARD, even while landing; only a terminated flight stays terminated.
+    back, ev = _fs(s, 14 * SEC, signal_ok=True, last_us=14 * SEC)
+    if act == 6:
+        assert (back, ev) == (s, ())
+    else:
+        assert back.main == int(MainMode.OFFBOARD) and back.failsafe is None and back.armed
+        assert texts(ev) == ["Failsafe cleared: offboard signal back"]
 
 
 def test_failsafe_disarm_action():

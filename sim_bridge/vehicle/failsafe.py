@@ -3,16 +3,22 @@
 Follows PX4 ``src/modules/commander/failsafe``: ``failsafe.cpp`` (``Failsafe::checkModeFallback``:
 ``offboard_control_signal_lost`` while the user's mode needs the offboard signal, the action from
 COM_OBL_RC_ACT as ``Failsafe::fromOffboardLossActParam`` maps it) and ``framework.cpp``
-(``FailsafeBase``: hold position for COM_FAIL_ACT_T before the action; a condition that clears
-during the hold releases the failsafe and the user's mode, OFFBOARD, comes back; once the action
-runs it stays until the user changes the mode).  The signal is lost when older than COM_OF_LOSS_T
+(``FailsafeBase``: hold position for COM_FAIL_ACT_T before the action).  The offboard loss is
+PX4's *mode fallback* (``Failsafe::checkStateAndMode``, "Mode fallback (last)": ``checkFailsafe(
+_caller_id_mode_fallback, ..., ActionOptions(mode_fallback_action).allowUserTakeover(...))``), and an
+``ActionOptions`` clears ``WhenConditionClears`` unless told otherwise (``framework.h``;
+``FailsafeBase::removeAction``): when the signal comes back the action is removed and the user's mode,
+OFFBOARD, comes back, during the hold and during the action alike (also while landing,
+COM_OBL_RC_ACT 4).  Terminate never clears (``getSelectedAction``); a disarm is final; a mode change
+by the user ends the failsafe.  The signal is lost when older than COM_OF_LOSS_T
 (:func:`.commander.offboard_signal_ok`); all times are simulation time.
 
 =====================  ===========================================  ===========  =================
 phase                  condition                                    next phase   mode
 =====================  ===========================================  ===========  =================
 (any), mode OFFBOARD   signal lost                                  HOLD         AUTO_LOITER
-HOLD                   a fresh set-point newer than the hold        (none)       OFFBOARD
+HOLD, ACTION           a fresh set-point newer than the hold        (none)       OFFBOARD
+                       (not after terminate)
 HOLD                   COM_FAIL_ACT_T seconds in HOLD               ACTION       COM_OBL_RC_ACT's
 =====================  ===========================================  ===========  =================
 
@@ -57,11 +63,13 @@ def update(s: Status, now_us: int, signal_ok: bool, last_signal_us: int | None,
         held = commander.set_mode(s, MainMode.AUTO, AutoSubMode.LOITER, by_failsafe=True)
         return (replace(held, failsafe=HOLD, failsafe_t_us=now_us),
                 (Event(_CRITICAL, "Failsafe activated: no offboard signal, holding"),))
-    if s.failsafe != HOLD:
+    if s.failsafe not in (HOLD, ACTION) or s.main == int(MainMode.TERMINATION):
         return s, ()
     if signal_ok and last_signal_us is not None and last_signal_us > s.failsafe_t_us:
         return (commander.set_mode(s, MainMode.OFFBOARD, 0),
                 (Event(mavlink.MAV_SEVERITY_INFO, "Failsafe cleared: offboard signal back"),))
+    if s.failsafe != HOLD:
+        return s, ()
     if (now_us - s.failsafe_t_us) / 1e6 < params["COM_FAIL_ACT_T"]:
         return s, ()
     main, sub, name = ACTIONS.get(int(params["COM_OBL_RC_ACT"]), ACTIONS[0])
