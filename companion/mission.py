@@ -252,14 +252,22 @@ class Takeoff(_Segment):
     settle: float = field(1.0, ge=0, le=600, doc="s to hold at the altitude")
     psi: float | None = field(None, doc="rad; default: keep")
 
+    # On the ground the climb is ``altitude`` from where the segment starts.  A mission started in the air (a
+    # companion taking over a flying vehicle) goes to ``altitude`` above the ground instead, at ``speed``:
+    # usually a hold where the vehicle is, then the rest of the mission.
+    def _climb(self, start: Pose, ctx) -> float:
+        return ctx.ground_z + self.altitude - start.z if ctx.airborne else self.altitude
+
     def duration_from(self, start: Pose, ctx) -> float:
-        return self.altitude / self.speed + self.settle
+        return abs(self._climb(start, ctx)) / self.speed + self.settle
 
     def reference(self, tau: float, start: Pose, ctx):
-        return start.x, start.y, start.z + min(self.speed * tau, self.altitude), _psi(self.psi, start)
+        climb = self._climb(start, ctx)
+        return start.x, start.y, start.z + math.copysign(min(self.speed * tau, abs(climb)), climb), \
+            _psi(self.psi, start)
 
     def end(self, start: Pose, ctx) -> Pose:
-        return Pose(start.x, start.y, start.z + self.altitude, _psi(self.psi, start))
+        return Pose(start.x, start.y, start.z + self._climb(start, ctx), _psi(self.psi, start))
 
     def settle_time(self, start: Pose, ctx) -> float | None:
         return self.settle if self.settle > 0 else None
@@ -451,6 +459,7 @@ def mission_experiment(mission: Mission, where: str = ""):
 class _Context:
     ground_z: float
     experiment: Any
+    airborne: bool = False     # the mission starts in the air (ground_z then is the local origin's, z = 0)
 
 
 class Timeline:
@@ -459,11 +468,13 @@ class Timeline:
     ``at(tau)`` gives (segment index, reference) for mission time tau >= 0.  A
     segment with an open end (``land``) lasts until :meth:`finish_segment` is
     called (or its ``max_duration``); the segments after it shift accordingly.
+    The ground is where the mission starts, unless it starts ``airborne``: then
+    it is the local origin (z = 0, PX4's home at arming).
     """
 
-    def __init__(self, mission: Mission, start: Pose, experiment=None):
+    def __init__(self, mission: Mission, start: Pose, experiment=None, airborne: bool = False):
         self.mission = mission
-        self.ctx = _Context(ground_z=start.z, experiment=experiment)
+        self.ctx = _Context(ground_z=0.0 if airborne else start.z, experiment=experiment, airborne=airborne)
         self.starts: list[Pose] = []
         self.t0: list[float] = []
         self.length: list[float | None] = []

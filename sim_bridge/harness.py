@@ -189,6 +189,8 @@ class Pilot:
         self.msgs: list = []
         self.odom = None
         self.periods = 0
+        self._answer = None      # (stamp, set-point) of the last state answered
+        self.repeats = 0         # repeated states seen (answered again)
 
     def fly(self, answer, periods: int = 10 ** 9, until=None, wall_timeout: float = 20.0):
         """Run until ``until(msg)`` is true (returns that message), ``periods`` ODOMETRYs, or the timeout."""
@@ -199,10 +201,18 @@ class Pilot:
             if m is None:
                 continue
             if m.get_type() == "ODOMETRY":
+                if self._answer is not None and m.time_usec == self._answer[0]:
+                    # The same state again (a lockstep vehicle repeats an unanswered ODOMETRY): the same answer,
+                    # as the companion gives; not a new period.
+                    self.repeats += 1
+                    if self._answer[1] is not None:
+                        self.c.setpoint(m.time_usec // 1000, *self._answer[1])
+                    continue
                 n += 1
                 self.periods += 1
                 self.odom = m
                 a = answer(m)
+                self._answer = (m.time_usec, a)
                 if a is not None:
                     self.c.setpoint(m.time_usec // 1000, *a)
             else:

@@ -21,7 +21,7 @@ from mavlink_defs.px4 import MainMode, custom_mode
 def _mission(tmp_path):
     p = tmp_path / "hold.yaml"
     p.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
-                                 "segments": [{"type": "hold", "duration": 100.0, "position": [1.0, 1.0, 1.0]}]}))
+                                 "segments": [{"type": "hold", "duration": 40.0, "position": [1.0, 1.0, 1.0]}]}))
     return p
 
 

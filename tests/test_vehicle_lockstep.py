@@ -142,15 +142,14 @@ def test_unlocked_vehicle_freewheels_on_simulation_time(tmp_path):
         p.fly(lambda m: (0.0, 0.0, 0.0, 0.0), periods=20)    # locks
         t_locked = p.odom.time_usec
         t0 = time.monotonic()
-        stamps = []
-        p.fly(lambda m: stamps.append(m.time_usec),           # stop answering
+        p.fly(lambda m: None,                                 # stop answering
               until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec - t_locked >= 1_000_000)
         wall = time.monotonic() - t0
         sim = (p.odom.time_usec - t_locked) / 1e6
         assert sim == pytest.approx(1.0, abs=0.02)
         assert 0.2 < wall < 0.2 + 1.0 / 4.0 * 2.5             # one timeout, then about 4x real time
         # While it waited, the unanswered ODOMETRY went out again every few ms (loss recovery).
-        assert stamps.count(stamps[0]) >= 10
+        assert p.repeats >= 10
     finally:
         vp.stop()
         c.close()

@@ -94,6 +94,7 @@ class OffboardClient:
         self.vehicle_addr = None        # its UDP address: once found, nothing else is read or written to
         self.foreign = 0                # datagrams from other addresses, dropped
         self.stale_states = 0           # states superseded by a newer one before they were answered
+        self._airborne_at_arm = False   # the vehicle was armed and in the air before this companion armed it
         self._last_sp: Setpoint | None = None
         self._rx_addr = None
         self.vehicle_type = None
@@ -169,6 +170,11 @@ class OffboardClient:
 
     def _command(self, a: ph.SendCommand) -> None:
         p = tuple(a.params) + (0.0,) * (7 - len(a.params))
+        if a.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0 and self.control is not None \
+                and not self.control.started:
+            # What the vehicle said before it was asked to arm: flying already (armed, in the air)?
+            self._airborne_at_arm = bool(self.armed) and self.landed_state in (mavlink.MAV_LANDED_STATE_IN_AIR,
+                                                                               mavlink.MAV_LANDED_STATE_LANDING)
         self.pending[a.command] = (p, time.monotonic(), 1, a.note)
         self.mav.command_long_send(self.target[0], self.target[1], a.command, 0, *p)
 
@@ -188,7 +194,12 @@ class OffboardClient:
 
     def _start_mission(self, a: ph.StartMission) -> None:
         state = self._last_state
-        self.control.start(state)
+        # In the air already (a restarted companion, or one taking over a flying vehicle): the ground is the
+        # local origin's, not here; the take-off becomes a hold at its altitude above the ground.
+        airborne = self._airborne_at_arm
+        if airborne:
+            self.log(f"the vehicle is in the air ({state.z:.2f} m above the local origin): taking it over there")
+        self.control.start(state, airborne=airborne)
         self.epoch["mission_start"] = time.time()
         self.first_mission_usec = state.time_usec
 

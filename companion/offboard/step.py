@@ -189,11 +189,13 @@ class ControlStep:
         sp, _ = self._setpoint(state.time_usec, 0.0, 0.0, state.psi, U1)
         return sp
 
-    def start(self, state: VehicleState) -> None:
-        """Begin the mission at this state: the laws start at rest here and mission time 0 is its stamp."""
+    def start(self, state: VehicleState, airborne: bool = False) -> None:
+        """Begin the mission at this state: the laws start at rest here and mission time 0 is its stamp.
+        ``airborne``: the vehicle is flying already (a companion taking it over), so the ground is the local
+        origin's and a take-off goes to its altitude above the ground (:class:`companion.mission.Timeline`)."""
         _, _, psi = self._continuous(state)
         self._reset_laws(state)
-        self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment)
+        self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment, airborne)
         self.t0_usec = state.time_usec
         self._landed_since = None
         self.outcomes = []
