@@ -181,6 +181,7 @@ def run(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        print(server.stats_line(), file=sys.stderr, flush=True)
         server.close()
     return 0
 

@@ -269,6 +269,13 @@ class VehicleServer:
         self.links.append(link)
         return link
 
+    def stats_line(self) -> str:
+        """What the links went through, for the vehicle's log at exit."""
+        rejected = ", ".join(f"{k} {n}" for k, n in self.gate.rejected.most_common()) or "none"
+        return (f"vehicle: {self.periods} periods; lockstep timeouts {self.lock_timeouts}, states sent again "
+                f"{self.resends}; strangers' datagrams dropped unread "
+                f"{sum(link.dropped for link in self.links)}; rejected inbound: {rejected}")
+
     def ready_line(self) -> str:
         o, g = self.offboard.local, self.gcs.local
         return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
