@@ -78,3 +78,37 @@ def test_lockstep_through_5_percent_loss_and_10_ms_delay_flies_the_clean_run(tmp
         assert lossy["iae"][a] == pytest.approx(clean["iae"][a], rel=0.01), (lossy["iae"], clean["iae"])
     # 300 periods, each at least one 20 ms round trip: the loss adds milliseconds, not seconds.
     assert wall_lossy < wall_clean + 300 * 0.05, (wall_clean, wall_lossy)
+
+
+@pytest.mark.slow
+def test_an_outage_longer_than_com_of_loss_t_holds_then_lands_and_the_companion_reports_it(tmp_path):
+    """Real time, realistic profile, through netem with a 4 s outage in the middle of a hold: the vehicle's
+    failsafe holds, then lands (COM_OBL_RC_ACT 4) on the ground; the companion reports the loss (exit 3)."""
+    c_port, g_port, to_vehicle = free_udp_port(), free_udp_port(), free_udp_port()
+    cfg = tmp_path / "v.yaml"
+    cfg.write_text("params: {COM_OF_LOSS_T: 1.0, COM_FAIL_ACT_T: 1.0, COM_OBL_RC_ACT: 4, MPC_LAND_SPEED: 1.5,"
+                   " COM_DISARM_LAND: 0.5}\n")
+    mission = tmp_path / "hop.yaml"
+    mission.write_text(yaml.safe_dump({
+        "name": "hop", "profile": "realistic", "limits": {"thrust": [0.0, 0.8], "tilt_max": 0.2},
+        "segments": [{"type": "takeoff", "altitude": 1.5, "speed": 1.0, "settle": 0.5},
+                     {"type": "hold", "duration": 30.0}, {"type": "land"}]}))
+    vp = VehicleProcess(["--profile", "realistic", "--realtime", "--config", cfg, "--truth-csv",
+                         tmp_path / "truth.csv", "--offboard-url", f"udpout:127.0.0.1:{to_vehicle}",
+                         "--gcs-url", f"udpout:127.0.0.1:{g_port}"])
+    net = subprocess.Popen([sys.executable, "-m", "companion.cli", "netem", "--listen", f"127.0.0.1:{to_vehicle}",
+                            "--to", f"127.0.0.1:{c_port}", "--outage", "6:4"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert net.stdout.readline().startswith("READY")
+        comp = subprocess.run([sys.executable, "-m", "companion.cli", "companion", "--mission", str(mission),
+                               "--connect", f"udpin:127.0.0.1:{c_port}"], capture_output=True, text=True, timeout=60)
+        assert comp.returncode == 3 and "feedback lost" in comp.stderr, comp.stderr[-2000:]
+        time.sleep(6.0)                                   # the failsafe: hold 1 s, then land at 1.5 m/s
+    finally:
+        net.terminate()
+        net.wait(10)
+        vp.stop()
+    rows = [line.split(",") for line in (tmp_path / "truth.csv").read_text().splitlines()[1:]]
+    z = [float(r[3]) for r in rows]
+    assert max(z) > 1.2 and abs(z[-1]) < 0.05, (max(z), z[-1])
