@@ -1,7 +1,6 @@
 """Lockstep through an impaired link (``adrc-sitl netem``): loss and delay cost wall time, not the result."""
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 import time
@@ -10,6 +9,7 @@ import pytest
 import yaml
 
 from sim_bridge.harness import VehicleProcess, free_udp_port
+from sim_bridge.bench.link import fly_through
 from sim_bridge.netem import Impairment
 
 
@@ -36,33 +36,9 @@ def _mission(tmp_path):
 
 
 def _fly(tmp_path, name, netem_args=None):
-    """Vehicle and companion in lockstep, through the proxy when ``netem_args`` are given; the companion's result."""
-    c_port, g_port = free_udp_port(), free_udp_port()
-    to_vehicle = c_port if netem_args is None else free_udp_port()
-    procs = []
-    vp = VehicleProcess(["--profile", "paper", "--lockstep", "--offboard-url", f"udpout:127.0.0.1:{to_vehicle}",
-                         "--gcs-url", f"udpout:127.0.0.1:{g_port}"])
-    try:
-        if netem_args is not None:
-            net = subprocess.Popen([sys.executable, "-m", "companion.cli", "netem", "--listen",
-                                    f"127.0.0.1:{to_vehicle}", "--to", f"127.0.0.1:{c_port}", *netem_args],
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            procs.append(net)
-            assert net.stdout.readline().startswith("READY")
-        result = tmp_path / f"{name}.json"
-        t0 = time.monotonic()
-        comp = subprocess.run([sys.executable, "-m", "companion.cli", "companion", "--mission", str(_mission(tmp_path)),
-                               "--connect", f"udpin:127.0.0.1:{c_port}", "--result", str(result),
-                               "--csv", str(tmp_path / f"{name}.csv")],
-                              capture_output=True, text=True, timeout=120)
-        wall = time.monotonic() - t0
-        assert comp.returncode == 0, comp.stderr[-3000:]
-        return json.loads(result.read_text()), wall
-    finally:
-        for p in procs:
-            p.terminate()
-            p.wait(10)
-        vp.stop()
+    doc, wall, code = fly_through(str(_mission(tmp_path)), tmp_path, netem_args)
+    assert code == 0, (name, code, doc)
+    return doc, wall
 
 
 @pytest.mark.slow

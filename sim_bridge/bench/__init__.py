@@ -16,17 +16,20 @@ import statistics
 import sys
 import time
 
-__all__ = ["add_arguments", "run", "median_time", "SUITES"]
+__all__ = ["add_arguments", "run", "median_time", "SUITES", "DEFAULT_SUITES"]
 
 SUITES = {
     "core": ("sim_bridge.bench.core", "bench_core"),
     "vehicle": ("sim_bridge.bench.vehicle", "run"),
     "launch": ("sim_bridge.bench.launch", "run"),
+    "link": ("sim_bridge.bench.link", "grid"),
 }
+DEFAULT_SUITES = ("core", "vehicle", "launch")   # link: about 3 minutes of real-time flights, on request
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--suite", choices=tuple(SUITES), action="append", help="run only this suite (repeatable)")
+    p.add_argument("--suite", choices=tuple(SUITES), action="append",
+                   help=f"run only this suite (repeatable; default: {', '.join(DEFAULT_SUITES)})")
     p.add_argument("--repeat", type=int, default=15, help="repetitions per figure (default 15)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
 
@@ -55,7 +58,7 @@ def _flatten(prefix: str, obj, rows: list) -> None:
 
 
 def run(args) -> int:
-    suites = args.suite or list(SUITES)
+    suites = args.suite or list(DEFAULT_SUITES)
     results = {}
     for name in suites:
         fn = _resolve(name)
