@@ -510,3 +510,23 @@ def test_vehicle_without_ground_lands_at_the_home_altitude_and_disarms():
     _run(v, 1.0)                                               # COM_DISARM_LAND after the landing
     assert not v.armed
     assert texts(v.drain_events())[-2:] == ["Landing detected", "Disarmed by auto disarm on land"]
+
+
+def test_disarming_returns_to_the_users_last_mode_that_allows_arming():
+    """PX4 UserModeIntention: LAND and RTL (arming refused there) and TAKEOFF (a plain arm would climb) are
+    not kept after disarming; the user's last other mode is."""
+    kw = dict(now_us=0, signal_ok=True, ground=True, home_alt=488.0)
+    s = commander.request_mode(Status(), int(MainMode.POSCTL), 0, signal_ok=True).status
+    s = commander.command(s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0), **kw).status
+    for cmd in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+        flying = commander.command(s, cmd, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), **kw).status
+        landed = replace(flying, landed=True)
+        down = commander.command(landed, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0, 0, 0, 0, 0, 0, 0), **kw).status
+        assert not down.armed and (down.main, down.sub) == (int(MainMode.POSCTL), 0), cmd
+        again = commander.command(down, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0), **kw)
+        assert again.result == mavlink.MAV_RESULT_ACCEPTED and commander.behaviour(again.status.main,
+                                                                                   again.status.sub) != "takeoff"
+    # A kill during a take-off: not left in TAKEOFF either.
+    up = commander.command(s, mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), **kw)
+    killed = commander.command(up.status, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0, FORCE_MAGIC, 0, 0, 0, 0, 0), **kw)
+    assert (killed.status.main, killed.status.sub) == (int(MainMode.POSCTL), 0)

@@ -84,6 +84,7 @@ class Status:
     landed: bool = False                # vehicle_land_detected.landed
     landed_t_us: int = 0                # when it last landed
     took_off: bool = False              # Commander::_have_taken_off_since_arming
+    mode_after_disarm: tuple[int, int] = (int(MainMode.AUTO), int(AutoSubMode.LOITER))   # UserModeIntention
 
     @property
     def behaviour(self) -> str:
@@ -142,8 +143,19 @@ def set_mode(s: Status, main: int, sub: int, takeoff_alt: float | None = None, b
 
 
 def disarm(s: Status, text: str) -> tuple[Status, Event]:
-    """Disarm (ends any failsafe), announcing ``text``."""
-    return replace(s, armed=False, failsafe=None), Event(mavlink.MAV_SEVERITY_INFO, text)
+    """Disarm (ends any failsafe), announcing ``text``; the mode becomes the user's last one that allows arming
+    (PX4 ``UserModeIntention::onDisarm``: after a landing, a return or a take-off cut short, the vehicle is not
+    left in LAND, where arming is refused, nor in TAKEOFF, where a plain arm would climb)."""
+    main, sub = s.mode_after_disarm
+    return replace(s, armed=False, failsafe=None, main=main, sub=sub), Event(mavlink.MAV_SEVERITY_INFO, text)
+
+
+def _keeps_after_disarm(main: int, sub: int) -> bool:
+    """UserModeIntention::change: a mode is kept for after disarming unless it prevents arming or intends a
+    take-off; termination is kept although it prevents arming."""
+    if main == _TERMINATION:
+        return True
+    return not (main == _AUTO and sub in (AutoSubMode.LAND, AutoSubMode.RTL, AutoSubMode.TAKEOFF))
 
 
 def arm_disarm(s: Status, arm: float, force: float, *, now_us: int, signal_ok: bool, ground: bool) -> Outcome:
@@ -183,7 +195,10 @@ def request_mode(s: Status, main: int, sub: int, *, signal_ok: bool) -> Outcome:
     if main == _OFFBOARD_MAIN and s.armed and not signal_ok:
         text = "Switching to Offboard is currently not available"
         return Outcome(s, TEMPORARILY_REJECTED, (Event(mavlink.MAV_SEVERITY_CRITICAL, text),))
-    return Outcome(set_mode(s, main, sub), ACCEPTED)
+    s = set_mode(s, main, sub)
+    if _keeps_after_disarm(main, sub):
+        s = replace(s, mode_after_disarm=(main, sub))
+    return Outcome(s, ACCEPTED)
 
 
 def do_set_mode(s: Status, base: float, main: float, sub: float, *, signal_ok: bool) -> Outcome:
