@@ -9,9 +9,27 @@ from __future__ import annotations
 
 import argparse
 
-from mavlink_defs.signing import SigningKeyError, key_from_passphrase, read_key, write_key
+import pathlib
+import secrets
 
-__all__ = ["add_arguments", "run", "signing_key"]
+from mavlink_defs.signing import KEY_BYTES, SigningKeyError, key_from_passphrase, read_key
+
+__all__ = ["add_arguments", "run", "signing_key", "write_key"]
+
+
+def write_key(path, key: bytes | None = None, force: bool = False) -> bytes:
+    """Write ``key`` (default: 32 random bytes) to ``path`` with mode 0600; refuse an existing file unless
+    ``force`` (then it is replaced atomically).  Returns the key."""
+    from companion.runfolder import atomic_write_text
+    key = secrets.token_bytes(KEY_BYTES) if key is None else bytes(key)
+    p = pathlib.Path(path)
+    if p.exists() and not force:
+        raise SigningKeyError(f"{p}: exists; give --force to replace it")
+    try:
+        atomic_write_text(p, key.hex() + "\n", mode=0o600)
+    except OSError as exc:
+        raise SigningKeyError(f"{p}: cannot write: {exc.strerror or exc}") from None
+    return key
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

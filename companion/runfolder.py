@@ -10,6 +10,7 @@ import datetime as _dt
 import json
 import math
 import os
+import tempfile
 import pathlib
 from typing import Iterable, Sequence
 
@@ -55,11 +56,26 @@ def make_run_dir(root: str | os.PathLike = "runs", label: str = "run") -> pathli
     raise RuntimeError(f"cannot create a run folder under {root}")
 
 
-def atomic_write_text(path: pathlib.Path, text: str) -> pathlib.Path:
+def atomic_write_text(path: pathlib.Path, text: str, mode: int = 0o644, check=None) -> pathlib.Path:
+    """Write ``text`` to ``path`` all at once: a temporary file beside it (created with ``mode``), then
+    ``check(temporary path)`` if given (raise to refuse it), then a rename; on any failure the temporary
+    file is removed and ``path`` is unchanged."""
     path = pathlib.Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    try:
+        os.fchmod(fd, mode)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        if check is not None:
+            check(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     return path
 
 

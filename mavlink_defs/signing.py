@@ -15,19 +15,17 @@ lock the stream out (every genuine frame after it looks like a replay).  :class:
 verifies the signature first and only then advances the stream.
 
 Key files hold the 32 bytes as 64 hexadecimal characters (one line, mode 0600).  ``adrc-sitl keygen
-PATH`` writes a random one; ``--passphrase TEXT`` derives it as MAVProxy's ``signing setup`` does,
+PATH`` writes a random one (:func:`companion.keygen.write_key`); ``--passphrase TEXT`` derives it as MAVProxy's ``signing setup`` does,
 SHA-256 of the passphrase, so MAVProxy (``signing key TEXT``) can share it.
 """
 from __future__ import annotations
 
 import hashlib
-import os
 import pathlib
-import secrets
 import time
 from typing import Callable, Iterable
 
-__all__ = ["KEY_BYTES", "EPOCH_2015", "SigningKeyError", "read_key", "write_key", "key_from_passphrase",
+__all__ = ["KEY_BYTES", "EPOCH_2015", "SigningKeyError", "read_key", "key_from_passphrase",
            "signing_timestamp", "enable_signing", "SignatureCheck", "READ_ONLY"]
 
 KEY_BYTES = 32
@@ -75,33 +73,6 @@ def read_key(path) -> bytes:
                               "write one with adrc-sitl keygen)") from None
     if len(key) != KEY_BYTES:
         raise SigningKeyError(f"{p}: signing key of {len(key)} bytes; a MAVLink 2 key has {KEY_BYTES}")
-    return key
-
-
-def write_key(path, key: bytes | None = None, force: bool = False) -> bytes:
-    """Write ``key`` (default: 32 random bytes) to ``path`` with mode 0600; refuse an existing file unless
-    ``force`` (then it is replaced atomically).  Returns the key."""
-    key = secrets.token_bytes(KEY_BYTES) if key is None else bytes(key)
-    if len(key) != KEY_BYTES:
-        raise SigningKeyError(f"{path}: signing key of {len(key)} bytes; a MAVLink 2 key has {KEY_BYTES}")
-    p = pathlib.Path(path)
-    if p.exists() and not force:
-        raise SigningKeyError(f"{p}: exists; give --force to replace it")
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except OSError as exc:
-        raise SigningKeyError(f"{p}: cannot write: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(key.hex() + "\n")
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
     return key
 
 

@@ -25,7 +25,7 @@ from mavlink_defs import frames
 from mavlink_defs.connection import connect, free_udp_port
 from mavlink_defs.px4 import FORCE_MAGIC, TYPE_MASK_ATTITUDE, custom_mode
 
-__all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE"]
+__all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE", "child_pids", "udp_ports", "launch_json"]
 
 READY_RE = re.compile(r"^READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)$")
 
@@ -242,3 +242,56 @@ def odom_paper(m, near=None):
     """(x, y, z, phi, theta, psi) in the paper frame from an ODOMETRY message."""
     x, y, z = frames.ned_to_paper((m.x, m.y, m.z))
     return (x, y, z, *frames.ned_quaternion_to_paper_euler(m.q, near=near))
+
+
+def child_pids(pid: int) -> list[int]:
+    """The direct children of process ``pid`` (Linux /proc)."""
+    return [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+
+
+def udp_ports(pid: int) -> list[int]:
+    """The local ports of process ``pid``'s UDP sockets (Linux /proc)."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    lines = open("/proc/net/udp").read().splitlines()[1:]
+    return [int(cols[1].split(":")[1], 16) for cols in (line.split() for line in lines) if cols[9] in inodes]
+
+
+def launch_json(argv, on_mission_start=None, timeout: float = 300.0) -> tuple[int, dict | None, str]:
+    """``adrc-sitl launch --json ARGV`` as a child: (exit code, summary, stderr).  ``on_mission_start(launch pid)``
+    runs on a thread when the companion says the mission starts (to act on the run while it flies)."""
+    import json
+    import threading
+    p = subprocess.Popen([sys.executable, "-m", "companion.cli", "launch", "--json", *map(str, argv)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list = []
+    started = threading.Event()
+
+    def read_err():
+        for line in p.stderr:
+            lines.append(line)
+            if "mission starts" in line and on_mission_start is not None and not started.is_set():
+                started.set()
+                threading.Thread(target=on_mission_start, args=(p.pid,), daemon=True).start()
+
+    t = threading.Thread(target=read_err, daemon=True)
+    t.start()
+    try:
+        out = p.stdout.read()
+        p.wait(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    t.join(5)
+    try:
+        summary = json.loads(out)
+    except ValueError:
+        summary = None
+    return p.returncode, summary, "".join(lines)

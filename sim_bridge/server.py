@@ -124,21 +124,20 @@ class Link:
         self._out_len = 0
         self.next_any = 0   # earliest due time of any stream (skip the table until then)
 
-    def add_peer(self, addr, now: float) -> bool:
+    def add_peer(self, addr, now: float) -> None:
         """Note a sender of valid frames as a peer (telemetry goes to it too).  Peers silent for PEER_TIMEOUT s
-        expire; at most MAX_PEERS are kept, so one frame each from many senders cannot multiply the telemetry.
-        Returns False when the table is full of live peers (the sender is not added)."""
+        expire; at most MAX_PEERS are kept (a new sender is not added while the table is full of live ones),
+        so one frame each from many senders cannot multiply the telemetry."""
         if addr in self.peers:
             self.peers[addr] = now
-            return True
+            return
         if len(self.peers) >= MAX_PEERS:
             self.expire(now)
             if len(self.peers) >= MAX_PEERS:
-                return False
+                return
         self.peers[addr] = now
         if addr != self.dest:
             self._targets.append(addr)
-        return True
 
     def expire(self, now: float) -> None:
         self.expired_at = now
@@ -225,8 +224,7 @@ class VehicleServer:
         except LinkError:
             self.close()
             raise
-        self.signed = signing_key is not None
-        if self.signed:
+        if signing_key is not None:
             # MAVLink 2 signing (mavlink_defs.signing): commanding messages only signed with the key; the
             # read-only requests unsigned only if asked; every frame sent signed (link ids 1, 2).
             self.gate.signing = SignatureCheck(signing_key, READ_ONLY if unsigned_readonly else ())

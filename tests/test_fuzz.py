@@ -7,14 +7,10 @@ the last digit, wall-clock stalls under 50 ms (99.9 % of the periods; the attack
 """
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 import random
 import socket
-import subprocess
-import sys
-import threading
 
 import pytest
 import yaml
@@ -23,6 +19,7 @@ from mavlink_defs import dialect
 from mavlink_defs.connection import free_udp_port
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.tlog import read_tlog
+from sim_bridge.harness import child_pids, launch_json, udp_ports
 
 SEED = int(os.environ.get("ADRC_SITL_FUZZ_SEED", "20261215"))
 
@@ -84,49 +81,16 @@ def _mission(tmp_path):
 
 
 def _launch(tmp_path, name, attack=None):
-    argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--no-plots", "--out", str(tmp_path / name),
-            "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}", "--mission", str(_mission(tmp_path))]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list = []
-    started = threading.Event()
-
-    def read_err():
-        for line in p.stderr:
-            lines.append(line)
-            if "mission starts" in line and attack is not None and not started.is_set():
-                started.set()
-                threading.Thread(target=attack, args=(p.pid,), daemon=True).start()
-
-    t = threading.Thread(target=read_err, daemon=True)
-    t.start()
-    try:
-        out = p.stdout.read()
-        p.wait(timeout=300)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    t.join(5)
-    assert p.returncode == 0, "".join(lines)[-3000:]
-    return json.loads(out)
+    code, summary, err = launch_json(["--no-plots", "--out", tmp_path / name, "--gcs-url",
+                                      f"udpout:127.0.0.1:{free_udp_port()}", "--mission", _mission(tmp_path)],
+                                     attack)
+    assert code == 0, err[-3000:]
+    return summary
 
 
 def _ports(launch_pid: int) -> list:
     """Every UDP port of the run's two processes (the vehicle's two links, the companion's)."""
-    ports = []
-    for pid in open(f"/proc/{launch_pid}/task/{launch_pid}/children").read().split():
-        inodes = set()
-        for fd in os.listdir(f"/proc/{pid}/fd"):
-            try:
-                target = os.readlink(f"/proc/{pid}/fd/{fd}")
-            except OSError:
-                continue
-            if target.startswith("socket:["):
-                inodes.add(target[8:-1])
-        for line in open("/proc/net/udp").read().splitlines()[1:]:
-            cols = line.split()
-            if cols[9] in inodes:
-                ports.append(int(cols[1].split(":")[1], 16))
-    return ports
+    return [port for pid in child_pids(launch_pid) for port in udp_ports(pid)]
 
 
 @pytest.mark.slow

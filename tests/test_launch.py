@@ -27,7 +27,8 @@ from companion.offboard import ROW_NAMES, read_flight_csv
 from sim_bridge.experiment import load_experiment, run_experiment
 from sim_bridge.paper import PAPER_IAE
 from mavlink_defs.connection import connect, free_udp_port as free_port
-from mavlink_defs.signing import enable_signing, write_key
+from companion.keygen import write_key
+from mavlink_defs.signing import enable_signing
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
 from mavlink_defs.tlog import read_tlog
 

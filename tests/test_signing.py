@@ -12,11 +12,12 @@ import sys
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.keygen import write_key
 from mavlink_defs import dialect
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.px4 import MainMode, custom_mode
 from mavlink_defs.signing import (READ_ONLY, SignatureCheck, SigningKeyError, enable_signing, key_from_passphrase,
-                                  read_key, signing_timestamp, write_key)
+                                  read_key, signing_timestamp)
 from sim_bridge.harness import Client, Pilot, VehicleProcess, free_udp_port, odom_paper
 
 ACCEPTED, ARMED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_MODE_FLAG_SAFETY_ARMED

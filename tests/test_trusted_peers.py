@@ -2,11 +2,7 @@
 address, and a second socket on its port, change nothing in the flight (lockstep: to the last digit)."""
 from __future__ import annotations
 
-import json
 import socket
-import subprocess
-import sys
-import threading
 import time
 
 import pytest
@@ -16,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_defs import dialect
 from mavlink_defs.connection import free_udp_port
 from mavlink_defs.px4 import MainMode, custom_mode
+from sim_bridge.harness import child_pids, launch_json, udp_ports
 
 
 def _mission(tmp_path):
@@ -26,41 +23,18 @@ def _mission(tmp_path):
 
 
 def _launch(tmp_path, name, attack=None):
-    argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--no-plots", "--no-signing",
-            "--out", str(tmp_path / name), "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}",
-            "--mission", str(_mission(tmp_path))]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    done = threading.Event()
-    lines: list = []
-
-    def read_err():
-        for line in p.stderr:
-            lines.append(line)
-            if "mission starts" in line and attack is not None and not done.is_set():
-                done.set()
-                threading.Thread(target=attack, args=(p.pid,), daemon=True).start()
-
-    t = threading.Thread(target=read_err, daemon=True)
-    t.start()
-    try:
-        out = p.stdout.read()
-        p.wait(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    t.join(5)
-    assert p.returncode == 0, "".join(lines)[-3000:]
-    return json.loads(out), done.is_set()
+    code, summary, err = launch_json(["--no-plots", "--no-signing", "--out", tmp_path / name, "--gcs-url",
+                                      f"udpout:127.0.0.1:{free_udp_port()}", "--mission", _mission(tmp_path)],
+                                     attack)
+    assert code == 0, err[-3000:]
+    return summary, attack is None or "mission starts" in err
 
 
 def _companion_port(launch_pid: int) -> int:
-    """The companion's UDP port, from the command line of launch's companion child."""
-    children = open(f"/proc/{launch_pid}/task/{launch_pid}/children").read().split()
-    for pid in children:
-        argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
-        if b"companion.offboard" in argv:
-            url = argv[argv.index(b"--connect") + 1].decode()
-            return int(url.rsplit(":", 1)[1])
+    """The companion's UDP port (its only socket)."""
+    for pid in child_pids(launch_pid):
+        if b"companion.offboard" in open(f"/proc/{pid}/cmdline", "rb").read():
+            return udp_ports(pid)[0]
     raise LookupError("no companion child")
 
 

@@ -1,6 +1,7 @@
 """Many senders and floods against the real-time vehicle: bounded peers and inbound work keep it on time."""
 from __future__ import annotations
 
+import contextlib
 import socket
 import struct
 import threading
@@ -28,14 +29,25 @@ def _rate(client: Client, seconds: float) -> float:
     return (last[0] - first[0]) * 1e-6 / (last[1] - first[1])
 
 
-def test_twenty_thousand_one_frame_senders_leave_the_real_time_vehicle_on_time():
+@contextlib.contextmanager
+def _realtime_vehicle(profile: str):
+    """A real-time vehicle with ODOMETRY every period, its offboard and GCS clients: (process, off, gcs)."""
     po, pg = free_udp_port(), free_udp_port()
     off, gcs = Client(po), Client(pg)
-    vp = VehicleProcess(["--profile", "paper", "--realtime", "--offboard-url", f"udpout:127.0.0.1:{po}",
+    vp = VehicleProcess(["--profile", profile, "--realtime", "--offboard-url", f"udpout:127.0.0.1:{po}",
                          "--gcs-url", f"udpout:127.0.0.1:{pg}"])
     try:
         assert off.wait("HEARTBEAT", 5) is not None
         assert off.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == mavlink.MAV_RESULT_ACCEPTED
+        yield vp, off, gcs
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()
+
+
+def test_twenty_thousand_one_frame_senders_leave_the_real_time_vehicle_on_time():
+    with _realtime_vehicle("paper") as (vp, off, gcs):
         target = vp.ready["offboard"]
         mod = dialect.load()
         frame = bytes(mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mod.MAVLink(None, 200, 190)))
@@ -58,23 +70,12 @@ def test_twenty_thousand_one_frame_senders_leave_the_real_time_vehicle_on_time()
         after = _rate(off, 2.0)                 # 20 000 learned peers would each get every telemetry frame
         assert done.is_set() and sent[0] == 20000
         assert during > 0.9 and after > 0.95, (during, after)
-    finally:
-        vp.stop()
-        off.close()
-        gcs.close()
 
 
 def test_a_huge_gpc_redesign_does_not_stall_the_real_time_loop():
     """PARAM_SET ATT_GPC_N 5000 then ATT_GPC_NU 2000 (a 0.4 s design): designed off the control loop, so the
-    real-time vehicle keeps its clock (a synchronous design loses 0.4 s of its 3) and the new law is in place
-    soon after."""
-    po, pg = free_udp_port(), free_udp_port()
-    off, gcs = Client(po), Client(pg)
-    vp = VehicleProcess(["--profile", "realistic", "--realtime", "--offboard-url", f"udpout:127.0.0.1:{po}",
-                         "--gcs-url", f"udpout:127.0.0.1:{pg}"])
-    try:
-        assert off.wait("HEARTBEAT", 5) is not None
-        assert off.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == mavlink.MAV_RESULT_ACCEPTED
+    loop that answers PARAM_SET (the control loop) answers within a few periods."""
+    with _realtime_vehicle("realistic") as (vp, off, gcs):
         assert gcs.wait("HEARTBEAT", 5) is not None          # (the GCS link now knows the vehicle's address)
         INT32 = mavlink.MAV_PARAM_TYPE_INT32
         echoes = []
@@ -87,11 +88,3 @@ def test_a_huge_gpc_redesign_does_not_stall_the_real_time_loop():
         # 0.55-0.62 s (measured); off it, a few periods.
         assert max(echoes) < 0.1, echoes
         assert _rate(off, 1.0) > 0.97
-    finally:
-        vp.stop()
-        off.close()
-        gcs.close()
-
-
-def _int_bits(v: int) -> float:
-    return struct.unpack("<f", struct.pack("<i", v))[0]

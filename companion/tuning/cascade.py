@@ -34,15 +34,14 @@ from companion.control.gpc import design_gpc
 from companion.control.shaping import tilt_filter_response
 
 from .models import C_response, Fp_response
-from .qft import Templates, make_templates
+from .qft import Templates, make_templates, noise_to_input
 
 __all__ = [
-    "LIMIT_SPECS", "LimitCheck", "AttitudeSide", "limit_frequencies", "cascade_frequencies", "reference_to_input",
-    "noise_to_input", "crossover", "actuator_margins", "loop_templates", "attitude_side", "position_limit_margins",
+    "LimitCheck", "AttitudeSide", "limit_frequencies", "cascade_frequencies", "reference_to_input",
+    "crossover", "actuator_margins", "loop_templates", "attitude_side", "position_limit_margins",
     "limit_checks", "design_of",
 ]
 
-LIMIT_SPECS = ("actuator", "cascade", "noise_command")
 
 
 def limit_frequencies(T: float, points: int, lo: float = 0.1) -> np.ndarray:
@@ -58,12 +57,6 @@ def reference_to_input(C, Fp, t: Templates) -> np.ndarray:
     C = np.asarray(C, complex)[..., None]
     Fp = np.asarray(Fp, complex)[..., None]
     return np.abs(t.Gu * C * Fp / (1.0 + C * t.Ps))
-
-
-def noise_to_input(C, t: Templates) -> np.ndarray:
-    """|u / n| (n, F, K): measurement noise -> plant input of the closed loop (see :func:`qft.noise_gain`)."""
-    C = np.asarray(C, complex)[..., None]
-    return np.abs(t.Nu - t.Gu * C * t.Nf / (1.0 + C * t.Ps))
 
 
 def crossover(C, t: Templates, worst: str) -> np.ndarray:

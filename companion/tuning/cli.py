@@ -24,10 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import pathlib
 import sys
-import tempfile
 from dataclasses import replace
 
 import numpy as np
@@ -365,25 +363,16 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     that it applies over ``params`` without changing them (so it gives exactly the tuned loop over any base).
 
     The law (``controller``) is not written: the mission or ``--controller`` chooses it."""
-    from companion.runfolder import check_writable
+    from companion.runfolder import atomic_write_text, check_writable
     check_writable("--out", path)
-    path = pathlib.Path(path)
-    parent = path.parent if str(path.parent) else pathlib.Path(".")
     block = {k: v for k, v in to_mapping(getattr(params, loop)).items() if k != "controller"}
     text = header + yaml.safe_dump({"T": params.T, loop: block}, sort_keys=False)
-    fd, tmp = tempfile.mkstemp(prefix=".tune-", suffix=".yaml", dir=parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+
+    def loads_back(tmp):
         if load_overrides(ControllerParams, tmp).apply(params) != params:
             raise RuntimeError("the written parameter file does not load back unchanged")
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+
+    atomic_write_text(path, text, check=loads_back)
 
 
 def _run_auto(args) -> int:

@@ -58,7 +58,7 @@ __all__ = [
     "SPECS", "SPEC_EQUATION", "SPEC_KEY", "Templates", "make_templates", "phase_grid", "quadratic",
     "forbidden_intervals", "merge_intervals", "Bounds", "bounds_at", "compute_bounds",
     "closed_loop_margins", "tracking_margins", "signed_distance_db", "QFTCheck", "check_design",
-    "noise_frequencies", "noise_gain", "spec_path",
+    "noise_frequencies", "noise_gain", "noise_to_input", "spec_path",
 ]
 
 SPECS = ("stability", "output", "input")
@@ -361,16 +361,16 @@ def noise_frequencies(omega_n: tuple[float, float], T: float, n: int = 8) -> np.
     return np.array([hi]) if lo >= hi else np.geomspace(lo, hi, n)
 
 
-def noise_gain(templates: Templates, C) -> np.ndarray:
-    """Worst-case measurement noise -> plant input u gain over the template and its frequencies.
-
-    Closed GPC loop, sampled model: u / n = N_u - G_u C N_f / (1 + C P) (templates with ``noise=True``);
-    C (..., F) -> (...,).
-    """
+def noise_to_input(C, t: Templates) -> np.ndarray:
+    """|u / n| (..., F, K): measurement noise -> plant input of the closed GPC loop, sampled model,
+    u / n = N_u - G_u C N_f / (1 + C P) (templates made with ``noise=True``); C (..., F)."""
     C = np.asarray(C, complex)[..., None]
-    t = templates
-    H = t.Nu - t.Gu * C * t.Nf / (1.0 + C * t.Ps)
-    return np.max(np.abs(H), axis=(-2, -1))
+    return np.abs(t.Nu - t.Gu * C * t.Nf / (1.0 + C * t.Ps))
+
+
+def noise_gain(templates: Templates, C) -> np.ndarray:
+    """Worst-case measurement noise -> plant input u gain over the template and its frequencies: (...,)."""
+    return np.max(noise_to_input(C, templates), axis=(-2, -1))
 
 
 @dataclass

@@ -19,8 +19,8 @@ import time
 from dataclasses import dataclass, field
 
 from companion.cli import PARENT_ENV
+from companion.keygen import write_key
 from mavlink_defs.connection import free_udp_port
-from mavlink_defs.signing import write_key
 
 __all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT"]

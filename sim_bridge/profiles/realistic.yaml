@@ -13,8 +13,5 @@ conditions:
   disturbance: {kind: none}
 params:
   MPC_THR_HOVER: 0.5        # hover thrust: U1_max = g / 0.5 = 2 g, consistent with voltage_limits
-  # The attitude loop keeps the paper's parameters (ADRC-GPC, ATT_GPC_LAM 1e-9; a vehicle config can
-  # give its airframe another one under the key ``attitude``, e.g. attitude: {gpc: {lam: 1.0e-4}}).  Against these voltage
-  # limits (about 7.8 rad/s^2 of roll authority at hover) they saturate on any step: measured in this
-  # profile, a 0.1 rad roll step overshoots to 0.18 rad and settles in 1.2 s, a 0.3 rad step limit-cycles
-  # and loses 2 m of altitude.  ATT_GPC_LAM: 1.0e-4 gives 0.31 rad peak, settled in 0.6 s, no height loss.
+  # The controllers are the airframe's design (companion/airframes/realistic.yaml, from tune auto); a
+  # vehicle config can give its own attitude loop under ``attitude`` (partial, over that design).
