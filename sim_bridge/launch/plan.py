@@ -12,12 +12,20 @@ to the run folder as ``plan.yaml``:
 ``experiment`` the controller's side of the paper experiment (or null)
 ``control``    both loops' parameters, fully resolved
 ``vehicle``    the vehicle configuration (profile, conditions, parameters), resolved
-``launch``     how the run was started (profile, lockstep, seed, controller)
+``launch``     how the run was started (profile, lockstep, seed, controller, instance,
+               ground-station link, what follows a take-over)
 =============  ==============================================================
 
 Both child processes read this one file (``--plan``): the companion its
 ``mission``, ``experiment`` and ``control`` blocks, the vehicle its
 ``vehicle`` and ``control`` blocks.
+
+Beside a ground station: ``--gcs-url none`` gives the vehicle no link
+traffic to a ground station (it listens on a free loopback port and answers
+only one that connects there), and ``--after-takeover`` says whether the
+vehicle stays up after a ground station or a failsafe takes it over
+(:func:`after_takeover_policy`: ``wait`` where a person is at the
+terminal, ``stop`` for scripts).
 """
 from __future__ import annotations
 
@@ -37,9 +45,12 @@ from mavlink_defs.connection import INSTANCES, EndpointError, parse_url
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig, check_profile, load_profile_data, merge, vehicle_config_from_mapping
 
-__all__ = ["RunPlan", "plan_from_args", "PLAN_FILE"]
+__all__ = ["RunPlan", "plan_from_args", "PLAN_FILE", "GCS_NONE", "AFTER_TAKEOVER", "after_takeover_policy",
+           "gcs_url_from_arg"]
 
 PLAN_FILE = "plan.yaml"
+GCS_NONE = "none"                 # --gcs-url none: no ground-station link traffic
+AFTER_TAKEOVER = ("wait", "stop")
 
 
 @dataclass(frozen=True)
@@ -59,6 +70,8 @@ class RunPlan:
     json: bool
     signing_key: pathlib.Path | None = None    # a given key file; None: a new key per run (unless unsigned)
     signing: bool = True
+    after_takeover: str = "stop"              # "wait": the vehicle stays up after a take-over until interrupted
+    timeout_given: bool = False               # --timeout given: it bounds the wait after a take-over too
 
     @property
     def mission(self):
@@ -80,6 +93,7 @@ class RunPlan:
         return dict(self.flight.blocks(), vehicle=to_mapping(self.vehicle),
                     launch={"profile": self.profile, "lockstep": not self.realtime, "controller": self.controller,
                             "seed": self.vehicle.conditions.seed, "instance": self.instance,
+                            "gcs_url": self.gcs_url, "after_takeover": self.after_takeover,
                             "mission_file": str(self.mission_file),
                             "signing": (str(self.signing_key) if self.signing_key else "per run") if self.signing
                             else False})
@@ -116,12 +130,32 @@ def _vehicle_params(items) -> dict:
     return out
 
 
-def plan_from_args(args) -> RunPlan:
-    """Resolve ``adrc-sitl launch``'s arguments into a :class:`RunPlan` (each input file parsed once)."""
+def after_takeover_policy(given: str | None, interactive: bool) -> str:
+    """What follows a take-over: the ``--after-takeover`` value, else ``wait`` when a person runs launch at a
+    terminal (they end it with Ctrl-C) and ``stop`` otherwise (a script or CI never waits on a vehicle)."""
+    if given is not None:
+        if given not in AFTER_TAKEOVER:
+            raise UsageError(f"--after-takeover: {given!r}: allowed one of {', '.join(AFTER_TAKEOVER)}")
+        return given
+    return "wait" if interactive else "stop"
+
+
+def gcs_url_from_arg(value: str) -> str:
+    """``--gcs-url``: ``none``, or a URL in its canonical form (``udpout:127.0.0.1:14550``)."""
+    if value.strip().lower() == GCS_NONE:
+        return GCS_NONE
     try:
-        gcs_url = str(parse_url(args.gcs_url, "--gcs-url"))
+        return str(parse_url(value, "--gcs-url"))
     except EndpointError as exc:
         raise UsageError(str(exc)) from None
+
+
+def plan_from_args(args, interactive: bool = False) -> RunPlan:
+    """Resolve ``adrc-sitl launch``'s arguments into a :class:`RunPlan` (each input file parsed once).
+
+    ``interactive``: a person runs launch at a terminal (the default of ``--after-takeover``)."""
+    gcs_url = gcs_url_from_arg(args.gcs_url)
+    after_takeover = after_takeover_policy(getattr(args, "after_takeover", None), interactive)
     if args.instance not in INSTANCES:
         raise UsageError(f"--instance: value {args.instance} out of range; allowed "
                          f"{INSTANCES.start}..{INSTANCES.stop - 1}")
@@ -174,4 +208,5 @@ def plan_from_args(args) -> RunPlan:
         signing_key(args.signing_key)         # a bad key file is refused before anything starts
     return RunPlan(flight, vehicle, profile, mission_file, realtime, args.instance, gcs_url, args.feedback_timeout,
                    timeout, flight_time, pathlib.Path(args.out), not args.no_plots, bool(args.json),
-                   pathlib.Path(args.signing_key) if args.signing_key else None, not args.no_signing)
+                   pathlib.Path(args.signing_key) if args.signing_key else None, not args.no_signing,
+                   after_takeover, args.timeout is not None)

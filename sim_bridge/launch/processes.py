@@ -5,9 +5,21 @@ companion.offboard``) each read the run plan (``--plan``); the vehicle sends
 the offboard link to a free UDP port on 127.0.0.1 where the companion
 listens.  Teardown always completes: signals are held until both children
 have ended (SIGTERM, then SIGKILL after a grace period).
+
+Beside a ground station.  The vehicle's ground-station link goes to the
+plan's ``gcs_url``; sent to the shared port 14550 on this host it leaves from
+PX4 SITL's local port 18570+N (:func:`gcs_vehicle_args`), so a second vehicle
+of the same instance (system id N+1) cannot start beside the first one, and
+launch says why (:func:`start_failure_text`).  ``none`` makes the link listen
+on a free loopback port and send nothing until a ground station connects.
+When a ground station (or a failsafe) takes the vehicle over, the companion
+stops (exit 4); with ``after_takeover: wait`` the vehicle then stays up, in
+the ground station's hands, until launch is interrupted (Ctrl-C, SIGTERM) or
+an explicit ``--timeout`` (:func:`takeover_mode`, :func:`takeover_text`).
 """
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import pathlib
@@ -20,13 +32,18 @@ from dataclasses import dataclass, field
 
 from companion.cli import PARENT_ENV
 from companion.keygen import write_key
-from mavlink_defs.connection import free_udp_port
+from companion.offboard.phases import EXIT_TAKEN_OVER
+from mavlink_defs.connection import free_udp_port, parse_url
+from sim_bridge.launch.plan import GCS_NONE
+from sim_bridge.server import GCS_LOCAL, GCS_REMOTE
 
 __all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT",
-           "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT"]
+           "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "gcs_vehicle_args", "gcs_text",
+           "start_failure_text", "takeover_mode", "takeover_text"]
 
 READY_TIMEOUT = 30.0
 EXIT_VEHICLE_DIED, EXIT_COMPANION_DIED, EXIT_TIMEOUT = 6, 7, 124
+GCS_LISTEN = "udpin:127.0.0.1:0"     # --gcs-url none: a free loopback port; nothing sent until a peer writes
 
 
 @dataclass(frozen=True)
@@ -165,6 +182,115 @@ class Outcome:
     companion_pid: int | None = None
     vehicle_ready: float | None = None
     result_line: dict | None = None
+    kept: dict | None = None          # after a take-over, the vehicle kept running: mode, seconds, what ended it
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _shared_gcs(gcs_url: str) -> bool:
+    """The link goes to this host's ground-station port 14550, which every PX4 SITL vehicle shares."""
+    if gcs_url == GCS_NONE:
+        return False
+    ep = parse_url(gcs_url, "--gcs-url")
+    return ep.mode == "udpout" and ep.port == GCS_REMOTE and _loopback(ep.host)
+
+
+def gcs_vehicle_args(gcs_url: str, instance: int) -> list[str]:
+    """The vehicle's ground-station link flags: to 127.0.0.1:14550 from PX4 SITL's local port 18570+N (one
+    vehicle per instance, as PX4); ``none``: listen on a free loopback port; else the URL as given."""
+    if gcs_url == GCS_NONE:
+        return ["--gcs-url", GCS_LISTEN]
+    if _shared_gcs(gcs_url):
+        return ["--gcs-url", gcs_url, "--gcs-bind", f"127.0.0.1:{GCS_LOCAL + instance}"]
+    return ["--gcs-url", gcs_url]
+
+
+def gcs_text(gcs_url: str, instance: int) -> str:
+    """The start line's account of the vehicle on a ground station: its system id and where its link goes."""
+    sysid = f"system id {instance + 1}"
+    if gcs_url == GCS_NONE:
+        return f"{sysid}, no ground-station link (it listens on 127.0.0.1, port in the READY line)"
+    ep = parse_url(gcs_url, "--gcs-url")
+    if ep.mode == "udpin":
+        return f"{sysid}, ground-station link listening on {ep.host}:{ep.port}"
+    src = f" from port {GCS_LOCAL + instance}" if _shared_gcs(gcs_url) else ""
+    return f"{sysid}, ground-station link to {ep.host}:{ep.port}{src}"
+
+
+def start_failure_text(line: str, gcs_url: str, instance: int) -> str:
+    """Why the vehicle did not start, from its last error line; a taken instance port is named as such."""
+    if _shared_gcs(gcs_url) and f"cannot bind 127.0.0.1:{GCS_LOCAL + instance}" in line:
+        return (f"instance {instance} is in use: local port {GCS_LOCAL + instance} is taken (another launch or "
+                f"PX4 SITL vehicle of instance {instance}, system id {instance + 1}, sends to the ground station "
+                f"at 127.0.0.1:{GCS_REMOTE}); give this launch another --instance, or --gcs-url none")
+    return line
+
+
+def takeover_mode(companion_exit: int | None, result: dict | None) -> str | None:
+    """The vehicle's mode when the companion stopped because the vehicle was taken over (its last mode seen,
+    e.g. ``AUTO_LOITER``, ``OFFBOARD, disarmed``); None when the companion ended otherwise."""
+    if companion_exit != EXIT_TAKEN_OVER or not result or result.get("exit_code") != EXIT_TAKEN_OVER:
+        return None
+    modes = result.get("modes") or []
+    if not modes:
+        return "unknown"
+    last = str(modes[-1])
+    return last.removesuffix(" armed") if last.endswith(" armed") else f"{last}, disarmed"
+
+
+def takeover_text(mode: str, timeout: float | None) -> str:
+    """The one line launch prints when it keeps a taken-over vehicle running."""
+    until = "until you press Ctrl-C" + (f" (or --timeout {timeout:g} s after the start)" if timeout else "")
+    return (f"launch: the vehicle was taken over by a ground station or a failsafe (mode {mode}); the companion "
+            f"has stopped; the vehicle keeps running {until}")
+
+
+class _Ended(Exception):
+    """A signal ended the wait after a take-over."""
+
+
+def _end_wait(signum, _frame):
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)    # held again at once: the teardown follows
+    raise _Ended("Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name)
+
+
+def _keep_vehicle(vehicle: ChildProcess, mode: str, deadline: float | None, timeout: float | None,
+                  status: LiveStatus) -> dict:
+    """Keep the taken-over vehicle running until SIGINT/SIGTERM, ``deadline`` or its own end (main thread,
+    called with both signals held; they are held again when it returns)."""
+    t0 = time.monotonic()
+    status.end()
+    status.event(takeover_text(mode, timeout))
+    ended_by = None
+    signal.signal(signal.SIGINT, _end_wait)
+    signal.signal(signal.SIGTERM, _end_wait)
+    try:
+        while ended_by is None:
+            rc = vehicle.poll()
+            if rc is not None:
+                ended_by = f"the vehicle process ended (exit {rc})"
+            elif deadline is not None and time.monotonic() > deadline:
+                ended_by = f"--timeout {timeout:g} s"
+            else:
+                time.sleep(0.05)
+    except _Ended as exc:
+        ended_by = str(exc)
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    kept = time.monotonic() - t0
+    if vehicle.poll() is None:
+        status.event(f"launch: {ended_by}: ending the vehicle (pid {vehicle.pid}) after {kept:.1f} s in the "
+                     "ground station's hands")
+    else:
+        status.event(f"launch: {ended_by} after {kept:.1f} s in the ground station's hands")
+    return {"mode": mode, "seconds": kept, "ended_by": ended_by}
 
 
 def _module(name: str) -> list[str]:
@@ -183,7 +309,7 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
     out = Outcome()
     out.vehicle_argv = _module("sim_bridge.cli") + [
         "--plan", plan_path, "--instance", str(plan.instance), "--realtime" if plan.realtime else "--lockstep",
-        "--offboard-url", f"udpout:127.0.0.1:{port}", "--gcs-url", plan.gcs_url,
+        "--offboard-url", f"udpout:127.0.0.1:{port}", *gcs_vehicle_args(plan.gcs_url, plan.instance),
         "--tlog", str(run_dir / files.vehicle_tlog), "--truth-csv", str(run_dir / files.truth)]
     out.companion_argv = _module("companion.offboard") + [
         "--plan", plan_path, "--connect", f"udpin:127.0.0.1:{port}",
@@ -227,7 +353,7 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
                                on_vehicle_err)
         out.vehicle_pid = vehicle.pid
         status.event(f"launch: vehicle pid {vehicle.pid} ({plan.profile}, "
-                     f"{'real time' if plan.realtime else 'lockstep'})")
+                     f"{'real time' if plan.realtime else 'lockstep'}), {gcs_text(plan.gcs_url, plan.instance)}")
         ready_deadline = time.monotonic() + min(READY_TIMEOUT, plan.timeout)
         while not ready.wait(0.05):
             if vehicle.poll() is not None or time.monotonic() > ready_deadline:
@@ -235,7 +361,8 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
         if not ready.is_set():
             rc = vehicle.stop()
             last = next((ln for ln in reversed(vehicle_err) if ln.strip()), "")
-            out.text = f"vehicle did not start: {last or f'no READY line within {READY_TIMEOUT:g} s'}"
+            why = start_failure_text(last, plan.gcs_url, plan.instance)
+            out.text = f"vehicle did not start: {why or f'no READY line within {READY_TIMEOUT:g} s'}"
             out.code = 2 if rc == 2 else EXIT_VEHICLE_DIED
         else:
             out.vehicle_ready = time.time()
@@ -264,6 +391,11 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
                 out.companion_exit = companion.stop()
                 companion.close()
             if vehicle is not None:
+                mode = takeover_mode(out.companion_exit, out.result_line) if out.code is None else None
+                if mode is not None and plan.after_takeover == "wait" and main_thread and vehicle.poll() is None:
+                    # The companion has ended (the pumps have read its RESULT line); the vehicle stays.
+                    timeout = plan.timeout if plan.timeout_given else None
+                    out.kept = _keep_vehicle(vehicle, mode, deadline if timeout else None, timeout, status)
                 out.vehicle_exit = vehicle.stop()
                 vehicle.close()
             status.end()
