@@ -67,10 +67,18 @@ def hold_mission(tmp_path, seconds: float = 300.0):
 class Launch:
     """``adrc-sitl launch --json`` as a child; its stderr lines are kept and its children's PIDs read from them."""
 
-    def __init__(self, tmp_path, *args, gcs_url: str, stdin=subprocess.DEVNULL):
+    def __init__(self, tmp_path, *args, gcs_url: str, terminal: bool = False):
         argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--no-plots",
                 "--out", str(tmp_path / "runs"), "--gcs-url", gcs_url, *map(str, args)]
-        self.p = subprocess.Popen(argv, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if terminal:       # as at a terminal: stdin and stderr a pseudo-terminal
+            master, tty = pty.openpty()
+            self.p = subprocess.Popen(argv, stdin=tty, stdout=subprocess.PIPE, stderr=tty, text=True)
+            os.close(tty)
+            self.err = open(master, errors="replace")
+        else:
+            self.p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True)
+            self.err = self.p.stderr
         self.lines: list[str] = []
         self.pids: dict[str, int] = {}
         self.seen = threading.Condition()
@@ -81,13 +89,18 @@ class Launch:
             t.start()
 
     def _read_err(self):
-        for line in self.p.stderr:
-            m = re.match(r"launch: (vehicle|companion) pid (\d+)", line)
-            with self.seen:
-                if m:
-                    self.pids[m.group(1)] = int(m.group(2))
-                self.lines.append(line)
-                self.seen.notify_all()
+        try:
+            for line in self.err:
+                m = re.search(r"launch: (vehicle|companion) pid (\d+)", line)
+                with self.seen:
+                    if m:
+                        self.pids[m.group(1)] = int(m.group(2))
+                    self.lines.append(line)
+                    self.seen.notify_all()
+        except OSError:        # a pseudo-terminal's reader gets EIO once the child has closed it
+            pass
+        finally:
+            self.err.close()
 
     def line(self, pattern: str, timeout: float = 20.0) -> str | None:
         """The first stderr line matching ``pattern``, waiting for it."""
@@ -329,14 +342,13 @@ def _datagrams(sock, until: float, parsers: dict, out: list) -> None:
 
 def test_several_launches_beside_one_ground_station(launch, tmp_path):
     """Instances 1 and 2 send to one GCS port: system ids 2 and 3, each from a port of its own, each named in
-    its start line.  The launch with a terminal on stdin plans to wait after a take-over; the other does not."""
+    its start line.  The launch at a (pseudo-)terminal plans to wait after a take-over; the piped one does not."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
     mission = hold_mission(tmp_path)
-    master, tty = pty.openpty()
     try:
-        runs = [launch("--mission", mission, "--instance", "1", gcs_url=f"udpout:127.0.0.1:{port}", stdin=tty),
+        runs = [launch("--mission", mission, "--instance", "1", gcs_url=f"udpout:127.0.0.1:{port}", terminal=True),
                 launch("--mission", mission, "--instance", "2", gcs_url=f"udpout:127.0.0.1:{port}")]
         heard: list = []
         try:
@@ -350,8 +362,6 @@ def test_several_launches_beside_one_ground_station(launch, tmp_path):
                 r.p.send_signal(signal.SIGINT)
         codes = [r.wait(20) for r in runs]
     finally:
-        os.close(master)
-        os.close(tty)
         sock.close()
     assert codes == [130, 130], [r.stderr()[-2000:] for r in runs]
     beats = {(addr, m.get_srcSystem()) for addr, m in heard

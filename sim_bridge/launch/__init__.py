@@ -22,7 +22,7 @@ ground-station link to ``--gcs-url`` (default 127.0.0.1:14550, from PX4 SITL's l
 beside one ground station its own instance), or to nobody (``--gcs-url none``); the start
 line names both.  When a ground station (or a failsafe) takes the vehicle over - out of OFFBOARD,
 or disarmed - the companion stops (exit 4); with ``--after-takeover wait`` (the default at a
-terminal) the vehicle keeps running, in the ground station's hands, until Ctrl-C or SIGTERM
+terminal: stdin and stderr) the vehicle keeps running, in the ground station's hands, until Ctrl-C or SIGTERM
 (or an explicit ``--timeout``), then launch ends it and writes the run folder; the exit code
 stays 4 and the summary says the mission was not completed and how long the vehicle was kept
 (``after_takeover``).  ``stop`` (the default otherwise, for scripts and CI) ends it at once.
@@ -74,8 +74,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--after-takeover", choices=AFTER_TAKEOVER, default=None,
                    help="when a ground station (or a failsafe) takes the vehicle over, the companion stops "
                         "(exit 4); wait: the vehicle keeps running until Ctrl-C or SIGTERM (or an explicit "
-                        "--timeout); stop: launch ends it at once (default: wait when stdin is a terminal, "
-                        "stop otherwise)")
+                        "--timeout); stop: launch ends it at once (default: wait when stdin and stderr are a "
+                        "terminal, stop otherwise)")
     p.add_argument("--seed", type=int, help="noise seed (default: the experiment's)")
     p.add_argument("--vehicle-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a vehicle parameter (PX4 name) at start, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
@@ -118,8 +118,9 @@ def launch(plan: RunPlan, run_dir: pathlib.Path, err=sys.stderr) -> dict:
 
 
 def run(args) -> int:
-    # Every input validated before anything is started or written; a person at the terminal can end a wait.
-    plan = plan_from_args(args, interactive=sys.stdin is not None and sys.stdin.isatty())
+    # Every input validated before anything is started or written.  A person at a terminal (stdin and stderr)
+    # sees the line after a take-over and can end the wait; anything else (a script, CI, a pipe) never waits.
+    plan = plan_from_args(args, interactive=all(f is not None and f.isatty() for f in (sys.stdin, sys.stderr)))
     run_dir = make_run_dir(plan.out, plan.mission.name)
     summary = launch(plan, run_dir)
     print(dumps(summary, indent=2) if plan.json else format_table(summary))
