@@ -11,6 +11,10 @@ rotation of pi about x on both sides, so
 Quaternions are Hamilton, (w, x, y, z), rotating FRD body vectors into NED
 (PX4's ``vehicle_attitude.q``; MAVLink's "from NED to FRD" frame change).
 
+Geodetic: local NED about a home (lat, lon in degrees, alt AMSL in m) by the flat-earth
+(equirectangular) map on the WGS-84 equatorial radius, good to centimetres within a few
+kilometres of home; the vehicle publishes positions with it and reads mission items back with it.
+
 Thrust: U1 (m/s^2) <-> normalized collective thrust U1 / U1_max with
 U1_max = g / MPC_THR_HOVER (the sender scales; PX4 does not rescale).
 """
@@ -22,9 +26,25 @@ __all__ = [
     "paper_to_ned", "ned_to_paper", "paper_euler_to_ned_euler", "ned_euler_to_paper_euler",
     "euler_to_quaternion", "quaternion_to_euler", "paper_euler_to_ned_quaternion",
     "ned_quaternion_to_paper_euler", "quaternion_norm", "thrust_to_normalized", "normalized_to_thrust",
-    "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates", "wrap_near", "nearest_euler",
-    "quaternion_rotate", "quaternion_rotate_inverse",
+    "euler_rates_to_body_rates_flu", "paper_rates_to_frd_body_rates", "frd_body_rates_to_paper_rates", "wrap_near", "nearest_euler",
+    "quaternion_rotate", "quaternion_rotate_inverse", "ned_to_geodetic", "geodetic_to_ned", "EARTH_RADIUS",
 ]
+
+EARTH_RADIUS = 6378137.0   # m, WGS-84 semi-major axis
+
+
+def ned_to_geodetic(home, north: float, east: float, down: float) -> tuple[float, float, float]:
+    """(lat, lon in degrees, alt AMSL in m) of local NED (north, east, down) about ``home`` (.lat, .lon, .alt)."""
+    lat = home.lat + math.degrees(north / EARTH_RADIUS)
+    lon = home.lon + math.degrees(east / (EARTH_RADIUS * math.cos(math.radians(home.lat))))
+    return lat, lon, home.alt - down
+
+
+def geodetic_to_ned(home, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """The inverse of :func:`ned_to_geodetic`: local NED (m) of (lat, lon in degrees, alt AMSL in m)."""
+    north = math.radians(lat - home.lat) * EARTH_RADIUS
+    east = math.radians(lon - home.lon) * EARTH_RADIUS * math.cos(math.radians(home.lat))
+    return north, east, home.alt - alt
 
 
 def paper_to_ned(v):
@@ -143,6 +163,15 @@ def euler_rates_to_body_rates_flu(phi, theta, dphi, dtheta, dpsi):
     return (dphi - dpsi * sth,
             dtheta * cphi + dpsi * cth * sphi,
             -dtheta * sphi + dpsi * cth * cphi)
+
+
+def frd_body_rates_to_paper_rates(phi, theta, p, q, r):
+    """Body rates (p, q, r) FRD to the paper's ZYX Euler-angle rates (dphi, dtheta, dpsi) at (phi, theta)."""
+    q, r = -q, -r                      # FRD -> FLU
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    cth = math.cos(theta)
+    w = q * sphi + r * cphi
+    return p + w * math.tan(theta), q * cphi - r * sphi, w / cth
 
 
 def paper_rates_to_frd_body_rates(phi, theta, dphi, dtheta, dpsi):

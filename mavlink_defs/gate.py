@@ -58,6 +58,8 @@ NAN_ALLOWED = {
     "ODOMETRY": {"pose_covariance", "velocity_covariance"},
     "SET_POSITION_TARGET_LOCAL_NED": {"x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate"},
     "HOME_POSITION": {"q", "approach_x", "approach_y", "approach_z"},
+    "MISSION_ITEM_INT": {"param1", "param2", "param3", "param4", "z"},
+    "MISSION_ITEM": {"param1", "param2", "param3", "param4", "x", "y", "z"},
     "BATTERY_STATUS": set(),
 }
 
@@ -69,8 +71,9 @@ class InboundGate:
     """
 
     def __init__(self, system_id: int | None = None, component_id: int | None = None, module=None,
-                 on_reject: Callable[[str, str, object], None] | None = None):
+                 on_reject: Callable[[str, str, object], None] | None = None, check_values: bool = True):
         self.mod = module or dialect.load()
+        self.check_values = check_values   # False (a log reader): frames and checksums only, any field value
         self.system_id = system_id
         self.component_id = component_id
         self.on_reject = on_reject
@@ -194,7 +197,7 @@ class InboundGate:
                     if tc != 0 and tc != self.component_id:
                         self._reject("other_target", f"{cls.msgname} for component {tc}", source)
                         continue
-            bad = _non_finite(msg, floats, nan_ok)
+            bad = _non_finite(msg, floats, nan_ok) if self.check_values else None
             if bad:
                 self._reject("non_finite", f"{cls.msgname}.{bad}", source)
                 continue

@@ -20,7 +20,7 @@ def read_tlog(path):
     import pathlib
 
     from mavlink_defs.gate import InboundGate
-    gate = InboundGate(None)
+    gate = InboundGate(None, check_values=False)    # a log keeps what was sent, NaN fields included
     data = pathlib.Path(path).read_bytes()
     i, n = 0, len(data)
     while i + 9 <= n:

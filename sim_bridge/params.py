@@ -74,9 +74,22 @@ def _specs() -> tuple[ParamSpec, ...]:
     R, I = REAL32, INT32
     s = [
         ParamSpec("MPC_THR_HOVER", R, 0.5, 0.01, 0.9, "hover thrust: normalized thrust = U1 MPC_THR_HOVER / g"),
+        # The built-in position loop's limits on a profile with limits (the realistic missions' own values).
+        ParamSpec("MPC_THR_MAX", R, 0.8, 0.1, 1.0, "collective thrust limit of the built-in position loop "
+                  "(normalized; the rest is left to the attitude loop's torques)"),
+        ParamSpec("MPC_TILTMAX_AIR", R, 11.5, 1.0, 85.0, "tilt limit of the built-in position loop, deg"),
+        ParamSpec("MPC_ACC_HOR", R, 1.0, 0.1, 15.0, "acceleration of the built-in position loop's reference, m/s^2"),
         ParamSpec("MPC_LAND_SPEED", R, 0.7, 0.1, 5.0, "descent speed in land mode, m/s"),
         ParamSpec("MPC_TKO_SPEED", R, 1.5, 0.1, 5.0, "climb speed in takeoff mode, m/s"),
-        ParamSpec("MPC_XY_CRUISE", R, 2.0, 0.1, 20.0, "horizontal speed in return mode, m/s"),
+        ParamSpec("MPC_XY_CRUISE", R, 2.0, 0.1, 20.0, "horizontal speed in return and mission modes, m/s"),
+        ParamSpec("MPC_Z_V_AUTO_UP", R, 1.5, 0.1, 8.0, "climb speed in mission mode, m/s"),
+        ParamSpec("MPC_Z_V_AUTO_DN", R, 1.0, 0.1, 4.0, "descent speed in mission mode, m/s"),
+        # Yaw in the auto modes and for position set-points, within what the realistic airframe's yaw loop
+        # follows (its rotors' yaw torque is small: the step mission limits the companion's yaw the same way).
+        ParamSpec("MPC_YAWRAUTO_MAX", R, 28.0, 1.0, 360.0, "yaw rate in the auto modes, deg/s"),
+        ParamSpec("MPC_YAWRAUTO_ACC", R, 6.0, 0.5, 360.0, "yaw acceleration in the auto modes, deg/s^2"),
+        ParamSpec("NAV_ACC_RAD", R, 2.0, 0.05, 200.0, "waypoint acceptance radius (horizontal), m"),
+        ParamSpec("NAV_MC_ALT_RAD", R, 0.8, 0.05, 10.0, "waypoint acceptance altitude band, m"),
         ParamSpec("MIS_TAKEOFF_ALT", R, 2.5, 0.2, 100.0, "takeoff altitude above home, m"),
         ParamSpec("COM_OF_LOSS_T", R, 1.0, 0.0, 60.0, "offboard signal timeout, s of simulation time"),
         ParamSpec("COM_OBL_RC_ACT", I, 0, 0, 7, "offboard loss action: 0 Position, 1 Altitude, 2 Stabilized, "

@@ -49,11 +49,12 @@ from mavlink_defs import dialect
 from mavlink_defs.connection import PEER_TIMEOUT, Endpoint
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
-from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, decode_custom_mode
+from mavlink_defs.px4 import decode_custom_mode
 from mavlink_defs.tlog import TlogWriter
 from sim_bridge import telemetry
 from sim_bridge.params import decode_value, encode_value
 from sim_bridge.vehicle import Vehicle, thrust_body_z
+from sim_bridge.vehicle.offboard import check_attitude_target, check_position_target
 
 __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 
@@ -215,6 +216,10 @@ class VehicleServer:
         self._sp_sources: dict = {}       # (sysid, compid) -> (last accepted stamp, vehicle time it came)
         self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
         self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
+        self.gate.add_validator("SET_POSITION_TARGET_LOCAL_NED", self._validate_setpoint)
+        self._refusals: dict = {}          # (message, reason) -> wall time of its last STATUSTEXT
+        vehicle.boot_unix_us = int(time.time() * 1e6) - vehicle.t_us
+        self._mission_link: Link | None = None   # the link of the mission upload in progress
         vehicle.rx_rejected = self.gate.rejected
         self.truth = None
         # Sockets first, files after: a port that cannot be bound leaves no empty log behind.
@@ -252,9 +257,12 @@ class VehicleServer:
             "SET_ATTITUDE_TARGET": self._h_setpoint, "COMMAND_LONG": self._h_command_long,
             "COMMAND_INT": self._h_command_int, "PARAM_REQUEST_LIST": self._h_param_list,
             "PARAM_REQUEST_READ": self._h_param_read, "PARAM_SET": self._h_param_set,
-            "SET_MODE": self._h_set_mode, "MISSION_REQUEST_LIST": self._h_mission_list,
-            "MISSION_CLEAR_ALL": self._h_mission_clear, "TIMESYNC": self._h_timesync, "PING": self._h_ping,
+            "SET_MODE": self._h_set_mode, "TIMESYNC": self._h_timesync, "PING": self._h_ping,
+            "SET_POSITION_TARGET_LOCAL_NED": self._h_position_target,
         }
+        for name in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
+                     "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
+            self.handlers[name] = self._h_mission
 
     def _open(self, name, ep: Endpoint, local, rates) -> Link:
         if ep.mode == "udpin":
@@ -302,7 +310,20 @@ class VehicleServer:
         why = self._check_setpoint(msg)
         if why:
             self._refused_stamp = msg.time_boot_ms   # an answer, though unusable: lockstep need not wait on
+            self._refusal(msg.msgname, why)
         return why
+
+    def _refusal(self, name: str, why: str) -> None:
+        """A STATUSTEXT naming the refused set-point and why, once a second per (message, reason)."""
+        now = time.monotonic()
+        key = (name, why)
+        if now - self._refusals.get(key, -math.inf) < 1.0:
+            return
+        if len(self._refusals) > 64:
+            self._refusals.clear()
+        self._refusals[key] = now
+        short = name.replace("_LOCAL_NED", "").replace("SET_", "")   # 50 characters: the reason matters most
+        self.v.event(f"{short} refused: {why}", mavlink.MAV_SEVERITY_WARNING)
 
     def _check_setpoint(self, msg):
         last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
@@ -311,24 +332,9 @@ class VehicleServer:
             # Older than this sender's last one while its stream is live: queued or replayed history.  (Stamps
             # are the sender's clock, as in PX4; a sender that restarts after a loss starts a new stream.)
             return f"stale: stamped {msg.time_boot_ms} ms, older than the sender's last ({last[0]} ms)"
-        mask = msg.type_mask
-        if not mask & (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE):
-            return "body-rate set-points not supported; use type_mask 7"
-        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
-            return "attitude ignored (type_mask 128)"
-        thrust_body = mask & ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET
-        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE and not thrust_body:
-            return "thrust ignored (type_mask 64)"
-        q = msg.q
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if abs(n - 1.0) > 1e-3:
-            return f"quaternion not normalized (|q| = {n:.4g})"
-        thrust = -thrust_body_z(msg) if thrust_body else msg.thrust
-        lo = -1.0 if self.v.prof.reverse_thrust else 0.0
-        if not (lo <= thrust <= 1.0):
-            return f"thrust {thrust:.4g} out of range [{lo:g}, 1]"
-        return None
+        if msg.msgname == "SET_POSITION_TARGET_LOCAL_NED":
+            return check_position_target(msg)
+        return check_attitude_target(msg, self.v.prof.reverse_thrust, thrust_body_z)
 
     def poll(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s for datagrams and handle them; True if any arrived."""
@@ -392,14 +398,23 @@ class VehicleServer:
                                                        msg.get_srcComponent()))
 
     def _h_setpoint(self, msg, link) -> None:
+        if self._new_setpoint(msg):
+            self.v.on_setpoint(msg)
+
+    def _h_position_target(self, msg, link) -> None:
+        if self._new_setpoint(msg):
+            self.v.on_position_target(msg)
+
+    def _new_setpoint(self, msg) -> bool:
+        """Note an accepted set-point's sender and stamp; False for the same set-point again."""
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         last = self._sp_sources.get(src)
         if last is not None and last[0] == msg.time_boot_ms == self.v.sp_stamp_ms:
-            return                            # the same set-point again (an answer to a repeated ODOMETRY)
+            return False                      # the same set-point again (an answer to a repeated ODOMETRY)
         if src not in self._sp_sources and len(self._sp_sources) >= MAX_PEERS:
             self._sp_sources.clear()          # bounded: many one-off senders cannot grow the table
         self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us)
-        self.v.on_setpoint(msg)
+        return True
 
     def _h_command_long(self, msg, link) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
@@ -519,14 +534,39 @@ class VehicleServer:
         self.v.request_mode(*decode_custom_mode(msg.custom_mode))
         self._flush_events()
 
-    def _h_mission_list(self, msg, link) -> None:
-        link.send(self.mod.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                         msg.mission_type))
+    def _h_mission(self, msg, link) -> None:
+        """The mission protocol (:mod:`sim_bridge.vehicle.mission_protocol`); answers go back on the same link."""
+        ms = self.v.missions
+        version, current = ms.version, ms.current
+        if msg.msgname in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"):
+            self._mission_link = link
+        for out in ms.handle(msg, time.monotonic()):
+            link.send(out)
+        for text in ms.notices:
+            self.v.event(text, mavlink.MAV_SEVERITY_WARNING)
+        ms.notices.clear()
+        if ms.version != version or ms.current != current:
+            self.v.mission_changed = True
+        self._flush_events()
 
-    def _h_mission_clear(self, msg, link) -> None:
-        link.send(self.mod.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                       mavlink.MAV_MISSION_ACCEPTED,
-                                                       getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION)))
+    def _mission_tick(self) -> None:
+        """The upload's retries and timeout, and MISSION_ITEM_REACHED / MISSION_CURRENT when they change."""
+        v = self.v
+        ms = v.missions
+        if ms.upload is not None and self._mission_link is not None:
+            for out in ms.tick(time.monotonic()):
+                self._mission_link.send(out)
+            for text in ms.notices:
+                v.event(text, mavlink.MAV_SEVERITY_WARNING)
+            ms.notices.clear()
+        if v.mission_reached or v.mission_changed:
+            msgs = [self.mod.MAVLink_mission_item_reached_message(seq) for seq in v.mission_reached]
+            msgs.append(telemetry.mission_current(v, self.mod))
+            v.mission_reached.clear()
+            v.mission_changed = False
+            for link in self.links:
+                for m in msgs:
+                    link.send(m)
 
     def _h_timesync(self, msg, link) -> None:
         if msg.tc1 == 0:
@@ -612,6 +652,7 @@ class VehicleServer:
             n += 1
             v.begin_period()
             odom = self.publish()
+            self._mission_tick()
             self._reject_warning()
             self._flush_events()
             self.flush()

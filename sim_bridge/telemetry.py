@@ -14,6 +14,7 @@ SITL-tuned GCS link (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``).
 from __future__ import annotations
 
 import math
+import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -21,14 +22,20 @@ from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import base_mode_for, custom_mode
 
 __all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "MESSAGE_NAMES",
-           "autopilot_version", "protocol_version", "FLIGHT_SW_VERSION", "CAPABILITIES"]
+           "autopilot_version", "protocol_version", "mission_current", "FLIGHT_SW_VERSION", "CAPABILITIES",
+           "hardware_uid"]
 
-# name: Hz (0 = off by default, but available through SET_MESSAGE_INTERVAL / REQUEST_MESSAGE)
+# name: Hz (0 = off by default, but available through SET_MESSAGE_INTERVAL / REQUEST_MESSAGE).  GPS_RAW_INT is
+# "unlimited" in PX4's onboard mode (every fix of the receiver): the simulated receiver gives 10 fixes a second.
+# MISSION_CURRENT is also sent at once whenever the current item or the mission state changes (as PX4's
+# mission manager does).  SYSTEM_TIME on the GCS link: PX4's normal mode leaves it off; sent at 1 Hz here as on
+# the onboard link, since a ground station sets its clock from it.
 OFFBOARD_RATES = {
     "ODOMETRY": 30.0,   # first: the lockstep answer depends on it
     "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 100.0,
     "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 10.0, "LOCAL_POSITION_NED": 30.0,
     "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
+    "GPS_RAW_INT": 10.0, "SYSTEM_TIME": 1.0, "VFR_HUD": 10.0, "ALTITUDE": 10.0, "MISSION_CURRENT": 1.0,
     "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
 }
 GCS_RATES = {
@@ -36,6 +43,7 @@ GCS_RATES = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 50.0,
     "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 50.0, "LOCAL_POSITION_NED": 50.0,
     "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
+    "GPS_RAW_INT": 1.0, "SYSTEM_TIME": 1.0, "VFR_HUD": 4.0, "ALTITUDE": 1.0, "MISSION_CURRENT": 1.0,
     "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
 }
 
@@ -45,14 +53,18 @@ WALL_PACED = frozenset({"ODOMETRY", "ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE
 
 _NAN = float("nan")
 _NAN_COV = [_NAN] + [0.0] * 20
-_EARTH_R = 6378137.0
 
-# PX4's capability bits (MM send_autopilot_capabilities) that this vehicle really serves: PARAM_FLOAT,
-# COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2.  Not claimed: MISSION_* (only an empty
-# mission list is answered), FTP, FENCE, RALLY, SET_POSITION_TARGET_*, SET_ACTUATOR_TARGET.
-CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+# PX4's capability bits (MM send_autopilot_capabilities) that this vehicle really serves: the mission protocol
+# (float and int items; mission, fence and rally lists), PARAM_FLOAT, COMMAND_INT, PARAM_ENCODE_BYTEWISE,
+# SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED, MAVLINK2.  Not claimed: FTP, SET_POSITION_TARGET_GLOBAL_INT,
+# SET_ACTUATOR_TARGET.
+_CAP = mavlink
+CAPABILITIES = (_CAP.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | _CAP.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | _CAP.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | _CAP.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | _CAP.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | _CAP.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | _CAP.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | _CAP.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | _CAP.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | _CAP.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF   # reported as 1.15.0 release (type 255 = official)
 
 # SYS_STATUS sensors present, enabled and healthy: the IMU, baro, GPS, the control loops, outputs, AHRS, battery.
@@ -125,10 +137,7 @@ def local_position_ned(v, mod):
 
 
 def _geodetic(v, north, east, down):
-    h = v.cfg.home
-    lat = h.lat + math.degrees(north / _EARTH_R)
-    lon = h.lon + math.degrees(east / (_EARTH_R * math.cos(math.radians(h.lat))))
-    return lat, lon, h.alt - down
+    return frames.ned_to_geodetic(v.cfg.home, north, east, down)
 
 
 def _clamp_i32(x):
@@ -180,10 +189,57 @@ def adrc_eso_state(v, mod):
     return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind)
 
 
+def hardware_uid(sysid: int) -> bytes:
+    """AUTOPILOT_VERSION.uid2 (18 bytes) of the vehicle with system id ``sysid``: "ADRC-SITL" and the id, so
+    that several instances beside one ground station are told apart (as real boards' serial numbers are)."""
+    return (b"ADRC-SITL" + struct.pack(">I", sysid)).ljust(18, b"\0")
+
+
 def autopilot_version(v, mod):
     uid = 0x4144524300000000 + v.sysid  # "ADRC" + system id
     return mod.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                 0, 0, uid, [0] * 18)
+                                                 0, 0, uid, list(hardware_uid(v.sysid)))
+
+
+def gps_raw_int(v, mod):
+    """A 3D fix at the estimated position (PX4 SITL's simulated receiver: 10 satellites, eph 0.9 m, epv 1.8 m)."""
+    (x, y, z), _, (vn, ve, vd), _, _ = v.published_state()
+    lat, lon, alt = _geodetic(v, x, y, z)
+    vel = math.hypot(vn, ve)
+    cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if vel > 0.1 else 65535
+    return mod.MAVLink_gps_raw_int_message(v.t_us, mavlink.GPS_FIX_TYPE_3D_FIX, _clamp_i32(lat * 1e7),
+                                           _clamp_i32(lon * 1e7), _clamp_i32(alt * 1000), 90, 180,
+                                           min(int(round(vel * 100)), 65534), cog, 10, _clamp_i32(alt * 1000),
+                                           900, 1800, 100, 0, 0)
+
+
+def system_time(v, mod):
+    """The vehicle's clock: boot time plus simulation time (so lockstep runs keep the simulated day)."""
+    return mod.MAVLink_system_time_message(v.boot_unix_us + v.t_us, v.time_boot_ms & 0xFFFFFFFF)
+
+
+def vfr_hud(v, mod):
+    (x, y, z), _, (vn, ve, vd), _, (_, _, yaw) = v.published_state()
+    _, _, alt = _geodetic(v, x, y, z)
+    _, thrust = v.attitude_target_ned()
+    heading = int(round(math.degrees(yaw))) % 360
+    ground = math.hypot(vn, ve)
+    return mod.MAVLink_vfr_hud_message(ground, ground, heading, min(int(round(thrust * 100)), 100) if v.armed else 0,
+                                       alt, -vd)
+
+
+def altitude(v, mod):
+    (x, y, z), _, _, _, _ = v.published_state()
+    _, _, alt = _geodetic(v, x, y, z)
+    if v.prof.ground:     # flat ground at home: the terrain altitude and the clearance above it are known
+        terrain, clearance = v.cfg.home.alt, -z
+    else:                 # MAVLink's "unknown" values
+        terrain, clearance = -1000.0, -1.0
+    return mod.MAVLink_altitude_message(v.t_us, alt, alt, -z, -z, terrain, clearance)
+
+
+def mission_current(v, mod):
+    return v.missions.current_message(v.mission_state())
 
 
 def protocol_version(v, mod):
@@ -200,7 +256,8 @@ BUILDERS = {
     "ATTITUDE_TARGET": attitude_target, "LOCAL_POSITION_NED": local_position_ned,
     "GLOBAL_POSITION_INT": global_position_int, "HOME_POSITION": home_position, "BATTERY_STATUS": battery_status,
     "SIM_STATE": sim_state, "ADRC_ESO_STATE": adrc_eso_state, "AUTOPILOT_VERSION": autopilot_version,
-    "PROTOCOL_VERSION": protocol_version,
+    "PROTOCOL_VERSION": protocol_version, "GPS_RAW_INT": gps_raw_int, "SYSTEM_TIME": system_time,
+    "VFR_HUD": vfr_hud, "ALTITUDE": altitude, "MISSION_CURRENT": mission_current,
 }
 
 # Message id of each message the vehicle builds (the dialect's MAVLINK_MSG_ID_*; ADRC_ESO_STATE is the project's).

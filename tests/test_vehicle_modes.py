@@ -143,10 +143,13 @@ def test_other_commands(vehicle):
     assert ack.result == ACCEPTED
     av = off.wait("AUTOPILOT_VERSION", 3)
     for cap in (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2, mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
-                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+                mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED):
         assert av.capabilities & cap
-    assert not av.capabilities & (mavlink.MAV_PROTOCOL_CAPABILITY_FTP | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+    assert not av.capabilities & (mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+                                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+    assert bytes(av.uid2).startswith(b"ADRC-SITL") and bytes(av.uid2) != bytes(18)   # per instance (sysid 4)
     assert (av.flight_sw_version >> 24, (av.flight_sw_version >> 16) & 0xFF) == (1, 15)
     assert off.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == ACCEPTED   # the legacy request
     assert off.wait("AUTOPILOT_VERSION", 3) is not None

@@ -203,7 +203,7 @@ def test_commands_dispatch_and_unknown_ones_are_unsupported():
 
 @pytest.mark.parametrize("main, sub, b", [
     (OFFBOARD, 0, commander.OFFBOARD), (AUTO, TAKEOFF, commander.TAKEOFF), (AUTO, LAND, commander.LAND),
-    (AUTO, RTL, commander.RTL), (AUTO, LOITER, commander.HOLD), (AUTO, int(AutoSubMode.MISSION), commander.HOLD),
+    (AUTO, RTL, commander.RTL), (AUTO, LOITER, commander.HOLD), (AUTO, int(AutoSubMode.MISSION), commander.MISSION),
     (TERMINATION, 0, commander.TERMINATE), (int(MainMode.POSCTL), 0, commander.HOLD),
     (int(MainMode.STABILIZED), 0, commander.HOLD),
 ])

@@ -164,6 +164,14 @@ class PositionController:
             cz.applied(az - self.g)
         return invert_virtual_inputs(ax, ay, az, psi, self.exact)
 
+    def accelerate(self, ax: float, ay: float, az: float, psi: float) -> tuple[float, float, float]:
+        """(U1, phi_d, theta_d) for the acceleration (ax, ay, az) (paper frame, m/s^2, gravity not included) at
+        yaw psi, within the limits: eq. (4)-(6) without the channel laws (an acceleration set-point)."""
+        ux, uy, uz = ax, ay, az + self.g
+        if not self.limits.unlimited:
+            ux, uy, uz = self._limit(ux, uy, uz)
+        return invert_virtual_inputs(ux, uy, uz, psi, self.exact)
+
     def _limit(self, ux: float, uy: float, uz: float) -> tuple[float, float, float]:
         lim = self.limits
         lo = lim.u1_min if lim.u1_min is not None else -math.inf

@@ -17,7 +17,9 @@ Follows PX4 v1.14+ ``src/modules/commander``:
 * ``UserModeIntention::change`` and ``Commander::printRejectMode``: a mode change is accepted while
   disarmed (the mode's checks run at arming); while armed, OFFBOARD needs a fresh offboard signal;
   an unknown main mode leaves the state unchanged; an unsupported AUTO sub-mode is refused;
-* ``Commander::disarm``: refused in the air (ground profile) unless forced or terminated.
+* ``Commander::disarm``: refused in the air (ground profile) unless forced or terminated;
+* ``modeCheck.cpp`` / ``mode_requirements.cpp``: AUTO_MISSION needs a valid mission (no arming into it,
+  no switching to it in the air without one); MAV_CMD_MISSION_START is a change to AUTO_MISSION.
 
 Each (main, sub) mode flies one behaviour (:func:`behaviour`), flown by :mod:`.navigator` or by
 the companion (OFFBOARD).  There is no RC here: the manual modes hold position (centred sticks).
@@ -32,15 +34,16 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs.px4 import FORCE_MAGIC, AutoSubMode, MainMode
 
-__all__ = ["Event", "Status", "Outcome", "HOLD", "LAND", "TAKEOFF", "RTL", "OFFBOARD", "TERMINATE",
+__all__ = ["Event", "Status", "Outcome", "HOLD", "LAND", "TAKEOFF", "RTL", "OFFBOARD", "TERMINATE", "MISSION",
            "SETTABLE_AUTO", "NAV_COMMANDS", "behaviour", "offboard_signal_ok", "arming_blocker", "system_status",
            "set_mode", "disarm", "arm_disarm", "request_mode", "do_set_mode", "command"]
 
 # Flight behaviours.
-HOLD, LAND, TAKEOFF, RTL, OFFBOARD, TERMINATE = "hold", "land", "takeoff", "rtl", "offboard", "terminate"
+HOLD, LAND, TAKEOFF, RTL, OFFBOARD, TERMINATE, MISSION = ("hold", "land", "takeoff", "rtl", "offboard", "terminate",
+                                                        "mission")
 
 # The AUTO sub-modes a mode change may select, and what each flies (AUTO with sub-mode 0 means MISSION).
-SETTABLE_AUTO = {int(AutoSubMode.LOITER): HOLD, int(AutoSubMode.MISSION): HOLD, int(AutoSubMode.RTL): RTL,
+SETTABLE_AUTO = {int(AutoSubMode.LOITER): HOLD, int(AutoSubMode.MISSION): MISSION, int(AutoSubMode.RTL): RTL,
                  int(AutoSubMode.TAKEOFF): TAKEOFF, int(AutoSubMode.LAND): LAND}
 
 # Navigation commands: each is a change to this AUTO sub-mode, always accepted.
@@ -115,10 +118,12 @@ def offboard_signal_ok(last_signal_us: int | None, now_us: int, loss_timeout_s: 
     return last_signal_us is not None and (now_us - last_signal_us) <= loss_timeout_s * 1e6 + 1e-6
 
 
-def arming_blocker(s: Status, signal_ok: bool) -> str | None:
+def arming_blocker(s: Status, signal_ok: bool, mission_ok: bool = True) -> str | None:
     """Why arming is refused now (None: it is allowed); the reason follows "Arming denied: "."""
     if s.main == _OFFBOARD_MAIN and not signal_ok:
         return "no offboard signal"
+    if s.main == _AUTO and s.sub == AutoSubMode.MISSION and not mission_ok:
+        return "no valid mission"
     if s.main == _TERMINATION:
         return "flight terminated"
     if s.main == _AUTO and s.sub == AutoSubMode.LAND:
@@ -158,14 +163,15 @@ def _keeps_after_disarm(main: int, sub: int) -> bool:
     return not (main == _AUTO and sub in (AutoSubMode.LAND, AutoSubMode.RTL, AutoSubMode.TAKEOFF))
 
 
-def arm_disarm(s: Status, arm: float, force: float, *, now_us: int, signal_ok: bool, ground: bool) -> Outcome:
+def arm_disarm(s: Status, arm: float, force: float, *, now_us: int, signal_ok: bool, ground: bool,
+               mission_ok: bool = True) -> Outcome:
     """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arms, 0 disarms; param2 FORCE_MAGIC forces."""
     forced = force == FORCE_MAGIC
     suffix = " (forced)" if forced else ""
     if arm == 1.0:
         if s.armed:
             return Outcome(s, ACCEPTED)
-        why = None if forced else arming_blocker(s, signal_ok)
+        why = None if forced else arming_blocker(s, signal_ok, mission_ok)
         if why:
             return Outcome(s, TEMPORARILY_REJECTED, (Event(mavlink.MAV_SEVERITY_CRITICAL, f"Arming denied: {why}"),))
         armed = replace(s, armed=True, arm_t_us=now_us, took_off=False, terminated=False)
@@ -181,7 +187,7 @@ def arm_disarm(s: Status, arm: float, force: float, *, now_us: int, signal_ok: b
     return Outcome(s, UNSUPPORTED, (Event(mavlink.MAV_SEVERITY_ERROR, "Unsupported ARM_DISARM param"),))
 
 
-def request_mode(s: Status, main: int, sub: int, *, signal_ok: bool) -> Outcome:
+def request_mode(s: Status, main: int, sub: int, *, signal_ok: bool, mission_ok: bool = True) -> Outcome:
     """A change to PX4 mode (main, sub) by a user (DO_SET_MODE, SET_MODE)."""
     if main not in _SETTABLE_MAIN:
         return Outcome(s, ACCEPTED)     # PX4: an unknown main mode leaves the state unchanged
@@ -195,27 +201,33 @@ def request_mode(s: Status, main: int, sub: int, *, signal_ok: bool) -> Outcome:
     if main == _OFFBOARD_MAIN and s.armed and not signal_ok:
         text = "Switching to Offboard is currently not available"
         return Outcome(s, TEMPORARILY_REJECTED, (Event(mavlink.MAV_SEVERITY_CRITICAL, text),))
+    if main == _AUTO and sub == AutoSubMode.MISSION and s.armed and not mission_ok:
+        text = "Switching to Mission is currently not available: no valid mission"
+        return Outcome(s, TEMPORARILY_REJECTED, (Event(mavlink.MAV_SEVERITY_CRITICAL, text[:50]),))
     s = set_mode(s, main, sub)
     if _keeps_after_disarm(main, sub):
         s = replace(s, mode_after_disarm=(main, sub))
     return Outcome(s, ACCEPTED)
 
 
-def do_set_mode(s: Status, base: float, main: float, sub: float, *, signal_ok: bool) -> Outcome:
+def do_set_mode(s: Status, base: float, main: float, sub: float, *, signal_ok: bool, mission_ok: bool = True) -> Outcome:
     """MAV_CMD_DO_SET_MODE: param1 base mode (custom modes only), param2 main mode, param3 sub-mode."""
     if not (math.isfinite(base) and math.isfinite(main) and math.isfinite(sub)):
         return Outcome(s, DENIED)
     if not int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return Outcome(s, DENIED)
-    return request_mode(s, int(main), int(sub), signal_ok=signal_ok)
+    return request_mode(s, int(main), int(sub), signal_ok=signal_ok, mission_ok=mission_ok)
 
 
-def command(s: Status, cmd: int, p: tuple, *, now_us: int, signal_ok: bool, ground: bool, home_alt: float) -> Outcome:
+def command(s: Status, cmd: int, p: tuple, *, now_us: int, signal_ok: bool, ground: bool, home_alt: float,
+            mission_ok: bool = True) -> Outcome:
     """A flight command (COMMAND_LONG/INT ``cmd``, params p[0..6]); anything else is UNSUPPORTED."""
     if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-        return arm_disarm(s, p[0], p[1], now_us=now_us, signal_ok=signal_ok, ground=ground)
+        return arm_disarm(s, p[0], p[1], now_us=now_us, signal_ok=signal_ok, ground=ground, mission_ok=mission_ok)
     if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-        return do_set_mode(s, p[0], p[1], p[2], signal_ok=signal_ok)
+        return do_set_mode(s, p[0], p[1], p[2], signal_ok=signal_ok, mission_ok=mission_ok)
+    if cmd == mavlink.MAV_CMD_MISSION_START:
+        return request_mode(s, _AUTO, int(AutoSubMode.MISSION), signal_ok=signal_ok, mission_ok=mission_ok)
     sub = NAV_COMMANDS.get(cmd)
     if sub is None:
         return Outcome(s, UNSUPPORTED)

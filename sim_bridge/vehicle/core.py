@@ -7,9 +7,11 @@ One control period T (docs/architecture.md), in the order of the in-process runn
    samples the measurement noise and forms the measured outputs at time t (these feed ODOMETRY
    and the attitude loop alike);
 2. the wire publishes the state for t; the companion's position loop, eq. (3)-(6), answers with
-   a SET_ATTITUDE_TARGET (:meth:`Vehicle.on_setpoint`);
+   a SET_ATTITUDE_TARGET (:meth:`Vehicle.on_setpoint`), or another offboard client with body
+   rates or a SET_POSITION_TARGET_LOCAL_NED (:meth:`Vehicle.on_position_target`, :mod:`.offboard`);
 3. :meth:`Vehicle.step` runs the attitude loop (ADRC-GPC, ADRC or PID, parameter ATT_CTRL) on the
-   set-point, or on the navigator's reference through the built-in position loop, and the measured
+   set-point, or on the reference of the navigator, the mission (:mod:`.mission`) or a position
+   set-point through the built-in position loop (the paper's, eq. (3)-(6)), and the measured
    attitude, integrates eq. (1)-(2) to t + T, then runs the land detector, the navigator's
    completions, auto-disarm and the offboard-loss failsafe on the state at t + T.
 
@@ -23,6 +25,7 @@ NED/FRD via :mod:`mavlink_defs.frames`.
 """
 from __future__ import annotations
 
+import math
 import struct
 import threading
 from collections import Counter
@@ -32,15 +35,17 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
 from companion.control.params import ControllerParams
-from mavlink_defs import frames
-from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, MainMode
+from companion.control.shaping import ReferenceShaper
+from mavlink_defs import dialect, frames
+from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics
 from sim_bridge.params import ATT_CTRL_KINDS, SYNC_DESIGN_MAX, ParamStore
 
-from . import commander, failsafe, land_detector, navigator
-from .commander import OFFBOARD, Event, Status
+from . import commander, failsafe, land_detector, mission, navigator, offboard
+from .commander import MISSION, OFFBOARD, Event, Status
+from .mission_protocol import MissionManager
 
 __all__ = ["Vehicle", "thrust_body_z"]
 
@@ -89,7 +94,19 @@ class Vehicle:
         self.sp_thrust = 0.0
         self.sp_stamp_ms = -1
         self.sp_time_us = None  # sim time of the last offboard signal
+        self.sp_rates = None    # FRD body rates of a body-rate set-point (None: attitude or position)
+        self.sp_target: offboard.PositionTarget | None = None   # a SET_POSITION_TARGET_LOCAL_NED's target
+        self._sp_kind = None    # what the onboard loops flew last period in offboard ("attitude", "rates", ...)
+        self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
+        self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping
         self.setpoints = 0
+        # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
+        self.missions = MissionManager(dialect.load(), self.sysid, self.compid)
+        self.mission_run: mission.Run | None = None
+        self._mission_plan: tuple = ()
+        self.mission_reached: list[int] = []    # items reached, for MISSION_ITEM_REACHED
+        self.mission_changed = False            # the current item or the mission state changed
+        self.boot_unix_us = 0                   # SYSTEM_TIME: the wall clock when the vehicle booted (set by the link)
         self.events: list[Event] = []
         self.rx_rejected: Counter = Counter()   # the link layer's gate counts (SYS_STATUS errors_*)
         self.meas = (0.0,) * 6
@@ -145,21 +162,49 @@ class Vehicle:
         return commander.offboard_signal_ok(self.sp_time_us, self.t_us, self.params.get("COM_OF_LOSS_T"))
 
     def arming_blocker(self) -> str | None:
-        return commander.arming_blocker(self.status, self.offboard_signal_ok())
+        return commander.arming_blocker(self.status, self.offboard_signal_ok(), self.missions.valid())
+
+    def mission_state(self) -> int:
+        """MISSION_CURRENT.mission_state (MISSION_STATE)."""
+        run = self.mission_run
+        if not self.missions.mission:
+            return mavlink.MISSION_STATE_NO_MISSION
+        if run is None or run.version != self.missions.version:
+            return mavlink.MISSION_STATE_NOT_STARTED
+        if run.phase == "done":
+            return mavlink.MISSION_STATE_COMPLETE
+        active = self._l_armed and self._l_behaviour == MISSION
+        return mavlink.MISSION_STATE_ACTIVE if active else mavlink.MISSION_STATE_PAUSED
 
     # ------------------------------------------------------------------ offboard set-points
     def on_setpoint(self, msg) -> None:
-        """An accepted SET_ATTITUDE_TARGET (the gate has checked target, finiteness, q and thrust)."""
+        """An accepted SET_ATTITUDE_TARGET (checked by :func:`.offboard.check_attitude_target`)."""
         if msg.type_mask & ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET:
             thrust = -thrust_body_z(msg)
         else:
             thrust = float(msg.thrust)
-        q = tuple(float(c) for c in msg.q)
-        phi, theta, psi = frames.ned_quaternion_to_paper_euler(q)
-        self.sp_q = q
+        U1 = frames.normalized_to_thrust(thrust, self.hover, self.g)
         self.sp_thrust = thrust
-        self.sp = (phi, theta, psi, frames.normalized_to_thrust(thrust, self.hover, self.g))
-        self.sp_stamp_ms = int(msg.time_boot_ms)
+        self.sp_target = None
+        if msg.type_mask & offboard.RATES_ONLY:
+            self.sp_rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))
+            self.sp = (None, None, None, U1)
+        else:
+            q = tuple(float(c) for c in msg.q)
+            phi, theta, psi = frames.ned_quaternion_to_paper_euler(q)
+            self.sp_q = q
+            self.sp_rates = None
+            self.sp = (phi, theta, psi, U1)
+        self._signal(msg.time_boot_ms)
+
+    def on_position_target(self, msg) -> None:
+        """An accepted SET_POSITION_TARGET_LOCAL_NED (checked by :func:`.offboard.check_position_target`)."""
+        self.sp_target = offboard.position_target(msg, -self.meas[5])
+        self.sp_rates = None
+        self._signal(msg.time_boot_ms)
+
+    def _signal(self, stamp_ms) -> None:
+        self.sp_stamp_ms = int(stamp_ms)
         self.sp_time_us = self.t_us
         self.setpoints += 1
 
@@ -169,14 +214,24 @@ class Vehicle:
 
         Message requests and intervals are the link's business (:mod:`sim_bridge.server`).
         """
-        out = commander.command(self.status, int(cmd), p, now_us=self.t_us, signal_ok=self.offboard_signal_ok(),
-                                ground=self.prof.ground, home_alt=self.cfg.home.alt)
+        cmd = int(cmd)
+        if cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok = math.isfinite(p[0]) and self.missions.set_current(int(p[0]))
+            self.mission_changed = self.mission_changed or ok
+            return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        if cmd == mavlink.MAV_CMD_MISSION_START and math.isfinite(p[0]) and p[0] > 0:
+            if not self.missions.set_current(int(p[0])):
+                return mavlink.MAV_RESULT_DENIED
+        out = commander.command(self.status, cmd, p, now_us=self.t_us, signal_ok=self.offboard_signal_ok(),
+                                ground=self.prof.ground, home_alt=self.cfg.home.alt,
+                                mission_ok=self.missions.valid())
         self._apply(out.status, out.events)
         return out.result
 
     def request_mode(self, main: int, sub: int) -> int:
         """A user's change to PX4 mode (main, sub) (SET_MODE); returns the MAV_RESULT."""
-        out = commander.request_mode(self.status, main, sub, signal_ok=self.offboard_signal_ok())
+        out = commander.request_mode(self.status, main, sub, signal_ok=self.offboard_signal_ok(),
+                                     mission_ok=self.missions.valid())
         self._apply(out.status, out.events)
         return out.result
 
@@ -285,34 +340,162 @@ class Vehicle:
         if self.prof.freeze_disarmed:
             self.dyn.reset(self.cfg.conditions.initial_position, self.cfg.conditions.initial_attitude, t=0.0)
         self.nav = None
+        self._sp_kind = None
+        if self.mission_run is not None and self.mission_run.phase == "done":
+            # A finished mission starts again from its first item at the next flight (PX4 resets it on landing).
+            self.mission_run = None
+            self.missions.current = 0
+            self.mission_changed = True
 
     def _enter_behaviour(self, b: str) -> None:
         """Start the navigator's reference for behaviour ``b`` (a fresh one at the measured state)."""
         fresh = self.nav is None
+        self._sp_kind = None
         self.nav = navigator.enter(self.nav, b, self.meas, self.status.takeoff_alt, self.params.get("MIS_TAKEOFF_ALT"))
         if self.nav is None:
             return
-        if self.pos is None:
-            lim = ThrustLimits(u1_min=None if self.prof.reverse_thrust else 0.0, u1_max=self.u1_max,
-                               tilt_max=self.prof.tilt_max)
-            self.pos = PositionController(self.control.position, self.T, limits=lim, gravity=self.g)
         if fresh:
-            self.pos.reset(*self.meas[:3])
+            self._restart_position_loop()
+        if b == MISSION:
+            self._start_mission(resume=True)
+
+    def _restart_position_loop(self) -> None:
+        """The position loop and its reference shaping start afresh at the measured state."""
+        self._position_loop().reset(*self.meas[:3])
+        self._shape_xyz = None
+
+    def _position_loop(self) -> PositionController:
+        """The built-in position loop (the paper's design, eq. (3)-(6)), made at first use.  On a profile with
+        limits it leaves thrust headroom (MPC_THR_MAX) and keeps the tilt within MPC_TILTMAX_AIR, as the
+        realistic missions do for the companion's loop; the paper profile's ideal vehicle flies it unlimited
+        but for the thrust range."""
+        if self.pos is None:
+            tilt = self.prof.tilt_max
+            u1_max = self.u1_max
+            if tilt is not None:
+                tilt = min(tilt, math.radians(self.params.get("MPC_TILTMAX_AIR")))
+                u1_max *= self.params.get("MPC_THR_MAX")
+            lim = ThrustLimits(u1_min=None if self.prof.reverse_thrust else 0.0, u1_max=u1_max, tilt_max=tilt)
+            self.pos = PositionController(self.control.position, self.T, limits=lim, gravity=self.g)
+        return self.pos
+
+    # ------------------------------------------------------------------ missions
+    def _start_mission(self, resume: bool) -> None:
+        """Fly the stored mission from its current item (resuming a paused flight of the same mission)."""
+        ms = self.missions
+        run = self.mission_run
+        if resume and run is not None and run.version == ms.version and (run.phase == "done" or
+                                                                           run.index == ms.current):
+            if run.phase != "done":
+                self.mission_run = replace(run, phase="go")
+            return
+        self._mission_plan = mission.legs(ms.mission, self.cfg.home)
+        self.mission_run = mission.start(ms.version, ms.current, self._mission_plan, self.status.landed,
+                                         self.params.values)
+        self.mission_changed = True
+
+    def _mission_reference(self):
+        ms = self.missions
+        run = self.mission_run
+        if run is None or run.version != ms.version or (run.phase != "done" and run.index != ms.current):
+            self._start_mission(resume=False)     # a new mission, or a new current item, while flying
+        was_done = self.mission_run.phase == "done"
+        run, self.nav, reached, then = mission.advance(
+            self.mission_run, self.nav, self._mission_plan, self.meas[:3], self.t_us, self.T, self.params.values,
+            self.status.landed, self.prof.ground)
+        self.mission_run = run
+        n = len(self._mission_plan)
+        current = min(run.index, max(n - 1, 0))
+        if reached or current != ms.current:
+            self.mission_reached.extend(reached)
+            self.mission_changed = True
+        ms.current = current
+        if run.phase == "done" and not was_done:
+            self.event("Mission finished")
+        if then == "rtl":
+            self.status = commander.set_mode(self.status, MainMode.AUTO, AutoSubMode.RTL)
+        return self.nav
 
     def _reference(self):
         """(phi_d, theta_d, psi_d, U1) the attitude loop tracks this period."""
         m = self.meas
         if self._l_behaviour == OFFBOARD:
-            if self.sp is None:
-                return (0.0, 0.0, m[5], 0.0)
+            return self._offboard_reference()
+        if self.nav is None:
+            return (0.0, 0.0, m[5], 0.0)
+        if self._l_behaviour == MISSION:
+            a = self._mission_reference()
+        else:
+            a = self.nav = navigator.advance(self.nav, self.T, self.params.values, self.prof.ground)
+        return self._track(a)
+
+    def _offboard_reference(self):
+        """The attitude loop's reference from the newest offboard set-point (:mod:`.offboard`)."""
+        m = self.meas
+        tgt = self.sp_target
+        kind = ("position" if tgt.pos else "velocity" if tgt.vel else "acceleration") if tgt is not None else \
+            "rates" if self.sp_rates is not None else "attitude" if self.sp is not None else None
+        if kind != self._sp_kind:
+            # A new kind of set-point starts from where the vehicle is (bumpless).
+            self._sp_kind = kind
+            if kind == "rates":
+                self._off_ref = (m[3], m[4], m[5])
+            elif kind in ("position", "velocity", "acceleration"):
+                self._off_ref = navigator.Reference(OFFBOARD, m[0], m[1], m[2], m[5])
+                self._restart_position_loop()
+        if kind is None:
+            return (0.0, 0.0, m[5], 0.0)
+        if kind == "attitude":
             # The quaternion fixes yaw modulo 2 pi: take the turn closest to the measured yaw.
             phi_d, theta_d, psi_d, U1 = self.sp
             return (phi_d, theta_d, frames.wrap_near(psi_d, m[5]), U1)
-        if self.nav is None:
-            return (0.0, 0.0, m[5], 0.0)
-        a = self.nav = navigator.advance(self.nav, self.T, self.params.values, self.prof.ground)
-        U1, phi_d, theta_d = self.pos.step((a.x, a.y, a.z), (m[0], m[1], m[2], m[5]))
-        return phi_d, theta_d, a.psi, U1
+        if kind == "rates":
+            phi, theta, psi = self._off_ref
+            d = frames.frd_body_rates_to_paper_rates(phi, theta, *self.sp_rates)
+            self._off_ref = (phi + d[0] * self.T, theta + d[1] * self.T, psi + d[2] * self.T)
+            return (*self._off_ref, self.sp[3])
+        ref = self._off_ref
+        params = self.params.values
+        if tgt.psi is not None:
+            ref = replace(ref, psi=tgt.psi)
+        elif tgt.dpsi is not None:
+            ref = replace(ref, psi=ref.psi + tgt.dpsi * self.T)
+        if kind == "acceleration":
+            self._off_ref = replace(ref, x=m[0], y=m[1], z=m[2])
+            U1, phi_d, theta_d = self._position_loop().accelerate(*tgt.acc, m[5])
+            return phi_d, theta_d, self._shaped(self._off_ref)[3], U1
+        if kind == "position":
+            # Approached as the auto modes fly (a bounded velocity): a raw step would ask the loop for more
+            # tilt and thrust than the vehicle has.
+            ref, _ = navigator.move_toward(ref, *tgt.pos, None, params["MPC_XY_CRUISE"], params, self.T)
+        else:
+            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), tgt.vel, m[:3], self.T)
+            ref = replace(ref, x=x, y=y, z=z)
+        self._off_ref = ref
+        return self._track(ref)
+
+    def _shaped(self, ref) -> tuple[float, float, float, float]:
+        """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
+        and acceleration at most MPC_YAWRAUTO_MAX / _ACC (the shapers of companion.control.shaping, as PX4
+        smooths its set-points before the position controller)."""
+        p = self.params.values
+        if self._shape_xyz is None:
+            self._shape_xyz = ReferenceShaper(100.0, p["MPC_ACC_HOR"], self.T, axes=3)
+            self._shape_xyz.reset(self.meas[:3])
+            self._shape_psi = ReferenceShaper(math.radians(p["MPC_YAWRAUTO_MAX"]),
+                                              math.radians(p["MPC_YAWRAUTO_ACC"]), self.T, axes=1)
+            self._shape_psi.reset((self.meas[5],))
+        x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z))
+        psi_now = self._shape_psi.r[0]
+        (psi,) = self._shape_psi.step((frames.wrap_near(ref.psi, psi_now),))
+        return x, y, z, psi
+
+    def _track(self, ref):
+        """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``."""
+        m = self.meas
+        x, y, z, psi = self._shaped(ref)
+        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]))
+        return phi_d, theta_d, psi, U1
 
     def step(self) -> None:
         """Attitude loop on the latched set-point, then integrate eq. (1) over T and apply the rules at t + T."""

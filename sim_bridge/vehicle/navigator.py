@@ -33,7 +33,7 @@ from mavlink_defs.px4 import AutoSubMode, MainMode
 from . import commander
 from .commander import LAND, OFFBOARD, RTL, TAKEOFF, TERMINATE, Event, Status
 
-__all__ = ["Reference", "TAKEOFF_REACHED", "HOME_REACHED", "enter", "advance", "update"]
+__all__ = ["Reference", "TAKEOFF_REACHED", "HOME_REACHED", "enter", "advance", "update", "move_toward"]
 
 TAKEOFF_REACHED = 0.15     # m below the takeoff altitude: takeoff complete
 HOME_REACHED = 0.3         # m from home (horizontally): return complete ...
@@ -87,6 +87,30 @@ def advance(ref: Reference, T: float, params: Mapping[str, float], ground: bool)
             return replace(ref, x=0.0, y=0.0)
         return replace(ref, x=ref.x + dx / d * v, y=ref.y + dy / d * v)
     return ref
+
+
+def _toward(v: float, target: float, step: float) -> float:
+    d = target - v
+    return target if abs(d) <= step else v + math.copysign(step, d)
+
+
+def move_toward(ref: Reference, tx: float, ty: float, tz: float, psi: float | None, v_xy: float,
+                params: Mapping[str, float], T: float) -> tuple[Reference, bool]:
+    """The reference one period closer to (tx, ty, tz): a straight line at ``v_xy`` horizontally,
+    MPC_Z_V_AUTO_UP / _DN vertically (PX4's auto modes bound the velocity of the approach the same way);
+    the yaw becomes ``psi`` (None: kept) at once, for the vehicle's reference shaping to turn to.  True once
+    the reference is there."""
+    dx, dy = tx - ref.x, ty - ref.y
+    d = math.hypot(dx, dy)
+    step = v_xy * T
+    if d <= step:
+        x, y = tx, ty
+    else:
+        x, y = ref.x + dx / d * step, ref.y + dy / d * step
+    vz = params["MPC_Z_V_AUTO_UP"] if tz > ref.z else params["MPC_Z_V_AUTO_DN"]
+    z = _toward(ref.z, tz, vz * T)
+    at = x == tx and y == ty and z == tz
+    return replace(ref, x=x, y=y, z=z, psi=ref.psi if psi is None else psi), at
 
 
 def update(s: Status, ref: Reference | None, x: float, y: float, z: float, vx: float = 0.0,
