@@ -1,0 +1,252 @@
+"""The vehicle as PX4 users' tools see it: MAVSDK (the native ``mavsdk`` wheel) and a QGroundControl-style client.
+
+Real processes and sockets on loopback: one vehicle (realistic profile, lockstep, free-running at 3x
+real time: no companion locks it) with its offboard link to MAVSDK and its GCS link to a pymavlink
+client.  Missions: upload, download, fly, MISSION_ITEM_REACHED per item; offboard position,
+velocity and body-rate set-points; arm, take off, land twice; a kill in the take-off; GPS.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.harness import Client, VehicleProcess, free_udp_port
+
+mavsdk = pytest.importorskip("mavsdk")
+from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.info import Info  # noqa: E402
+from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.plugins.mission_raw import MissionRaw  # noqa: E402
+from mavsdk.plugins.offboard import AttitudeRate, Offboard, PositionNedYaw, VelocityNedYaw  # noqa: E402
+from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
+
+HOME = (47.397742, 8.545594)
+R_EARTH = 6378137.0
+SPEED = 3.0          # sim seconds per wall second
+
+
+def latlon(north: float, east: float) -> tuple[float, float]:
+    lat = HOME[0] + math.degrees(north / R_EARTH)
+    lon = HOME[1] + math.degrees(east / (R_EARTH * math.cos(math.radians(HOME[0]))))
+    return lat, lon
+
+
+class Tools:
+    def __init__(self, vp, system, sdk, gcs):
+        self.vp, self.system, self.sdk, self.gcs = vp, system, sdk, gcs
+        self.action, self.tel, self.mission = Action(system), Telemetry(system), Mission(system)
+        self.raw, self.offboard, self.info = MissionRaw(system), Offboard(system), Info(system)
+
+    def until(self, cond, timeout: float, what: str, poll: float = 0.05):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            v = cond()
+            if v:
+                return v
+            time.sleep(poll)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def on_ground_disarmed(self):
+        self.until(lambda: not self.tel.armed(), 20, "disarmed")
+        self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
+
+    def drain_gcs(self):
+        """Drop what queued on the GCS client while a test looked elsewhere (its streams run all along)."""
+        while self.gcs.recv(0.01) is not None:
+            pass
+
+    def ned(self):
+        p = self.tel.position_velocity_ned()
+        return (p.position.north_m, p.position.east_m, p.position.down_m), \
+            (p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s)
+
+
+@pytest.fixture(scope="module")
+def tools(tmp_path_factory):
+    cfg = tmp_path_factory.mktemp("px4tools") / "vehicle.yaml"
+    cfg.write_text(f"freewheel_speed: {SPEED}\n")
+    po, pg = free_udp_port(), free_udp_port()
+    gcs = Client(pg)
+    gcs.target = 8
+    vp = VehicleProcess(["--profile", "realistic", "--instance", "7", "--config", str(cfg),
+                         "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{po}")
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        assert gcs.wait("HEARTBEAT", 5) is not None
+        yield Tools(vp, system, sdk, gcs)
+    finally:
+        sdk.destroy()
+        vp.stop()
+        gcs.close()
+
+
+def test_identity_and_gps(tools):
+    ident = tools.info.get_identification()
+    assert ident.hardware_uid.strip("0") and ident.hardware_uid.startswith(b"ADRC-SITL".hex())
+    assert int(ident.hardware_uid[18:26], 16) == 8            # system id 8 (instance 7)
+    gps = tools.until(lambda: (g := tools.tel.gps_info()).fix_type == 3 and g, 5, "a 3D fix")
+    assert gps.num_satellites >= 6
+
+
+def test_arm_takeoff_land_twice(tools):
+    for _ in range(2):
+        tools.on_ground_disarmed()
+        tools.action.arm()
+        tools.action.takeoff()
+        tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+        tools.action.land()
+        tools.on_ground_disarmed()      # auto-disarm after landing, then the next arm must be allowed
+
+
+def test_kill_during_takeoff_then_arm_stays_on_ground(tools):
+    tools.on_ground_disarmed()
+    tools.action.arm()
+    tools.action.takeoff()
+    tools.until(lambda: tools.tel.position().relative_altitude_m > 0.3, 10, "leaving the ground")
+    tools.action.kill()
+    tools.on_ground_disarmed()
+    tools.action.arm()                  # a plain arm after the kill: not back into TAKEOFF
+    time.sleep(2.0 / SPEED * 2)
+    assert tools.tel.armed() and tools.tel.position().relative_altitude_m < 0.05
+    tools.action.disarm()
+
+
+def _mission_items():
+    items = []
+    lat, lon = latlon(0, 0)
+    items.append(MissionItem(lat, lon, 3.0, is_fly_through=False, vehicle_action=MissionItem.VehicleAction.TAKEOFF))
+    for n, e in ((4.0, 0.0), (4.0, 4.0), (0.0, 4.0)):
+        lat, lon = latlon(n, e)
+        items.append(MissionItem(lat, lon, 3.0, is_fly_through=False, acceptance_radius_m=0.5))
+    lat, lon = latlon(0, 0)
+    items.append(MissionItem(lat, lon, 3.0, vehicle_action=MissionItem.VehicleAction.LAND))
+    return items
+
+
+def test_mission_upload_download_and_fly(tools):
+    tools.on_ground_disarmed()
+    items = _mission_items()
+    tools.mission.upload_mission(MissionPlan(items))
+    back = tools.mission.download_mission().mission_items
+    assert len(back) == len(items)
+    for a, b in zip(items, back):
+        assert (round(b.latitude_deg, 7), round(b.longitude_deg, 7)) == (round(a.latitude_deg, 7),
+                                                                          round(a.longitude_deg, 7))
+        assert b.relative_altitude_m == pytest.approx(a.relative_altitude_m) and b.vehicle_action == a.vehicle_action
+    raw = tools.raw.download_mission()
+    assert [it.seq for it in raw] == list(range(len(raw)))
+    assert raw[0].command == mavlink.MAV_CMD_NAV_TAKEOFF and raw[-1].command == mavlink.MAV_CMD_NAV_LAND
+    # Fly it; a GCS sees MISSION_ITEM_REACHED for every item, in order.
+    gcs = tools.gcs
+    tools.drain_gcs()
+    tools.action.arm()
+    tools.mission.start_mission()
+    reached = []
+    deadline = time.monotonic() + 60
+    while len(reached) < len(raw) and time.monotonic() < deadline:
+        m = gcs.wait("MISSION_ITEM_REACHED", 1.0)
+        if m is not None and (not reached or m.seq != reached[-1]):
+            reached.append(m.seq)
+            if m.seq in (1, 2, 3):       # a waypoint: the vehicle is there (acceptance radius 0.5 m)
+                n, e = ((4, 0), (4, 4), (0, 4))[m.seq - 1]
+                (pn, pe, _), _ = tools.ned()
+                assert math.hypot(pn - n, pe - e) < 0.6
+    assert reached == list(range(len(raw)))
+    tools.until(tools.mission.is_mission_finished, 2, "MAVSDK to see the mission finished")
+    tools.on_ground_disarmed()
+
+
+def test_offboard_position_velocity_and_rates(tools):
+    tools.on_ground_disarmed()
+    tools.action.arm()
+    tools.action.takeoff()
+    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    off = tools.offboard
+    off.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
+    off.start()
+    target = (2.0, -1.0, -3.0)
+    off.set_position_ned(PositionNedYaw(*target, 0.0))
+
+    def near():
+        p, _ = tools.ned()
+        return math.dist(p, target) < 0.1
+    tools.until(near, 40, "the position set-point within 0.1 m")
+    # Velocity: 0.5 m/s north, held, then stop; measured velocity within 0.1 m/s once it has accelerated.
+    off.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
+    time.sleep(4.0 / SPEED)
+    samples = []
+    for _ in range(10):
+        samples.append(tools.ned()[1])
+        time.sleep(0.1)
+    vn = sum(s[0] for s in samples) / len(samples)
+    ve = sum(s[1] for s in samples) / len(samples)
+    assert abs(vn - 0.5) < 0.1 and abs(ve) < 0.1, samples
+    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    tools.until(lambda: math.hypot(*tools.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
+    # Body rates: yaw at 10 deg/s at hover thrust turns the vehicle the right way.
+    yaw0 = tools.tel.attitude_euler().yaw_deg
+    off.set_attitude_rate(AttitudeRate(0.0, 0.0, 10.0, 0.5))
+    time.sleep(2.0 / SPEED)
+    turned = (tools.tel.attitude_euler().yaw_deg - yaw0 + 180.0) % 360.0 - 180.0
+    assert turned > 3.0
+    off.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
+    time.sleep(1.0)
+    off.stop()
+    tools.action.land()
+    tools.on_ground_disarmed()
+
+
+def test_qgc_style_sequence(tools):
+    """What QGroundControl's initial connection does, on the GCS link, and a mission upload as it sends one."""
+    gcs = tools.gcs
+    tools.drain_gcs()
+    gcs.mav.param_request_list_send(8, 1)
+    names = set()
+    deadline = time.monotonic() + 5
+    count = None
+    while time.monotonic() < deadline and (count is None or len(names) < count):
+        m = gcs.wait("PARAM_VALUE", 1.0)
+        if m is not None:
+            count = m.param_count
+            names.add(m.param_id)
+    assert count and len(names) == count
+    for mtype in (0, 1, 2):
+        gcs.mav.mission_request_list_send(8, 1, mtype)
+        m = gcs.wait("MISSION_COUNT", 3, lambda m, t=mtype: m.mission_type == t)
+        assert m is not None
+    # Upload two rally points (type 2) the way QGC does: COUNT, answer each MISSION_REQUEST_INT, then ACK.
+    gcs.mav.mission_count_send(8, 1, 2, mavlink.MAV_MISSION_TYPE_RALLY)
+    for seq in range(2):
+        req = gcs.wait("MISSION_REQUEST_INT", 3, lambda m: m.mission_type == mavlink.MAV_MISSION_TYPE_RALLY)
+        assert req is not None and req.seq == seq
+        lat, lon = latlon(10.0 * seq, 5.0)
+        gcs.mav.mission_item_int_send(8, 1, seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                      mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 0, 0, 0, 0, 0,
+                                      round(lat * 1e7), round(lon * 1e7), 15.0, mavlink.MAV_MISSION_TYPE_RALLY)
+    ack = gcs.wait("MISSION_ACK", 3)
+    assert ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED
+    gcs.mav.mission_request_list_send(8, 1, mavlink.MAV_MISSION_TYPE_RALLY)
+    assert gcs.wait("MISSION_COUNT", 3, lambda m: m.mission_type == 2).count == 2
+    # SYSTEM_TIME and GPS_RAW_INT at their GCS-link rates (1 Hz each), measured on the vehicle's own clock.
+    st, gps = [], []
+    deadline = time.monotonic() + 6.0 / SPEED + 1.0
+    while time.monotonic() < deadline:
+        m = gcs.recv(0.2)
+        if m is None:
+            continue
+        if m.get_type() == "SYSTEM_TIME":
+            st.append(m.time_boot_ms / 1e3)
+        elif m.get_type() == "GPS_RAW_INT":
+            gps.append(m.time_usec / 1e6)
+            assert m.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX
+    for stamps in (st, gps):
+        assert len(stamps) >= 4
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        assert all(abs(g - 1.0) < 0.02 for g in gaps), gaps
