@@ -14,7 +14,10 @@ failsafe or a crash, nobody else is on this link), or after ``max_time``.
 
 It is the quick way to fly a design on the realistic airframe many times
 (parameter sweeps, seeded draws), and the reference a lockstep launch of the
-same plan reproduces.
+same plan reproduces.  With ``hover_as_read`` the companion scales thrust with MPC_THR_HOVER as a
+launch's companion has it, a PARAM_VALUE's float32 (0.05 is 0.0500000007): then the flight is the
+launch's to the last bit.  Without it, the vehicle's value as it is (thrust off by about 1.5e-8, IAE
+by up to about 2e-7 relative on the paper missions).
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from mavlink_defs.gate import InboundGate
 from mavlink_defs.px4 import BASE_MODE_CUSTOM, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge import telemetry
 from sim_bridge.config import VehicleConfig
+from sim_bridge.experiment import f32
 from sim_bridge.vehicle import Vehicle
 
 __all__ = ["InProcessFlight", "fly_mission"]
@@ -50,11 +54,14 @@ class InProcessFlight:
         return self.event in ("landed", "complete") and not self.control.failure()
 
 
-def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float | None = None) -> InProcessFlight:
-    """Fly ``flight`` on a vehicle configured by ``vehicle_cfg``, in this process."""
+def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float | None = None,
+                hover_as_read: bool = False) -> InProcessFlight:
+    """Fly ``flight`` on a vehicle configured by ``vehicle_cfg``, in this process; ``hover_as_read``: the
+    companion's MPC_THR_HOVER as read over the wire (float32), as in a launch."""
     mod = dialect.load()
     v = Vehicle(vehicle_cfg, flight.control)
-    c = ControlStep(flight, v.params.get("MPC_THR_HOVER"), keep_rows=True)
+    hover = v.params.get("MPC_THR_HOVER")
+    c = ControlStep(flight, f32(hover)[0] if hover_as_read else hover, keep_rows=True)
     to_companion = mod.MAVLink(None, v.sysid, v.compid)
     to_vehicle = mod.MAVLink(None, COMPANION_SYSID, COMPANION_COMPID)
     companion_gate = InboundGate(COMPANION_SYSID, COMPANION_COMPID, mod)   # as the companion's client
