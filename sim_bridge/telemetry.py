@@ -36,6 +36,7 @@ OFFBOARD_RATES = {
     "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 10.0, "LOCAL_POSITION_NED": 30.0,
     "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
     "GPS_RAW_INT": 10.0, "SYSTEM_TIME": 1.0, "VFR_HUD": 10.0, "ALTITUDE": 10.0, "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0, "ESTIMATOR_STATUS": 1.0, "SERVO_OUTPUT_RAW": 10.0,
     "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
 }
 GCS_RATES = {
@@ -44,12 +45,14 @@ GCS_RATES = {
     "ATTITUDE_QUATERNION": 50.0, "ATTITUDE_TARGET": 50.0, "LOCAL_POSITION_NED": 50.0,
     "GLOBAL_POSITION_INT": 50.0, "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5,
     "GPS_RAW_INT": 1.0, "SYSTEM_TIME": 1.0, "VFR_HUD": 4.0, "ALTITUDE": 1.0, "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 50.0, "ESTIMATOR_STATUS": 0.5, "SERVO_OUTPUT_RAW": 50.0,
     "ADRC_ESO_STATE": 10.0, "SIM_STATE": 0.0,
 }
 
 # On a wall-clock paced link (the GCS link in lockstep) these follow the wall clock; the rest sim time.
 WALL_PACED = frozenset({"ODOMETRY", "ATTITUDE", "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
-                        "GLOBAL_POSITION_INT", "ADRC_ESO_STATE", "SIM_STATE"})
+                        "GLOBAL_POSITION_INT", "ADRC_ESO_STATE", "SIM_STATE", "POSITION_TARGET_LOCAL_NED",
+                        "SERVO_OUTPUT_RAW"})
 
 _NAN = float("nan")
 _NAN_COV = [_NAN] + [0.0] * 20
@@ -238,6 +241,41 @@ def altitude(v, mod):
     return mod.MAVLink_altitude_message(v.t_us, alt, alt, -z, -z, terrain, clearance)
 
 
+_POS_TARGET_NONE = 0xFFF & ~(1 << 9)      # every field ignored: the built-in position loop is not flying
+
+
+def position_target_local_ned(v, mod):
+    """The built-in position loop's (shaped) reference while it flies (auto modes, position and velocity
+    set-points), NED; every field ignored otherwise (attitude offboard: the companion's loop flies)."""
+    ref = v.position_reference
+    if ref is None:
+        return mod.MAVLink_position_target_local_ned_message(v.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED,
+                                                             _POS_TARGET_NONE, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    x, y, z, psi = ref
+    mask = 0b111111111000 & ~(1 << 9) & ~(1 << 10)      # position and yaw
+    return mod.MAVLink_position_target_local_ned_message(v.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, mask,
+                                                         x, -y, -z, 0, 0, 0, 0, 0, 0, -psi, 0)
+
+
+_EST_FLAGS = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_VELOCITY_VERT
+              | mavlink.ESTIMATOR_POS_HORIZ_REL | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_POS_VERT_ABS
+              | mavlink.ESTIMATOR_PRED_POS_HORIZ_REL | mavlink.ESTIMATOR_PRED_POS_HORIZ_ABS)
+
+
+def estimator_status(v, mod):
+    """A healthy estimator; the accuracies are the configured measurement noise (1 sigma)."""
+    sigma = v.cfg.conditions.noise.position_sigma
+    return mod.MAVLink_estimator_status_message(v.t_us, _EST_FLAGS, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, sigma, sigma)
+
+
+def servo_output_raw(v, mod):
+    """The rotor voltages of eq. (2) as PWM, 1000 us at 0 V to 2000 us at the profile's highest voltage
+    (twice the hover voltage on a profile without voltage limits)."""
+    full = v.full_voltage
+    pwm = [int(round(1000 + 1000 * min(max(u / full, 0.0), 1.0))) for u in v.dyn.voltages] if v.armed else [900] * 4
+    return mod.MAVLink_servo_output_raw_message(v.t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
 def mission_current(v, mod):
     return v.missions.current_message(v.mission_state())
 
@@ -258,6 +296,8 @@ BUILDERS = {
     "SIM_STATE": sim_state, "ADRC_ESO_STATE": adrc_eso_state, "AUTOPILOT_VERSION": autopilot_version,
     "PROTOCOL_VERSION": protocol_version, "GPS_RAW_INT": gps_raw_int, "SYSTEM_TIME": system_time,
     "VFR_HUD": vfr_hud, "ALTITUDE": altitude, "MISSION_CURRENT": mission_current,
+    "POSITION_TARGET_LOCAL_NED": position_target_local_ned, "ESTIMATOR_STATUS": estimator_status,
+    "SERVO_OUTPUT_RAW": servo_output_raw,
 }
 
 # Message id of each message the vehicle builds (the dialect's MAVLINK_MSG_ID_*; ADRC_ESO_STATE is the project's).

@@ -121,6 +121,29 @@ def test_arming_into_offboard_needs_setpoints(vehicle):
     assert not _beat(off, lambda m: not m.base_mode & ARMED).base_mode & ARMED
 
 
+def test_position_targets_count_as_the_offboard_signal_and_bad_masks_are_named(vehicle):
+    """SET_POSITION_TARGET_LOCAL_NED is an offboard set-point like any other (arming into OFFBOARD needs its stream);
+    a type_mask the vehicle cannot fly is refused with a STATUSTEXT naming the message and the mask."""
+    _, off, _ = vehicle
+    assert off.set_mode(MainMode.OFFBOARD).result == ACCEPTED
+    time.sleep(1.2)                  # any earlier test's set-points are older than COM_OF_LOSS_T (1 s) now
+    off.skipped.clear()
+    bad = 0b110111111011          # x and y ignored but z given: a partial position
+    off.mav.set_position_target_local_ned_send(0, 4, 1, mavlink.MAV_FRAME_LOCAL_NED, bad, 0, 0, -2, 0, 0, 0,
+                                               0, 0, 0, 0, 0)
+    st = off.wait("STATUSTEXT", 3, lambda m: "POSITION_TARGET" in m.text)
+    assert st is not None and f"0x{bad:04x}" in st.text, st
+    assert off.arm().result == TEMP_REJECTED                       # a refused set-point is no signal
+    pos_only = 0b110111111000
+    for i in range(5):
+        off.mav.set_position_target_local_ned_send(i, 4, 1, mavlink.MAV_FRAME_LOCAL_NED, pos_only, 0, 0, 0,
+                                                   0, 0, 0, 0, 0, 0, 0, 0)
+        time.sleep(0.02)
+    assert off.arm().result == ACCEPTED
+    assert off.arm(False).result == ACCEPTED
+    assert not _beat(off, lambda m: not m.base_mode & ARMED).base_mode & ARMED
+
+
 def test_force_arm_and_force_disarm(vehicle):
     _, off, _ = vehicle
     assert off.set_mode(MainMode.OFFBOARD).result == ACCEPTED

@@ -124,3 +124,50 @@ def test_odometry_twist_is_in_the_body_frame():
     assert _ned_to_body(nose_east, 0.0, 1.0, 0.0) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
     right_down = frames.euler_to_quaternion(0.3, 0.0, 0.0)
     assert _ned_to_body(right_down, 0.0, 0.0, 1.0) == pytest.approx((0.0, math.sin(0.3), math.cos(0.3)), abs=1e-12)
+
+
+# PX4's default rates (Hz) of the streams a ground station and MAVSDK read, on each link (sim_bridge.telemetry).
+PX4_STREAMS = {"GPS_RAW_INT": (10.0, 1.0), "SYSTEM_TIME": (1.0, 1.0), "VFR_HUD": (10.0, 4.0),
+               "ALTITUDE": (10.0, 1.0), "EXTENDED_SYS_STATE": (5.0, 1.0), "ESTIMATOR_STATUS": (1.0, 0.5),
+               "MISSION_CURRENT": (1.0, 1.0)}
+
+
+def _sim_time(m) -> float:
+    return m.time_usec / 1e6 if hasattr(m, "time_usec") else m.time_boot_ms / 1e3
+
+
+def test_px4_streams_at_their_default_rates(paper):
+    """The streams PX4 sends, each link at PX4's default rate, spaced on the vehicle's clock; content checks."""
+    _, off, gcs, _ = paper
+    for link, col in ((off, 0), (gcs, 1)):
+        while link.recv(0.01) is not None:     # what queued (and overflowed) while other tests ran
+            pass
+        got = _collect(link, 2.5, set(PX4_STREAMS))
+        for name, rates in PX4_STREAMS.items():
+            msgs = got[name]
+            want = rates[col]
+            assert len(msgs) >= max(1, int(2.5 * want * 0.6)), (name, len(msgs))
+            if len(msgs) >= 2 and name in ("GPS_RAW_INT", "SYSTEM_TIME", "ALTITUDE", "ESTIMATOR_STATUS"):
+                gaps = {round(_sim_time(b) - _sim_time(a), 4) for a, b in zip(msgs, msgs[1:])}
+                assert gaps == {round(1.0 / want, 4)}, (name, gaps)
+    gps = got["GPS_RAW_INT"][-1]
+    assert gps.fix_type == mavlink.GPS_FIX_TYPE_3D_FIX and gps.satellites_visible >= 6
+    assert gps.lat == pytest.approx(40.0 * 1e7 + math.degrees(1.0 / frames.EARTH_RADIUS) * 1e7, abs=300)
+    alt = got["ALTITUDE"][-1]
+    assert alt.altitude_amsl == pytest.approx(651.0, abs=0.05) and alt.altitude_local == pytest.approx(1.0, abs=0.05)
+    hud = got["VFR_HUD"][-1]
+    assert hud.alt == pytest.approx(651.0, abs=0.05) and hud.throttle == 0          # disarmed
+    st = got["SYSTEM_TIME"][-1]
+    assert abs(st.time_unix_usec / 1e6 - time.time()) < 60
+    mc = got["MISSION_CURRENT"][-1]
+    assert (mc.total, mc.mission_state) == (0, mavlink.MISSION_STATE_NO_MISSION)
+    # Each of them can be asked for at another rate, and stopped.
+    while off.recv(0.01) is not None:
+        pass
+    assert off.set_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 100000).result == ACCEPTED     # 10 Hz -> ...
+    assert off.set_interval(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, -1).result == ACCEPTED
+    time.sleep(0.1)
+    got = _collect(off, 1.0, {"VFR_HUD", "GPS_RAW_INT"})
+    assert not got["GPS_RAW_INT"] and got["VFR_HUD"]
+    for msgid in (mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT):
+        assert off.set_interval(msgid, 0).result == ACCEPTED

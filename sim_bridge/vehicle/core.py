@@ -25,6 +25,7 @@ NED/FRD via :mod:`mavlink_defs.frames`.
 """
 from __future__ import annotations
 
+import functools
 import math
 import struct
 import threading
@@ -40,7 +41,7 @@ from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
-from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics
+from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, voltages_from_inputs
 from sim_bridge.params import ATT_CTRL_KINDS, SYNC_DESIGN_MAX, ParamStore
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
@@ -99,6 +100,7 @@ class Vehicle:
         self._sp_kind = None    # what the onboard loops flew last period in offboard ("attitude", "rates", ...)
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping
+        self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.setpoints = 0
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
         self.missions = MissionManager(dialect.load(), self.sysid, self.compid)
@@ -488,6 +490,7 @@ class Vehicle:
         x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z))
         psi_now = self._shape_psi.r[0]
         (psi,) = self._shape_psi.step((frames.wrap_near(ref.psi, psi_now),))
+        self.position_reference = (x, y, z, psi)
         return x, y, z, psi
 
     def _track(self, ref):
@@ -497,9 +500,18 @@ class Vehicle:
         U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]))
         return phi_d, theta_d, psi, U1
 
+    @functools.cached_property
+    def full_voltage(self) -> float:
+        """The highest rotor voltage: the profile's limit, or twice the hover voltage without one."""
+        if self.prof.voltage_limits is not None:
+            return self.prof.voltage_limits[1]
+        hover = voltages_from_inputs(self.cfg.conditions.vehicle, (self.g, 0.0, 0.0, 0.0))
+        return 2.0 * float(max(hover))
+
     def step(self) -> None:
         """Attitude loop on the latched set-point, then integrate eq. (1) over T and apply the rules at t + T."""
         dyn = self.dyn
+        self.position_reference = None
         if self._l_armed and not self.status.terminated:
             phi_d, theta_d, psi_d, U1 = self._reference()
             tilt = self.prof.tilt_max
