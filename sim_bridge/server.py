@@ -323,7 +323,7 @@ class VehicleServer:
             self._refusals.clear()
         self._refusals[key] = now
         short = name.replace("_LOCAL_NED", "").replace("SET_", "")   # 50 characters: the reason matters most
-        self.v.event(f"{short} refused: {why}", mavlink.MAV_SEVERITY_WARNING)
+        self.v.event(f"{short}: {why}", mavlink.MAV_SEVERITY_WARNING)
 
     def _check_setpoint(self, msg):
         last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))

@@ -52,7 +52,7 @@ def check_attitude_target(msg, reverse_thrust: bool, thrust_body_z) -> str | Non
         return f"type_mask 0x{mask:02x}: thrust ignored"
     if mask & _ATT_IGNORE:
         if mask & _RATE_IGNORE:
-            return f"type_mask 0x{mask:02x}: attitude and a body rate ignored"
+            return f"type_mask 0x{mask:02x}: a body rate ignored"
         rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
         if not all(math.isfinite(w) for w in rates):
             return "body rates not finite"
