@@ -7,14 +7,19 @@ import sys
 import numpy as np
 import pytest
 
+from companion.metrics import AXES
 from sim_bridge.experiment import load_experiment, run_experiment
 from sim_bridge.paper import PAPER_IAE
-from sim_bridge.reproduce import load_configs, reproduce_tables
+from sim_bridge.reproduce import (DEFAULT_SEEDS, default_jobs, cell_stats, is_noisy, load_configs, reproduce_tables,
+                                  seed_list)
+
+
+K = 20   # the reproduce default: the pins are the README's figures (about 5 s on two processes, 10 s on one)
 
 
 @pytest.fixture(scope="module")
 def tables():
-    return reproduce_tables(load_configs((2, 3, 4)))["tables"]
+    return reproduce_tables(load_configs((2, 3, 4)), seeds=K, jobs=default_jobs())["tables"]
 
 
 def test_table2_adrc_gpc_xyz_within_5_percent_of_paper(tables):
@@ -29,29 +34,74 @@ def test_table2_adrc_equals_ideal_second_order_iae(tables):
         assert tables["2"]["ADRC"][a]["ours"] == pytest.approx(2 / 2.8, rel=2e-3)
 
 
-# Our own figures (seeded, deterministic), pinned so that a change in behaviour is seen.
-# They are not the paper's numbers; the README's reproduction section gives both and the reasons.
+# Our own figures, pinned so that a change in behaviour is seen: per cell the mean and the sample sd of the IAE
+# over seeds 1..20 (x, y, z, psi).  Table 2 is noise-free (one run, sd 0).  They are not the paper's numbers;
+# the README's reproduction section gives both and the reasons.  The spread is heavy-tailed where a seed tilts
+# the vehicle near pi/2 (PID z, the circle's ADRC-GPC): eq. (4) then asks for a huge U1.
 PINNED = {
-    "2": {"PID": (0.8030, 0.8061, 1.6256, 0.2403), "ADRC": (0.7143, 0.7143, 0.7143, 0.0250),
-          "ADRC-GPC": (0.4397, 0.4397, 0.4397, 0.0134)},
-    "3": {"PID": (0.9902, 1.0063, 1.4305, 0.2718), "ADRC": (0.7189, 0.7181, 0.6983, 0.0447),
-          "ADRC-GPC": (0.4505, 0.4482, 0.4450, 0.0391)},
-    "4": {"PID": (1.0912, 1.4896, 1.2462, 0.2718), "ADRC": (3.9268, 3.8486, 0.6983, 0.0447),
-          "ADRC-GPC": (2.5339, 2.6502, 0.4448, 0.0391)},
+    "2": {"PID": ((0.80301, 0.80607, 1.62558, 0.24028), (0.0, 0.0, 0.0, 0.0)),
+          "ADRC": ((0.71429, 0.71429, 0.71429, 0.02500), (0.0, 0.0, 0.0, 0.0)),
+          "ADRC-GPC": ((0.43967, 0.43967, 0.43967, 0.01336), (0.0, 0.0, 0.0, 0.0))},
+    "3": {"PID": ((1.00792, 1.02341, 3.19808, 0.27326), (0.10997, 0.12492, 5.63384, 0.00148)),
+          "ADRC": ((0.71815, 0.71825, 0.69817, 0.04538), (0.00066, 0.00075, 0.00073, 0.00086)),
+          "ADRC-GPC": ((0.44844, 0.44876, 0.44456, 0.03963), (0.00115, 0.00105, 0.00071, 0.00089))},
+    "4": {"PID": ((1.17653, 1.59723, 3.54144, 0.27326), (0.76903, 0.36282, 6.84516, 0.00148)),
+          "ADRC": ((3.92650, 3.84777, 0.69820, 0.04538), (0.00091, 0.00096, 0.00074, 0.00086)),
+          "ADRC-GPC": ((2.61077, 2.75062, 1.03007, 0.03963), (0.25148, 0.47893, 2.52903, 0.00089))},
 }
 
 
+def _tolerance(mean: float, sd: float) -> float:
+    """A noisy cell's mean may move by its standard error sd / sqrt(K) (a shift smaller than that is within what
+    another draw of K seeds gives); a noise-free cell by 2e-3 relative (2e-4 absolute), as a single run."""
+    return sd / math.sqrt(K) if sd > 0 else max(2e-3 * abs(mean), 2e-4)
+
+
 @pytest.mark.parametrize("table", ["2", "3", "4"])
-def test_regression_of_our_figures(tables, table):
-    for ctrl, vals in PINNED[table].items():
-        got = tuple(tables[table][ctrl][a]["ours"] for a in ("x", "y", "z", "psi"))
-        np.testing.assert_allclose(got, vals, rtol=2e-3, atol=2e-4, err_msg=f"table {table} {ctrl}")
-        for a in ("x", "y", "z", "psi"):
-            assert tables[table][ctrl][a]["paper"] == PAPER_IAE[int(table)][ctrl][a]
+def test_regression_of_our_figures_means_over_seeds(tables, table):
+    for ctrl, (means, sds) in PINNED[table].items():
+        for a, mean, sd in zip(AXES, means, sds):
+            cell = tables[table][ctrl][a]
+            assert cell["seeds"] == (K if table != "2" else 1)
+            assert abs(cell["ours"] - mean) <= _tolerance(mean, sd), (table, ctrl, a, cell, mean)
+            assert cell["sd"] == pytest.approx(sd, rel=0.25, abs=1e-5), (table, ctrl, a, cell, sd)
+            assert cell["paper"] == PAPER_IAE[int(table)][ctrl][a]
+            assert cell["in_2sd"] == (abs(cell["paper"] - cell["ours"]) <= 2 * cell["sd"])
+
+
+def test_a_cell_is_the_mean_and_sd_of_its_seeds_runs():
+    cfg = load_experiment("disturbance")
+    got = reproduce_tables([cfg.with_seed(4)], seeds=3)["tables"]["3"]["ADRC-GPC"]["x"]
+    runs = [run_experiment(cfg, "adrc-gpc", seed=s).iae["x"] for s in (4, 5, 6)]
+    assert got["ours"] == pytest.approx(np.mean(runs), rel=1e-12)
+    assert got["sd"] == pytest.approx(np.std(runs, ddof=1), rel=1e-9) and got["seeds"] == 3
+    assert (got["min"], got["max"]) == (min(runs), max(runs))
+
+
+def test_a_process_pool_gives_the_same_figures_as_one_process():
+    cfgs = load_configs((3,))
+    one = reproduce_tables(cfgs, seeds=3, jobs=1)
+    two = reproduce_tables(cfgs, seeds=3, jobs=2)
+    assert one == two
+
+
+def test_seed_list_and_cell_statistics():
+    noisy, quiet = load_experiment("disturbance"), load_experiment("setpoint")
+    assert is_noisy(noisy) and not is_noisy(quiet)
+    assert seed_list(noisy) == list(range(1, 1 + DEFAULT_SEEDS)) and seed_list(noisy.with_seed(7), 3) == [7, 8, 9]
+    assert seed_list(quiet, 5) == [1]                     # every seed flies the same noise-free run
+    c = cell_stats([1.0, 2.0, 3.0], 4.0)
+    assert (c["ours"], c["sd"], c["seeds"], c["in_2sd"]) == (2.0, 1.0, 3, True)
+    assert cell_stats([1.0, 2.0, 3.0], 4.5)["in_2sd"] is False
+    one = cell_stats([1.0], 1.5)
+    assert math.isnan(one["sd"]) and one["in_2sd"] is None          # one seed of a noisy experiment: no spread
+    assert cell_stats([1.0], 1.0, noisy=False)["sd"] == 0.0
+    bad = cell_stats([1.0, math.inf], 1.0)
+    assert math.isinf(bad["ours"]) and bad["diverged"] == 1 and bad["in_2sd"] is None
 
 
 def test_adrc_gpc_beats_adrc_in_position_in_tables_2_and_3(tables):
-    """The paper's claim, checked on our runs."""
+    """The paper's claim, checked on our runs (means over the seeds)."""
     for t in ("2", "3"):
         for a in ("x", "y", "z"):
             assert tables[t]["ADRC-GPC"][a]["ours"] < tables[t]["ADRC"][a]["ours"]
@@ -83,18 +133,34 @@ def _cli(*args, cwd=None):
 
 
 def test_reproduce_json_shape_and_run_folder(tmp_path):
-    p = _cli("reproduce", "--table", "2", "--json", "--out", str(tmp_path), "--no-plots")
+    p = _cli("reproduce", "--table", "2", "--table", "3", "--seeds", "2", "--json", "--out", str(tmp_path),
+             "--no-plots")
     assert p.returncode == 0, p.stderr
     obj = json.loads(p.stdout)
     cell = obj["tables"]["2"]["ADRC-GPC"]["x"]
-    assert set(cell) >= {"ours", "paper"} and cell["paper"] == 0.4367
+    assert set(cell) >= {"ours", "sd", "paper", "seeds", "in_2sd", "rel_error"} and cell["paper"] == 0.4367
+    assert cell["seeds"] == 1 and cell["sd"] == 0.0                 # noise-free: one run
+    noisy = obj["tables"]["3"]["ADRC-GPC"]["x"]
+    assert noisy["seeds"] == 2 and noisy["sd"] > 0 and isinstance(noisy["in_2sd"], bool)
+    assert obj["experiments"]["3"]["seeds"] == [1, 2] and obj["experiments"]["3"]["seed"] == 1
     assert set(obj["tables"]["2"]) == {"PID", "ADRC", "ADRC-GPC"}
     assert set(obj["tables"]["2"]["PID"]) == {"x", "y", "z", "psi"}
+    assert obj["wire"] is None
     run_dirs = list(tmp_path.iterdir())
     assert len(run_dirs) == 1
     assert json.loads((run_dirs[0] / "results.json").read_text())["tables"] == obj["tables"]
     csv = (run_dirs[0] / "setpoint_adrc-gpc.csv").read_text().splitlines()
     assert csv[0].startswith("t,ref_x") and len(csv) == 2001
+    assert (run_dirs[0] / "disturbance_pid.csv").exists()
+    assert "\r" not in p.stderr                                      # the run counter is for a terminal only
+
+
+def test_reproduce_one_seed_is_one_run_as_before(tmp_path):
+    p = _cli("reproduce", "--table", "3", "--seed", "2", "--json", "--out", str(tmp_path), "--no-plots")
+    assert p.returncode == 0, p.stderr
+    cell = json.loads(p.stdout)["tables"]["3"]["ADRC"]["z"]
+    assert cell["seeds"] == 1 and cell["sd"] is None and cell["in_2sd"] is None
+    assert cell["ours"] == run_experiment(load_experiment("disturbance"), "adrc", seed=2).iae["z"]
 
 
 @pytest.mark.parametrize("text,needle", [
@@ -118,10 +184,11 @@ def test_bad_experiment_yaml_one_line_exit_2_nothing_written(tmp_path, text, nee
     assert not out.exists()
 
 
-def test_reproduce_refuses_a_negative_seed_before_writing(tmp_path):
+@pytest.mark.parametrize("flag,value", [("--seed", "-1"), ("--seeds", "0"), ("--jobs", "0")])
+def test_reproduce_refuses_a_bad_count_before_writing(tmp_path, flag, value):
     out = tmp_path / "runs"
-    p = _cli("reproduce", "--table", "2", "--seed", "-1", "--out", str(out))
-    assert p.returncode == 2 and "--seed" in p.stderr and "Traceback" not in p.stderr
+    p = _cli("reproduce", "--table", "2", flag, value, "--out", str(out))
+    assert p.returncode == 2 and flag in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
