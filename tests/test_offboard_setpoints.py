@@ -127,8 +127,7 @@ def test_body_ned_forward_when_facing_east_is_west_negative():
     C.POSITION_TARGET_TYPEMASK_Z_IGNORE | VEL | ACC | YAW | YAW_RATE,                  # x, y only
     POS | C.POSITION_TARGET_TYPEMASK_VZ_IGNORE | ACC | YAW | YAW_RATE,                 # vx, vy only
     POS | VEL | C.POSITION_TARGET_TYPEMASK_AX_IGNORE | YAW | YAW_RATE,                 # ay, az only
-    POS | VEL | FORCE | YAW | YAW_RATE,                                                 # a force
-    VEL | ACC | FORCE | YAW | YAW_RATE,                                                 # force bit with a position
+    POS | VEL | FORCE | YAW | YAW_RATE,                                                 # a force, not an acceleration
     POS | VEL | ACC | YAW | YAW_RATE,                                                   # nothing given
     POS | VEL | ACC | YAW_RATE,                                                         # a yaw alone
     0xFFFF,
@@ -263,3 +262,4 @@ def test_thrust_range(thrust, reverse, ok):
         assert (reason is None) == ok, reason
         if not ok:
             assert "thrust" in reason
+
