@@ -1,0 +1,266 @@
+"""Eq. (1)-(2) for N vehicles at once: RK4 over a control period, the allocation and its limits, noise.
+
+State ``s`` has shape (12, N) in the order of :data:`sim_bridge.dynamics.STATE_NAMES`.  Each vehicle
+has its own true parameters (the nominal ones of Table 1 times a drawn perturbation, Section V-B,
+:meth:`sim_bridge.dynamics.Perturbation.apply`); the commanded U becomes rotor voltages through the
+nominal inverse of eq. (2), optionally limited by the prioritizing mixer of
+:class:`sim_bridge.dynamics.QuadrotorDynamics` (roll / pitch, then thrust, then yaw), and the true
+allocation turns them into the U the vehicle feels.  RK4 runs the classical four stages of
+:mod:`sim_bridge.dynamics` at the physics step with the inputs held, the disturbances of eq. (50)
+evaluated at the same instants, and the same ground plane; every element sees the operations of the
+scalar integrator in its order.
+
+:class:`BatchNoise` gives each vehicle its own generator, seeded as
+:class:`sim_bridge.dynamics.MeasurementNoise` seeds one run, and draws each vehicle's sequence in
+blocks of periods (numpy's standard normal sequence does not depend on how it is split into calls),
+so vehicle i's noise at period k is the scalar run's.
+
+Bit for bit: the matrix-vector products of eq. (2) are stacked matmuls of (4, 4) @ (4, 1) items, the
+product a scalar ``M @ u`` computes; sums of products are written in the scalar code's order.  A
+chaotic transient (an attitude loop that tumbles the vehicle before it recovers) turns a difference
+in the last bit into a different flight, so every elementary operation matters.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge.dynamics import (DisturbanceParams, MeasurementNoise, NoiseParams, Perturbation, QuadrotorParams,
+                                 allocation_matrix, paper_disturbance)
+
+__all__ = ["PERTURBATION_FIELDS", "perturbation_array", "BatchDynamics", "BatchNoise"]
+
+PERTURBATION_FIELDS = ("m", "kf", "Jx", "Jy", "Jz", "ka", "kc")
+
+
+def perturbation_array(draws) -> np.ndarray:
+    """(7, N) relative changes in the order of :data:`PERTURBATION_FIELDS` from Perturbations."""
+    return np.array([[float(getattr(p, f)) for p in draws] for f in PERTURBATION_FIELDS]).reshape(
+        len(PERTURBATION_FIELDS), len(draws))
+
+
+def _true_allocation(p: QuadrotorParams) -> np.ndarray:
+    """Eq. (2)'s M for arrays of parameters: shape (4, 4, N)."""
+    a, c = p.ka, p.kc
+    z = np.zeros_like(np.asarray(p.m, float))
+    return np.array([[a / p.m, a / p.m, a / p.m, a / p.m],
+                     [z, -a / p.Jx, z, a / p.Jx],
+                     [-a / p.Jy, z, a / p.Jy, z],
+                     [c / p.Jz, -c / p.Jz, c / p.Jz, -c / p.Jz]])
+
+
+class BatchDynamics:
+    """N vehicles of eq. (1); ``perturbation`` is a (7, N) array (:func:`perturbation_array`)."""
+
+    def __init__(self, nominal: QuadrotorParams, perturbation: np.ndarray, disturbance: DisturbanceParams,
+                 physics_dt: float, voltage_limits=None, ground_z: float | None = None):
+        pa = np.asarray(perturbation, float)
+        n = pa.shape[1]
+        self.n = n
+        true = Perturbation(**{f: pa[i] for i, f in enumerate(PERTURBATION_FIELDS)}).apply(nominal)
+        self.dt = float(physics_dt)
+        self.voltage_limits = voltage_limits
+        self.ground_z = ground_z
+        self._M_nom = allocation_matrix(nominal)
+        self._M_nom_inv = np.linalg.inv(self._M_nom)
+        self._M_true = np.ascontiguousarray(_true_allocation(true).transpose(2, 0, 1))   # (N, 4, 4)
+        zero = np.all(pa == 0.0, axis=0)
+        self._identity = zero if voltage_limits is None else np.zeros(n, bool)
+        self._all_identity = bool(self._identity.all())
+        p = true
+        self._a = p.kf / p.m
+        self._cphi = (p.Jy - p.Jz) / p.Jx
+        self._cth = (p.Jz - p.Jx) / p.Jy
+        self._cpsi = (p.Jx - p.Jy) / p.Jz
+        self._kp = p.kf / p.Jx
+        self._kt = p.kf / p.Jy
+        self._ky = p.kf / p.Jz
+        self._drag = np.stack([np.broadcast_to(self._a, (n,))] * 3)          # (3, N) a for vx, vy, vz
+        self._damp = np.stack([np.broadcast_to(v, (n,)) for v in (self._kp, self._kt, self._ky)])
+        self._coupling = np.stack([np.broadcast_to(v, (n,)) for v in (self._cphi, self._cth, self._cpsi)])
+        self._friction = np.concatenate([self._drag, self._damp])
+        self._buf = None
+        self.g = p.g
+        self.standard = p.coupling == "standard"
+        self._dgain = disturbance.gain if disturbance.kind == "paper" else 0.0
+        self.t = 0.0
+        self.s = np.zeros((12, n))
+        self.V = None
+        self.on_ground = np.zeros(n, bool)
+
+    def reset(self, position, attitude, t: float = 0.0) -> None:
+        self.s[...] = 0.0
+        self.s[0:3] = np.reshape(np.asarray(position, float), (3, 1))
+        self.s[3:6] = np.reshape(np.asarray(attitude, float), (3, 1))
+        self.t = float(t)
+        self.on_ground = (self.s[2] <= self.ground_z) if self.ground_z is not None else np.zeros(self.n, bool)
+
+    # ---------------------------------------------------------------- eq. (2): commanded U -> true U
+    def true_inputs(self, U):
+        """(4, N) commanded U -> (4, N) true U; sets :attr:`V` (rotor voltages) unless the map is the identity."""
+        if self._all_identity:
+            self.V = None
+            return U
+        Minv = self._M_nom_inv
+        if self.voltage_limits is not None:
+            V = self._mix_with_priority(U)
+        else:
+            V = _gemv(Minv, U)
+        self.V = V
+        return np.where(self._identity, U, _gemv(self._M_true, V))
+
+    def _mix_with_priority(self, U):
+        lo, hi = self.voltage_limits
+        Minv = self._M_nom_inv
+        base = Minv[:, 0:1] * U[0]
+        rp = Minv[:, 1:2] * U[1] + Minv[:, 2:3] * U[2]
+        yaw = Minv[:, 3:4] * U[3]
+        spread = rp.max(axis=0) - rp.min(axis=0)
+        wide = spread > hi - lo
+        rp = np.where(wide, rp * ((hi - lo) / np.where(wide, spread, 1.0)), rp)
+        V = base + rp
+        vmax = V.max(axis=0)
+        V = np.where(vmax > hi, V - (vmax - hi), V)
+        vmin = V.min(axis=0)
+        V = np.where(vmin < lo, V + (lo - vmin), V)
+        s = np.ones(U.shape[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for v, dy in zip(V, yaw):
+                up = (dy > 0) & (v + dy > hi)
+                down = ~up & (dy < 0) & (v + dy < lo)
+                s = np.where(up, np.minimum(s, (hi - v) / dy), s)
+                s = np.where(down, np.minimum(s, (lo - v) / dy), s)
+        return np.clip(V + np.maximum(s, 0.0) * yaw, lo, hi)
+
+    def nominal_inputs_from_voltages(self, U_applied):
+        """The commanded-frame U the (clipped) voltages correspond to (the vehicle's ESO feedback)."""
+        V = _gemv(self._M_nom_inv, U_applied) if self.V is None else self.V
+        return _gemv(self._M_nom, V)
+
+    # ---------------------------------------------------------------- eq. (1) by RK4 over one period
+    def _buffers(self, n: int):
+        b = self._buf
+        if b is None or b[0].shape[1] != n:
+            b = self._buf = (*(np.empty((12, n)) for _ in range(6)), np.empty((7, n)), np.empty((3, n)),
+                             np.empty((2, n)), np.empty((6, n)), np.empty(n))
+        return b
+
+    def _acc(self, s, U1, U234, d, out):
+        """Eq. (1) at the stage state ``s`` (12, N): its rates into out[0:6], its accelerations into out[6:12].
+
+        Element by element the operations of the scalar stage (sim_bridge.dynamics._ACCELERATIONS), in
+        its order: U1 (s_th c_ph c_ps + s_ph s_ps) - a v_x, ..., c_phi (th' psi') - k_p phi' + U2 + d1
+        (s_ph (-c_ps) is -(s_ph c_ps) exactly, so one sum gives both horizontal directions)."""
+        *_, tr, D, C, dv, w = self._buffers(s.shape[1])
+        mul, add, sub = np.multiply, np.add, np.subtract
+        # tr: s_ph, s_th, c_ph, c_th, c_ps, s_ps, -c_ps
+        np.sin(s[3:5], tr[0:2])
+        np.cos(s[3:5], tr[2:4])
+        np.cos(s[5], tr[4])
+        np.sin(s[5], tr[5])
+        np.negative(tr[4], tr[6])
+        out[0:6] = s[6:12]
+        mul(tr[1], tr[2], w)                    # s_th c_ph
+        mul(w, tr[4:6], D[0:2])                 # s_th c_ph c_ps, s_th c_ph s_ps
+        mul(tr[0], tr[5:7], C)                  # s_ph s_ps, -(s_ph c_ps)
+        add(D[0:2], C, D[0:2])
+        mul(tr[2], tr[3], D[2])                 # c_ph c_th
+        mul(D, U1, out[6:9])
+        sub(out[8], self.g, out[8])
+        rot = out[9:12]
+        if self.standard:
+            mul(s[10], s[11], D[0])
+            mul(s[9], s[11], D[1])
+            mul(s[9], s[10], D[2])
+            mul(self._coupling, D, rot)
+        else:
+            mul(s[10], s[11], w)                # th' psi'
+            mul(self._coupling, w, rot)
+        mul(self._friction, s[6:12], dv)        # a v, k w
+        sub(out[6:12], dv, out[6:12])
+        add(rot, U234, rot)
+        if d is not None:
+            add(rot, d, rot)
+
+    def advance(self, U, steps: int) -> None:
+        """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period)."""
+        Ut = self.true_inputs(U)
+        U1, U234 = Ut[0], Ut[1:4]
+        dt = self.dt
+        h2, h6 = dt / 2, dt / 6
+        s = self.s
+        k1, k2, k3, k4, st, acc, *_ = self._buffers(s.shape[1])
+        mul, add = np.multiply, np.add
+        dist = self._dgain != 0.0
+        t = self.t
+        e = self._dist(t) if dist else None
+        ground = self.ground_z
+        on = self.on_ground
+        for _ in range(steps):
+            m = self._dist(t + h2) if dist else None
+            f = self._dist(t + dt) if dist else None
+            self._acc(s, U1, U234, e, k1)
+            add(s, mul(k1, h2, acc), st)
+            self._acc(st, U1, U234, m, k2)
+            add(s, mul(k2, h2, acc), st)
+            self._acc(st, U1, U234, m, k3)
+            add(s, mul(k3, dt, acc), st)
+            self._acc(st, U1, U234, f, k4)
+            add(k2, k3, acc)                    # h6 (k1 + 2 (k2 + k3) + k4)
+            mul(acc, 2, acc)
+            add(k1, acc, acc)
+            add(acc, k4, acc)
+            mul(acc, h6, acc)
+            add(s, acc, s)
+            t += dt
+            if dist:
+                e = f
+            if ground is not None:
+                on = s[2] <= ground
+                if on.any():
+                    s[2] = np.where(on, ground, s[2])
+                    for i in (6, 7, 9, 10, 11):
+                        s[i] = np.where(on, 0.0, s[i])
+                    s[8] = np.where(on, np.maximum(s[8], 0.0), s[8])
+        self.t = t
+        if ground is not None:
+            self.on_ground = on
+
+    def _dist(self, t: float):
+        d1, d2, d3 = paper_disturbance(t)
+        g = self._dgain
+        return np.array([[d1 * g], [d2 * g], [d3 * g]])
+
+
+def _gemv(M: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """M (4, 4) or (N, 4, 4) times each column of U (4, N), as one stacked matmul of (4, 4) @ (4, 1)
+    items: numpy gives each item the matrix-vector product a scalar ``M @ u`` gets, bit for bit
+    (a sum written out, or one (N, 4) @ (4, 4) product, rounds differently)."""
+    return np.ascontiguousarray(np.matmul(M, np.ascontiguousarray(U.T)[:, :, None])[:, :, 0].T)
+
+
+class BatchNoise:
+    """Measured-output noise for N vehicles, vehicle i seeded with ``seeds[i]`` (as one scalar run is)."""
+
+    def __init__(self, params: NoiseParams, seeds, block: int = 256):
+        self.params = params
+        self.sig = np.array([params.position_sigma] * 3 + [params.attitude_sigma] * 3)
+        self.enabled = bool(self.sig.any())
+        self.n = len(seeds)
+        self.block = int(block)
+        self._rngs = [MeasurementNoise(params, s).rng for s in seeds] if self.enabled else []
+        self._buf = None
+        self._i = self.block
+
+    def sample(self):
+        """(6, N) noise of the next period (None when the experiment has none)."""
+        if not self.enabled:
+            return None
+        if self._i >= self.block:
+            raw = np.stack([g.standard_normal((self.block, 6)) for g in self._rngs]) if self.n else \
+                np.zeros((0, self.block, 6))
+            self._buf = np.ascontiguousarray((raw * self.sig).transpose(1, 2, 0))    # (block, 6, N)
+            self._i = 0
+        row = self._buf[self._i]
+        self._i += 1
+        return row
+

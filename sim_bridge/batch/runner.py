@@ -1,0 +1,140 @@
+"""Fly one case for N drawn vehicles at once, period by period (the loop of :mod:`sim_bridge.batch.scalar`).
+
+Every control period T, for all vehicles together (no loop over vehicles):
+
+1. measure: true outputs plus each vehicle's own seeded noise;
+2. position loop, eq. (3)-(6), with the case's limits and the realized inputs fed back;
+3. the vehicle's tilt clamp of the roll / pitch set-points (realistic profile);
+4. attitude loop -> U2, U3, U4;
+5. IAE of eq. (49) accumulated on the true outputs, and the peak error of the final window;
+6. eq. (1)-(2) over T by RK4 at the physics step; with voltage limits the attitude laws get the
+   inputs the clipped voltages produce;
+7. a vehicle whose commands are not finite within 1e9, or whose |z| leaves 1e6, stops there (its IAE
+   is inf, its final state the one it stopped at): exactly where its scalar run stops.
+
+Vehicle i of a batch flies as ``fly_scalar(case, controller, draw i, seed i)`` flies: the same results
+to rounding (tests/test_batch.py), independent of which other vehicles share the batch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.metrics import AXES
+
+from .case import Case, verdict
+from .laws import AttitudeLoop, PositionLoop
+from .physics import BatchDynamics, BatchNoise, perturbation_array
+
+__all__ = ["BatchResult", "fly_batch"]
+
+
+@dataclass
+class BatchResult:
+    """Per vehicle (first axis): IAE (x, y, z, psi; inf when diverged), final state, verdicts."""
+
+    controller: str
+    iae: np.ndarray            # (N, 4)
+    final_state: np.ndarray    # (N, 12)
+    periods: np.ndarray        # (N,) control periods flown
+    diverged: np.ndarray       # (N,)
+    on_ground: np.ndarray      # (N,) some period ended on the ground
+    window_peak: np.ndarray    # (N, 4) peak |r - y| over the final window (inf when diverged)
+    stable: np.ndarray         # (N,)
+    settled: np.ndarray        # (N,)
+
+    def __len__(self) -> int:
+        return len(self.periods)
+
+    def iae_of(self, i: int) -> dict:
+        return {a: float(self.iae[i, k]) for k, a in enumerate(AXES)}
+
+    @staticmethod
+    def concatenate(parts: list["BatchResult"]) -> "BatchResult":
+        if not parts:
+            raise ValueError("no batch results to join")
+        fields = ("iae", "final_state", "periods", "diverged", "on_ground", "window_peak", "stable", "settled")
+        return BatchResult(parts[0].controller, *(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
+
+
+def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) -> BatchResult:
+    """Fly ``case`` with ``controller`` on every vehicle: ``perturbations`` a (7, N) array
+    (:func:`sim_bridge.batch.physics.perturbation_array`) or a list of Perturbations, ``seeds`` the N
+    noise seeds (as :class:`sim_bridge.dynamics.MeasurementNoise` takes them).  ``progress(k, n)`` is
+    called every 64 periods."""
+    pa = perturbations if isinstance(perturbations, np.ndarray) else perturbation_array(perturbations)
+    n_veh = pa.shape[1]
+    if len(seeds) != n_veh:
+        raise ValueError(f"{len(seeds)} seeds for {n_veh} vehicles")
+    case.check(controller)
+    ctl = case.params(controller)
+    cond = case.experiment.conditions
+    T = ctl.T
+    steps = int(round(T / cond.physics_dt))
+    g = cond.vehicle.g
+    pos = PositionLoop(ctl.position, T, n_veh, case.limits, case.exact_inversion, g)
+    att = AttitudeLoop(ctl.attitude, T, n_veh)
+    dyn = BatchDynamics(cond.vehicle, pa, cond.disturbance, cond.physics_dt, case.voltage_limits, case.ground_z)
+    dyn.reset(case.initial_position, case.initial_attitude)
+    noise = BatchNoise(cond.noise, seeds)
+    pos.reset(case.initial_position)
+    att.reset(case.initial_attitude)
+    ref_all = case.reference()
+    n = len(ref_all)
+    w0 = n - case.window_periods
+    tilt = case.tilt_max
+    feedback = case.voltage_limits is not None
+
+    alive = np.ones(n_veh, bool)
+    err_sum = np.zeros((4, n_veh))
+    peak = np.zeros((4, n_veh))
+    final = np.zeros((12, n_veh))
+    periods = np.full(n_veh, n, dtype=np.int64)
+    diverged = np.zeros(n_veh, bool)
+    grounded = np.zeros(n_veh, bool)
+    out_rows = [0, 1, 2, 5]
+    with np.errstate(all="ignore"):
+        for k, (rx, ry, rz, rpsi) in enumerate(ref_all.tolist()):
+            s = dyn.s
+            nz = noise.sample()
+            meas = s[0:6] + (0.0 if nz is None else nz)    # as the scalar run adds its (zero) noise
+            U1, phi_d, theta_d = pos.step(np.array([[rx], [ry], [rz]]), meas[0:3], meas[5])
+            if tilt is not None:
+                phi_d = np.minimum(np.maximum(phi_d, -tilt), tilt)
+                theta_d = np.minimum(np.maximum(theta_d, -tilt), tilt)
+            att_ref = np.stack([phi_d, theta_d, np.full(n_veh, rpsi)])
+            U234 = att.step(att_ref, meas[3:6])
+            e = np.abs(np.array([[rx], [ry], [rz], [rpsi]]) - s[out_rows])
+            err_sum += np.where(alive, e, 0.0)
+            if k >= w0:
+                np.maximum(peak, np.where(alive, e, 0.0), out=peak)
+            U = np.concatenate([U1[None], U234])
+            bad = alive & ~np.all((U > -1e9) & (U < 1e9), axis=0)
+            if bad.any():
+                final[:, bad] = s[:, bad]
+                periods[bad] = k + 1
+                diverged |= bad
+                alive &= ~bad
+            dyn.advance(U, steps)
+            if feedback:
+                a = dyn.nominal_inputs_from_voltages(U)
+                att.applied(a[1:4], alive)
+            if dyn.ground_z is not None:
+                grounded |= alive & dyn.on_ground
+            z = dyn.s[2]
+            out = alive & ~((z > -1e6) & (z < 1e6))
+            if out.any():
+                final[:, out] = dyn.s[:, out]
+                periods[out] = k + 1
+                diverged |= out
+                alive &= ~out
+            if progress is not None and (k % 64 == 63 or k == n - 1):
+                progress(k + 1, n)
+    final[:, alive] = dyn.s[:, alive]
+    iae = err_sum.T * T
+    iae[diverged] = np.inf
+    window_peak = peak.T.copy()
+    window_peak[diverged] = np.inf
+    stable, settled = verdict(case.criteria, diverged, grounded, window_peak)
+    return BatchResult(controller, iae, final.T.copy(), periods, diverged, grounded, window_peak, stable, settled)

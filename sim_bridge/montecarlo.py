@@ -1,0 +1,373 @@
+"""Monte Carlo robustness over drawn vehicles, flown as one batch (embedded) or on a Dask cluster.
+
+``adrc-sitl montecarlo [--experiment NAME|FILE] [--controller adrc-gpc|adrc|pid|all] [--profile paper|realistic]
+[--vehicles N] [--spread 0.2] [--seed S] [--workers K | --scheduler tcp://HOST:PORT] [--json] [--out DIR]``
+
+Each vehicle perturbs the true m, kf, J_x, J_y, J_z of Table 1, each uniform within +-``spread``
+(relative), drawn for all vehicles from one generator seeded ``S``
+(:func:`sim_bridge.robustness.perturbations`, Section V-B's perturbation replaced by the draw), and
+measures with its own noise, seeded ``[S, i]`` for vehicle i.  Every controller flies the same
+vehicles.  The experiment is a :class:`sim_bridge.batch.Case` (``paper``: the experiment as
+``run_experiment`` flies it; ``realistic``: its segment of the realistic mission, with the airframe's
+limits); each run is judged by :func:`sim_bridge.batch.verdict` (*stable*: no divergence, no period
+ended on the ground, within ``bound`` of the reference over the final ``window`` s; *settled*: within
+``tolerance`` there).
+
+Where it runs: in this process by default (the batch of :func:`sim_bridge.batch.fly_batch`, in chunks
+of ``--chunk`` vehicles); ``--workers K`` starts a local Dask cluster of K processes; ``--scheduler
+ADDRESS`` sends the chunks to a running Dask scheduler (the workers need this package installed).
+Chunks are slices of the same draws and seeds, so every backend and chunk size gives the same
+results.
+
+``--json`` prints one object with these keys (stable names):
+
+* ``experiment``, ``profile``, ``vehicles``, ``spread``, ``seed``, ``duration`` (s), ``periods``;
+* ``criteria``: ``window`` (s), ``bound``, ``tolerance`` (m for x, y, z; rad for psi);
+* ``perturbed``: the relative parameters drawn (``m``, ``kf``, ``Jx``, ``Jy``, ``Jz``);
+* ``controllers``: per law (``adrc-gpc``, ``adrc``, ``pid``): ``stable``, ``settled`` (fractions),
+  ``stable_count``, ``settled_count``, ``diverged_count``, ``ground_count``; ``iae``: per axis (``x``,
+  ``y``, ``z``, ``psi``) ``p50``, ``p95``, ``max`` over the stable vehicles (eq. (49), m s or rad s;
+  null when none is stable); ``worst``: the worst draws (unstable first, then by the sum of the four
+  IAE), each ``draw``, ``stable``, ``settled``, ``diverged``, ``on_ground``, ``m``, ``kf``, ``Jx``, ``Jy``,
+  ``Jz`` and ``iae`` (per axis, null when diverged);
+* ``run``: ``backend`` (``embedded``, ``local-cluster`` or ``scheduler``), ``workers`` (null embedded),
+  ``chunk``, and ``timing``: per law ``wall_s`` and ``vehicle_steps_per_s`` (one vehicle-step = one
+  control period of one vehicle); ``run`` is the only key that depends on where and how fast it ran.
+
+``--out DIR`` writes a run folder ``DIR/<UTC time>-montecarlo-<experiment>-<profile>`` at once (built
+under a temporary name, then renamed): ``summary.json`` (the object above), ``draws.csv`` (one row
+per vehicle and law: draw, law, m, kf, Jx, Jy, Jz, stable, settled, diverged, on_ground, periods,
+iae_x, iae_y, iae_z, iae_psi) and ``iae_histogram.png`` (IAE per axis over the stable vehicles, the
+laws overlaid; needs the ``plot`` extra).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import pathlib
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from companion.control.params import CONTROLLER_KINDS
+from companion.metrics import AXES, LABELS
+from sim_bridge.batch import BatchResult, Case, case_for, fly_batch, perturbation_array
+from sim_bridge.config import PROFILES
+from sim_bridge.robustness import PERTURBED, perturbations
+
+__all__ = ["add_arguments", "run", "draw_vehicles", "noise_seeds", "fly_chunk", "simulate", "summarize",
+           "format_table", "WORST"]
+
+WORST = 5
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--experiment", default="setpoint", metavar="NAME|FILE",
+                   help="shipped experiment (setpoint, disturbance, circle) or an experiment file (default setpoint)")
+    p.add_argument("--controller", default="all", choices=(*CONTROLLER_KINDS, "all"),
+                   help="the law in both loops, or all three side by side (default all)")
+    p.add_argument("--profile", default="paper", choices=PROFILES, help="vehicle profile (default paper)")
+    p.add_argument("--vehicles", type=int, default=1000, metavar="N", help="vehicles drawn (default 1000)")
+    p.add_argument("--spread", type=float, default=0.2, help="relative range of m, kf, J: +-spread (default 0.2)")
+    p.add_argument("--seed", type=int, default=2026, help="seed of the draws and of the noise (default 2026)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds flown (default: the experiment's)")
+    p.add_argument("--workers", type=int, default=None, metavar="K", help="start a local Dask cluster of K processes")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler to send the chunks to, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--chunk", type=int, default=None, metavar="V",
+                   help="vehicles per chunk (default: all in one embedded, about 4 chunks per worker otherwise)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (keys in the module docs)")
+    p.add_argument("--out", default=None, metavar="DIR", help="write a run folder under DIR")
+
+
+# ------------------------------------------------------------------------------------------- the draws
+
+def draw_vehicles(n: int, spread: float, seed: int) -> np.ndarray:
+    """(7, n) perturbations: m, kf, J_x, J_y, J_z drawn as :func:`sim_bridge.robustness.perturbations` draws."""
+    return perturbation_array(perturbations(n, spread, seed))
+
+
+def noise_seeds(seed: int, start: int, stop: int) -> list:
+    """Vehicle i's measurement-noise seed: [seed, i] (independent of chunking)."""
+    return [[int(seed), i] for i in range(start, stop)]
+
+
+def fly_chunk(case: Case, controller: str, pa: np.ndarray, seed: int, start: int) -> BatchResult:
+    """Vehicles start .. start + pa.shape[1] - 1 of a Monte Carlo (what one worker task flies)."""
+    return fly_batch(case, controller, pa, noise_seeds(seed, start, start + pa.shape[1]))
+
+
+def _chunks(n: int, chunk: int) -> list[tuple[int, int]]:
+    return [(i, min(i + chunk, n)) for i in range(0, n, chunk)]
+
+
+def simulate(case: Case, controller: str, pa: np.ndarray, seed: int, chunk: int, client=None,
+             progress=None) -> BatchResult:
+    """Every vehicle of ``pa`` (7, N), in chunks: in this process, or as tasks of a Dask ``client``."""
+    n = pa.shape[1]
+    parts = _chunks(n, chunk)
+    if client is None:
+        out = []
+        for a, b in parts:
+            tick = (lambda k, m, a=a, b=b: progress(a + (b - a) * k / m, n)) if progress else None
+            out.append(fly_batch(case, controller, pa[:, a:b], noise_seeds(seed, a, b), progress=tick))
+        return BatchResult.concatenate(out)
+    from distributed import as_completed
+    case_f = client.scatter(case, broadcast=True)
+    futures = [client.submit(fly_chunk, case_f, controller, pa[:, a:b], seed, a, pure=False) for a, b in parts]
+    size = {f.key: b - a for f, (a, b) in zip(futures, parts)}
+    done = 0
+    for f in as_completed(futures):
+        done += size[f.key]
+        if progress:
+            progress(done, n)
+    return BatchResult.concatenate(client.gather(futures))
+
+
+# ------------------------------------------------------------------------------------------- the report
+
+def _pct(values: np.ndarray) -> dict:
+    if values.size == 0:
+        return {"p50": math.nan, "p95": math.nan, "max": math.nan}
+    return {"p50": float(np.percentile(values, 50)), "p95": float(np.percentile(values, 95)),
+            "max": float(np.max(values))}
+
+
+def summarize(result: BatchResult, pa: np.ndarray, worst: int = WORST) -> dict:
+    """Fractions and counts, IAE per axis at p50 / p95 / max over the stable vehicles, the worst draws."""
+    n = len(result)
+    st = result.stable
+    iae = result.iae
+    total = iae.sum(axis=1)                  # inf when diverged
+    order = sorted(range(n), key=lambda i: (bool(st[i]), -float(total[i]), i))
+    rows = []
+    for i in order[:worst]:
+        rows.append({"draw": int(i), "stable": bool(st[i]), "settled": bool(result.settled[i]),
+                     "diverged": bool(result.diverged[i]), "on_ground": bool(result.on_ground[i]),
+                     **{k: float(pa[j, i]) for j, k in enumerate(PERTURBED)},
+                     "iae": {a: float(iae[i, k]) for k, a in enumerate(AXES)}})
+    return {"stable": float(st.mean()) if n else 0.0, "settled": float(result.settled.mean()) if n else 0.0,
+            "stable_count": int(st.sum()), "settled_count": int(result.settled.sum()),
+            "diverged_count": int(result.diverged.sum()), "ground_count": int(result.on_ground.sum()),
+            "iae": {a: _pct(iae[st, k]) for k, a in enumerate(AXES)}, "worst": rows}
+
+
+def _f(v: float, width: int = 7) -> str:
+    return f"{v:{width}.3f}" if math.isfinite(v) else f"{'-':>{width}s}"
+
+
+def format_table(report: dict) -> str:
+    """The laws side by side: fractions, IAE p50 / p95 / max per axis; then each law's worst draws."""
+    laws = list(report["controllers"])
+    cw = 24
+    head = f"{'':<16s}" + "".join(f"{LABELS[c]:>{cw}s}" for c in laws)
+    lines = [f"{report['experiment']} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
+             f"within \u00b1{report['spread'] * 100:g} %, seed {report['seed']}, {report['duration']:g} s", head,
+             "-" * len(head)]
+    for key in ("stable", "settled"):
+        lines.append(f"{key:<16s}" + "".join(
+            f"{report['controllers'][c][key] * 100:>{cw - 2}.1f} %" for c in laws))
+    for key in ("diverged_count", "ground_count"):
+        lines.append(f"{key.replace('_count', ''):<16s}" + "".join(
+            f"{report['controllers'][c][key]:>{cw}d}" for c in laws))
+    for a in AXES:
+        cells = []
+        for c in laws:
+            q = report["controllers"][c]["iae"][a]
+            cells.append(f"{_f(q['p50'], 6)}/{_f(q['p95'], 6)}/{_f(q['max'], 7)}".rjust(cw))
+        lines.append(f"{'IAE ' + a + ' p50/p95/max':<16s}" + "".join(cells))
+    crit = report["criteria"]
+    lines.append(f"stable: no divergence, no ground contact, within {crit['bound']:g} m / rad over the last "
+                 f"{crit['window']:g} s; settled: within {crit['tolerance']:g} there.  IAE (eq. 49, m s / rad s) "
+                 "over the stable vehicles.")
+    for c in laws:
+        lines.append(f"worst draws, {LABELS[c]}:")
+        for w in report["controllers"][c]["worst"]:
+            verdict = "stable" if w["stable"] else ("diverged" if w["diverged"] else
+                                                    "ground contact" if w["on_ground"] else "unstable")
+            params = " ".join(f"{k} {w[k]:+.3f}" for k in PERTURBED)
+            iae = " ".join(f"{a} {_f(w['iae'][a], 0).strip()}" for a in AXES)
+            lines.append(f"  #{w['draw']:<6d} {verdict:<15s} {params}   IAE {iae}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------- output folder
+
+def _check_out(root: str) -> pathlib.Path:
+    """``--out`` must be (or be creatable in) a writable folder; checked before anything is flown."""
+    from companion.cli import UsageError
+    p = pathlib.Path(root)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"--out {root}: exists and is not a folder")
+    probe = p
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {root}: folder {probe} is not writable")
+    return p
+
+
+def _csv(results: dict[str, BatchResult], pa: np.ndarray) -> str:
+    head = ["draw", "law", *PERTURBED, "stable", "settled", "diverged", "on_ground", "periods",
+            *(f"iae_{a}" for a in AXES)]
+    lines = [",".join(head)]
+    for law, r in results.items():
+        for i in range(len(r)):
+            vals = [str(i), law, *(f"{pa[j, i]:.17g}" for j in range(len(PERTURBED))),
+                    *(str(int(v)) for v in (r.stable[i], r.settled[i], r.diverged[i], r.on_ground[i])),
+                    str(int(r.periods[i])), *(f"{v:.17g}" for v in r.iae[i])]
+            lines.append(",".join(vals))
+    return "\n".join(lines) + "\n"
+
+
+def _histogram(results: dict[str, BatchResult], path: pathlib.Path, title: str) -> None:
+    from companion.plots import pyplot, save_figure
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    for k, (ax, a) in enumerate(zip(axes.flat, AXES)):
+        for law, r in results.items():
+            v = r.iae[r.stable, k]
+            if v.size:
+                ax.hist(v, bins=40, alpha=0.5, label=f"{LABELS[law]} ({v.size})")
+        ax.set_xlabel(f"IAE {a} ({'rad' if a == 'psi' else 'm'} s)")
+        ax.set_ylabel("vehicles")
+        ax.grid(True, alpha=0.3)
+    axes.flat[0].legend(fontsize=8)
+    save_figure(fig, path, title)
+
+
+def write_folder(root: pathlib.Path, report: dict, results: dict[str, BatchResult], pa: np.ndarray) -> pathlib.Path:
+    """The run folder, built under a temporary name beside its final one and renamed when complete."""
+    from companion.plots import PlotsUnavailable
+    from companion.runfolder import dumps
+    root.mkdir(parents=True, exist_ok=True)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
+    label = "".join(c if c.isalnum() or c in "-_." else "_" for c in
+                    f"montecarlo-{report['experiment']}-{report['profile']}")
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{label}.", suffix=".tmp", dir=root))
+    try:
+        (tmp / "summary.json").write_text(dumps(report, indent=2) + "\n")
+        (tmp / "draws.csv").write_text(_csv(results, pa))
+        try:
+            _histogram(results, tmp / "iae_histogram.png",
+                       f"{report['experiment']} ({report['profile']}): IAE over {report['vehicles']} vehicles")
+        except PlotsUnavailable as exc:
+            print(f"adrc-sitl montecarlo: no histogram: {exc}", file=sys.stderr)
+        os.chmod(tmp, 0o755)
+        for i in range(1000):
+            final = root / (f"{stamp}-{label}" if i == 0 else f"{stamp}-{label}-{i}")
+            if final.exists():
+                continue
+            os.rename(tmp, final)
+            return final
+        raise RuntimeError(f"cannot name a run folder under {root}")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+# ------------------------------------------------------------------------------------------- the command
+
+def _progress_bar(stream, law: str):
+    t0 = time.perf_counter()
+
+    def show(done: float, total: int) -> None:
+        frac = min(max(done / total, 0.0), 1.0) if total else 1.0
+        bar = "#" * int(frac * 30)
+        stream.write(f"\r{law:<9s} [{bar:<30s}] {frac * 100:5.1f} % {int(done)}/{total} vehicles "
+                     f"{time.perf_counter() - t0:6.1f} s")
+        if frac >= 1.0:
+            stream.write("\n")
+        stream.flush()
+    return show
+
+
+def _client(args):
+    from companion.cli import UsageError
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError("--workers / --scheduler need Dask: install the 'cluster' extra "
+                         "(pip install 'adrc-sitl[cluster]')") from None
+    if args.scheduler:
+        try:
+            return Client(args.scheduler, timeout="10s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UsageError(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
+    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run(args) -> int:
+    from companion.cli import UsageError
+    if args.vehicles < 1:
+        raise UsageError(f"--vehicles: value {args.vehicles} out of range; allowed >= 1")
+    if not 0 <= args.spread < 1:
+        raise UsageError(f"--spread: value {args.spread} out of range; allowed [0, 1)")
+    if args.seed < 0:
+        raise UsageError(f"--seed: value {args.seed} out of range; allowed >= 0")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: value {args.workers} out of range; allowed >= 1")
+    if args.workers is not None and args.scheduler:
+        raise UsageError("--workers and --scheduler exclude each other (a scheduler has its own workers)")
+    if args.chunk is not None and args.chunk < 1:
+        raise UsageError(f"--chunk: value {args.chunk} out of range; allowed >= 1")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration: value {args.duration} out of range; allowed > 0")
+    root = _check_out(args.out) if args.out else None
+    case = case_for(args.experiment, args.profile, args.duration)
+    laws = CONTROLLER_KINDS if args.controller == "all" else (args.controller,)
+    for law in laws:
+        try:
+            case.check(law)
+        except ValueError as exc:
+            raise UsageError(f"--controller {law}: {exc}") from None
+    pa = draw_vehicles(args.vehicles, args.spread, args.seed)
+    distributed = bool(args.workers or args.scheduler)
+    client = cluster = None
+    if distributed:
+        client, cluster = _client(args)
+    n_workers = len(client.scheduler_info().get("workers", {})) if client is not None else 1
+    chunk = args.chunk or (args.vehicles if not distributed else max(1, math.ceil(args.vehicles / (4 * max(n_workers, 1)))))
+    results: dict[str, BatchResult] = {}
+    timing: dict[str, dict] = {}
+    try:
+        for law in laws:
+            bar = _progress_bar(sys.stderr, law) if sys.stderr.isatty() else None
+            t0 = time.perf_counter()
+            results[law] = simulate(case, law, pa, args.seed, chunk, client, bar)
+            wall = time.perf_counter() - t0
+            timing[law] = {"wall_s": wall, "vehicle_steps_per_s": args.vehicles * case.periods / wall}
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    report = {
+        "experiment": case.name, "profile": case.profile, "vehicles": args.vehicles, "spread": args.spread,
+        "seed": args.seed, "duration": case.duration, "periods": case.periods,
+        "criteria": {"window": case.criteria.window, "bound": case.criteria.bound,
+                     "tolerance": case.criteria.tolerance},
+        "perturbed": list(PERTURBED),
+        "controllers": {law: summarize(r, pa) for law, r in results.items()},
+        "run": {"backend": "scheduler" if args.scheduler else "local-cluster" if args.workers else "embedded",
+                "workers": n_workers if distributed else None, "chunk": chunk, "timing": timing},
+    }
+    folder = write_folder(root, report, results, pa) if root is not None else None
+    if args.json:
+        from companion.runfolder import dumps
+        print(dumps(report))
+    else:
+        print(format_table(report))
+        if folder is not None:
+            print(f"Run folder: {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    from companion.cli import standalone_main
+    sys.exit(standalone_main("montecarlo", sys.modules[__name__]))
