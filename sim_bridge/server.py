@@ -41,7 +41,7 @@ import math
 import select
 import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -252,6 +252,7 @@ class VehicleServer:
         self.lock_timeouts = 0
         self.resends = 0              # ODOMETRY sent again while waiting for its set-point (loss recovery)
         self._unlocked_at_ms = -1     # stamp of the period lockstep timed out at, while free-running
+        self._odom_stamps: deque = deque(maxlen=256)   # time_boot_ms of the latest ODOMETRY published (1.3 s at 200 Hz)
         self.periods = 0
         self.handlers = {
             "SET_ATTITUDE_TARGET": self._h_setpoint, "COMMAND_LONG": self._h_command_long,
@@ -652,6 +653,8 @@ class VehicleServer:
             n += 1
             v.begin_period()
             odom = self.publish()
+            if odom:
+                self._odom_stamps.append(v.t_us // 1000)
             self._mission_tick()
             self._reject_warning()
             self._flush_events()
@@ -685,10 +688,12 @@ class VehicleServer:
                 wake = anchor_wall + (v.t_us + v.T_us - anchor_t) / 1e6 / sp
                 while True:
                     now = time.monotonic()
-                    if lockstep and odom and (v.sp_stamp_ms == t_ms or
-                                              v.sp_stamp_ms > self._unlocked_at_ms >= 0):
-                        # Locked: an answer to this state, or (after a lock timeout) to any state published
-                        # since: a slow link must not leave lockstep running as real time.
+                    if lockstep and odom and (v.sp_stamp_ms == t_ms or (
+                            v.sp_stamp_ms > self._unlocked_at_ms and v.sp_stamp_ms in self._odom_stamps)):
+                        # Locked: an answer to this state, or to any state published lately (and, after a lock
+                        # timeout, since it): a link slower than one period must not leave lockstep running as
+                        # real time, at the start nor after a timeout.  (A set-point stamped on another clock,
+                        # as an offboard script's, answers no state: it does not lock.)
                         if not self.locked and self._unlocked_at_ms >= 0:
                             self._warn("Lockstep: set-points are back; locked")
                         self.locked = True

@@ -44,14 +44,12 @@ def _fly(tmp_path, name, netem_args=None):
 @pytest.mark.slow
 def test_lockstep_through_5_percent_loss_and_10_ms_delay_flies_the_clean_run(tmp_path):
     """Every lost state or set-point is recovered within milliseconds (the vehicle sends the state again, the
-    companion answers it again), so the flight is the clean one.  Not to the last digit: the period in which
-    the arm command takes effect depends on when it arrives (measured: IAE x 0.3905 against 0.3915, the
-    mission starting one frozen period later)."""
+    companion answers it again), and every command takes effect in the period after the state it was sent
+    at (the answer waits for its acknowledgement), so the flight is the clean one to the last digit."""
     clean, wall_clean = _fly(tmp_path, "clean")
     lossy, wall_lossy = _fly(tmp_path, "lossy", ["--loss", "0.05", "--delay", "10", "--seed", "7"])
     assert lossy["completed"] and clean["completed"]
-    for a in ("x", "y", "z"):
-        assert lossy["iae"][a] == pytest.approx(clean["iae"][a], rel=0.01), (lossy["iae"], clean["iae"])
+    assert lossy["iae"] == clean["iae"] and lossy["peak_error"] == clean["peak_error"], (lossy, clean)
     # 300 periods, each at least one 20 ms round trip: the loss adds milliseconds, not seconds.
     assert wall_lossy < wall_clean + 300 * 0.05, (wall_clean, wall_lossy)
 

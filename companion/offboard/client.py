@@ -12,6 +12,14 @@ its timers (vehicle time reaches the phases with each state).
 It answers exactly one setpoint per state and never paces itself: the vehicle
 is the clock.  It stops streaming when the feedback stops (the vehicle's
 offboard-loss failsafe then takes over).
+
+A command and the state it was sent at are bound together: while a command
+waits for its COMMAND_ACK, the answer to the newest state is held (at most
+``HOLD_FOR_ACK`` s), and the same state again (the vehicle's resend in
+lockstep) sends the command again.  In lockstep the vehicle cannot leave the
+period before the answer, so every command takes effect in the period after
+the one it was sent at, however the link loses or delays the command or its
+acknowledgement: a lossy flight is the clean one to the last digit.
 """
 from __future__ import annotations
 
@@ -44,6 +52,7 @@ _ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 _UDP_MAX = 65535
 _BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdog) run between batches
+HOLD_FOR_ACK = 0.05    # s the answer to a state may wait for the acknowledgement of a command sent with it
 
 
 class _Stop(Exception):
@@ -96,6 +105,7 @@ class OffboardClient:
         self.stale_states = 0           # states superseded by a newer one before they were answered
         self._airborne_at_arm = False   # the vehicle was armed and in the air before this companion armed it
         self._last_sp: Setpoint | None = None
+        self._held: float | None = None    # wall time since which the newest answer waits for an acknowledgement
         self._rx_addr = None
         self.vehicle_type = None
         self.hover: float | None = None
@@ -180,8 +190,24 @@ class OffboardClient:
 
     def _send_setpoint(self, sp: Setpoint) -> None:
         self._last_sp = sp
-        self._resend()
         self.setpoints += 1
+        if self.pending:
+            now = time.monotonic()
+            if self._held is None:
+                self._held = now
+            if now - self._held < HOLD_FOR_ACK:
+                return              # sent once the command is acknowledged (or HOLD_FOR_ACK has passed)
+        self._release()
+
+    def _release(self) -> None:
+        """Send the answer (held or not) and stop holding."""
+        self._held = None
+        self._resend()
+
+    def _resend_commands(self) -> None:
+        """The commands still unacknowledged, again (not counted as retries: the state came again)."""
+        for cmd, (p, _, tries, _) in self.pending.items():
+            self.mav.command_long_send(self.target[0], self.target[1], cmd, tries, *p)
 
     def _resend(self) -> None:
         sp = self._last_sp
@@ -321,6 +347,8 @@ class OffboardClient:
                     raise _Stop(EXIT_FAILED, f"no COMMAND_ACK for {name}{note} after {tries} tries")
                 self.pending[cmd] = (p, now, tries + 1, note)
                 self.mav.command_long_send(self.target[0], self.target[1], cmd, tries, *p)
+        if self._held is not None and now - self._held >= HOLD_FOR_ACK and self._last_sp is not None:
+            self._release()            # no acknowledgement in time: do not starve the vehicle of set-points
         # Feedback watchdog (wall clock: in lockstep the vehicle's clock stops with the link).
         if self._last_state_wall is not None and not self.ph.lost:
             gap = now - self._last_state_wall
@@ -407,6 +435,8 @@ class OffboardClient:
         self._feed(ph.Ack(msg.command, msg.result))
         for cmd in [c for c in self.pending if c not in self.ph.awaiting]:
             del self.pending[cmd]          # answered: no more retries
+        if self._held is not None and not self.pending and self._last_sp is not None:
+            self._release()
 
     def _on_state(self, msg, t_rx: int) -> None:
         try:
@@ -415,7 +445,9 @@ class OffboardClient:
             return   # a quaternion with no direction: not a state
         last = self._last_state
         if last is not None and state.time_usec <= last.time_usec:
-            if state.time_usec == last.time_usec and self._last_sp is not None:
+            if state.time_usec == last.time_usec and self._held is not None:
+                self._resend_commands()   # the command or its acknowledgement was lost: the answer still waits
+            elif state.time_usec == last.time_usec and self._last_sp is not None:
                 self._resend()         # the same state again (the set-point was lost): the same answer
             else:
                 self.stale_states += 1      # out of order: older than one already answered
