@@ -90,6 +90,7 @@ def _specs() -> tuple[ParamSpec, ...]:
         ParamSpec("MPC_YAWRAUTO_ACC", R, 6.0, 0.5, 360.0, "yaw acceleration in the auto modes, deg/s^2"),
         ParamSpec("NAV_ACC_RAD", R, 2.0, 0.05, 200.0, "waypoint acceptance radius (horizontal), m"),
         ParamSpec("NAV_MC_ALT_RAD", R, 0.8, 0.05, 10.0, "waypoint acceptance altitude band, m"),
+        ParamSpec("MIS_YAW_ERR", R, 12.0, 0.0, 90.0, "heading error within which a waypoint with a yaw is reached, deg"),
         ParamSpec("MIS_TAKEOFF_ALT", R, 2.5, 0.2, 100.0, "takeoff altitude above home, m"),
         ParamSpec("COM_OF_LOSS_T", R, 1.0, 0.0, 60.0, "offboard signal timeout, s of simulation time"),
         ParamSpec("COM_OBL_RC_ACT", I, 0, 0, 7, "offboard loss action: 0 Position, 1 Altitude, 2 Stabilized, "

@@ -539,10 +539,10 @@ class VehicleServer:
         """The mission protocol (:mod:`sim_bridge.vehicle.mission_protocol`); answers go back on the same link."""
         ms = self.v.missions
         version, current = ms.version, ms.current
-        if msg.msgname in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"):
-            self._mission_link = link
         for out in ms.handle(msg, time.monotonic()):
             link.send(out)
+        if ms.upload is not None and ms.upload.partner == (msg.get_srcSystem(), msg.get_srcComponent()):
+            self._mission_link = link      # the upload's retries go to its partner's link (not a denied one's)
         for text in ms.notices:
             self.v.event(text, mavlink.MAV_SEVERITY_WARNING)
         ms.notices.clear()

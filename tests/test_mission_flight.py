@@ -383,3 +383,36 @@ def test_mis_takeoff_alt_is_the_implicit_takeoff_altitude():
     plan = mission.legs([wp(0, 10.0, 0.0, 1.0)], HOME)
     run = mission.start(1, 0, plan, True, dict(P, MIS_TAKEOFF_ALT=6.0))
     assert run.implicit_takeoff == pytest.approx(6.0)
+
+
+# ------------------------------------------------------------------------------------ edge cases
+def test_do_change_speed_minus_two_returns_to_the_default_speed():
+    # MAV_CMD_DO_CHANGE_SPEED param2: "-1 indicates no change, -2 indicates return to default vehicle speed".
+    items = [do(0, C.MAV_CMD_DO_CHANGE_SPEED, 1.0, 5.0), wp(1, 20.0, 0.0, 5.0),
+             do(2, C.MAV_CMD_DO_CHANGE_SPEED, 1.0, -2.0), wp(3, 40.0, 0.0, 5.0)]
+    sim = Sim(items)
+    assert sim.fly(60.0, until=done)
+    seg = [e for e in sim.log if sim.when(2) + T_US < e[0] < sim.when(3) - 50 * T_US]
+    v = [math.hypot(b[2].x - a[2].x, b[2].y - a[2].y) / T for a, b in zip(seg, seg[1:])]
+    assert v and all(u == pytest.approx(P["MPC_XY_CRUISE"], rel=1e-6) for u in v)
+
+
+def test_a_takeoff_item_below_the_vehicle_is_reached_at_once_without_a_step_down():
+    # PX4 (MissionBlock::is_mission_item_reached, NAV_CMD_TAKEOFF on a multicopter): reached once the
+    # vehicle is above the take-off altitude less the acceptance; the set-point does not jump down to it.
+    sim = Sim([at(0, C.MAV_CMD_NAV_TAKEOFF, z=5.0), wp(1, 20.0, 0.0, 10.0)], pos=(0.0, 0.0, 10.0))
+    sim.step()
+    assert sim.seqs() == [0]
+    sim.fly(5.0)
+    dz = [b[2].z - a[2].z for a, b in zip(sim.log, sim.log[1:])]
+    assert min(e[2].z for e in sim.log) >= 10.0 - P["NAV_MC_ALT_RAD"]
+    assert all(abs(d) <= P["MPC_Z_V_AUTO_UP"] * T + 1e-9 for d in dz)
+
+
+def test_land_without_ground_completes_when_the_vehicle_is_down_not_its_reference():
+    # The module says a land is "reached when the land detector reports landed"; without ground the land
+    # detector's landed is the vehicle within 2 cm of the home altitude.
+    sim = Sim([at(0, C.MAV_CMD_NAV_LAND)], pos=(0.0, 0.0, 3.0), lag=1.0, ground=False)
+    assert sim.fly(30.0, until=done)
+    _, pos, _, _ = sim.entry(sim.when(0))
+    assert pos[2] <= 0.05

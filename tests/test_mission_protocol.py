@@ -486,3 +486,51 @@ def test_more_than_max_items_gets_no_space_and_keeps_the_list():
     assert mm.mission == old and mm.version == version
     expect_request(mm.handle(wire(count(MAX_ITEMS)), 2.0), 0)    # MAX_ITEMS itself fits
     assert mm.upload is not None and mm.upload.count == MAX_ITEMS
+
+
+# ------------------------------------------------------------------------------ lossy links, cancels
+def test_a_later_item_out_of_sequence_re_requests_the_awaited_one():
+    # mavlink.io mission service: "If an item is received out-of-sequence the expected item should be
+    # re-requested by the vehicle (the out-of-sequence item is dropped)."
+    mm = manager()
+    expect_request(mm.handle(wire(count(3)), 0.0), 0)
+    expect_request(mm.handle(wire(item_int(0)), 0.1), 1)
+    expect_request(mm.handle(wire(item_int(2)), 0.2), 1)
+    assert mm.mission == () and len(mm.upload.items) == 1
+
+
+def test_the_last_item_again_after_the_ack_is_acknowledged_again():
+    # The ground station's copy of our MISSION_ACK was lost: it sends the last item again.  PX4
+    # (handle_mission_item_both, state IDLE with _transfer_seq == seq + 1) answers MISSION_ACK ACCEPTED
+    # again, so the upload completes on the ground station's side too.
+    mm = manager()
+    expect_ack(upload(mm, [item_int(0), item_int(1), item_int(2)]), C.MAV_MISSION_ACCEPTED)
+    version = mm.version
+    expect_ack(mm.handle(wire(item_int(2)), 1.0), C.MAV_MISSION_ACCEPTED)
+    assert mm.version == version and len(mm.mission) == 3
+
+
+def test_the_partner_cancelling_ends_the_upload():
+    # mavlink.io "Canceling Operations": a MISSION_ACK MAV_MISSION_OPERATION_CANCELLED in answer to a
+    # request returns both ends to idle (PX4: handle_mission_ack in GETLIST); no more requests follow.
+    mm = manager()
+    _stored(mm)
+    old = mm.mission
+    expect_request(mm.handle(wire(count(3)), 0.0), 0)
+    expect_request(mm.handle(wire(item_int(0)), 0.1), 1)
+    cancel = mod.MAVLink_mission_ack_message(*VEHICLE, C.MAV_MISSION_OPERATION_CANCELLED, MISSION)
+    assert mm.handle(wire(cancel), 0.2) == []
+    assert mm.upload is None
+    assert mm.tick(0.2 + 2 * RETRY_S) == []
+    assert mm.mission == old
+    # Another partner may upload at once (not denied for TIMEOUT_S).
+    expect_request(mm.handle(wire(count(1), OTHER), 0.3), 0, dst=OTHER)
+
+
+def test_mission_current_without_a_mission_says_total_uint16_max():
+    # MISSION_CURRENT.total: "0: Not supported, UINT16_MAX if no mission is present on the vehicle"
+    # (PX4 send_mission_current: _count > 0 ? _count : UINT16_MAX).
+    mm = manager()
+    assert mm.current_message(C.MISSION_STATE_NO_MISSION).total == 65535
+    _stored(mm)
+    assert mm.current_message(C.MISSION_STATE_NOT_STARTED).total == 4

@@ -263,3 +263,8 @@ def test_thrust_range(thrust, reverse, ok):
         if not ok:
             assert "thrust" in reason
 
+
+@pytest.mark.parametrize("q", [(NAN, 0.0, 0.0, 0.0), (1.0, NAN, 0.0, 0.0), (NAN,) * 4, (INF, 0.0, 0.0, 0.0)])
+def test_a_non_finite_quaternion_is_refused(q):
+    reason = check_attitude_target(att(0, q=q), False, no_body_thrust)
+    assert reason is not None and "quaternion" in reason

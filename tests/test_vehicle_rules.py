@@ -330,9 +330,17 @@ def test_no_ground_profile_lands_only_at_the_end_of_a_landing():
     assert _ld(s, 0.01, -0.1, ground=False, landing=True) == (s, ())             # detected once
     s2, ev = _ld(s, 0.5, 0.0, ground=False, landing=True)
     assert not s2.landed and ev == ()
-    # Not landing (another behaviour, or the navigator not flying): the detector does nothing.
-    assert _ld(IN_OFFBOARD, 0.0, 0.0, ground=False, landing=True) == (IN_OFFBOARD, ())
+    # Not landing (the vehicle decides: AUTO_LAND or a mission's land item, flown by the navigator): nothing.
+    assert _ld(IN_OFFBOARD, 0.0, 0.0, ground=False, landing=False) == (IN_OFFBOARD, ())
     assert _ld(landing, 0.0, 0.0, ground=False, landing=False) == (landing, ())
+    # A mission's land item (AUTO_MISSION, landing) ends the same way, and auto-disarm follows.
+    in_mission = replace(IN_OFFBOARD, main=AUTO, sub=int(AutoSubMode.MISSION))
+    s, ev = _ld(in_mission, 0.01, -0.1, ground=False, landing=True)
+    assert s.landed and texts(ev) == ["Landing detected"]
+    s, _ = land_detector.auto_disarm(s, s.landed_t_us + 3_000_000, PARAMS, ground=False, landing=True)
+    assert not s.armed
+    kept, _ = land_detector.auto_disarm(replace(in_mission, landed=True), 3_000_000, PARAMS, ground=False)
+    assert kept.armed                                                          # not landing: no disarm
 
 
 @pytest.mark.parametrize("s, ground, want", [

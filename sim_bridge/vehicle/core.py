@@ -105,6 +105,7 @@ class Vehicle:
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
         self.missions = MissionManager(dialect.load(), self.sysid, self.compid)
         self.mission_run: mission.Run | None = None
+        self._mission_jumps = 0                 # the MissionManager.jumps the flight follows
         self._mission_plan: tuple = ()
         self.mission_reached: list[int] = []    # items reached, for MISSION_ITEM_REACHED
         self.mission_changed = False            # the current item or the mission state changed
@@ -221,7 +222,8 @@ class Vehicle:
             ok = math.isfinite(p[0]) and self.missions.set_current(int(p[0]))
             self.mission_changed = self.mission_changed or ok
             return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-        if cmd == mavlink.MAV_CMD_MISSION_START and math.isfinite(p[0]) and p[0] > 0:
+        if cmd == mavlink.MAV_CMD_MISSION_START and math.isfinite(p[0]) and p[0] >= 0:
+            # param1: the first item to fly (PX4 sets the current item whenever it is given).
             if not self.missions.set_current(int(p[0])):
                 return mavlink.MAV_RESULT_DENIED
         out = commander.command(self.status, cmd, p, now_us=self.t_us, signal_ok=self.offboard_signal_ok(),
@@ -386,11 +388,11 @@ class Vehicle:
         """Fly the stored mission from its current item (resuming a paused flight of the same mission)."""
         ms = self.missions
         run = self.mission_run
-        if resume and run is not None and run.version == ms.version and (run.phase == "done" or
-                                                                           run.index == ms.current):
+        if resume and run is not None and run.version == ms.version and self._mission_jumps == ms.jumps:
             if run.phase != "done":
                 self.mission_run = replace(run, phase="go")
             return
+        self._mission_jumps = ms.jumps
         self._mission_plan = mission.legs(ms.mission, self.cfg.home)
         self.mission_run = mission.start(ms.version, ms.current, self._mission_plan, self.status.landed,
                                          self.params.values)
@@ -399,12 +401,12 @@ class Vehicle:
     def _mission_reference(self):
         ms = self.missions
         run = self.mission_run
-        if run is None or run.version != ms.version or (run.phase != "done" and run.index != ms.current):
+        if run is None or run.version != ms.version or self._mission_jumps != ms.jumps:
             self._start_mission(resume=False)     # a new mission, or a new current item, while flying
         was_done = self.mission_run.phase == "done"
         run, self.nav, reached, then = mission.advance(
             self.mission_run, self.nav, self._mission_plan, self.meas[:3], self.t_us, self.T, self.params.values,
-            self.status.landed, self.prof.ground)
+            self.status.landed, self.prof.ground, psi=self.meas[5])
         self.mission_run = run
         n = len(self._mission_plan)
         current = min(run.index, max(n - 1, 0))
@@ -536,6 +538,15 @@ class Vehicle:
         self.t_us += self.T_us
         self._apply_rules()
 
+    def _landing(self) -> bool:
+        """The navigator is landing the vehicle: AUTO_LAND, or the mission's land item (the land detector's input)."""
+        if self.nav is None or not self._l_armed:
+            return False
+        if self._l_behaviour == commander.LAND:
+            return True
+        run = self.mission_run
+        return self._l_behaviour == MISSION and run is not None and run.landing
+
     def _apply_rules(self) -> None:
         """PX4's rules on the true state at t + T: land detector; then, armed, the navigator's completions,
         auto-disarm and the offboard-loss failsafe (Commander::run: handleAutoDisarm before
@@ -543,13 +554,14 @@ class Vehicle:
         t = self.t_us
         x = self.dyn.s
         ground = self.prof.ground
+        landing = self._landing()
         s, events = land_detector.update(self.status, t, x[2], x[8], self.dyn.on_ground, ground=ground,
-                                         landing=self.nav is not None and self._l_armed)
+                                         landing=landing)
         if s.armed:
             params = self.params.values
             s, ev = navigator.update(s, self.nav, x[0], x[1], x[2], x[6], x[7])
             events += ev
-            s, ev = land_detector.auto_disarm(s, t, params, ground=ground)
+            s, ev = land_detector.auto_disarm(s, t, params, ground=ground, landing=landing)
             events += ev
             if s.armed:
                 s, ev = failsafe.update(s, t, self.offboard_signal_ok(), self.sp_time_us, params)

@@ -7,8 +7,8 @@ vehicle's exact state:
 
 * ground profile: landed when in contact with the ground, or within 2 cm of it below 0.2 m/s,
   and settling (|vz| < 0.3 m/s); taken off once higher than :data:`TAKEOFF_HEIGHT`;
-* no ground (the paper's profile): a landing (AUTO_LAND flown by the navigator) ends at the home
-  altitude, z <= 2 cm below 0.2 m/s; the vehicle is in the air otherwise.
+* no ground (the paper's profile): a landing (AUTO_LAND flown by the navigator, or a mission's
+  land item) ends at the home altitude, z <= 2 cm below 0.2 m/s; the vehicle is in the air otherwise.
 
 Auto-disarm follows ``Commander::handleAutoDisarm`` (``src/modules/commander/Commander.cpp``):
 COM_DISARM_LAND seconds after landing if the vehicle took off since arming (or, without ground,
@@ -25,10 +25,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from . import commander
 from .commander import LAND, TAKEOFF, Event, Status
 
-__all__ = ["TAKEOFF_HEIGHT", "update", "auto_disarm", "landed_state"]
+__all__ = ["TAKEOFF_HEIGHT", "CONTACT_Z", "update", "auto_disarm", "landed_state"]
 
 TAKEOFF_HEIGHT = 0.1        # m above the ground: taken off
-_CONTACT_Z, _CONTACT_VZ, _SETTLED_VZ = 0.02, 0.2, 0.3
+CONTACT_Z = 0.02            # m above the ground (or the home altitude, without ground): in contact
+_CONTACT_Z, _CONTACT_VZ, _SETTLED_VZ = CONTACT_Z, 0.2, 0.3
 _LANDING_DETECTED = (Event(mavlink.MAV_SEVERITY_INFO, "Landing detected"),)
 
 
@@ -37,7 +38,7 @@ def update(s: Status, now_us: int, z: float, vz: float, on_ground: bool, *, grou
     """The land detector at ``now_us`` for the true height ``z`` and climb rate ``vz`` (paper frame, z up).
 
     ``on_ground``: the physics has the vehicle resting on its ground plane; ``ground``: the profile
-    has one; ``landing``: the navigator is flying the vehicle (armed) in an auto behaviour.
+    has one; ``landing``: the navigator is landing the vehicle (armed; AUTO_LAND or a mission's land item).
     """
     if ground:
         if s.landed:
@@ -48,7 +49,7 @@ def update(s: Status, now_us: int, z: float, vz: float, on_ground: bool, *, grou
         if contact and abs(vz) < _SETTLED_VZ:
             return replace(s, landed=True, landed_t_us=now_us), (_LANDING_DETECTED if s.armed else ())
         return s, ()
-    if not (s.armed and landing and s.behaviour == LAND):
+    if not (s.armed and landing):
         return s, ()
     if z <= _CONTACT_Z and abs(vz) < _CONTACT_VZ:
         if s.landed:
@@ -57,10 +58,11 @@ def update(s: Status, now_us: int, z: float, vz: float, on_ground: bool, *, grou
     return (replace(s, landed=False) if s.landed else s), ()
 
 
-def auto_disarm(s: Status, now_us: int, params: Mapping[str, float], *,
-                ground: bool) -> tuple[Status, tuple[Event, ...]]:
-    """Disarm a landed vehicle after COM_DISARM_LAND (it took off) or COM_DISARM_PRFLT (it never did)."""
-    if not (s.armed and s.landed and (ground or s.behaviour == LAND)):
+def auto_disarm(s: Status, now_us: int, params: Mapping[str, float], *, ground: bool,
+                landing: bool = False) -> tuple[Status, tuple[Event, ...]]:
+    """Disarm a landed vehicle after COM_DISARM_LAND (it took off) or COM_DISARM_PRFLT (it never did); without
+    ground only after a landing (``landing``: AUTO_LAND, or a mission's land item)."""
+    if not (s.armed and s.landed and (ground or landing or s.behaviour == LAND)):
         return s, ()
     since_landed = (now_us - s.landed_t_us) / 1e6
     if s.took_off or not ground:

@@ -7,18 +7,20 @@ paper-frame targets about home; :func:`advance` moves the position loop's refere
 items were reached.
 
 * NAV_TAKEOFF: climb at MPC_TKO_SPEED to the item's altitude above home, where the vehicle is;
-  reached within 15 cm of it.  A mission started on the ground whose first item is not a
+  reached within 15 cm of it (at once, without a step down, when the vehicle is higher already).  A mission started on the ground whose first item is not a
   take-off climbs to MIS_TAKEOFF_ALT (or the first item's altitude, if higher) first, as PX4 does.
 * NAV_WAYPOINT, NAV_LOITER_TIME: fly a straight line at MPC_XY_CRUISE (or the DO_CHANGE_SPEED
   speed) horizontally, at most MPC_Z_V_AUTO_UP / _DN vertically; reached once the reference is
   at the target and the vehicle is within the acceptance radius (param2, or NAV_ACC_RAD) and
-  NAV_MC_ALT_RAD of it; then hold for param1 s.  Yaw (param4, degrees) is turned to at
-  MPC_YAWRAUTO_MAX; NaN keeps the heading (PX4's MPC_YAW_MODE 0 would face the next waypoint:
-  not done here).  NAV_LOITER_UNLIM holds there for ever.
+  NAV_MC_ALT_RAD of it and, with a yaw (param4, degrees), heading within MIS_YAW_ERR of it;
+  then hold for param1 s.  NaN keeps the heading (PX4's MPC_YAW_MODE 0 would face the next
+  waypoint: not done here).  NAV_LOITER_UNLIM holds there for ever.
 * NAV_LAND: fly to the item's position (if it has one) at the current altitude, then descend at
-  MPC_LAND_SPEED; reached when the land detector reports landed (auto-disarm follows).
+  MPC_LAND_SPEED; reached when the land detector reports landed (auto-disarm follows; without
+  ground, when the vehicle is within the land detector's 2 cm of the home altitude).
 * NAV_RETURN_TO_LAUNCH: reached at once; the vehicle switches to AUTO_RTL.
-* DO_CHANGE_SPEED (param2 m/s, -1 no change) and payload commands: reached at once.
+* DO_CHANGE_SPEED (param2 m/s; -1 no change, -2 back to MPC_XY_CRUISE) and payload commands:
+  reached at once.
 
 After the last item the vehicle holds where it is, in AUTO_MISSION, with the mission complete.
 """
@@ -33,6 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_defs import frames
 
 from . import navigator
+from .land_detector import CONTACT_Z
 from .mission_protocol import NAV_COMMANDS, Item
 
 __all__ = ["Leg", "Run", "legs", "start", "advance", "TAKEOFF_REACHED"]
@@ -67,6 +70,7 @@ class Run:
     hold_until_us: int = 0
     speed: float | None = None
     implicit_takeoff: float | None = None   # the altitude of a take-off PX4 inserts before the first item
+    landing: bool = False      # descending in a land item, or landed by one (the land detector's "landing")
 
 
 def _leg(it: Item, home) -> Leg:
@@ -83,7 +87,9 @@ def _leg(it: Item, home) -> Leg:
     if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return Leg(it.seq, RTL)
     if cmd == C.MAV_CMD_DO_CHANGE_SPEED:
-        return Leg(it.seq, SPEED, speed=it.param2 if it.param2 > 0 else None)
+        # param2: > 0 a speed; -2 back to the default (speed 0 here); -1 (or anything else) no change (None).
+        speed = it.param2 if it.param2 > 0 else (0.0 if it.param2 == -2 else None)
+        return Leg(it.seq, SPEED, speed=speed)
     if cmd in NAV_COMMANDS:
         hold = math.inf if cmd == C.MAV_CMD_NAV_LOITER_UNLIM else (it.param1 if it.param1 > 0 else 0.0)
         radius = it.param2 if cmd == C.MAV_CMD_NAV_WAYPOINT and it.param2 > 0 else None
@@ -101,16 +107,23 @@ def start(version: int, index: int, plan: Sequence[Leg], landed: bool, params: M
     """A mission flight from item ``index``; on the ground without a take-off first, one is inserted."""
     takeoff = None
     if landed and index < len(plan) and plan[index].kind != TAKEOFF:
-        first_z = next((lg.z for lg in plan[index:] if lg.kind == GOTO and lg.z is not None), 0.0)
+        first_z = 0.0
+        for lg in plan[index:]:
+            if lg.kind in (TAKEOFF, LAND, RTL):
+                break
+            if lg.kind == GOTO and lg.z is not None:
+                first_z = lg.z
+                break
         takeoff = max(params["MIS_TAKEOFF_ALT"], first_z)
     return Run(version, index, implicit_takeoff=takeoff)
 
 
 def advance(run: Run, ref, plan: Sequence[Leg], pos, t_us: int, T: float, params: Mapping[str, float],
-            landed: bool, ground: bool):
+            landed: bool, ground: bool, psi: float | None = None):
     """One control period of the mission: (run, reference, items reached this period, "rtl" or None).
 
-    ``pos`` is the estimated position (x, y, z) the acceptance is judged on.
+    ``pos`` is the estimated position (x, y, z) and ``psi`` the estimated yaw (None: not judged) the
+    acceptance is judged on.
     """
     reached: list[int] = []
     if run.implicit_takeoff is not None:
@@ -126,8 +139,10 @@ def advance(run: Run, ref, plan: Sequence[Leg], pos, t_us: int, T: float, params
         leg = plan[run.index]
         if leg.kind in (SPEED, SKIP):
             reached.append(leg.seq)
-            run = replace(run, index=run.index + 1, phase="go",
-                          speed=leg.speed if leg.kind == SPEED and leg.speed else run.speed)
+            speed = run.speed
+            if leg.kind == SPEED and leg.speed is not None:
+                speed = leg.speed or None          # 0: back to MPC_XY_CRUISE
+            run = replace(run, index=run.index + 1, phase="go", speed=speed, landing=False)
             continue
         if leg.kind == RTL:
             reached.append(leg.seq)
@@ -138,19 +153,20 @@ def advance(run: Run, ref, plan: Sequence[Leg], pos, t_us: int, T: float, params
     v_xy = run.speed or params["MPC_XY_CRUISE"]
     done_leg = False
     if leg.kind == TAKEOFF:
-        ref = replace(ref, z=min(ref.z + params["MPC_TKO_SPEED"] * T, leg.z))
-        done_leg = ref.z == leg.z and pos[2] >= leg.z - TAKEOFF_REACHED
+        if ref.z < leg.z:
+            ref = replace(ref, z=min(ref.z + params["MPC_TKO_SPEED"] * T, leg.z))
+        done_leg = ref.z >= leg.z and pos[2] >= leg.z - TAKEOFF_REACHED
     elif leg.kind == LAND:
         if run.phase == "go":
             tx = ref.x if leg.x is None else leg.x
             ty = ref.y if leg.y is None else leg.y
             ref, at = navigator.move_toward(ref, tx, ty, ref.z, None, v_xy, params, T)
             if at and math.hypot(pos[0] - tx, pos[1] - ty) <= params["NAV_ACC_RAD"]:
-                run = replace(run, phase="descend")
+                run = replace(run, phase="descend", landing=True)
         else:
             floor = -math.inf if ground else 0.0
             ref = replace(ref, z=max(ref.z - params["MPC_LAND_SPEED"] * T, floor))
-            done_leg = landed if ground else ref.z <= 0.0
+            done_leg = landed if ground else (ref.z <= 0.0 and pos[2] <= CONTACT_Z)
     else:   # GOTO
         tx = ref.x if leg.x is None else leg.x
         ty = ref.y if leg.y is None else leg.y
@@ -158,7 +174,9 @@ def advance(run: Run, ref, plan: Sequence[Leg], pos, t_us: int, T: float, params
         if run.phase == "go":
             ref, at = navigator.move_toward(ref, tx, ty, tz, leg.psi, v_xy, params, T)
             radius = leg.radius or params["NAV_ACC_RAD"]
-            if at and math.hypot(pos[0] - tx, pos[1] - ty) <= radius and \
+            heading_ok = leg.psi is None or psi is None or \
+                abs((psi - leg.psi + math.pi) % (2 * math.pi) - math.pi) <= math.radians(params["MIS_YAW_ERR"])
+            if at and heading_ok and math.hypot(pos[0] - tx, pos[1] - ty) <= radius and \
                     abs(pos[2] - tz) <= params["NAV_MC_ALT_RAD"]:
                 hold = leg.hold_s
                 run = replace(run, phase="hold",
@@ -167,5 +185,7 @@ def advance(run: Run, ref, plan: Sequence[Leg], pos, t_us: int, T: float, params
             done_leg = t_us >= run.hold_until_us
     if done_leg:
         reached.append(leg.seq)
-        run = replace(run, index=run.index + 1, phase="go" if run.index + 1 < len(plan) else "done")
+        last = run.index + 1 >= len(plan)
+        run = replace(run, index=run.index + 1, phase="done" if last else "go",
+                      landing=leg.kind == LAND and last)
     return run, ref, tuple(reached), None

@@ -145,6 +145,7 @@ class _Upload:
     items: list = field(default_factory=list)
     last_progress: float = 0.0
     last_request: float = 0.0
+    int_mode: bool = True        # request with MISSION_REQUEST_INT (False once the partner sends MISSION_ITEM)
 
 
 class MissionManager:
@@ -157,6 +158,8 @@ class MissionManager:
         self.current = 0           # the mission item the vehicle flies (or will fly) next
         self.version = 0           # +1 whenever the mission list changes (the navigator restarts on it)
         self.upload: _Upload | None = None
+        self.jumps = 0             # +1 whenever the current item is set from outside (the navigator follows it)
+        self._done: tuple | None = None   # (partner, type, count) of the last completed upload
         self.notices: list[str] = []   # STATUSTEXT for the link to send
 
     # ------------------------------------------------------------------ state
@@ -173,12 +176,14 @@ class MissionManager:
         if not (0 <= seq < len(self.mission)):
             return False
         self.current = int(seq)
+        self.jumps += 1
         return True
 
     def current_message(self, state: int):
         """MISSION_CURRENT for the current item, with the mission's MISSION_STATE ``state``."""
         n = len(self.mission)
-        return self.mod.MAVLink_mission_current_message(min(self.current, max(n - 1, 0)), n, state, 0)
+        # total: 0 would mean "not supported"; UINT16_MAX is "no mission" (PX4 send_mission_current).
+        return self.mod.MAVLink_mission_current_message(min(self.current, max(n - 1, 0)), n or 0xFFFF, state, 0)
 
     # ------------------------------------------------------------------ inbound
     def handle(self, msg, now: float) -> list:
@@ -203,7 +208,13 @@ class MissionManager:
                 return [self.current_message(C.MISSION_STATE_NOT_STARTED)]
             self.notices.append(f"Mission set current: no item {int(msg.seq)}")
             return []
-        return []   # MISSION_ACK from a partner ends its download: nothing to answer
+        if name == "MISSION_ACK":
+            up = self.upload
+            if up is not None and up.partner == src and mtype == up.mission_type:
+                # The partner gives up (MAV_MISSION_OPERATION_CANCELLED, or an error): back to idle.
+                self.upload = None
+                self.notices.append("Mission upload cancelled by the sender")
+        return []   # a MISSION_ACK ending a download: nothing to answer
 
     def tick(self, now: float) -> list:
         """Re-request the awaited item after RETRY_S of silence; drop the upload after TIMEOUT_S."""
@@ -224,8 +235,8 @@ class MissionManager:
         return self.mod.MAVLink_mission_ack_message(dst[0], dst[1], result, mtype)
 
     def _request(self, up: _Upload):
-        return self.mod.MAVLink_mission_request_int_message(up.partner[0], up.partner[1], len(up.items),
-                                                            up.mission_type)
+        make = self.mod.MAVLink_mission_request_int_message if up.int_mode else self.mod.MAVLink_mission_request_message
+        return make(up.partner[0], up.partner[1], len(up.items), up.mission_type)
 
     def _send_item(self, dst, seq: int, mtype: int, as_int: bool) -> list:
         items = self.lists.get(mtype)
@@ -266,14 +277,20 @@ class MissionManager:
     def _receive_item(self, src, msg, mtype: int, now: float) -> list:
         up = self.upload
         if up is None or up.partner != src:
+            done = self._done
+            if up is None and done is not None and done == (src, mtype, int(msg.seq) + 1):
+                # The last item again: the partner missed our MISSION_ACK; it is answered again (as PX4 does).
+                return [self._ack(src, C.MAV_MISSION_ACCEPTED, mtype)]
             return []          # no upload from this partner (a late retry): PX4 ignores it too
         if mtype != up.mission_type:
             self.upload = None
             return [self._ack(src, C.MAV_MISSION_INVALID_SEQUENCE, mtype)]
         seq = int(msg.seq)
+        up.int_mode = msg.get_type() == "MISSION_ITEM_INT"
         if seq != len(up.items):
-            # An earlier item again (our request crossed its retry): ask for the one we want.
-            return [self._request(up)] if seq < len(up.items) else []
+            # Out of sequence (an earlier item again, our request crossed its retry; or a later one): dropped,
+            # the awaited one asked for again (the mission microservice's rule).
+            return [self._request(up)]
         it = item_from_message(msg, mtype)
         bad = check_item(it)
         if bad is not None:
@@ -285,10 +302,13 @@ class MissionManager:
         if len(up.items) < up.count:
             return [self._request(up)]
         self.upload = None
+        self._done = (src, mtype, up.count)
         self._store(mtype, tuple(up.items))
         return [self._ack(src, C.MAV_MISSION_ACCEPTED, mtype)]
 
     def _store(self, mtype: int, items: tuple) -> None:
+        if items == self.lists[mtype] and items:
+            return        # the same list again: nothing changes (PX4 compares the mission's checksum)
         self.lists[mtype] = items
         if mtype == MISSION:
             self.version += 1

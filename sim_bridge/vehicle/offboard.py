@@ -17,7 +17,8 @@ Follows PX4 ``src/modules/mavlink/mavlink_receiver.cpp`` (``handle_message_set_a
   triples is given whole or ignored whole; force (bit 9) is not supported.
 
 :func:`check_attitude_target` and :func:`check_position_target` are the refusals (a reason
-naming the message and the mask); the link turns them into a STATUSTEXT.
+naming the message and the mask); the link turns them into a STATUSTEXT.  Force (type_mask bit 9:
+afx, afy, afz are a force) is refused with an acceleration given, ignored without one (as PX4).
 """
 from __future__ import annotations
 
@@ -59,7 +60,7 @@ def check_attitude_target(msg, reverse_thrust: bool, thrust_body_z) -> str | Non
     else:
         q = msg.q
         n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if abs(n - 1.0) > 1e-3:
+        if not abs(n - 1.0) <= 1e-3:         # (NaN fails too)
             return f"quaternion not normalized (|q| = {n:.4g})"
     thrust = -thrust_body_z(msg) if thrust_body else msg.thrust
     lo = -1.0 if reverse_thrust else 0.0
@@ -73,7 +74,7 @@ def check_position_target(msg) -> str | None:
     mask = msg.type_mask
     groups = (mask & _POS, mask & _VEL, mask & _ACC)
     whole = all(g in (0, full) for g, full in zip(groups, (_POS, _VEL, _ACC)))
-    if not whole or mask & _FORCE or groups == (_POS, _VEL, _ACC):
+    if not whole or (mask & _FORCE and not groups[2]) or groups == (_POS, _VEL, _ACC):
         return f"type_mask 0x{mask:04x} unsupported"
     frame = msg.coordinate_frame
     if frame not in (_LOCAL, _BODY):
