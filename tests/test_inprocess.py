@@ -40,8 +40,9 @@ def test_in_process_equals_a_lockstep_launch_of_the_same_plan(tmp_path):
     s = json.loads(p.stdout)
     m = here.control.metrics()
     assert s["samples"] == m["samples"] == 2000
-    # The same messages, packed and parsed the same way, in the same order.  They agree to 1e-6 relative; a
-    # difference of about 1e-7 in one velocity from the 12th period on is not explained yet.
+    # The same messages, packed and parsed the same way, in the same order.  They agree to 1e-6 relative; the
+    # difference of about 1e-7 is MPC_THR_HOVER, which the companion reads as a float32 PARAM_VALUE (0.05 becomes
+    # 0.0500000007): with hover_as_read the in-process flight is the launch to the last digit (tests/test_wire.py).
     for a, v in m["iae"].items():
         assert s["iae_estimate"][a] == pytest.approx(v, rel=1e-6), a
     assert [o["type"] for o in s["segments"]] == [o["type"] for o in here.control.outcomes] == ["experiment"]
