@@ -117,8 +117,7 @@ def simulate(case: Case, controller: str, pa: np.ndarray, seed: int, chunk: int,
             out.append(fly_batch(case, controller, pa[:, a:b], noise_seeds(seed, a, b), progress=tick))
         return BatchResult.concatenate(out)
     from distributed import as_completed
-    case_f = client.scatter(case, broadcast=True)
-    futures = [client.submit(fly_chunk, case_f, controller, pa[:, a:b], seed, a, pure=False) for a, b in parts]
+    futures = [client.submit(fly_chunk, case, controller, pa[:, a:b], seed, a, pure=False) for a, b in parts]
     size = {f.key: b - a for f, (a, b) in zip(futures, parts)}
     done = 0
     for f in as_completed(futures):

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from companion.config import airframe_layers, load_mapping, resolve_control
-from companion.control.cascade import ThrustLimits
+from companion.control.cascade import ThrustLimits, cached_gpc_design
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.metrics import AXES
 from companion.mission import MISSION_DIR, Takeoff, build_mission
@@ -63,6 +63,10 @@ class Case:
     offset: tuple[float, float, float, float] | None = None   # (start - experiment start), None: as it is
     duration: float = 10.0
     criteria: Criteria = field(default_factory=Criteria)
+    # The GPC designs of both loops, made where the case is made and carried with it: a design's gains
+    # come from a least-squares solve whose last bits depend on the BLAS threads of the process that
+    # solves it, and a chaotic transient turns one bit into another flight.
+    gpc_designs: tuple = ()
 
     @property
     def name(self) -> str:
@@ -83,6 +87,21 @@ class Case:
     @property
     def exact_inversion(self) -> bool:
         return self.experiment.spec.inversion == "exact"
+
+    def gpc_design(self, loop):
+        """The design of ``loop``'s GPC law (``loop.gpc``): the carried one, else made here."""
+        g = loop.gpc
+        key = (float(self.T), g.N, g.Nu, g.lam, g.alpha)
+        for k, d in self.gpc_designs:
+            if k == key:
+                return d
+        return cached_gpc_design(*key)
+
+    def with_designs(self) -> "Case":
+        """This case carrying the GPC designs of both its loops (made in this process)."""
+        keys = [(float(self.T), g.N, g.Nu, g.lam, g.alpha) for g in (self.control.position.gpc,
+                                                                       self.control.attitude.gpc)]
+        return replace(self, gpc_designs=tuple((k, cached_gpc_design(*k)) for k in dict.fromkeys(keys)))
 
     def params(self, controller: str) -> ControllerParams:
         """Both loops with ``controller`` (the paper's comparisons fly one kind in both)."""
@@ -137,7 +156,7 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
     cond = exp.conditions
     if profile == "paper":
         return Case(exp, profile, exp.control, initial_position=tuple(cond.initial_position),
-                    initial_attitude=tuple(cond.initial_attitude), duration=dur, criteria=criteria)
+                    initial_attitude=tuple(cond.initial_attitude), duration=dur, criteria=criteria).with_designs()
     assert profile in PROFILES
     cfg = load_vehicle_config(profile)
     prof = cfg.profile
@@ -162,7 +181,7 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
         exp = replace(exp, spec=replace(exp.spec, inversion=inversion))
     return Case(exp, profile, control, limits=limits, tilt_max=prof.tilt_max, voltage_limits=prof.voltage_limits,
                 ground_z=0.0 if prof.ground else None, initial_position=start, initial_attitude=att0,
-                offset=(*start, att0[2]), duration=dur, criteria=criteria)
+                offset=(*start, att0[2]), duration=dur, criteria=criteria).with_designs()
 
 
 def verdict(criteria: Criteria, diverged, on_ground, window_peak):

@@ -82,13 +82,13 @@ class BatchADRC:
 
 
 class BatchADRCGPC:
-    def __init__(self, loop, n: int, T: float):
+    def __init__(self, loop, n: int, T: float, design=None):
         e, g = loop.eso, loop.gpc
         if g.constraints != "none":
             raise ValueError(f"gpc.constraints: {g.constraints} is not supported by batch runs (the constrained "
                              "GPC solves a QP per vehicle and period); use gpc.constraints: none")
         self.eso = BatchESO(design_eso(e.omega_o, e.b0, T, e.discretization), n)
-        d = cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
+        d = design if design is not None else cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
         if len(d.Q_poly) != 2 or len(d.T_poly) != 2:
             raise ValueError("batch runs fly the double-integrator GPC of eq. (17) (first-order Q and T)")
         self._P, (self._q0, self._q1), self._t0 = d.P, d.Q_poly, d.T_poly[1]
@@ -142,14 +142,15 @@ class BatchPID:
         return None
 
 
-def make_laws(kind: str, loop: PositionLoopParams | AttitudeLoopParams, gains, n: int, T: float):
-    """The three channels of ``loop`` as one batch law of ``kind`` (``gains``: the three PID gain sets)."""
+def make_laws(kind: str, loop: PositionLoopParams | AttitudeLoopParams, gains, n: int, T: float, design=None):
+    """The three channels of ``loop`` as one batch law of ``kind`` (``gains``: the three PID gain sets;
+    ``design``: the GPC design, default :func:`companion.control.cascade.cached_gpc_design`'s)."""
     if kind == "pid":
         return BatchPID(gains, n, T)
     if kind == "adrc":
         return BatchADRC(loop, n, T)
     if kind == "adrc-gpc":
-        return BatchADRCGPC(loop, n, T)
+        return BatchADRCGPC(loop, n, T, design)
     raise ValueError(f"unknown controller kind {kind!r}")
 
 
@@ -177,9 +178,9 @@ class PositionLoop:
     """Reference (3,) and measured (x, y, z) (3, N), psi (N,) -> U1, phi_d, theta_d (N,) each."""
 
     def __init__(self, params: PositionLoopParams, T: float, n: int, limits: ThrustLimits = ThrustLimits(),
-                 exact_inversion: bool = False, gravity: float = 9.8):
+                 exact_inversion: bool = False, gravity: float = 9.8, design=None):
         p = params.pid
-        self.laws = make_laws(params.controller, params, (p.x, p.y, p.z), n, T)
+        self.laws = make_laws(params.controller, params, (p.x, p.y, p.z), n, T, design)
         self.limits = limits
         self.exact = exact_inversion
         self.g = float(gravity)
@@ -243,9 +244,9 @@ class PositionLoop:
 class AttitudeLoop:
     """Reference and measured (phi, theta, psi) (3, N) -> U2, U3, U4 (3, N)."""
 
-    def __init__(self, params: AttitudeLoopParams, T: float, n: int):
+    def __init__(self, params: AttitudeLoopParams, T: float, n: int, design=None):
         p = params.pid
-        self.laws = make_laws(params.controller, params, (p.phi, p.theta, p.psi), n, T)
+        self.laws = make_laws(params.controller, params, (p.phi, p.theta, p.psi), n, T, design)
 
     def reset(self, attitude) -> None:
         self.laws.reset(np.reshape(np.asarray(attitude, float), (3, 1)))

@@ -73,8 +73,8 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     T = ctl.T
     steps = int(round(T / cond.physics_dt))
     g = cond.vehicle.g
-    pos = PositionLoop(ctl.position, T, n_veh, case.limits, case.exact_inversion, g)
-    att = AttitudeLoop(ctl.attitude, T, n_veh)
+    pos = PositionLoop(ctl.position, T, n_veh, case.limits, case.exact_inversion, g, case.gpc_design(ctl.position))
+    att = AttitudeLoop(ctl.attitude, T, n_veh, case.gpc_design(ctl.attitude))
     dyn = BatchDynamics(cond.vehicle, pa, cond.disturbance, cond.physics_dt, case.voltage_limits, case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
     noise = BatchNoise(cond.noise, seeds)

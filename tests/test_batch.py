@@ -1,0 +1,106 @@
+"""The batch simulator reproduces the scalar runs draw by draw (IAE and final state, noise included)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.metrics import AXES
+from sim_bridge.batch import PERTURBATION_FIELDS, case_for, fly_batch, fly_scalar, perturbation_array
+from sim_bridge.dynamics import Perturbation
+from sim_bridge.experiment import run_experiment
+from sim_bridge.robustness import perturbations
+
+CONTROLLERS = ("adrc-gpc", "adrc", "pid")
+TOL = 1e-9
+
+
+def _close(a, b) -> bool:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    same_inf = np.isinf(a) & (a == b)
+    return bool(np.all(same_inf | (np.abs(a - b) <= TOL * np.maximum(1.0, np.abs(b)))))
+
+
+@pytest.fixture(scope="module")
+def draws():
+    # +-20 % draws of m, kf, J (the robustness set); seeded.  Vehicle i measures with noise seed [11, i].
+    return perturbations(5, 0.2, 11)
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_scalar_definition_is_run_experiment_on_the_paper_profile(controller):
+    case = case_for("disturbance", "paper", duration=1.0)
+    p = Perturbation(m=0.15, kf=-0.1, Jx=0.2, Jy=-0.05, Jz=0.1)
+    exp = case.experiment
+    exp = dataclasses.replace(exp, spec=dataclasses.replace(exp.spec, duration=1.0),
+                              conditions=dataclasses.replace(exp.conditions, perturbation=p))
+    ref = run_experiment(exp, controller, seed=[3, 1])
+    got = fly_scalar(case, controller, p, [3, 1])
+    assert got.iae == ref.iae
+    assert np.array_equal(got.state, ref.state)
+    assert np.array_equal(got.command, ref.command)
+
+
+@pytest.mark.parametrize("profile,experiment", [("paper", "disturbance"), ("paper", "setpoint"),
+                                                ("realistic", "setpoint"), ("realistic", "disturbance")])
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_batch_equals_scalar_draw_by_draw(profile, experiment, controller, draws):
+    # Truncated runs (1.5 s = 300 periods).  The disturbance experiment has the noise of Section V-B and the
+    # disturbances of eq. (50); the realistic profile adds thrust, tilt and rotor voltage limits and the ground.
+    case = case_for(experiment, profile, duration=1.5)
+    seeds = [[11, i] for i in range(len(draws))]
+    batch = fly_batch(case, controller, draws, seeds)
+    for i, p in enumerate(draws):
+        one = fly_scalar(case, controller, p, seeds[i])
+        assert _close(batch.iae[i], [one.iae[a] for a in AXES]), (i, batch.iae[i], one.iae)
+        assert _close(batch.final_state[i], one.final_state), (i, batch.final_state[i], one.final_state)
+        assert batch.periods[i] == one.periods
+        assert (batch.stable[i], batch.settled[i], batch.diverged[i], batch.on_ground[i]) == \
+            (one.stable, one.settled, one.diverged, one.on_ground)
+        assert np.array_equal(batch.window_peak[i], one.window_peak)
+
+
+def test_noise_is_drawn_per_vehicle_and_matters():
+    case = case_for("disturbance", "paper", duration=0.5)
+    pa = perturbation_array([Perturbation()] * 3)
+    b = fly_batch(case, "adrc-gpc", pa, [[1, 0], [1, 0], [1, 1]])
+    assert np.array_equal(b.final_state[0], b.final_state[1])       # same seed, same flight
+    assert not np.array_equal(b.final_state[0], b.final_state[2])   # another seed, other noise
+
+
+def test_chunks_do_not_change_any_vehicle(draws):
+    case = case_for("disturbance", "realistic", duration=1.0)
+    seeds = [[5, i] for i in range(len(draws))]
+    whole = fly_batch(case, "adrc-gpc", draws, seeds)
+    head = fly_batch(case, "adrc-gpc", draws[:2], seeds[:2])
+    tail = fly_batch(case, "adrc-gpc", draws[2:], seeds[2:])
+    for f in ("iae", "final_state", "window_peak"):
+        assert np.array_equal(getattr(whole, f), np.concatenate([getattr(head, f), getattr(tail, f)]))
+
+
+def test_the_realistic_case_is_the_missions_experiment_segment():
+    case = case_for("setpoint", "realistic")
+    assert case.initial_position == (0.0, 0.0, 2.0)            # after the take-off to 2 m
+    assert case.voltage_limits == (0.0, 9.8) and case.ground_z == 0.0 and case.tilt_max == 0.6
+    assert case.limits.u1_min == 0.0 and math.isclose(case.limits.u1_max, 0.8 * 9.8 / 0.5)
+    assert case.limits.tilt_max == 0.2
+    assert case.control.position.gpc.constraints == "none"     # the airframe's design: the closed-form law
+    ref = case.reference()
+    assert np.allclose(ref[0], [-1.0, -1.0, 1.0, 1.0])        # (0, 0, 0) from (1, 1, 1), relative to (0, 0, 2)
+
+
+def test_the_constrained_gpc_is_refused_with_the_reason():
+    case = case_for("setpoint", "realistic", duration=0.1)
+    c = case.control
+    qp = dataclasses.replace(case, control=dataclasses.replace(
+        c, position=dataclasses.replace(c.position, gpc=dataclasses.replace(c.position.gpc, constraints="qp"))))
+    with pytest.raises(ValueError, match="gpc.constraints: qp is not supported by batch runs"):
+        fly_batch(qp, "adrc-gpc", [Perturbation()], [0])
+    fly_batch(qp, "adrc", [Perturbation()], [0])       # the other laws do not use it
+
+
+def test_perturbation_array_order():
+    p = Perturbation(m=0.1, kf=0.2, Jx=0.3, Jy=0.4, Jz=0.5, ka=0.6, kc=0.7)
+    assert perturbation_array([p])[:, 0].tolist() == [getattr(p, f) for f in PERTURBATION_FIELDS]

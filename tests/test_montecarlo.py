@@ -1,0 +1,214 @@
+"""adrc-sitl montecarlo: 1000 vehicles of the +-20 % set on both profiles, checked against scalar re-runs;
+the command's output, run folder and errors; the same results on a Dask scheduler with two workers."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from companion.cli import main
+from companion.metrics import AXES
+from sim_bridge.batch import case_for, fly_scalar
+from sim_bridge.montecarlo import _progress_bar, draw_vehicles, simulate, summarize
+from sim_bridge.robustness import perturbations
+
+VEHICLES, SPREAD, SEED = 1000, 0.2, 2026
+LAWS = ("adrc-gpc", "adrc", "pid")
+
+
+def _monte_carlo(profile: str):
+    case = case_for("setpoint", profile)
+    pa = draw_vehicles(VEHICLES, SPREAD, SEED)
+    results = {law: simulate(case, law, pa, SEED, VEHICLES) for law in LAWS}
+    return case, pa, results, {law: summarize(r, pa) for law, r in results.items()}
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return _monte_carlo("paper")
+
+
+@pytest.fixture(scope="module")
+def realistic():
+    return _monte_carlo("realistic")
+
+
+def _rerun(case, results, law: str, draws: list[int]):
+    """Fly ``draws`` again one by one with the scalar objects: the batch's verdicts and IAE."""
+    vehicles = perturbations(VEHICLES, SPREAD, SEED)
+    r = results[law]
+    for i in draws:
+        one = fly_scalar(case, law, vehicles[i], [SEED, i])
+        assert (one.stable, one.settled, one.diverged, one.on_ground) == \
+            (r.stable[i], r.settled[i], r.diverged[i], r.on_ground[i]), (law, i)
+        for k, a in enumerate(AXES):
+            want = one.iae[a]
+            assert (math.isinf(want) and r.iae[i, k] == want) or \
+                abs(r.iae[i, k] - want) <= 1e-9 * max(1.0, abs(want)), (law, i, a, r.iae[i, k], want)
+        assert np.array_equal(r.final_state[i], one.final_state), (law, i)
+
+
+def _checked(case, results, report, law: str, unstable: int = 4, worst: int = 2) -> list[int]:
+    r = results[law]
+    bad = [int(i) for i in np.nonzero(~r.stable)[0][:unstable]]
+    total = np.where(r.stable, r.iae.sum(axis=1), -np.inf)
+    top = [int(i) for i in np.argsort(-total)[:worst]]
+    _rerun(case, results, law, bad + top)
+    assert report[law]["stable_count"] == int(r.stable.sum()) == VEHICLES - int((~r.stable).sum())
+    n_bad = int((~r.stable).sum())
+    assert all(not w["stable"] for w in report[law]["worst"][:n_bad])     # the unstable draws come first
+    return bad
+
+
+def test_paper_profile_adrc_gpc_stable_fraction(paper):
+    case, pa, results, report = paper
+    _checked(case, results, report, "adrc-gpc")
+    # Measured: 1000 of 1000 vehicles stable (and settled) with ADRC-GPC on the paper's set-point experiment;
+    # the worst (draw 352) tumbles for about 2 s (the attitude GPC's first command is -1.4e4 rad/s^2) and is
+    # caught by the paper profile's unlimited thrust.
+    assert report["adrc-gpc"]["stable"] >= 0.99
+    assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5
+
+
+def test_paper_profile_adrc_and_pid(paper):
+    case, pa, results, report = paper
+    bad = _checked(case, results, report, "adrc")
+    # Measured: ADRC 997 of 1000 stable (one diverged, two still off by more than 2 m at the end), PID 1000.
+    assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] >= 1
+    _checked(case, results, report, "pid")
+    assert report["pid"]["stable"] >= 0.99
+
+
+def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
+    case, pa, results, report = realistic
+    _checked(case, results, report, "adrc-gpc")
+    assert report["adrc-gpc"]["stable_count"] == VEHICLES       # measured: 1000 of 1000
+    assert report["adrc-gpc"]["ground_count"] == 0
+    # ADRC and PID fly the airframe's ADRC / PID entries, which are not its tuned design: measured 26.9 % and
+    # 0.5 % stable (ADRC: 483 ground contacts), so the report says so.
+    for law in ("adrc", "pid"):
+        _checked(case, results, report, law, unstable=2, worst=1)
+        assert report[law]["stable"] < 0.5
+
+
+def test_json_report_keys_and_run_folder(tmp_path, capsys):
+    out = tmp_path / "runs"
+    rc = main(["montecarlo", "--vehicles", "12", "--duration", "0.5", "--json", "--out", str(out)])
+    assert rc == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report) == {"experiment", "profile", "vehicles", "spread", "seed", "duration", "periods", "criteria",
+                           "perturbed", "controllers", "run"}
+    assert list(report["controllers"]) == list(LAWS)
+    for law in LAWS:
+        c = report["controllers"][law]
+        assert set(c) == {"stable", "settled", "stable_count", "settled_count", "diverged_count", "ground_count",
+                          "iae", "worst"}
+        assert set(c["iae"]) == set(AXES) and set(c["iae"]["x"]) == {"p50", "p95", "max"}
+        assert set(c["worst"][0]) == {"draw", "stable", "settled", "diverged", "on_ground", "m", "kf", "Jx", "Jy",
+                                      "Jz", "iae"}
+    assert report["run"]["backend"] == "embedded" and set(report["run"]["timing"]) == set(LAWS)
+    (folder,) = list(out.iterdir())
+    assert re.fullmatch(r"\d{8}T\d{6}-montecarlo-setpoint-paper", folder.name)
+    assert sorted(p.name for p in folder.iterdir()) == ["draws.csv", "iae_histogram.png", "summary.json"]
+    assert json.loads((folder / "summary.json").read_text())["controllers"] == report["controllers"]
+    rows = (folder / "draws.csv").read_text().splitlines()
+    assert len(rows) == 1 + 12 * 3 and rows[0].startswith("draw,law,m,kf,Jx,Jy,Jz,stable,settled")
+
+
+def test_table_and_errors(tmp_path, capsys):
+    assert main(["montecarlo", "--vehicles", "8", "--duration", "0.5", "--controller", "adrc-gpc"]) == 0
+    text = capsys.readouterr().out
+    assert "ADRC-GPC" in text and "IAE x p50/p95/max" in text and "worst draws, ADRC-GPC:" in text
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for argv, what in ((["--out", str(blocker / "runs")], "--out"), (["--vehicles", "0"], "--vehicles"),
+                       (["--spread", "1.5"], "--spread"), (["--workers", "2", "--scheduler", "tcp://x:1"], "exclude"),
+                       (["--experiment", "nope"], "nope")):
+        assert main(["montecarlo", "--duration", "0.1", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and what in err, err
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]            # nothing written
+
+
+def test_progress_bar_draws_in_place():
+    s = io.StringIO()
+    bar = _progress_bar(s, "adrc")
+    bar(500, 1000)
+    bar(1000, 1000)
+    assert s.getvalue().count("\r") == 2 and s.getvalue().endswith("\n") and "1000/1000 vehicles" in s.getvalue()
+
+
+def _start(cmd, pattern: str, procs: list, timeout: float = 30.0) -> str:
+    """Start ``cmd`` (kept in ``procs`` to be ended by PID) and wait for ``pattern`` in its stderr."""
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    procs.append(p)
+    deadline = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < deadline:
+        line = p.stderr.readline()
+        if not line:
+            if p.poll() is not None:
+                break
+            continue
+        seen.append(line)
+        m = re.search(pattern, line)
+        if m:
+            return m.group(1)
+    raise AssertionError(f"{cmd[2]} did not start: {''.join(seen)[-2000:]}")
+
+
+def _drain(p) -> None:
+    import threading
+    threading.Thread(target=lambda: [None for _ in p.stderr], daemon=True).start()
+
+
+def test_scheduler_with_two_workers_gives_the_embedded_results(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    args = ["montecarlo", "--vehicles", "60", "--duration", "1.0", "--experiment", "disturbance", "--json",
+            "--chunk", "16"]
+    procs: list[subprocess.Popen] = []
+    env_python = sys.executable
+    try:
+        address = _start([env_python, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+                          "--no-dashboard"], r"Scheduler at:\s+(tcp://\S+)", procs)
+        _drain(procs[0])
+        for _ in range(2):
+            _start([env_python, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
+                    "--no-dashboard", "--host", "127.0.0.1"], r"(Registered to)", procs)
+            _drain(procs[-1])
+        assert main([*args, "--scheduler", address]) == 0
+        remote = json.loads(capsys.readouterr().out)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    assert remote["run"]["backend"] == "scheduler" and remote["run"]["workers"] == 2
+    assert main([*args[:-2], "--chunk", "60"]) == 0          # embedded, one chunk
+    local = json.loads(capsys.readouterr().out)
+    remote.pop("run"), local.pop("run")
+    assert remote == local
+    assert all(p.returncode is not None for p in procs)
+
+
+def test_local_cluster_gives_the_embedded_results(capsys):
+    pytest.importorskip("distributed")
+    args = ["montecarlo", "--vehicles", "24", "--duration", "0.5", "--controller", "adrc-gpc", "--json"]
+    assert main([*args, "--workers", "2", "--chunk", "5"]) == 0
+    cluster = json.loads(capsys.readouterr().out)
+    assert main(args) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert cluster["run"]["backend"] == "local-cluster" and cluster["run"]["workers"] == 2
+    cluster.pop("run"), local.pop("run")
+    assert cluster == local
