@@ -164,9 +164,9 @@ def format_table(report: dict) -> str:
     laws = list(report["controllers"])
     cw = 24
     head = f"{'':<16s}" + "".join(f"{LABELS[c]:>{cw}s}" for c in laws)
-    lines = [f"{report['experiment']} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
-             f"within \u00b1{report['spread'] * 100:g} %, seed {report['seed']}, {report['duration']:g} s", head,
-             "-" * len(head)]
+    title = (f"{report['experiment']} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
+             f"within \u00b1{report['spread'] * 100:g} %, seed {report['seed']}, {report['duration']:g} s")
+    lines = [title, head, "-" * len(head)]
     for key in ("stable", "settled"):
         lines.append(f"{key:<16s}" + "".join(
             f"{report['controllers'][c][key] * 100:>{cw - 2}.1f} %" for c in laws))

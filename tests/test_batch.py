@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from companion.metrics import AXES
-from sim_bridge.batch import PERTURBATION_FIELDS, case_for, fly_batch, fly_scalar, perturbation_array
+from sim_bridge.batch import (
+    PERTURBATION_FIELDS,
+    case_for,
+    fly_batch,
+    fly_scalar,
+    perturbation_array,
+)
 from sim_bridge.dynamics import Perturbation
 from sim_bridge.experiment import run_experiment
 from sim_bridge.robustness import perturbations

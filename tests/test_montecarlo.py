@@ -68,7 +68,7 @@ def _checked(case, results, report, law: str, unstable: int = 4, worst: int = 2)
 
 
 def test_paper_profile_adrc_gpc_stable_fraction(paper):
-    case, pa, results, report = paper
+    case, _, results, report = paper
     _checked(case, results, report, "adrc-gpc")
     # Measured: 1000 of 1000 vehicles stable (and settled) with ADRC-GPC on the paper's set-point experiment;
     # the worst (draw 352) tumbles for about 2 s (the attitude GPC's first command is -1.4e4 rad/s^2) and is
@@ -78,7 +78,7 @@ def test_paper_profile_adrc_gpc_stable_fraction(paper):
 
 
 def test_paper_profile_adrc_and_pid(paper):
-    case, pa, results, report = paper
+    case, _, results, report = paper
     bad = _checked(case, results, report, "adrc")
     # Measured: ADRC 997 of 1000 stable (one diverged, two still off by more than 2 m at the end), PID 1000.
     assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] >= 1
@@ -87,7 +87,7 @@ def test_paper_profile_adrc_and_pid(paper):
 
 
 def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
-    case, pa, results, report = realistic
+    case, _, results, report = realistic
     _checked(case, results, report, "adrc-gpc")
     assert report["adrc-gpc"]["stable_count"] == VEHICLES       # measured: 1000 of 1000
     assert report["adrc-gpc"]["ground_count"] == 0

@@ -24,8 +24,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_bridge.dynamics import (DisturbanceParams, MeasurementNoise, NoiseParams, Perturbation, QuadrotorParams,
-                                 allocation_matrix, paper_disturbance)
+from sim_bridge.dynamics import (
+    DisturbanceParams,
+    MeasurementNoise,
+    NoiseParams,
+    Perturbation,
+    QuadrotorParams,
+    allocation_matrix,
+    paper_disturbance,
+)
 
 __all__ = ["PERTURBATION_FIELDS", "perturbation_array", "BatchDynamics", "BatchNoise"]
 
@@ -241,26 +248,26 @@ def _gemv(M: np.ndarray, U: np.ndarray) -> np.ndarray:
 class BatchNoise:
     """Measured-output noise for N vehicles, vehicle i seeded with ``seeds[i]`` (as one scalar run is)."""
 
-    def __init__(self, params: NoiseParams, seeds, block: int = 256):
+    def __init__(self, params: NoiseParams, seeds, block: int = 64):
         self.params = params
         self.sig = np.array([params.position_sigma] * 3 + [params.attitude_sigma] * 3)
         self.enabled = bool(self.sig.any())
         self.n = len(seeds)
         self.block = int(block)
         self._rngs = [MeasurementNoise(params, s).rng for s in seeds] if self.enabled else []
-        self._buf = None
+        self._buf = np.empty((self.n, self.block, 6)) if self.enabled else None
         self._i = self.block
 
     def sample(self):
         """(6, N) noise of the next period (None when the experiment has none)."""
         if not self.enabled:
             return None
+        buf = self._buf
         if self._i >= self.block:
-            raw = np.stack([g.standard_normal((self.block, 6)) for g in self._rngs]) if self.n else \
-                np.zeros((0, self.block, 6))
-            self._buf = np.ascontiguousarray((raw * self.sig).transpose(1, 2, 0))    # (block, 6, N)
+            for g, rows in zip(self._rngs, buf):
+                g.standard_normal(out=rows)          # this vehicle's next block of periods
+            buf *= self.sig
             self._i = 0
-        row = self._buf[self._i]
+        row = buf[:, self._i, :].T
         self._i += 1
         return row
-

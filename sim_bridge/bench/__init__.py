@@ -6,7 +6,9 @@ its ratio to real time.  Suites:
 * ``core``: the 10 s set-point experiment with ADRC-GPC on all six channels,
   in-process (designs made once, then cached), and its parts per control period;
 * ``vehicle``: :func:`sim_bridge.bench.vehicle.run` (lockstep throughput, real-time jitter);
-* ``launch``: :func:`sim_bridge.bench.launch.run` (lockstep launch, setpoint latency).
+* ``launch``: :func:`sim_bridge.bench.launch.run` (lockstep launch, setpoint latency);
+* ``batch``: :func:`sim_bridge.bench.batch.bench_batch` (vehicle-steps per second of the batch simulator at
+  N = 1 .. 10000 against the scalar runner, memory at N = 10000; on request).
 """
 from __future__ import annotations
 
@@ -23,8 +25,9 @@ SUITES = {
     "vehicle": ("sim_bridge.bench.vehicle", "run"),
     "launch": ("sim_bridge.bench.launch", "run"),
     "link": ("sim_bridge.bench.link", "grid"),
+    "batch": ("sim_bridge.bench.batch", "bench_batch"),
 }
-DEFAULT_SUITES = ("core", "vehicle", "launch")   # link: about 3 minutes of real-time flights, on request
+DEFAULT_SUITES = ("core", "vehicle", "launch")   # link: about 3 minutes of real-time flights, on request; batch too
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
