@@ -21,9 +21,29 @@ from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, field
 from companion.reference import ReferenceParams
 
-__all__ = ["ExperimentSpec", "EXPERIMENT_DIR", "experiment_path", "experiment_spec", "load_experiment_spec"]
+__all__ = ["ExperimentSpec", "Readings", "PID_READINGS", "EXPERIMENT_DIR", "experiment_path", "experiment_spec", "load_experiment_spec"]
 
 EXPERIMENT_DIR = pathlib.Path(__file__).parent / "experiments"
+
+# The position-loop PID gains of each reading of Section V, as overrides of the printed ones: none, or
+# P_z = 40 (a zero dropped from the printed P_z = 4).
+PID_READINGS = {"printed": None, "pz40": {"z": {"kp": 40.0}}}
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Readings of what the paper prints ambiguously; the defaults are what we fly (README, "Where we differ").
+
+    ``pid``: the position PID gains as printed, or with P_z = 40.  ``angles``: the attitude eq. (4) divides
+    U_z by, U1 = U_z / (cos phi cos theta): the desired angles of eq. (5)-(6) just computed, the measured ones,
+    or the measured ones with cos phi cos theta floored at cos 60 deg (``measured-bounded``: the measured form
+    diverges once the attitude swings past pi/2, see ``sim_bridge.experiment``).  ``angles`` acts in the
+    in-process runner only; the vehicle and the batch simulator use the desired angles.
+    """
+
+    pid: str = field("printed", choices=tuple(PID_READINGS), doc="position PID gains: as printed, or P_z = 40")
+    angles: str = field("desired", choices=("desired", "measured", "measured-bounded"),
+                        doc="attitude eq. (4) is evaluated at")
 
 
 @dataclass(frozen=True)
@@ -36,6 +56,7 @@ class ExperimentSpec:
     inversion: str = field("paper", choices=("paper", "exact"), doc="eq. (6) as printed, or the exact inverse of eq. (3)")
     controllers: tuple[str, ...] = ("pid", "adrc", "adrc-gpc")
     control: Overrides[ControllerParams] | None = field(None, doc="controller parameters over the paper's values")
+    readings: Readings = field(default_factory=Readings, doc="readings of what the paper prints ambiguously")
     conditions: dict[str, Any] = field(default_factory=dict,
                                        doc="the simulated vehicle's conditions (the companion reads only the initial pose)")
 
@@ -61,8 +82,12 @@ class ExperimentSpec:
         return tuple(float(c) for c in v)
 
     def controller_params(self) -> ControllerParams:
-        """The paper's values with this experiment's ``control:`` applied."""
-        return self.control.apply(ControllerParams()) if self.control is not None else ControllerParams()
+        """The paper's values (in this experiment's PID reading) with its ``control:`` applied."""
+        base = ControllerParams()
+        pid = PID_READINGS[self.readings.pid]
+        if pid is not None:
+            base = build(ControllerParams, {"position": {"pid": pid}}, base=base)
+        return self.control.apply(base) if self.control is not None else base
 
 
 def experiment_path(name_or_path: str) -> pathlib.Path:

@@ -97,6 +97,10 @@ class NoiseParams:
     position_power: float = field(0.0, ge=0, doc="m^2 s")
     attitude_power: float = field(0.0, ge=0, doc="rad^2 s")
     sample_time: float = field(0.005, gt=0, doc="noise sample time Ts, s")
+    convention: str = field("per-period", choices=("per-period", "simulink"),
+                            doc="per-period: a new sample every control period; simulink: band-limited white "
+                                "noise, each sample held for sample_time (a whole number of control periods; "
+                                "the in-process runner only)")
 
     @property
     def position_sigma(self) -> float:

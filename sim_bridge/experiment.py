@@ -37,6 +37,29 @@ the two ends of MAVLink, so between steps 1 and 3
 
 The conversions are :mod:`mavlink_defs.frames` and the companion's own
 (:mod:`companion.offboard.step`), so nothing but the sockets is left out.
+
+Readings (options beside the defaults, which stay what they were):
+
+* ``conditions.noise.convention: simulink`` draws the noise as Simulink's
+  band-limited white noise does: one sample of variance P / Ts every
+  ``sample_time`` Ts, held over the Ts / T control periods in between
+  (:func:`noise_hold`); ``per-period`` (default) draws one every period.
+* ``readings.angles: measured`` evaluates eq. (4), U1 = U_z / (cos phi cos
+  theta), at the measured roll and pitch instead of the desired ones of eq.
+  (5)-(6) (:func:`thrust_at_attitude`: the same U_z).  With ADRC-GPC it
+  diverges: the GPC's first move on the unit steps asks U_z < 0 (reverse
+  thrust) at about 1 rad of roll and pitch, the fast attitude loop swings past
+  pi/2 (theta 2.0 rad in the first 30 ms, also with the desired angles), and
+  there cos phi cos theta crosses zero: U1 = U_z / (cos phi cos theta) grows
+  without bound and changes sign, the horizontal thrust U1 sin theta ... points
+  the wrong way, the laws ask for more, eq. (5)-(6) saturate at +-pi/2 and
+  hold the vehicle at the singularity (U1 ~ 1e9 within 0.5 s).  The desired
+  angles of eq. (5)-(6) are arctangents, inside (-pi/2, pi/2), so the printed
+  form cannot cross it.  ``measured-bounded`` floors cos phi cos theta at
+  cos 60 deg (:data:`TILT_COMPENSATION_FLOOR`, the sign of U_z kept): the
+  measured reading then flies as the desired one does.
+* ``readings.pid: pz40`` (the position PID's P_z) acts through the controller
+  parameters (:meth:`companion.experiment.ExperimentSpec.controller_params`).
 """
 from __future__ import annotations
 
@@ -56,10 +79,12 @@ from companion.metrics import AXES, LABELS, iae
 from companion.reference import reference_at, reference_series
 from mavlink_defs import frames
 from sim_bridge.conditions import VehicleConditions, check_control_period
-from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, QuadrotorDynamics
+from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, NoiseParams, QuadrotorDynamics
 
 __all__ = ["Experiment", "RunResult", "run_experiment", "load_experiment", "experiment_from_mapping",
-           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference"]
+           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference",
+           "noise_hold", "held_sampler", "thrust_at_attitude", "bounded_thrust_at_attitude",
+           "TILT_COMPENSATION_FLOOR"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +97,11 @@ class Experiment:
 
     def __post_init__(self):
         check_control_period(self.control.T, self.conditions.physics_dt, over_the_wire=False)
+        noise_hold(self.conditions.noise, self.control.T)
+        angles = self.spec.readings.angles
+        if angles != "desired" and self.control.position.tilt_filter > 0:
+            raise ConfigError("", "readings.angles", f"value {angles!r} not allowed with control.position."
+                              "tilt_filter > 0 (eq. (4) needs the unfiltered desired angles); allowed: desired")
 
     @property
     def name(self) -> str:
@@ -208,19 +238,67 @@ def vehicle_reference(q, thrust: float, psi_meas: float, wire: Wire, g: float) -
     return phi_d, theta_d, frames.wrap_near(psi_d, psi_meas), frames.normalized_to_thrust(thrust, wire.hover, g)
 
 
-def _paper_link(pos: PositionController):
+def noise_hold(noise: NoiseParams, T: float) -> int:
+    """Control periods each noise sample is held: 1 per period; Ts / T for Simulink's band-limited white noise
+    (a sample of variance P / Ts every Ts, held), Ts a whole number of control periods."""
+    if noise.convention == "per-period":
+        return 1
+    n = noise.sample_time / T
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        raise ConfigError("", "conditions.noise.sample_time", f"value {noise.sample_time} is not a whole number of "
+                          f"control periods T={T}; allowed with convention: simulink: a multiple of T")
+    return int(round(n))
+
+
+def held_sampler(sample, hold: int):
+    """``sample`` drawn every ``hold``-th call and repeated in between (the zero-order hold of a noise block)."""
+    if hold == 1:
+        return sample
+    held = [None, 0]
+
+    def draw():
+        if held[1] == 0:
+            held[0] = sample()
+        held[1] = (held[1] + 1) % hold
+        return held[0]
+    return draw
+
+
+def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:
+    """Eq. (4) at the attitude (phi, theta) instead of the desired (phi_d, theta_d) of eq. (5)-(6): the same
+    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta)."""
+    return U1 * math.cos(phi_d) * math.cos(theta_d) / (math.cos(phi) * math.cos(theta))
+
+
+TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``measured-bounded`` divides by
+
+
+def bounded_thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:
+    """:func:`thrust_at_attitude` with cos(phi) cos(theta) floored at :data:`TILT_COMPENSATION_FLOOR` (never
+    past the singularity at pi/2, the sign of U_z kept)."""
+    tilt = max(math.cos(phi) * math.cos(theta), TILT_COMPENSATION_FLOOR)
+    return U1 * math.cos(phi_d) * math.cos(theta_d) / tilt
+
+
+def _inversion(angles: str):
+    """(U1, phi_d, theta_d, phi, theta) -> U1 of eq. (4) at the reading's angles (``desired``: as computed)."""
+    return {"desired": lambda U1, phi_d, theta_d, phi, theta: U1,
+            "measured": thrust_at_attitude, "measured-bounded": bounded_thrust_at_attitude}[angles]
+
+
+def _paper_link(pos: PositionController, angles: str = "desired"):
     """Both loops in one process (Fig. 2): the position loop on the measurement, psi_d the reference's."""
-    step = pos.step
+    step, thrust = pos.step, _inversion(angles)
 
     def command(k, r, m):
         U1, phi_d, theta_d = step((r[0], r[1], r[2]), (m[0], m[1], m[2], m[5]))
-        return phi_d, theta_d, r[3], U1
+        return phi_d, theta_d, r[3], thrust(U1, phi_d, theta_d, m[3], m[4])
     return command
 
 
-def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int):
+def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, angles: str = "desired"):
     """The position loop at the companion's end of :class:`Wire`, the attitude loop's reference at the vehicle's."""
-    step = pos.step
+    step, thrust = pos.step, _inversion(angles)
     near = [None]
 
     def command(k, r, m):
@@ -229,6 +307,7 @@ def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int):
         if k == 0:
             pos.reset(pose[0], pose[1], pose[2])      # the companion starts its loops at the first state
         U1, phi_d, theta_d = step((r[0], r[1], r[2]), (pose[0], pose[1], pose[2], pose[5]))
+        U1 = thrust(U1, phi_d, theta_d, pose[3], pose[4])
         if not math.isfinite(U1 + phi_d + theta_d):
             return None                                # no command: the companion ends the flight (diverged)
         q, thrust = setpoint_fields(phi_d, theta_d, r[3], U1, wire)
@@ -262,12 +341,14 @@ def run_experiment(exp: Experiment, controller: str, seed: int | None = None, wi
     noise = MeasurementNoise(cond.noise, cond.seed if seed is None else seed)
     pos.reset(*cond.initial_position)
     att.reset(*cond.initial_attitude)
-    command = _paper_link(pos) if wire is None else _wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)))
+    angles = spec.readings.angles
+    command = (_paper_link(pos, angles) if wire is None
+               else _wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)), angles))
     n = int(round(spec.duration / T))
     t_all = np.arange(n) * T
     ref_all = _reference(spec, n, T, wire)
     rows_s, rows_mc = [], []
-    att_step, advance, sample = att.step, dyn.advance, noise.sample
+    att_step, advance, sample = att.step, dyn.advance, held_sampler(noise.sample, noise_hold(cond.noise, T))
     diverged = False
     for k, r in enumerate(ref_all.tolist()):
         s = dyn.s
