@@ -25,6 +25,7 @@ results.
 * ``criteria``: ``window`` (s), ``bound``, ``tolerance`` (m for x, y, z; rad for psi);
 * ``perturbed``: the relative parameters drawn (``m``, ``kf``, ``Jx``, ``Jy``, ``Jz``);
 * ``controllers``: per law (``adrc-gpc``, ``adrc``, ``pid``): ``stable``, ``settled`` (fractions),
+  ``settled_axis`` (per axis, the fraction stable and within ``tolerance`` on that axis),
   ``stable_count``, ``settled_count``, ``diverged_count``, ``ground_count``; ``iae``: per axis (``x``,
   ``y``, ``z``, ``psi``) ``p50``, ``p95``, ``max`` over the stable vehicles (eq. (49), m s or rad s;
   null when none is stable); ``worst``: the worst draws (unstable first, then by the sum of the four
@@ -136,8 +137,9 @@ def _pct(values: np.ndarray) -> dict:
             "max": float(np.max(values))}
 
 
-def summarize(result: BatchResult, pa: np.ndarray, worst: int = WORST) -> dict:
-    """Fractions and counts, IAE per axis at p50 / p95 / max over the stable vehicles, the worst draws."""
+def summarize(result: BatchResult, pa: np.ndarray, tolerance: float, worst: int = WORST) -> dict:
+    """Fractions and counts, IAE per axis at p50 / p95 / max over the stable vehicles, the worst draws
+    (``tolerance``: the settled criterion's, for the per-axis fractions)."""
     n = len(result)
     st = result.stable
     iae = result.iae
@@ -149,7 +151,9 @@ def summarize(result: BatchResult, pa: np.ndarray, worst: int = WORST) -> dict:
                      "diverged": bool(result.diverged[i]), "on_ground": bool(result.on_ground[i]),
                      **{k: float(pa[j, i]) for j, k in enumerate(PERTURBED)},
                      "iae": {a: float(iae[i, k]) for k, a in enumerate(AXES)}})
+    axis_ok = st[:, None] & (result.window_peak <= tolerance)
     return {"stable": float(st.mean()) if n else 0.0, "settled": float(result.settled.mean()) if n else 0.0,
+            "settled_axis": {a: float(axis_ok[:, k].mean()) if n else 0.0 for k, a in enumerate(AXES)},
             "stable_count": int(st.sum()), "settled_count": int(result.settled.sum()),
             "diverged_count": int(result.diverged.sum()), "ground_count": int(result.on_ground.sum()),
             "iae": {a: _pct(iae[st, k]) for k, a in enumerate(AXES)}, "worst": rows}
@@ -170,6 +174,9 @@ def format_table(report: dict) -> str:
     for key in ("stable", "settled"):
         lines.append(f"{key:<16s}" + "".join(
             f"{report['controllers'][c][key] * 100:>{cw - 2}.1f} %" for c in laws))
+    lines.append(f"{'settled x/y/z/psi':<16s}" + "".join(
+        "/".join(f"{report['controllers'][c]['settled_axis'][a] * 100:.0f}" for a in AXES).rjust(cw - 2) + " %"
+        for c in laws))
     for key in ("diverged_count", "ground_count"):
         lines.append(f"{key.replace('_count', ''):<16s}" + "".join(
             f"{report['controllers'][c][key]:>{cw}d}" for c in laws))
@@ -352,7 +359,7 @@ def run(args) -> int:
         "criteria": {"window": case.criteria.window, "bound": case.criteria.bound,
                      "tolerance": case.criteria.tolerance},
         "perturbed": list(PERTURBED),
-        "controllers": {law: summarize(r, pa) for law, r in results.items()},
+        "controllers": {law: summarize(r, pa, case.criteria.tolerance) for law, r in results.items()},
         "run": {"backend": "scheduler" if args.scheduler else "local-cluster" if args.workers else "embedded",
                 "workers": n_workers if distributed else None, "chunk": chunk, "timing": timing},
     }

@@ -27,7 +27,7 @@ def _monte_carlo(profile: str):
     case = case_for("setpoint", profile)
     pa = draw_vehicles(VEHICLES, SPREAD, SEED)
     results = {law: simulate(case, law, pa, SEED, VEHICLES) for law in LAWS}
-    return case, pa, results, {law: summarize(r, pa) for law, r in results.items()}
+    return case, pa, results, {law: summarize(r, pa, case.criteria.tolerance) for law, r in results.items()}
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +108,9 @@ def test_json_report_keys_and_run_folder(tmp_path, capsys):
     assert list(report["controllers"]) == list(LAWS)
     for law in LAWS:
         c = report["controllers"][law]
-        assert set(c) == {"stable", "settled", "stable_count", "settled_count", "diverged_count", "ground_count",
-                          "iae", "worst"}
+        assert set(c) == {"stable", "settled", "settled_axis", "stable_count", "settled_count", "diverged_count",
+                          "ground_count", "iae", "worst"}
+        assert set(c["settled_axis"]) == set(AXES)
         assert set(c["iae"]) == set(AXES) and set(c["iae"]["x"]) == {"p50", "p95", "max"}
         assert set(c["worst"][0]) == {"draw", "stable", "settled", "diverged", "on_ground", "m", "kf", "Jx", "Jy",
                                       "Jz", "iae"}

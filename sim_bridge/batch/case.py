@@ -111,7 +111,16 @@ class Case:
                        attitude=replace(c.attitude, controller=controller))
 
     def check(self, controller: str) -> None:
-        """Raise ValueError when a batch cannot fly ``controller`` here (the constrained GPC, qp)."""
+        """Raise ValueError when a batch cannot fly ``controller`` here: the constrained GPC (qp), and the
+        in-process runner's own readings (noise held as Simulink's blocks, eq. (4) at the measured angles)."""
+        convention = getattr(self.experiment.conditions.noise, "convention", "per-period")
+        if convention != "per-period":
+            raise ValueError(f"conditions.noise.convention: {convention} is flown by the in-process runner only; "
+                             "batch runs draw a sample every control period (per-period)")
+        readings = getattr(self.experiment.spec, "readings", None)
+        if getattr(readings, "angles", "desired") != "desired":
+            raise ValueError(f"readings.angles: {readings.angles} is flown by the in-process runner only; batch "
+                             "runs evaluate eq. (4) at the desired angles")
         if check_controller(controller) != "adrc-gpc":
             return
         for name, loop in (("position", self.control.position), ("attitude", self.control.attitude)):
