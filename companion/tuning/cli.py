@@ -8,14 +8,17 @@ Sub-subcommands:
   eq. (34) (``--json``: ``{"C": {"num", "den"}, "Fp": {"num", "den"}}``,
   coefficients in powers of z^-1, den[0] = 1).
 * ``qft --loop position [--params FILE] [--json]``: margins of the loop
-  against every bound and the tracking check; exit 1 if a bound is missed.
+  against every bound and the tracking check, and the templates' spread per
+  frequency; exit 1 if a bound is missed.
 * ``auto --loop position|attitude --out FILE``: search the parameters and
   write a controller parameter file (the other loop is kept).
 
 ``--spec FILE|NAME`` replaces the paper's tuning specifications
 (:mod:`companion.tuning.spec`; ``realistic`` is shipped: the realistic airframe's, with the limit
 specifications of :mod:`companion.tuning.cascade`); ``--plot DIR`` writes the PNG figures
-(Fig. 8-9 for ``eso``, Fig. 10-12 for ``qft``).  Bad input (spec or
+(Fig. 8-9 for ``eso``, Fig. 10-12 for ``qft``).  ``--input-gain inertia|MIN,MAX|none`` (``qft``,
+``auto``) overrides both loops' ``qft.input_gain``: the plant gain b the templates sweep
+(:mod:`companion.tuning.spec`).  Bad input (spec or
 parameter files, values, an unreachable or infeasible specification) is one
 line on stderr and exit code 2.
 """
@@ -41,7 +44,7 @@ from .autotune import Infeasible, autotune
 from .cascade import attitude_side, cascade_frequencies, design_of, limit_checks, loop_templates
 from .eso_select import select_omega_o
 from .qft import SPECS, check_design, make_templates, noise_frequencies, spec_path
-from .spec import LOOPS, PLANT_MODELS, SPEC_DIR, load_spec
+from .spec import LOOPS, PLANT_MODELS, SPEC_DIR, check_range, load_spec
 
 __all__ = ["add_arguments", "run", "gpc_json", "qft_report"]
 
@@ -80,6 +83,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common(q, loop_default="position", plot=True)
     q.add_argument("--params", metavar="PARAMS.yaml", help="controller parameter file (default: the paper's)")
     q.add_argument("--model", choices=PLANT_MODELS, help="override the spec's plant model")
+    _input_gain_argument(q)
     q.set_defaults(_tune=_run_qft)
 
     q = sub.add_parser("auto", help="search parameters that meet every bound; write a parameter file")
@@ -87,7 +91,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--params", metavar="PARAMS.yaml", help="base parameter file (default: the paper's)")
     q.add_argument("--out", metavar="PARAMS.yaml", required=True, help="parameter file to write")
     q.add_argument("-v", "--verbose", action="store_true", help="report the search's progress on stderr")
+    _input_gain_argument(q)
     q.set_defaults(_tune=_run_auto)
+
+
+def _input_gain_argument(q) -> None:
+    q.add_argument("--input-gain", metavar="inertia|MIN,MAX|none", type=parse_input_gain,
+                   default=argparse.SUPPRESS,
+                   help="the plant gain b the templates sweep, both loops (default: the spec's qft.input_gain): "
+                        "inertia: b = m_nom / m, J_nom / J; MIN,MAX: a range; none: the plant set's b")
+
+
+def parse_input_gain(text: str):
+    """``--input-gain``: "inertia", "none" (None) or "MIN,MAX" -> a ``qft.input_gain`` value."""
+    t = text.strip().lower()
+    if t in ("inertia", "none"):
+        return None if t == "none" else t
+    try:
+        lo, hi = (float(v) for v in t.split(","))
+        check_range("--input-gain", (lo, hi), positive=True)
+    except (ValueError, ConfigError) as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: give inertia, none or MIN,MAX (positive, MIN <= MAX)"
+                                         ) from exc
+    return (lo, hi)
 
 
 def run(args) -> int:
@@ -98,7 +124,12 @@ def run(args) -> int:
 # helpers
 
 def _spec(args):
-    return load_spec(args.spec) if getattr(args, "spec", None) else load_spec()
+    spec = load_spec(args.spec) if getattr(args, "spec", None) else load_spec()
+    if not hasattr(args, "input_gain"):
+        return spec
+    return replace(spec, **{name: replace(spec.loop(name), qft=replace(spec.loop(name).qft,
+                                                                       input_gain=args.input_gain))
+                            for name in LOOPS})
 
 
 def _where(args) -> str:
@@ -251,6 +282,9 @@ def qft_report(chk, loop: str, params, iv, tuning) -> dict:
     return {"loop": loop, "model": chk.model, "plants": chk.plants,
             "omega_o_interval": [iv.omega_o_min, iv.omega_o_max],
             "template_omega_o": tuning.qft.template_omega_o,
+            "templates": {"input_gain": _input_gain_setting(tuning.qft.input_gain), "b": list(chk.input_gain),
+                          "omega": [float(x) for x in chk.omega], "spread_db": [float(x) for x in chk.spread_db],
+                          "spread_deg": [float(x) for x in chk.spread_deg]},
             "params": {"omega_o": params.eso.omega_o, "N": params.gpc.N, "Nu": params.gpc.Nu,
                        "lam": params.gpc.lam, "alpha": params.gpc.alpha},
             "met": chk.met, "stable": chk.stable, "max_pole": chk.max_pole, "noise_gain": _num(chk.noise_gain),
@@ -260,6 +294,11 @@ def qft_report(chk, loop: str, params, iv, tuning) -> dict:
                               "omega": [float(x) for x in lim.omega],
                               "margin_db": [_num(x) for x in lim.margin_db]}
                        for name, lim in chk.limits.items()}}
+
+
+def _input_gain_setting(value):
+    """A spec's ``qft.input_gain`` as JSON and text: null, "inertia" or [min, max]."""
+    return list(value) if isinstance(value, tuple) else value
 
 
 def _intervals(args, spec, params: ControllerParams) -> dict:
@@ -301,15 +340,22 @@ def _print_check(chk, loop, lp, iv, tuning) -> None:
           f"{'y (eq. (28))' if lp.gpc.feedback == 'measurement' else 'the ESO estimate z1'}, omega_o "
           + (f"gridded over [{iv.omega_o_min:.2f}, {iv.omega_o_max:.2f}]" if q.template_omega_o == "interval"
              else f"fixed at {lp.eso.omega_o:g}"))
+    lo, hi = chk.input_gain
+    name = "m" if loop == "position" else "J"
+    how = {None: "the plant set's", "inertia": f"b = {name}_nom / {name}, the vehicle's"}.get(q.input_gain,
+                                                                                      "qft.input_gain")
+    print(f"  plant gain b in [{lo:.4g}, {hi:.4g}] ({how}; the ESO assumes b0 = {lp.eso.b0:g}); template spread "
+          "of the loop plant: max - min of 20 lg|P| (dB) and of arg P (deg)")
     print(f"  margins in dB (worst case over the template; < 0 = bound missed): W_s={q.W_s:g} (38), "
           "delta2 (40), delta3 (41), tracking (44)-(47)")
-    print(f"  {'w rad/s':>9} {'stability':>10} {'output':>9} {'input':>9} {'tracking':>9}")
+    print(f"  {'w rad/s':>9} {'stability':>10} {'output':>9} {'input':>9} {'tracking':>9}  {'tmpl dB':>8} "
+          f"{'tmpl deg':>8}")
     for i, w in enumerate(chk.omega):
         cells = []
         for s in (*SPECS, "tracking"):
             m = chk.margins[s][i]
             cells.append(f"{m:9.2f}{'!' if m < 0 else ' '}" if np.isfinite(m) else f"{'-':>9} ")
-        print(f"  {w:9.3g} " + " ".join(cells))
+        print(f"  {w:9.3g} " + " ".join(cells) + f"  {chk.spread_db[i]:8.4f} {chk.spread_deg[i]:8.3f}")
     _print_limits(chk)
     spec, w, m = chk.worst()
     print(f"  sampled closed loop: {'stable' if chk.stable else 'UNSTABLE'} for every template plant "

@@ -5,7 +5,13 @@ Templates.  The plants of the loop's uncertainty set (gridded, see
 (``template_omega_o: interval``: ``grid`` values over the admissible
 interval, the paper's {G_eq | kf, m, omega_o}; ``design``: the loop's own
 omega_o), evaluated at each design frequency with G_eq of eq. (31)
-(``model: continuous``) or the exact sampled loop (``model: sampled``).
+(``model: continuous``) or the exact sampled loop (``model: sampled``).  The plant gain b of
+eq. (30) is the plant set's unless ``qft.input_gain`` sweeps it (b = m_nom / m or J_nom / J, the
+vehicle's; :mod:`companion.tuning.spec`).  :func:`template_spread` measures a template's extent
+per frequency.  With b = b0 and a = kf / m near 0 G_eq = 1 / s^2 for every omega_o, eq. (31), so the
+paper's templates are almost a point; an uncertain b spreads the u0 -> y template to 20 lg(b_max /
+b_min) above omega_o (below it the ESO compensates the gain error) and the z1 template around omega_o
+only (the ESO's estimate follows its own model b0 / s^2 far above it).
 
 Which output the GPC feeds back follows the loop's ``gpc.feedback``: y as in
 eq. (28) (``measurement``; then the loop plant is G_eq), or the ESO's
@@ -58,7 +64,7 @@ __all__ = [
     "SPECS", "SPEC_EQUATION", "SPEC_KEY", "Templates", "make_templates", "phase_grid", "quadratic",
     "forbidden_intervals", "merge_intervals", "Bounds", "bounds_at", "compute_bounds",
     "closed_loop_margins", "tracking_margins", "signed_distance_db", "QFTCheck", "check_design",
-    "noise_frequencies", "noise_gain", "noise_to_input", "spec_path",
+    "noise_frequencies", "noise_gain", "noise_to_input", "spec_path", "template_spread",
 ]
 
 SPECS = ("stability", "output", "input")
@@ -141,7 +147,7 @@ def make_templates(tuning, omega_o: float, interval: tuple[float, float] | None,
     if omega is None:
         omega = np.array(sorted(set(qft.frequencies) | set(qft.stability_frequencies)), float)
     omega = np.atleast_1d(np.asarray(omega, float))
-    smp = plant_samples(tuning.plant)
+    smp = plant_samples(tuning.plant, qft.input_gain)
     if qft.template_omega_o == "interval":
         if interval is None:
             raise ValueError("template_omega_o 'interval' needs the admissible omega_o interval")
@@ -162,6 +168,17 @@ def make_templates(tuning, omega_o: float, interval: tuple[float, float] | None,
     extra = dict(zip(("Gu", "Nu", "Nf", "Ps"), out[2:])) if noise else {}
     return Templates(omega=omega, P=out[0], nominal=P0[:, 0], samples=samples, model=qft.model, T=T, Py=out[1],
                      nominal_y=P0y[:, 0], feedback=feedback, **extra)
+
+
+def template_spread(P, nominal) -> tuple[np.ndarray, np.ndarray]:
+    """Extent of templates P (F, K) around their nominal points (F,): (dB, deg) arrays (F,),
+    max - min over the template of 20 lg|P| and of arg(P / P0) (in (-180, 180], no wrap for a template
+    narrower than a half turn)."""
+    P = np.asarray(P, complex)
+    rel = P / np.asarray(nominal, complex)[:, None]
+    mag = 20 * np.log10(np.abs(rel))
+    ph = np.degrees(np.angle(rel))
+    return mag.max(axis=1) - mag.min(axis=1), ph.max(axis=1) - ph.min(axis=1)
 
 
 def phase_grid(step: float = 5.0) -> np.ndarray:
@@ -388,6 +405,9 @@ class QFTCheck:
     noise_gain: float = float("nan")    # max |u / n| over the noise band (see noise_gain)
     extra: dict = field(default_factory=dict)
     limits: dict = field(default_factory=dict)    # name -> companion.tuning.cascade.LimitCheck
+    spread_db: np.ndarray = None     # (F,) template extent of the loop plant P (template_spread)
+    spread_deg: np.ndarray = None
+    input_gain: tuple = (1.0, 1.0)   # (min, max) of the plant gain b over the template
 
     def _rows(self):
         for spec, v in self.margins.items():
@@ -442,6 +462,8 @@ def check_design(design: GPCDesign, templates: Templates, qft: QFTSpec, b0: floa
     ng = float("nan")
     if noise_templates is not None:
         ng = float(noise_gain(noise_templates, C_response(design, noise_templates.omega)))
+    sdb, sdeg = template_spread(templates.P, templates.nominal)
     return QFTCheck(omega=w, margins=margins, gain_margins=gm, nominal_L=C * templates.nominal,
                     stable=bool(max_pole < 1.0) if stability else True, max_pole=max_pole,
-                    plants=templates.plants, model=templates.model, noise_gain=ng)
+                    plants=templates.plants, model=templates.model, noise_gain=ng, spread_db=sdb,
+                    spread_deg=sdeg, input_gain=(float(smp["b"].min()), float(smp["b"].max())))

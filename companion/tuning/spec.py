@@ -50,6 +50,17 @@ Limits the paper does not state (off unless a spec turns them on; :mod:`companio
 top-level ``cascade`` block (time-scale separation of the two loops, the position-noise ->
 attitude-command path).  ``--spec realistic`` (``specs/realistic.yaml``) is the realistic airframe's.
 
+Input gain.  The plant's gain b of eq. (30) is the plant set's ``b`` range (the paper: b = b0 = 1, so
+the ESO's model is exact in gain and, with a = kf / m near 0, G_eq of eq. (31) is 1 / s^2 for every
+plant: the templates are almost a point).  The vehicle (``sim_bridge/dynamics.py``) inverts eq. (2)
+with the *nominal* m and J, so a vehicle of mass m realizes b = m_nom / m (b = J_nom / J per attitude
+axis): b in [0.83, 1.25] for m, J +-20 %.  ``<loop>.qft.input_gain`` puts that into the QFT templates
+only (eq. (38)-(47), and the limit specifications built on them): ``[min, max]`` grids b independently
+of m or J; ``inertia`` derives it per plant, b = I_nom / I with I_nom the middle of each inertia range
+(times the plant set's ``b``).  The ESO interval of eq. (36)-(37) stays the plant set's: it is the
+ESO's accuracy at its own b0, and |G_p| -> b / b0 at high frequency puts 0.01 dB out of reach of any
+omega_o once b is uncertain.  The default (null) keeps the paper's templates.
+
 Every range is ``[min, max]`` (min == max fixes the value); the uncertainty
 grid puts ``grid`` linearly spaced values in each range (the intervals of eq. (35)-(37)).
 """
@@ -58,6 +69,7 @@ from __future__ import annotations
 import math
 import pathlib
 from dataclasses import dataclass
+from typing import Literal
 
 from companion.config import load_yaml, shipped_file
 from companion.control.schema import ConfigError, build, field
@@ -66,6 +78,7 @@ __all__ = [
     "TransferSpec", "PositionPlantSet", "AttitudePlantSet", "ESOCriterion", "QFTSpec", "SearchSpec",
     "PositionTuning", "AttitudeTuning", "TuningSpec", "LOOPS", "NOISE_MODELS", "PLANT_MODELS",
     "TEMPLATE_OMEGA_O", "OBJECTIVES", "load_spec", "check_range", "plant_samples", "ActuatorSpec", "CascadeSpec",
+    "input_gain_range",
 ]
 
 LOOPS = ("position", "attitude")
@@ -243,10 +256,16 @@ class QFTSpec:
                                   doc="interval: omega_o gridded over the admissible interval (the paper's set); "
                                       "design: omega_o fixed at the loop's value")
     actuator: ActuatorSpec = field(default_factory=ActuatorSpec, doc="actuator limit (off unless u_max > 0)")
+    input_gain: tuple[float, float] | Literal["inertia"] | None = field(
+        None, doc="the plant gain b the templates sweep: null: the plant set's b (the paper's b = b0); "
+                  "[min, max]: gridded independently of m or J; inertia: b = I_nom / I per plant (the "
+                  "vehicle's nominal allocation), I_nom the middle of each inertia range")
 
     def __post_init__(self):
         _check_frequencies("frequencies", self.frequencies)
         _check_frequencies("stability_frequencies", self.stability_frequencies, allow_empty=True)
+        if isinstance(self.input_gain, tuple):
+            check_range("input_gain", self.input_gain, positive=True)
 
 
 @dataclass(frozen=True)
@@ -340,22 +359,32 @@ def _linspace(rng, n: int):
     return np.array([lo]) if lo == hi else np.linspace(lo, hi, n)
 
 
-def plant_samples(plant_set) -> dict:
+def plant_samples(plant_set, input_gain=None) -> dict:
     """The gridded plants of a plant set: arrays ``kf``, ``inertia`` (m or J), ``b`` and ``a = kf / inertia``.
 
     Each range contributes ``grid`` linearly spaced values (one when min == max); the attitude set is
-    the union over its channels' J ranges (duplicates removed).
+    the union over its channels' J ranges (duplicates removed).  ``input_gain`` (a QFTSpec's, see the
+    module docstring): None keeps the set's ``b`` range, ``(min, max)`` replaces it, ``"inertia"``
+    multiplies it by I_nom / I, I_nom the middle of the plant's inertia range.
     """
     import numpy as np
     kf = _linspace(plant_set.kf, plant_set.grid)
-    b = _linspace(plant_set.b, plant_set.grid)
+    b = _linspace(input_gain if isinstance(input_gain, tuple) else plant_set.b, plant_set.grid)
     rows = []
     for rng in plant_set.inertia_ranges:
         J = _linspace(rng, plant_set.grid)
         K, I, B = np.meshgrid(kf, J, b, indexing="ij")
+        if input_gain == "inertia":
+            B = B * (0.5 * (rng[0] + rng[1])) / I
         rows.append(np.column_stack([K.ravel(), I.ravel(), B.ravel()]))
     table = np.unique(np.concatenate(rows), axis=0)
     return {"kf": table[:, 0], "inertia": table[:, 1], "b": table[:, 2], "a": table[:, 0] / table[:, 1]}
+
+
+def input_gain_range(plant_set, input_gain=None) -> tuple[float, float]:
+    """(min, max) of the plant gain b the templates sweep (:func:`plant_samples`)."""
+    b = plant_samples(plant_set, input_gain)["b"]
+    return float(b.min()), float(b.max())
 
 
 SPEC_DIR = pathlib.Path(__file__).resolve().parent / "specs"
