@@ -71,8 +71,8 @@ def test_paper_profile_adrc_gpc_stable_fraction(paper):
     case, _, results, report = paper
     _checked(case, results, report, "adrc-gpc")
     # Measured: 1000 of 1000 vehicles stable (and settled) with ADRC-GPC on the paper's set-point experiment;
-    # the worst (draw 352) tumbles for about 2 s (the attitude GPC's first command is -1.4e4 rad/s^2) and is
-    # caught by the paper profile's unlimited thrust.
+    # the worst (draw 352, IAE x 538 m s) tumbles for about 2 s (the attitude GPC's first command is -1.4e4
+    # rad/s^2) and is caught by the paper profile's unlimited thrust.
     assert report["adrc-gpc"]["stable"] >= 0.99
     assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5
 
@@ -80,7 +80,8 @@ def test_paper_profile_adrc_gpc_stable_fraction(paper):
 def test_paper_profile_adrc_and_pid(paper):
     case, _, results, report = paper
     bad = _checked(case, results, report, "adrc")
-    # Measured: ADRC 997 of 1000 stable (one diverged, two still off by more than 2 m at the end), PID 1000.
+    # Measured: ADRC 995 of 1000 stable (draw 616 diverged, four more still off by more than 2 m at the end after
+    # tumbling), PID 1000 of 1000 (27.1 % settled: its z integral is slow).
     assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] >= 1
     _checked(case, results, report, "pid")
     assert report["pid"]["stable"] >= 0.99
@@ -92,7 +93,8 @@ def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
     assert report["adrc-gpc"]["stable_count"] == VEHICLES       # measured: 1000 of 1000
     assert report["adrc-gpc"]["ground_count"] == 0
     # ADRC and PID fly the airframe's ADRC / PID entries, which are not its tuned design: measured 26.9 % and
-    # 0.5 % stable (ADRC: 483 ground contacts), so the report says so.
+    # 0.5 % stable (ADRC: 483 ground contacts, PID: 18), so the report says so.  No ADRC-GPC vehicle settles
+    # within 0.05 rad in yaw by 10 s (the 1 rad yaw step against about 0.3 rad/s^2 of yaw authority).
     for law in ("adrc", "pid"):
         _checked(case, results, report, law, unstable=2, worst=1)
         assert report[law]["stable"] < 0.5

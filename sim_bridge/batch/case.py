@@ -60,7 +60,7 @@ class Case:
     ground_z: float | None = None
     initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    offset: tuple[float, float, float, float] | None = None   # (start - experiment start), None: as it is
+    offset: tuple[float, float, float, float] | None = None   # the start (x, y, z, psi) the reference moves to
     duration: float = 10.0
     criteria: Criteria = field(default_factory=Criteria)
     # The GPC designs of both loops, made where the case is made and carried with it: a design's gains
