@@ -9,7 +9,7 @@ and the wire accept the same values.
 
 :class:`ParamStore` holds the values, checks a set (range, type, and the
 cross-field rule Nu <= N by building the dataclass), and persists changes to
-an optional YAML file.
+an optional YAML file from a writer thread (never in the control period).
 """
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ import math
 import os
 import pathlib
 import struct
+import threading
+import time
 from dataclasses import dataclass, replace
 
 import yaml
@@ -148,7 +150,12 @@ class ParamStore:
                  persist_path: str | os.PathLike | None = None, where: str = "params", T: float | None = None):
         base = base_attitude or AttitudeLoopParams()
         self.T = T   # control period: with it, a change must also give a law that can be designed
-        self.persist_error: str | None = None
+        self.persist_error: str | None = None    # the last save's failure (None: saved)
+        self.persist_notice: str | None = None   # a failure not reported yet
+        self._save_lock = threading.Condition()
+        self._pending: dict | None = None
+        self._saving = False
+        self._saver: threading.Thread | None = None
         self.specs = PARAM_SPECS
         self.index = {s.name: i for i, s in enumerate(self.specs)}
         self.values: dict[str, float] = {}
@@ -259,16 +266,56 @@ class ParamStore:
         return {k: v for k, v in self.values.items() if v != self.defaults[k]}
 
     def _persist(self) -> None:
+        """Queue the changed values for saving.  A writer thread saves them (the newest only, when several wait),
+        off the control period, as PX4's parameter autosave runs on a work queue (``parameters.cpp``): a slow or
+        full disk never stalls the vehicle loop.  :meth:`flush` waits for it."""
         if self.persist_path is None:
             return
         data = {k: (int(v) if self.spec(k).type == INT32 else v) for k, v in self.values.items()
                 if v != self.defaults[k]}
-        tmp = self.persist_path.with_name(self.persist_path.name + ".tmp")
-        try:
-            tmp.write_text(yaml.safe_dump(data, sort_keys=True))
-            os.replace(tmp, self.persist_path)
-            self.persist_error = None
-        except OSError as exc:
-            # The value is set; only saving it failed.  The vehicle reports this (STATUSTEXT).
-            self.persist_error = f"cannot save parameters to {self.persist_path}: {exc.strerror}"
+        with self._save_lock:
+            self._pending = data
+            if self._saver is None:
+                self._saver = threading.Thread(target=self._save_loop, name="param-save", daemon=True)
+                self._saver.start()
+            self._save_lock.notify()
+
+    def _save_loop(self) -> None:
+        while True:
+            with self._save_lock:
+                while self._pending is None:
+                    self._save_lock.wait()
+                data, self._pending = self._pending, None
+                self._saving = True
+            tmp = self.persist_path.with_name(self.persist_path.name + ".tmp")
+            try:
+                tmp.write_text(yaml.safe_dump(data, sort_keys=True))
+                os.replace(tmp, self.persist_path)
+                error = None
+            except OSError as exc:
+                # The value is set; only saving it failed.  The vehicle reports this (STATUSTEXT).
+                error = f"cannot save parameters to {self.persist_path}: {exc.strerror}"
+            with self._save_lock:
+                self._saving = False
+                if error != self.persist_error:
+                    self.persist_error = error
+                    self.persist_notice = error
+                self._save_lock.notify_all()
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until every queued change is saved (True) or ``timeout`` s have passed (False)."""
+        deadline = time.monotonic() + timeout
+        with self._save_lock:
+            while self._pending is not None or self._saving:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._save_lock.wait(left)
+        return True
+
+    def take_persist_notice(self) -> str | None:
+        """A new saving error (or None), once."""
+        with self._save_lock:
+            notice, self.persist_notice = self.persist_notice, None
+        return notice
 

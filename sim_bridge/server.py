@@ -291,6 +291,7 @@ class VehicleServer:
         self.truth.write(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{s[4]!r},{s[5]!r}\n")
 
     def close(self) -> None:
+        self.v.params.flush()        # the last parameter changes reach their file before the process ends
         for link in self.links:
             link.close()
         self.links = []

@@ -100,9 +100,13 @@ def test_set_read_back_refuse_and_persist(vehicle):
     # The attitude loop now runs the PID law: the observer telemetry says so (no ESO: NaN).
     eso = off.wait("ADRC_ESO_STATE", 3, lambda e: e.controller == 2)
     assert eso is not None and all(math.isnan(z) for z in eso.z3)
-    # Persisted, and read at the next start.
-    saved = yaml.safe_load(store.read_text())
-    assert saved == {"ATT_CTRL": 2, "ATT_ESO_WO": 50.0, "ATT_GPC_N": 600}
+    # Persisted (by the vehicle's writer thread, off the control period), and read at the next start.
+    want = {"ATT_CTRL": 2, "ATT_ESO_WO": 50.0, "ATT_GPC_N": 600}
+    deadline = time.monotonic() + 3
+    while (saved := yaml.safe_load(store.read_text()) if store.exists() else None) != want and \
+            time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert saved == want
     vp.stop()
     vp2 = VehicleProcess(args)
     try:
@@ -167,3 +171,28 @@ def test_airframe_attitude_config_is_validated(tmp_path):
     cfg.write_text("attitude: {gpc: {lam: -1}}\n")
     with pytest.raises(ConfigError, match=r"attitude\.gpc\.lam: value -1.0 out of range"):
         load_vehicle_config("realistic", str(cfg))
+
+
+def test_parameter_saving_never_blocks_the_caller_and_keeps_the_newest(tmp_path, monkeypatch):
+    """A slow disk (each save 0.3 s here) does not hold PARAM_SET (the control loop): the writer thread saves
+    the newest values; a failing save is reported once, after the fact."""
+    store = tmp_path / "params.yaml"
+    s = ParamStore(persist_path=store)
+    real = yaml.safe_dump
+
+    def slow_dump(*a, **k):
+        time.sleep(0.3)
+        return real(*a, **k)
+    monkeypatch.setattr(yaml, "safe_dump", slow_dump)
+    t0 = time.monotonic()
+    for v in (0.5, 0.6, 0.7, 0.8):
+        assert s.set("COM_OF_LOSS_T", v) is None
+    assert time.monotonic() - t0 < 0.2                       # four saves would take 1.2 s in the caller
+    assert s.flush(5.0)
+    assert yaml.safe_load(store.read_text()) == {"COM_OF_LOSS_T": 0.8}
+    monkeypatch.setattr(yaml, "safe_dump", real)
+    bad = ParamStore(persist_path=tmp_path / "no-such-dir" / "params.yaml")
+    assert bad.set("COM_OF_LOSS_T", 2.0) is None and bad.get("COM_OF_LOSS_T") == 2.0   # set, not saved
+    assert bad.flush(5.0)
+    notice = bad.take_persist_notice()
+    assert notice and "cannot save parameters" in notice and bad.take_persist_notice() is None

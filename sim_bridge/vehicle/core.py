@@ -257,8 +257,6 @@ class Vehicle:
             # the companion's and the vehicle's thrust disagree.
             return "MPC_THR_HOVER cannot change while armed"
         err = self.params.set(name, value)
-        if err is None and self.params.persist_error:
-            self.event(self.params.persist_error, mavlink.MAV_SEVERITY_WARNING)
         if err is None and name.startswith("ATT_"):
             self._att_dirty = True
         return err
@@ -299,6 +297,10 @@ class Vehicle:
                 self._on_disarm_latched()
             self._l_armed = s.armed
             self._l_mode = None
+        if self.params.persist_notice is not None:
+            notice = self.params.take_persist_notice()      # saving failed (the value is set): say so
+            if notice:
+                self.event(notice, mavlink.MAV_SEVERITY_WARNING)
         if self._att_dirty:
             self._att_dirty = False
             self._redesign()
