@@ -288,17 +288,17 @@ def _inversion(angles: str):
 
 def _paper_link(pos: PositionController, angles: str = "desired"):
     """Both loops in one process (Fig. 2): the position loop on the measurement, psi_d the reference's."""
-    step, thrust = pos.step, _inversion(angles)
+    step, eq4 = pos.step, _inversion(angles)
 
     def command(k, r, m):
         U1, phi_d, theta_d = step((r[0], r[1], r[2]), (m[0], m[1], m[2], m[5]))
-        return phi_d, theta_d, r[3], thrust(U1, phi_d, theta_d, m[3], m[4])
+        return phi_d, theta_d, r[3], eq4(U1, phi_d, theta_d, m[3], m[4])
     return command
 
 
 def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, angles: str = "desired"):
     """The position loop at the companion's end of :class:`Wire`, the attitude loop's reference at the vehicle's."""
-    step, thrust = pos.step, _inversion(angles)
+    step, eq4 = pos.step, _inversion(angles)
     near = [None]
 
     def command(k, r, m):
@@ -307,7 +307,7 @@ def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, angles:
         if k == 0:
             pos.reset(pose[0], pose[1], pose[2])      # the companion starts its loops at the first state
         U1, phi_d, theta_d = step((r[0], r[1], r[2]), (pose[0], pose[1], pose[2], pose[5]))
-        U1 = thrust(U1, phi_d, theta_d, pose[3], pose[4])
+        U1 = eq4(U1, phi_d, theta_d, pose[3], pose[4])
         if not math.isfinite(U1 + phi_d + theta_d):
             return None                                # no command: the companion ends the flight (diverged)
         q, thrust = setpoint_fields(phi_d, theta_d, r[3], U1, wire)
