@@ -20,3 +20,6 @@ conditions:                 # the simulated vehicle's (sim_bridge VehicleConditi
   # Noise powers of Section V-B, Simulink band-limited white noise with sample time T:
   # variance = power / Ts -> sigma 3.16e-3 m (position) and 4.47e-3 rad (attitude).
   noise: {position_power: 5.0e-8, attitude_power: 1.0e-7, sample_time: 0.005}
+  # Reading (README, "Where we differ from the paper"): convention: simulink with sample_time: 0.1 draws
+  # Simulink's band-limited white noise at its default sample time (variance P / 0.1, each sample held 0.1 s);
+  # the default per-period draws one sample of variance P / sample_time every control period.
