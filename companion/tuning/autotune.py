@@ -35,6 +35,12 @@ Both caps default to the base parameters' values (the paper's, unless
   searched design beats it on margin without more noise gain or a slower step).
 * ``speed`` (attitude default): the smallest predicted step IAE with every
   margin >= ``min_margin_db``, ties by margin.
+* ``noise``: the smallest noise gain with every margin >= ``min_margin_db``
+  and the step IAE capped (as for ``margin``), ties by margin.
+
+:mod:`companion.tuning.compare` sets the result beside the base design on the
+three metrics (worst-case margin, also with the plant gain b uncertain; step
+IAE; noise gain) and says which is better.
 
 Speed: G does not depend on lambda, so one SVD of G per (N, Nu) gives the
 gain rows of every lambda, and alpha only moves the first coefficients of Q
@@ -164,14 +170,15 @@ class _Row:
     Nu: int
     log_lam: float
     alpha: float
+    noise: float = math.nan
 
     def params(self) -> dict:
         return {"omega_o": self.omega_o, "N": self.N, "Nu": self.Nu, "lam": 10.0 ** self.log_lam, "alpha": self.alpha}
 
 
 def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> list:
-    """Rows from best to worst.  margin: lexicographic max-min.  speed: feasible (every margin >=
-    min_margin) first, by step IAE; the infeasible ones after, by lexicographic max-min."""
+    """Rows from best to worst.  margin: lexicographic max-min.  speed (noise): feasible (every margin >=
+    min_margin) first, by step IAE (by noise gain); the infeasible ones after, by lexicographic max-min."""
     if not rows:
         return []
     M = np.array([r.margins for r in rows])
@@ -182,7 +189,8 @@ def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> l
     rank = np.empty(len(rows), int)
     rank[order] = np.arange(len(rows))
     feas = [i for i in range(len(rows)) if worst[i] >= min_margin]
-    feas.sort(key=lambda i: (round(rows[i].iae, 9), rank[i]))
+    key = (lambda i: round(rows[i].iae, 9)) if objective == "speed" else (lambda i: rows[i].noise)
+    feas.sort(key=lambda i: (key(i), rank[i]))
     infeas = [i for i in order if worst[i] < min_margin]
     return [rows[i] for i in feas] + [rows[i] for i in infeas]
 
@@ -275,7 +283,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
     base_noise = float(noise_gain(tn_b, C_response(base_design, tn_b.omega)))
     base_iae = float(predicted_iae(base_wo, [bq[0]], [bq[1]], [bt[1]], [base_design.P])[0])
     cap = srch.noise_gain if srch.noise_gain > 0 else base_noise
-    iae_cap = srch.step_iae if srch.step_iae > 0 else (base_iae if objective == "margin" else math.inf)
+    iae_cap = srch.step_iae if srch.step_iae > 0 else (math.inf if objective == "speed" else base_iae)
     cap_tol = cap * (1.0 + 1e-9)
     iae_tol = iae_cap * (1.0 + 1e-6)
 
@@ -325,7 +333,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
         for chunk in np.array_split(idx, max(1, idx.size // 512)):
             C, Fp = _responses(q0[chunk], q1[chunk], t1[chunk], P[chunk], tp.omega, T)
             M = _margin_matrix(tp, qft, C, Fp, mask_all)
-            out.extend(_Row(M[k], float(iae[c]), float(wo), N, Nu, float(ll_of[c]), float(al_of[c]))
+            out.extend(_Row(M[k], float(iae[c]), float(wo), N, Nu, float(ll_of[c]), float(al_of[c]), float(ng[c]))
                        for k, c in enumerate(chunk))
         return out
 
@@ -340,7 +348,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
         C = C_response(base_design, tp.omega)[None]
         Fp = (base_design.P / (bq[0] + bq[1] * np.exp(-1j * tp.omega * T)))[None]
         pool.append(_Row(_margin_matrix(tp, qft, C, Fp, mask_all)[0], base_iae, float(base_wo), g.N, g.Nu,
-                         math.log10(g.lam), g.alpha))
+                         math.log10(g.lam), g.alpha, base_noise))
 
     for wo in wos:
         for N, Nu in pairs:
@@ -398,7 +406,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
                          r.params())
     r, design, chk = chosen
     spec, w, m = chk.worst()
-    need = srch.min_margin_db if objective == "speed" else 0.0
+    need = 0.0 if objective == "margin" else srch.min_margin_db
     if not chk.met or m < need:
         caps = f"noise gain <= {cap:.4g}" + (f", step IAE <= {iae_cap:.4g}" if math.isfinite(iae_cap) else "")
         raise Infeasible(f"{spec_path(loop, spec)}: the {spec} bound {SPEC_EQUATION[spec]} cannot be met at "

@@ -41,10 +41,11 @@ from companion.config import load_file, load_overrides, shipped_file
 from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
-from .cascade import attitude_side, cascade_frequencies, design_of, limit_checks, loop_templates
+from .cascade import attitude_side, cascade_frequencies, design_of, loop_templates
+from .compare import check_loop, compare, design_metrics, limits_on, verdict
 from .eso_select import select_omega_o
-from .qft import SPECS, check_design, make_templates, noise_frequencies, spec_path
-from .spec import LOOPS, PLANT_MODELS, SPEC_DIR, check_range, load_spec
+from .qft import SPECS, spec_path
+from .spec import LOOPS, OBJECTIVES, PLANT_MODELS, SPEC_DIR, check_range, load_spec
 
 __all__ = ["add_arguments", "run", "gpc_json", "qft_report"]
 
@@ -91,6 +92,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--params", metavar="PARAMS.yaml", help="base parameter file (default: the paper's)")
     q.add_argument("--out", metavar="PARAMS.yaml", required=True, help="parameter file to write")
     q.add_argument("-v", "--verbose", action="store_true", help="report the search's progress on stderr")
+    q.add_argument("--objective", choices=OBJECTIVES,
+                   help="override the spec's search.objective: margin (largest worst-case margin), speed (smallest "
+                        "step IAE), noise (smallest noise gain)")
     _input_gain_argument(q)
     q.set_defaults(_tune=_run_auto)
 
@@ -310,25 +314,13 @@ def _intervals(args, spec, params: ControllerParams) -> dict:
     return out
 
 
-def _limits(args, spec, params: ControllerParams, loop: str) -> dict:
-    on = spec.loop(loop).qft.actuator.u_max > 0 or spec.cascade.ratio > 0 or spec.cascade.noise_command > 0
-    return limit_checks(spec, params, loop, _intervals(args, spec, params)) if on else {}
-
-
 def _check(args, spec, tuning, params: ControllerParams, loop: str):
     lp = getattr(params, loop)
-    T = params.T
-    _check_nyquist(args, tuning, loop, T)
+    _check_nyquist(args, tuning, loop, params.T)
     iv = _interval(args, tuning, loop, lp.eso.b0)
-    g = lp.gpc
-    d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
-    tp = make_templates(tuning, lp.eso.omega_o, (iv.omega_o_min, iv.omega_o_max), T, b0=lp.eso.b0,
-                        discretization=lp.eso.discretization, feedback=g.feedback)
-    tn = make_templates(tuning, lp.eso.omega_o, (iv.omega_o_min, iv.omega_o_max), T,
-                        omega=noise_frequencies(tuning.eso.omega_n, T), b0=lp.eso.b0,
-                        discretization=lp.eso.discretization, feedback=g.feedback, noise=True)
-    chk = check_design(d, tp, tuning.qft, lp.eso.b0, lp.eso.discretization, noise_templates=tn)
-    chk.limits = _limits(args, replace(spec, **{loop: tuning}), params, loop)
+    spec = replace(spec, **{loop: tuning})
+    intervals = _intervals(args, spec, params) if limits_on(spec, loop) else {loop: (iv.omega_o_min, iv.omega_o_max)}
+    d, tp, chk = check_loop(spec, params, loop, intervals)
     return lp, d, iv, tp, chk
 
 
@@ -421,9 +413,44 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     atomic_write_text(path, text, check=loads_back)
 
 
+_METRIC_ROWS = (("worst_margin_db", "worst QFT margin, dB", "{:.3f}"),
+                ("worst_margin_b_db", "  with b uncertain, dB", "{:.3f}"),
+                ("step_iae", "predicted step IAE (49)", "{:.4f}"),
+                ("noise_gain", "noise gain max|u/n|", "{:.4g}"),
+                ("noise_command", "noise to command, (rad/s^2)/m", "{:.4g}"))
+
+
+def _comparison(args, spec, base: ControllerParams, out: ControllerParams) -> dict:
+    """The tuned loop beside the base's (companion.tuning.compare), judged on the limits tune auto constrains it by."""
+    limits = ("actuator",) if args.loop == "attitude" else None
+    bm = design_metrics(spec, base, args.loop, _intervals(args, spec, base), limits)
+    tm = design_metrics(spec, out, args.loop, _intervals(args, spec, out), limits)
+    rows = compare(bm, tm)
+    return {"base": bm.as_json(), "tuned": tm.as_json(), "metrics": rows, "verdict": verdict(rows, bm.met)}
+
+
+def _print_comparison(cmp: dict) -> None:
+    print("  the tuned design beside the base (worst case over the templates; b uncertain: "
+          "b = m_nom / m, J_nom / J):")
+    print(f"  {'metric':<31} {'base':>10} {'tuned':>10}  better")
+    for key, label, fmt in _METRIC_ROWS:
+        r = cmp["metrics"][key]
+        cells = [f"{fmt.format(v):>10}" if v is not None else f"{'-':>10}" for v in (r["base"], r["tuned"])]
+        print(f"  {label:<31} {cells[0]} {cells[1]}  {r['better']}")
+    for name in ("base", "tuned"):
+        m = cmp[name]
+        print(f"  {name}: {'meets' if m['met'] else 'MISSES'} the specification (worst {m['worst']['spec']} at "
+              f"{m['worst']['omega']:.3g} rad/s), {'meets' if m['met_b'] else 'MISSES'} it with b uncertain "
+              f"(worst {m['worst_b']['spec']} at {m['worst_b']['omega']:.3g} rad/s)")
+    print(f"  verdict: the tuned design is {cmp['verdict']}")
+
+
 def _run_auto(args) -> int:
     spec = _spec(args)
     tuning = spec.loop(args.loop)
+    if getattr(args, "objective", None):
+        tuning = replace(tuning, search=replace(tuning.search, objective=args.objective))
+        spec = replace(spec, **{args.loop: tuning})
     base = _params(args.params)
     _check_nyquist(args, tuning, args.loop, base.T)
     progress = (lambda msg: print(msg, file=sys.stderr)) if args.verbose else None
@@ -441,7 +468,8 @@ def _run_auto(args) -> int:
                        attitude=att)
         out = replace(base, **{args.loop: res.params})
         chk = res.check
-        chk.limits = _limits(args, spec, out, args.loop)
+        _, _, full = check_loop(spec, out, args.loop, _intervals(args, spec, out))
+        chk.limits = full.limits
         if args.loop == "attitude":
             # The inner loop is designed first: the cascade specifications bind when the position loop is tuned
             # against it (and tune qft checks the pair).
@@ -463,12 +491,14 @@ def _run_auto(args) -> int:
               f"# Only the {args.loop} loop: a partial parameter file, applied over the mission's (and, here, the "
               f"base's) parameters.\n")
     _write_params(pathlib.Path(args.out), out, args.loop, header)
+    cmp = _comparison(args, spec, base, out)
     if args.json:
         _print_json({"loop": args.loop, "out": str(args.out), "params": to_mapping(res.params), "met": chk.met,
                      "worst": {"spec": spec_, "omega": w, "margin_db": m}, "objective": chk.extra["objective"],
                      "step_iae": chk.extra["step_iae"], "base_step_iae": chk.extra["base_step_iae"],
                      "noise_gain": chk.noise_gain, "base_noise_gain": chk.extra["base_noise_gain"],
-                     "base_kept": chk.extra["base_kept"], "candidates": res.candidates, "seconds": res.seconds})
+                     "base_kept": chk.extra["base_kept"], "candidates": res.candidates, "seconds": res.seconds,
+                     "comparison": cmp})
         return 0
     lp = res.params
     print(f"tuned {args.loop} loop ({res.candidates} candidates, {res.seconds:.1f} s, objective "
@@ -478,5 +508,6 @@ def _run_auto(args) -> int:
     _print_check(chk, args.loop, lp, res.interval, tuning)
     print(f"  predicted step IAE {chk.extra['step_iae']:.4f} (base {chk.extra['base_step_iae']:.4f}, cap "
           f"{chk.extra['step_iae_cap']:.4g}); noise gain {chk.noise_gain:.4g} (cap {chk.extra['noise_gain_cap']:.4g})")
+    _print_comparison(cmp)
     print(f"wrote {args.out}")
     return 0

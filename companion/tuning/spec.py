@@ -85,7 +85,7 @@ LOOPS = ("position", "attitude")
 NOISE_MODELS = ("eq35", "eso-structure")
 PLANT_MODELS = ("continuous", "sampled")
 TEMPLATE_OMEGA_O = ("interval", "design")
-OBJECTIVES = ("margin", "speed")
+OBJECTIVES = ("margin", "speed", "noise")
 
 
 def check_range(key: str, rng, *, positive: bool = False, nonneg: bool = False) -> None:
@@ -284,13 +284,15 @@ class SearchSpec:
     noise_gain: float = field(0.0, ge=0, doc="cap on the noise gain max |C / (1 + L)| over the template and the "
                                              "noise band of eq. (37) up to pi/T; 0: the base parameters' value")
     step_iae: float = field(0.0, ge=0, doc="cap on the predicted IAE (eq. (49)) of the nominal unit step of Phi, "
-                                           "eq. (45), exact sampled loop; 0: the base parameters' value")
+                                           "eq. (45), exact sampled loop; 0: the base parameters' value (objective "
+                                           "speed: no cap)")
     horizon: float = field(10.0, gt=0, le=600, doc="step-response horizon for step_iae, s")
     objective: str = field("margin", choices=OBJECTIVES,
                            doc="margin: the largest worst-case margin (lexicographic max-min) with the noise gain "
                                "and step IAE capped; speed: the smallest step IAE with every margin >= min_margin_db "
-                               "and the noise gain capped")
-    min_margin_db: float = field(0.0, ge=0, doc="objective speed: the margin every bound must keep, dB")
+                               "and the noise gain capped; noise: the smallest noise gain with every margin >= "
+                               "min_margin_db and the step IAE capped")
+    min_margin_db: float = field(0.0, ge=0, doc="objectives speed and noise: the margin every bound must keep, dB")
 
     def __post_init__(self):
         check_range("lam", self.lam, positive=True)
