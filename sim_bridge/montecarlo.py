@@ -231,14 +231,26 @@ def _csv(results: dict[str, BatchResult], pa: np.ndarray) -> str:
 
 
 def _histogram(results: dict[str, BatchResult], path: pathlib.Path, title: str) -> None:
+    """IAE per axis over the stable vehicles, the laws overlaid, on log-spaced bins (a tumbling draw's IAE is
+    thousands of times the typical one)."""
     from companion.plots import pyplot, save_figure
     plt = pyplot()
+    from matplotlib.ticker import NullFormatter
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     for k, (ax, a) in enumerate(zip(axes.flat, AXES)):
-        for law, r in results.items():
-            v = r.iae[r.stable, k]
-            if v.size:
-                ax.hist(v, bins=40, alpha=0.5, label=f"{LABELS[law]} ({v.size})")
+        values = {law: r.iae[r.stable, k] for law, r in results.items()}
+        every = np.concatenate(list(values.values()))
+        every = every[np.isfinite(every) & (every > 0)]
+        if every.size:
+            lo, hi = every.min(), every.max()
+            bins = np.geomspace(lo, hi * (1 + 1e-9), 60) if hi > lo else 10
+            for law, v in values.items():
+                v = v[np.isfinite(v) & (v > 0)]
+                if v.size:
+                    ax.hist(v, bins=bins, alpha=0.5, label=f"{LABELS[law]} ({v.size})")
+            if hi > lo:
+                ax.set_xscale("log")
+                ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(f"IAE {a} ({'rad' if a == 'psi' else 'm'} s)")
         ax.set_ylabel("vehicles")
         ax.grid(True, alpha=0.3)
