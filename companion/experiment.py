@@ -21,7 +21,8 @@ from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, field
 from companion.reference import ReferenceParams
 
-__all__ = ["ExperimentSpec", "Readings", "PID_READINGS", "EXPERIMENT_DIR", "experiment_path", "experiment_spec", "load_experiment_spec"]
+__all__ = ["ExperimentSpec", "Readings", "PID_READINGS", "EXPERIMENT_DIR", "experiment_path", "experiment_spec",
+           "load_experiment_spec"]
 
 EXPERIMENT_DIR = pathlib.Path(__file__).parent / "experiments"
 

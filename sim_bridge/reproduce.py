@@ -600,7 +600,8 @@ def differences_markdown(seeds: int = README_SEEDS, jobs: int | None = None) -> 
         f"- **Circle x, y** depend on the speed and run length, which the paper does not give; we chose x = cos t, "
         f"y = sin t over 10 s before comparing. The ADRC column is then near its analytic value (a (s + 2.8)^-2 "
         f"loop lags a 1 rad/s circle by 0.64 m): {_iae(d, 4, 'ADRC', xyz)} against {_paper(4, 'ADRC', xyz)}.",
-        f"- **Best fit.** By the mean |relative error| over the {fits['default']['cells']} cells, `{best}` fits the paper best "
+        f"- **Best fit.** By the mean |relative error| over the {fits['default']['cells']} cells, `{best}` "
+        f"fits the paper best "
         f"({_fit_text(fits[best])} against the default's {_fit_text(fits['default'])}). The shipped default stays "
         f"as it is (per-period noise, the GPC on z1, the printed gains, eq. (4) at the desired angles) so that our "
         f"published figures, their regression pins and the batch simulator keep reproducing it; the readings are "
