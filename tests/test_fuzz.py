@@ -3,7 +3,7 @@
 Seeded (the seed is printed, so a failure replays): random bytes, truncated and oversized frames, MAVLink 1
 frames, and frames with a valid checksum and a random payload for every message id of the dialect (so
 NaN, Inf, huge and negative fields).  The flight must not notice: no exception, the clean run's IAE to
-the last digit, wall-clock stalls under 50 ms (99.9 % of the periods; the attacker runs on the same two cores).
+the last digit, no wall-clock stall of 50 ms or more between two states (the attacker runs on the same two cores).
 """
 from __future__ import annotations
 
@@ -124,9 +124,12 @@ def test_100k_hostile_frames_per_port_during_a_lockstep_flight_change_nothing(tm
     # All of it while the vehicle flew (the attack ends before the run does).
     assert report.get("sent") == 100_000 and len(report["ports"]) == 3, report
     assert fuzzed["completed"] and fuzzed["iae"] == clean["iae"], (fuzzed["iae"], clean["iae"])
-    stamps = [t for t, m in read_tlog(pathlib.Path(fuzzed["run_dir"]) / "companion.tlog")
-              if m.get_type() == "ODOMETRY"]
+    odo = [(t, m.time_usec) for t, m in read_tlog(pathlib.Path(fuzzed["run_dir"]) / "companion.tlog")
+           if m.get_type() == "ODOMETRY"]
+    # From the first state of the control-rate stream on (before it, ODOMETRY runs at its 30 Hz default while
+    # the companion reads parameters and asks for the stream: gaps of 33 ms that are no stall).
+    first = next(i for i in range(1, len(odo)) if odo[i][1] - odo[i - 1][1] == 5000)
+    stamps = [t for t, _ in odo[first - 1:]]
     gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]))
-    # us of wall clock between two states.  The attacker shares this machine's two cores with both processes:
-    # 99.9 % of the gaps stay under 50 ms; the longest measured here was 70 ms (a clean run's: a few ms).
-    assert gaps[int(0.999 * len(gaps))] < 50_000 and gaps[-1] < 150_000, gaps[-5:]
+    # us of wall clock between two states, the attacker on this machine's two cores with both processes.
+    assert len(gaps) > 1000 and gaps[-1] < 50_000, gaps[-5:]
