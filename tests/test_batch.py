@@ -110,3 +110,18 @@ def test_the_constrained_gpc_is_refused_with_the_reason():
 def test_perturbation_array_order():
     p = Perturbation(m=0.1, kf=0.2, Jx=0.3, Jy=0.4, Jz=0.5, ka=0.6, kc=0.7)
     assert perturbation_array([p])[:, 0].tolist() == [getattr(p, f) for f in PERTURBATION_FIELDS]
+
+
+def test_standard_coupling_and_the_unperturbed_vehicle(draws):
+    # coupling: standard (the Euler-Lagrange terms) and a vehicle with no perturbation (the identity input map).
+    case = case_for("disturbance", "paper", duration=1.0)
+    exp = case.experiment
+    vehicle = dataclasses.replace(exp.conditions.vehicle, coupling="standard", Jy=1.4)
+    case = dataclasses.replace(case, experiment=dataclasses.replace(
+        exp, conditions=dataclasses.replace(exp.conditions, vehicle=vehicle)))
+    vehicles = [Perturbation(), *draws[:2]]
+    batch = fly_batch(case, "adrc-gpc", vehicles, [[2, i] for i in range(3)])
+    for i, p in enumerate(vehicles):
+        one = fly_scalar(case, "adrc-gpc", p, [2, i])
+        assert np.array_equal(batch.final_state[i], one.final_state)
+        assert _close(batch.iae[i], [one.iae[a] for a in AXES])

@@ -144,46 +144,58 @@ class BatchDynamics:
         return _gemv(self._M_nom, V)
 
     # ---------------------------------------------------------------- eq. (1) by RK4 over one period
-    def _buffers(self, n: int):
-        b = self._buf
-        if b is None or b[0].shape[1] != n:
-            b = self._buf = (*(np.empty((12, n)) for _ in range(6)), np.empty((7, n)), np.empty((3, n)),
-                             np.empty((2, n)), np.empty((6, n)), np.empty(n))
-        return b
+    def _plan(self):
+        """Work buffers and their views, made once: the RK4 stages' states and slopes, the trigonometry."""
+        if self._buf is not None:
+            return self._buf
+        n = self.s.shape[1]
+        st, tmp = np.empty((12, n)), np.empty((12, n))
+        ks = [np.empty((12, n)) for _ in range(4)]
+        tr, E, D, C, dv, w = np.empty((6, n)), np.empty((3, n)), np.empty((2, n)), np.empty((2, n)), \
+            np.empty((6, n)), np.empty(n)
+        # tr = sin(phi, theta, psi), cos(psi, theta, phi): s_ph, s_th, s_ps, c_ps, c_th, c_ph
+        self._shared = (tr[0:3], tr[3:6], tr[0], tr[1], tr[2:4], tr[3:1:-1], tr[4], tr[5], D, D[0], D[1],
+                        C, C[0], C[1], E, E[0], E[1], E[2], dv, w)
 
-    def _acc(self, s, U1, U234, d, out):
-        """Eq. (1) at the stage state ``s`` (12, N): its rates into out[0:6], its accelerations into out[6:12].
+        def state(x):
+            return x[3:6], x[5:2:-1], x[6:12], x[9], x[10], x[11]
+
+        def slope(k):
+            return k[0:6], k[6:9], k[8], k[9:12], k[6:12]
+        self._buf = (st, ks, tmp, state(self.s), state(st), [slope(k) for k in ks])
+        return self._buf
+
+    def _acc(self, sv, kv, U1, U234, d) -> None:
+        """Eq. (1) at a stage state (views ``sv``): its rates and accelerations into the slope (views ``kv``).
 
         Element by element the operations of the scalar stage (sim_bridge.dynamics._ACCELERATIONS), in
-        its order: U1 (s_th c_ph c_ps + s_ph s_ps) - a v_x, ..., c_phi (th' psi') - k_p phi' + U2 + d1
-        (s_ph (-c_ps) is -(s_ph c_ps) exactly, so one sum gives both horizontal directions)."""
-        *_, tr, D, C, dv, w = self._buffers(s.shape[1])
+        its order: U1 (s_th c_ph c_ps + s_ph s_ps) - a v_x, U1 (s_th c_ph s_ps - s_ph c_ps) - a v_y,
+        U1 c_ph c_th - g - a v_z, c_phi (th' psi') - k_p phi' + U2 + d1, ..."""
+        ang, ang_rev, vel, wp, wt, wy = sv
+        rates, acc3, accz, rot, acc6 = kv
+        t_sin, t_cos, sph, sth, ps_sc, ps_cs, cth, cph, D, D0, D1, C, C0, C1, E, Ex, Ey, Ez, dv, w = self._shared
         mul, add, sub = np.multiply, np.add, np.subtract
-        # tr: s_ph, s_th, c_ph, c_th, c_ps, s_ps, -c_ps
-        np.sin(s[3:5], tr[0:2])
-        np.cos(s[3:5], tr[2:4])
-        np.cos(s[5], tr[4])
-        np.sin(s[5], tr[5])
-        np.negative(tr[4], tr[6])
-        out[0:6] = s[6:12]
-        mul(tr[1], tr[2], w)                    # s_th c_ph
-        mul(w, tr[4:6], D[0:2])                 # s_th c_ph c_ps, s_th c_ph s_ps
-        mul(tr[0], tr[5:7], C)                  # s_ph s_ps, -(s_ph c_ps)
-        add(D[0:2], C, D[0:2])
-        mul(tr[2], tr[3], D[2])                 # c_ph c_th
-        mul(D, U1, out[6:9])
-        sub(out[8], self.g, out[8])
-        rot = out[9:12]
+        np.sin(ang, t_sin)
+        np.cos(ang_rev, t_cos)
+        np.copyto(rates, vel)
+        mul(sth, cph, w)                        # s_th c_ph
+        mul(w, ps_sc, D)                        # s_th c_ph s_ps, s_th c_ph c_ps
+        mul(sph, ps_cs, C)                      # s_ph c_ps, s_ph s_ps
+        add(D1, C1, Ex)
+        sub(D0, C0, Ey)
+        mul(cph, cth, Ez)
+        mul(E, U1, acc3)
+        sub(accz, self.g, accz)
         if self.standard:
-            mul(s[10], s[11], D[0])
-            mul(s[9], s[11], D[1])
-            mul(s[9], s[10], D[2])
-            mul(self._coupling, D, rot)
+            mul(wt, wy, E[0])
+            mul(wp, wy, E[1])
+            mul(wp, wt, E[2])
+            mul(self._coupling, E, rot)
         else:
-            mul(s[10], s[11], w)                # th' psi'
+            mul(wt, wy, w)                      # th' psi'
             mul(self._coupling, w, rot)
-        mul(self._friction, s[6:12], dv)        # a v, k w
-        sub(out[6:12], dv, out[6:12])
+        mul(self._friction, vel, dv)            # a v, k w
+        sub(acc6, dv, acc6)
         add(rot, U234, rot)
         if d is not None:
             add(rot, d, rot)
@@ -195,8 +207,9 @@ class BatchDynamics:
         dt = self.dt
         h2, h6 = dt / 2, dt / 6
         s = self.s
-        k1, k2, k3, k4, st, acc, *_ = self._buffers(s.shape[1])
+        st, (k1, k2, k3, k4), acc, sv, svt, (kv1, kv2, kv3, kv4) = self._plan()
         mul, add = np.multiply, np.add
+        acc_ = self._acc
         dist = self._dgain != 0.0
         t = self.t
         e = self._dist(t) if dist else None
@@ -205,13 +218,13 @@ class BatchDynamics:
         for _ in range(steps):
             m = self._dist(t + h2) if dist else None
             f = self._dist(t + dt) if dist else None
-            self._acc(s, U1, U234, e, k1)
+            acc_(sv, kv1, U1, U234, e)
             add(s, mul(k1, h2, acc), st)
-            self._acc(st, U1, U234, m, k2)
+            acc_(svt, kv2, U1, U234, m)
             add(s, mul(k2, h2, acc), st)
-            self._acc(st, U1, U234, m, k3)
+            acc_(svt, kv3, U1, U234, m)
             add(s, mul(k3, dt, acc), st)
-            self._acc(st, U1, U234, f, k4)
+            acc_(svt, kv4, U1, U234, f)
             add(k2, k3, acc)                    # h6 (k1 + 2 (k2 + k3) + k4)
             mul(acc, 2, acc)
             add(k1, acc, acc)
