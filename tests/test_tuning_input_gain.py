@@ -131,3 +131,53 @@ def test_noise_to_command_uses_the_b_uncertain_templates():
     b = limit_checks(uncertain, params, "position", intervals)["noise_command"]
     assert b.detail["peak_gain"] > fixed.detail["peak_gain"] * 1.01
     assert np.all(b.margin_db <= fixed.margin_db + 1e-9)
+
+
+def _auto_json(capsys, tmp_path, *argv):
+    rc = main(["tune", "auto", "--json", "--out", str(tmp_path / "out.yaml"), *argv])
+    assert rc == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_tune_auto_compares_the_tuned_design_with_the_papers(capsys, tmp_path):
+    """The paper's position loop: the margin objective keeps it (every metric equal: not better on any), the
+    comparison's figures being tune qft's (b fixed and b = m_nom / m) and the search's own step IAE and noise
+    gain; --objective noise trades margin for noise gain (about 2980 -> 2460) at no slower a step, and says so."""
+    rep = _auto_json(capsys, tmp_path, "--loop", "position")
+    cmp = rep["comparison"]
+    assert rep["base_kept"] and {r["better"] for r in cmp["metrics"].values()} == {"equal", "n/a"}
+    assert cmp["verdict"].startswith("not better than the base design on any metric")
+    _, qft = _qft_json(capsys, "--loop", "position")
+    _, qft_b = _qft_json(capsys, "--loop", "position", "--input-gain", "inertia")
+    base = cmp["base"]
+    assert base["worst"]["margin_db"] == pytest.approx(qft["worst"]["margin_db"], abs=1e-9)
+    assert base["worst_b"]["margin_db"] == pytest.approx(qft_b["worst"]["margin_db"], abs=1e-9)
+    assert base["met"] and not base["met_b"] and base["worst_b"]["spec"] == "output"
+    assert base["step_iae"] == pytest.approx(rep["base_step_iae"], rel=1e-9)
+    assert base["noise_gain"] == pytest.approx(rep["base_noise_gain"], rel=1e-9) == qft["noise_gain"]
+
+    rep = _auto_json(capsys, tmp_path, "--loop", "position", "--objective", "noise")
+    m = rep["comparison"]["metrics"]
+    assert rep["objective"] == "noise" and not rep["base_kept"]
+    assert m["noise_gain"]["better"] == "tuned" and m["noise_gain"]["tuned"] < 0.9 * m["noise_gain"]["base"]
+    assert m["step_iae"]["tuned"] <= m["step_iae"]["base"] * (1 + 1e-6)
+    assert m["worst_margin_db"]["better"] == "base" and m["worst_margin_db"]["tuned"] >= 0
+    # the search's IAE is of the batched gain rows (one SVD of G), the comparison's of design_gpc: 1e-8 apart
+    assert rep["comparison"]["tuned"]["step_iae"] == pytest.approx(rep["step_iae"], rel=1e-7)
+    assert "noise gain" in rep["comparison"]["verdict"].split(";")[0]
+
+
+def test_tune_auto_text_table_and_an_objective_it_cannot_meet(capsys, tmp_path):
+    """The attitude loop (paper's spec): the speed objective meets the bounds the paper's design misses, but is
+    slower (IAE 0.0134 -> 0.0387) at the same noise gain; the table says so.  The noise objective, the step IAE
+    capped at the paper's, is infeasible and the error says which bound."""
+    assert main(["tune", "auto", "--loop", "attitude", "--out", str(tmp_path / "a.yaml")]) == 0
+    out = capsys.readouterr().out
+    rows = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  predicted step") or
+            ln.startswith("  noise gain max")}
+    assert rows["predicted"].rstrip().endswith("base") and rows["noise"].rstrip().endswith("equal")
+    assert "verdict: the tuned design is better than the base design on worst-case margin" in out
+    assert "(the base design misses the specification)" in out
+    assert main(["tune", "auto", "--loop", "attitude", "--objective", "noise", "--out",
+                 str(tmp_path / "b.yaml")]) == 2
+    assert "infeasible tuning" in capsys.readouterr().err

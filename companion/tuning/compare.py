@@ -25,8 +25,8 @@ from .cascade import design_of, limit_checks
 from .models import phi_polynomials, sampled_geq_tf, step_iae
 from .qft import QFTCheck, check_design, make_templates, noise_frequencies
 
-__all__ = ["DesignMetrics", "METRICS", "MARGIN_TIE_DB", "RELATIVE_TIE", "limits_on", "check_loop", "predicted_step_iae", "with_input_gain",
-           "design_metrics", "compare", "verdict"]
+__all__ = ["DesignMetrics", "METRICS", "MARGIN_TIE_DB", "RELATIVE_TIE", "limits_on", "check_loop",
+           "predicted_step_iae", "with_input_gain", "design_metrics", "compare", "verdict"]
 
 METRICS = {"worst_margin_db": "max", "worst_margin_b_db": "max", "step_iae": "min", "noise_gain": "min",
            "noise_command": "min"}

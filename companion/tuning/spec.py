@@ -12,6 +12,7 @@ keeps the default below::
         frequencies: [0.01, 0.05, 0.1, 0.5, 1, 5, 10, 20]
         W_s: 1.17
         delta2: {num: [1, 0], den: [1, 2]}       # |jw / (jw + 2)|, eq. (40)
+        input_gain: null                          # or [0.83, 1.25], or inertia (b = m_nom / m)
       search: {lam: [1.0e-8, 10.0], alpha: [0.0, 0.98], N: [100, 200, 400], Nu: [5, 10, 20, 40],
                objective: margin}
 
