@@ -64,6 +64,7 @@ __all__ = ["add_arguments", "run", "draw_vehicles", "noise_seeds", "fly_chunk", 
            "format_table", "WORST"]
 
 WORST = 5
+CHUNK = 2000      # vehicles per batch by default: past a few thousand the arrays outgrow the caches
 
 
 def add_arguments(p) -> None:
@@ -80,7 +81,7 @@ def add_arguments(p) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a running Dask scheduler to send the chunks to, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--chunk", type=int, default=None, metavar="V",
-                   help="vehicles per chunk (default: all in one embedded, about 4 chunks per worker otherwise)")
+                   help=f"vehicles per chunk (default: {CHUNK}, and about 4 chunks per worker on a cluster)")
     p.add_argument("--json", action="store_true", help="print one JSON object (keys in the module docs)")
     p.add_argument("--out", default=None, metavar="DIR", help="write a run folder under DIR")
 
@@ -350,7 +351,8 @@ def run(args) -> int:
     if distributed:
         client, cluster = _client(args)
     n_workers = len(client.scheduler_info().get("workers", {})) if client is not None else 1
-    chunk = args.chunk or (args.vehicles if not distributed else max(1, math.ceil(args.vehicles / (4 * max(n_workers, 1)))))
+    chunk = args.chunk or min(CHUNK, args.vehicles if not distributed else
+                              max(1, math.ceil(args.vehicles / (4 * max(n_workers, 1)))))
     results: dict[str, BatchResult] = {}
     timing: dict[str, dict] = {}
     try:
