@@ -39,7 +39,7 @@ class Readings:
     U_z by, U1 = U_z / (cos phi cos theta): the desired angles of eq. (5)-(6) just computed, the measured ones,
     or the measured ones with cos phi cos theta floored at cos 60 deg (``measured-bounded``: the measured form
     diverges once the attitude swings past pi/2, see ``sim_bridge.experiment``).  ``angles`` acts in the
-    in-process runner only; the vehicle and the batch simulator use the desired angles.
+    in-process runner only: a flight plan (launch, companion) and the batch simulator refuse another one.
     """
 
     pid: str = field("printed", choices=tuple(PID_READINGS), doc="position PID gains: as printed, or P_z = 40")
@@ -82,12 +82,17 @@ class ExperimentSpec:
             raise ConfigError("", f"conditions.{key}", f"expected a list of 3 numbers, got {v!r}")
         return tuple(float(c) for c in v)
 
+    def reading_overrides(self) -> Overrides[ControllerParams] | None:
+        """This experiment's PID reading as an override of the paper's values (None: as printed)."""
+        pid = PID_READINGS[self.readings.pid]
+        return None if pid is None else Overrides(ControllerParams, {"position": {"pid": pid}}, "readings.pid")
+
     def controller_params(self) -> ControllerParams:
         """The paper's values (in this experiment's PID reading) with its ``control:`` applied."""
         base = ControllerParams()
-        pid = PID_READINGS[self.readings.pid]
-        if pid is not None:
-            base = build(ControllerParams, {"position": {"pid": pid}}, base=base)
+        reading = self.reading_overrides()
+        if reading is not None:
+            base = reading.apply(base)
         return self.control.apply(base) if self.control is not None else base
 
 

@@ -38,7 +38,7 @@ from companion.control.schema import ConfigError, field
 __all__ = [
     "QuadrotorParams", "Perturbation", "DisturbanceParams", "NoiseParams", "allocation_matrix",
     "voltages_from_inputs", "inputs_from_voltages", "paper_disturbance", "QuadrotorDynamics",
-    "MeasurementNoise", "STATE_NAMES",
+    "MeasurementNoise", "STATE_NAMES", "noise_hold", "held_sampler",
 ]
 
 STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "dphi", "dtheta", "dpsi")
@@ -99,8 +99,7 @@ class NoiseParams:
     sample_time: float = field(0.005, gt=0, doc="noise sample time Ts, s")
     convention: str = field("per-period", choices=("per-period", "simulink"),
                             doc="per-period: a new sample every control period; simulink: band-limited white "
-                                "noise, each sample held for sample_time (a whole number of control periods; "
-                                "the in-process runner only)")
+                                "noise, each sample held for sample_time (a whole number of control periods)")
 
     @property
     def position_sigma(self) -> float:
@@ -342,6 +341,32 @@ class QuadrotorDynamics:
     @property
     def euler_rates(self):
         return tuple(self.s[9:12])
+
+
+def noise_hold(noise: NoiseParams, T: float) -> int:
+    """Control periods each noise sample is held: 1 per period; Ts / T for Simulink's band-limited white noise
+    (a sample of variance P / Ts every Ts, held), Ts a whole number of control periods."""
+    if noise.convention == "per-period":
+        return 1
+    n = noise.sample_time / T
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        raise ConfigError("", "conditions.noise.sample_time", f"value {noise.sample_time} is not a whole number of "
+                          f"control periods T={T}; allowed with convention: simulink: a multiple of T")
+    return int(round(n))
+
+
+def held_sampler(sample, hold: int):
+    """``sample`` drawn every ``hold``-th call and repeated in between (the zero-order hold of a noise block)."""
+    if hold == 1:
+        return sample
+    held = [None, 0]
+
+    def draw():
+        if held[1] == 0:
+            held[0] = sample()
+        held[1] = (held[1] + 1) % hold
+        return held[0]
+    return draw
 
 
 class MeasurementNoise:

@@ -79,7 +79,8 @@ from companion.metrics import AXES, LABELS, iae
 from companion.reference import reference_at, reference_series
 from mavlink_defs import frames
 from sim_bridge.conditions import VehicleConditions, check_control_period
-from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, NoiseParams, QuadrotorDynamics
+from sim_bridge.dynamics import (STATE_NAMES, MeasurementNoise, QuadrotorDynamics, held_sampler,
+                                 noise_hold)
 
 __all__ = ["Experiment", "RunResult", "run_experiment", "load_experiment", "experiment_from_mapping",
            "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference",
@@ -236,32 +237,6 @@ def vehicle_reference(q, thrust: float, psi_meas: float, wire: Wire, g: float) -
     the quaternion, yaw the turn nearest the measured yaw, U1 = thrust g / MPC_THR_HOVER (the vehicle's)."""
     phi_d, theta_d, psi_d = frames.ned_quaternion_to_paper_euler(q)
     return phi_d, theta_d, frames.wrap_near(psi_d, psi_meas), frames.normalized_to_thrust(thrust, wire.hover, g)
-
-
-def noise_hold(noise: NoiseParams, T: float) -> int:
-    """Control periods each noise sample is held: 1 per period; Ts / T for Simulink's band-limited white noise
-    (a sample of variance P / Ts every Ts, held), Ts a whole number of control periods."""
-    if noise.convention == "per-period":
-        return 1
-    n = noise.sample_time / T
-    if abs(n - round(n)) > 1e-9 or round(n) < 1:
-        raise ConfigError("", "conditions.noise.sample_time", f"value {noise.sample_time} is not a whole number of "
-                          f"control periods T={T}; allowed with convention: simulink: a multiple of T")
-    return int(round(n))
-
-
-def held_sampler(sample, hold: int):
-    """``sample`` drawn every ``hold``-th call and repeated in between (the zero-order hold of a noise block)."""
-    if hold == 1:
-        return sample
-    held = [None, 0]
-
-    def draw():
-        if held[1] == 0:
-            held[0] = sample()
-        held[1] = (held[1] + 1) % hold
-        return held[0]
-    return draw
 
 
 def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:

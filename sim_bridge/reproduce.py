@@ -57,7 +57,7 @@ from sim_bridge.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
 
 __all__ = ["add_arguments", "run", "load_configs", "reproduce_tables", "format_table", "DEFAULT_SEEDS",
            "is_noisy", "seed_list", "cell_stats", "default_jobs", "Reading", "READINGS", "reading_named",
-           "with_reading", "reproduce_readings", "fit_error", "format_readings", "differences_markdown",
+           "with_reading", "fit_error", "format_readings", "differences_markdown",
            "README_SEEDS", "DIFFER_START", "DIFFER_END", "readme_differences", "reading_tables"]
 
 DEFAULT_SEEDS = 20       # seeds per noisy experiment

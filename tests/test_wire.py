@@ -21,6 +21,8 @@ import pytest
 from sim_bridge.experiment import (Wire, companion_pose, f32, load_experiment, odometry_pose, paper_wire,
                                    run_experiment, setpoint_fields, vehicle_reference)
 from sim_bridge.inprocess import fly_mission
+from companion.experiment import experiment_path as experiment_file
+from companion.mission import mission_path as mission_file
 from sim_bridge.launch import add_arguments, plan_from_args
 
 MISSIONS = ("setpoint", "disturbance", "circle")
@@ -129,3 +131,48 @@ def test_launch_and_the_wire_agree_where_the_thrust_range_limits(launches):
     assert run.command[:, 0].min() == -9.8 / paper_wire().hover   # the range was reached
     for a, v in s["iae"].items():
         assert abs(run.iae[a] - v) <= CSV_BOUND, a
+
+
+def test_the_vehicle_draws_simulink_noise_as_the_in_process_runner(tmp_path):
+    """``conditions.noise.convention: simulink`` (each sample held Ts = 0.1 s) is flown by the vehicle too: a
+    mission of that experiment is the in-process run over the wire to the last bit."""
+    import yaml
+    exp = yaml.safe_load(open(experiment_file("disturbance")))
+    exp["conditions"]["noise"] = dict(exp["conditions"]["noise"], convention="simulink", sample_time=0.1)
+    (tmp_path / "simulink.yaml").write_text(yaml.safe_dump(exp))
+    mission = yaml.safe_load(open(mission_file("disturbance")))
+    mission["experiment"] = str(tmp_path / "simulink.yaml")
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
+    plan = _plan(str(tmp_path / "mission.yaml"))
+    flight = fly_mission(plan.flight, plan.vehicle, hover_as_read=True)
+    assert flight.event == "complete"
+    run = run_experiment(load_experiment(str(tmp_path / "simulink.yaml")), "adrc-gpc", wire=paper_wire())
+    truth = np.asarray([s for _, s in flight.truth])[:len(run.state)]
+    assert np.array_equal(truth[:, :6], run.state[:, :6])
+    default = run_experiment(load_experiment("disturbance"), "adrc-gpc", wire=paper_wire())
+    assert not np.array_equal(default.state[:, :6], run.state[:, :6])      # the reading changed the flight
+
+
+def test_a_flight_plan_refuses_the_measured_angles_reading(tmp_path):
+    import yaml
+    from companion.control.schema import ConfigError
+    exp = yaml.safe_load(open(experiment_file("setpoint")))
+    exp["readings"] = {"angles": "measured"}
+    (tmp_path / "measured.yaml").write_text(yaml.safe_dump(exp))
+    mission = yaml.safe_load(open(mission_file("setpoint")))
+    mission["experiment"] = str(tmp_path / "measured.yaml")
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
+    with pytest.raises(ConfigError, match="readings.angles"):
+        _plan(str(tmp_path / "mission.yaml"))
+
+
+def test_a_flight_plan_flies_the_experiments_pid_reading(tmp_path):
+    import yaml
+    exp = yaml.safe_load(open(experiment_file("setpoint")))
+    exp["readings"] = {"pid": "pz40"}
+    (tmp_path / "pz40.yaml").write_text(yaml.safe_dump(exp))
+    mission = yaml.safe_load(open(mission_file("setpoint")))
+    mission["experiment"] = str(tmp_path / "pz40.yaml")
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
+    assert _plan(str(tmp_path / "mission.yaml")).flight.control.position.pid.z.kp == 40.0
+    assert _plan("setpoint").flight.control.position.pid.z.kp == 4.0

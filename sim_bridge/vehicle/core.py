@@ -41,7 +41,7 @@ from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
-from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, voltages_from_inputs
+from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
 from sim_bridge.params import ATT_CTRL_KINDS, SYNC_DESIGN_MAX, ParamStore
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
@@ -73,7 +73,8 @@ class Vehicle:
                                      voltage_limits=self.prof.voltage_limits,
                                      ground_z=0.0 if self.prof.ground else None)
         self.dyn.reset(cond.initial_position, cond.initial_attitude)
-        self.noise = MeasurementNoise(cond.noise, [cond.seed, 0])   # disarmed periods; a flight re-seeds
+        self._noise_hold = noise_hold(cond.noise, self.T)        # periods a sample is held (1, or Simulink's Ts / T)
+        self._seed_noise([cond.seed, 0])                         # disarmed periods; a flight re-seeds
         self._flights = 0
         self.att = AttitudeController(self.params.attitude_params(), self.T)
         self.att.reset(*cond.initial_attitude)
@@ -316,7 +317,7 @@ class Vehicle:
                 self._att_values = values
                 self.att.reset(*dyn.s[3:6])
         x = dyn.s
-        nz = self.noise.sample()
+        nz = self._noise_sample()
         self.meas = (x[0] + nz[0], x[1] + nz[1], x[2] + nz[2], x[3] + nz[3], x[4] + nz[4], x[5] + nz[5])
         if self.truth_sink is not None and self._l_armed:
             self.truth_sink(self.t_us, x)
@@ -332,7 +333,7 @@ class Vehicle:
         # Each flight draws its noise from its own seeded stream, so a run does not depend on how long the
         # vehicle freewheeled before it: the first flight uses ``seed`` itself (as the in-process runner).
         self._flights += 1
-        self.noise = MeasurementNoise(cond.noise, cond.seed if self._flights == 1 else [cond.seed, self._flights])
+        self._seed_noise(cond.seed if self._flights == 1 else [cond.seed, self._flights])
         if self.prof.freeze_disarmed:
             # The experiment starts here: the configured initial state at rest, disturbance time 0.
             self.dyn.reset(cond.initial_position, cond.initial_attitude, t=0.0)
@@ -341,6 +342,10 @@ class Vehicle:
         else:
             self.att.reset(*self.dyn.s[3:6])
         self.status = replace(self.status, arm_t_us=self.t_us)   # COM_DISARM_PRFLT counts from the first armed period
+
+    def _seed_noise(self, seed) -> None:
+        self.noise = MeasurementNoise(self.cfg.conditions.noise, seed)
+        self._noise_sample = held_sampler(self.noise.sample, self._noise_hold)
 
     def _on_disarm_latched(self) -> None:
         if self.prof.freeze_disarmed:
