@@ -160,33 +160,36 @@ def summarize(result: BatchResult, pa: np.ndarray, tolerance: float, worst: int 
             "iae": {a: _pct(iae[st, k]) for k, a in enumerate(AXES)}, "worst": rows}
 
 
-def _f(v: float, width: int = 7) -> str:
-    return f"{v:{width}.3f}" if math.isfinite(v) else f"{'-':>{width}s}"
+def _f(v: float) -> str:
+    """A figure in at most about 7 characters (IAE spans 0.01 to 1e5 m s over a Monte Carlo)."""
+    if not math.isfinite(v):
+        return "-"
+    return f"{v:.3f}" if abs(v) < 100 else f"{v:.1f}" if abs(v) < 1e4 else f"{v:.3g}"
 
 
 def format_table(report: dict) -> str:
     """The laws side by side: fractions, IAE p50 / p95 / max per axis; then each law's worst draws."""
     laws = list(report["controllers"])
-    cw = 24
-    head = f"{'':<16s}" + "".join(f"{LABELS[c]:>{cw}s}" for c in laws)
+    cw = 27
+    head = f"{'':<20s}" + "".join(f"{LABELS[c]:>{cw}s}" for c in laws)
     title = (f"{report['experiment']} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
              f"within \u00b1{report['spread'] * 100:g} %, seed {report['seed']}, {report['duration']:g} s")
     lines = [title, head, "-" * len(head)]
     for key in ("stable", "settled"):
-        lines.append(f"{key:<16s}" + "".join(
+        lines.append(f"{key:<20s}" + "".join(
             f"{report['controllers'][c][key] * 100:>{cw - 2}.1f} %" for c in laws))
-    lines.append(f"{'settled x/y/z/psi':<16s}" + "".join(
+    lines.append(f"{'settled x/y/z/psi':<20s}" + "".join(
         "/".join(f"{report['controllers'][c]['settled_axis'][a] * 100:.0f}" for a in AXES).rjust(cw - 2) + " %"
         for c in laws))
     for key in ("diverged_count", "ground_count"):
-        lines.append(f"{key.replace('_count', ''):<16s}" + "".join(
+        lines.append(f"{key.replace('_count', ''):<20s}" + "".join(
             f"{report['controllers'][c][key]:>{cw}d}" for c in laws))
     for a in AXES:
         cells = []
         for c in laws:
             q = report["controllers"][c]["iae"][a]
-            cells.append(f"{_f(q['p50'], 6)}/{_f(q['p95'], 6)}/{_f(q['max'], 7)}".rjust(cw))
-        lines.append(f"{'IAE ' + a + ' p50/p95/max':<16s}" + "".join(cells))
+            cells.append(f"{_f(q['p50'])} / {_f(q['p95'])} / {_f(q['max'])}".rjust(cw))
+        lines.append(f"{'IAE ' + a + ' p50/p95/max':<20s}" + "".join(cells))
     crit = report["criteria"]
     lines.append(f"stable: no divergence, no ground contact, within {crit['bound']:g} m / rad over the last "
                  f"{crit['window']:g} s; settled: within {crit['tolerance']:g} there.  IAE (eq. 49, m s / rad s) "
@@ -197,7 +200,7 @@ def format_table(report: dict) -> str:
             verdict = "stable" if w["stable"] else ("diverged" if w["diverged"] else
                                                     "ground contact" if w["on_ground"] else "unstable")
             params = " ".join(f"{k} {w[k]:+.3f}" for k in PERTURBED)
-            iae = " ".join(f"{a} {_f(w['iae'][a], 0).strip()}" for a in AXES)
+            iae = " ".join(f"{a} {_f(w['iae'][a])}" for a in AXES)
             lines.append(f"  #{w['draw']:<6d} {verdict:<15s} {params}   IAE {iae}")
     return "\n".join(lines)
 
