@@ -133,20 +133,27 @@ def test_launch_and_the_wire_agree_where_the_thrust_range_limits(launches):
         assert abs(run.iae[a] - v) <= CSV_BOUND, a
 
 
+def _mission_of(tmp_path, mission: str, change) -> str:
+    """A copy of shipped ``mission`` flying a copy of its experiment changed by ``change(experiment dict)``."""
+    import yaml
+    exp = yaml.safe_load(open(experiment_file(mission)))
+    change(exp)
+    (tmp_path / "experiment.yaml").write_text(yaml.safe_dump(exp))
+    m = yaml.safe_load(open(mission_file(mission)))
+    m["experiment"] = str(tmp_path / "experiment.yaml")
+    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(m))
+    return str(tmp_path / "mission.yaml")
+
+
 def test_the_vehicle_draws_simulink_noise_as_the_in_process_runner(tmp_path):
     """``conditions.noise.convention: simulink`` (each sample held Ts = 0.1 s) is flown by the vehicle too: a
     mission of that experiment is the in-process run over the wire to the last bit."""
-    import yaml
-    exp = yaml.safe_load(open(experiment_file("disturbance")))
-    exp["conditions"]["noise"] = dict(exp["conditions"]["noise"], convention="simulink", sample_time=0.1)
-    (tmp_path / "simulink.yaml").write_text(yaml.safe_dump(exp))
-    mission = yaml.safe_load(open(mission_file("disturbance")))
-    mission["experiment"] = str(tmp_path / "simulink.yaml")
-    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
-    plan = _plan(str(tmp_path / "mission.yaml"))
+    def simulink(exp):
+        exp["conditions"]["noise"] = dict(exp["conditions"]["noise"], convention="simulink", sample_time=0.1)
+    plan = _plan(_mission_of(tmp_path, "disturbance", simulink))
     flight = fly_mission(plan.flight, plan.vehicle, hover_as_read=True)
     assert flight.event == "complete"
-    run = run_experiment(load_experiment(str(tmp_path / "simulink.yaml")), "adrc-gpc", wire=paper_wire())
+    run = run_experiment(load_experiment(str(tmp_path / "experiment.yaml")), "adrc-gpc", wire=paper_wire())
     truth = np.asarray([s for _, s in flight.truth])[:len(run.state)]
     assert np.array_equal(truth[:, :6], run.state[:, :6])
     default = run_experiment(load_experiment("disturbance"), "adrc-gpc", wire=paper_wire())
@@ -154,25 +161,13 @@ def test_the_vehicle_draws_simulink_noise_as_the_in_process_runner(tmp_path):
 
 
 def test_a_flight_plan_refuses_the_measured_angles_reading(tmp_path):
-    import yaml
     from companion.control.schema import ConfigError
-    exp = yaml.safe_load(open(experiment_file("setpoint")))
-    exp["readings"] = {"angles": "measured"}
-    (tmp_path / "measured.yaml").write_text(yaml.safe_dump(exp))
-    mission = yaml.safe_load(open(mission_file("setpoint")))
-    mission["experiment"] = str(tmp_path / "measured.yaml")
-    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
+    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"angles": "measured"}))
     with pytest.raises(ConfigError, match="readings.angles"):
-        _plan(str(tmp_path / "mission.yaml"))
+        _plan(path)
 
 
 def test_a_flight_plan_flies_the_experiments_pid_reading(tmp_path):
-    import yaml
-    exp = yaml.safe_load(open(experiment_file("setpoint")))
-    exp["readings"] = {"pid": "pz40"}
-    (tmp_path / "pz40.yaml").write_text(yaml.safe_dump(exp))
-    mission = yaml.safe_load(open(mission_file("setpoint")))
-    mission["experiment"] = str(tmp_path / "pz40.yaml")
-    (tmp_path / "mission.yaml").write_text(yaml.safe_dump(mission))
-    assert _plan(str(tmp_path / "mission.yaml")).flight.control.position.pid.z.kp == 40.0
+    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"pid": "pz40"}))
+    assert _plan(path).flight.control.position.pid.z.kp == 40.0
     assert _plan("setpoint").flight.control.position.pid.z.kp == 4.0
