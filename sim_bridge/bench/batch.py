@@ -10,7 +10,7 @@ the memory numpy and Python allocate while flying 10000 vehicles (tracemalloc).
 
 Keys (stable): ``vehicle_steps_per_s`` (``n1``, ``n100``, ``n1000``, ``n10000``),
 ``two_processes_vehicle_steps_per_s_n1000``, ``scalar_vehicle_steps_per_s``, ``speedup_n1000`` (batch at
-N = 1000 over the scalar runner), ``memory_mb_n10000``, ``target_vehicle_steps_per_s_n1000``,
+N = 1000 over the scalar runner), ``two_processes_speedup_n1000``, ``memory_mb_n10000``, ``target_vehicle_steps_per_s_n1000``,
 ``meets_target`` (the better of one and two processes at N = 1000), ``target_speedup``, ``meets_speedup``,
 ``periods``, ``repeat``.
 """
@@ -82,6 +82,7 @@ def bench_batch(repeat: int = 15) -> dict:
         "two_processes_vehicle_steps_per_s_n1000": two,
         "scalar_vehicle_steps_per_s": scalar,
         "speedup_n1000": rates["n1000"] / scalar,
+        "two_processes_speedup_n1000": two / scalar,
         "memory_mb_n10000": peak / 1e6,
         "target_vehicle_steps_per_s_n1000": TARGET_STEPS_PER_S,
         "meets_target": best >= TARGET_STEPS_PER_S,
