@@ -10,8 +10,10 @@ in arrays whose last axis is the vehicle; one control period is one step for all
 * :mod:`.laws`, :mod:`.physics`: the vectorized laws, loops, dynamics and noise;
 * :mod:`.runner`: :func:`fly_batch`.
 
-Vehicle i of a batch gives the results of its scalar run (IAE, final state) to rounding, noise
-included; ``adrc-sitl montecarlo`` (:mod:`sim_bridge.montecarlo`) is built on it.
+Vehicle i of a batch flies its scalar run, noise included: the same state at every period to the last
+bit (every elementary operation as the scalar code does it, :mod:`.physics`), so the same final state,
+verdicts and divergence, and the same IAE but for the order its sum adds the periods in (about 1e-15
+relative).  ``adrc-sitl montecarlo`` (:mod:`sim_bridge.montecarlo`) is built on it.
 """
 from __future__ import annotations
 

@@ -12,8 +12,9 @@ Every control period T, for all vehicles together (no loop over vehicles):
 7. a vehicle whose commands are not finite within 1e9, or whose |z| leaves 1e6, stops there (its IAE
    is inf, its final state the one it stopped at): exactly where its scalar run stops.
 
-Vehicle i of a batch flies as ``fly_scalar(case, controller, draw i, seed i)`` flies: the same results
-to rounding (tests/test_batch.py), independent of which other vehicles share the batch.
+Vehicle i of a batch flies as ``fly_scalar(case, controller, draw i, seed i)`` flies: the same final
+state to the last bit, the IAE but for its summation order (tests/test_batch.py), whichever other
+vehicles share the batch.
 """
 from __future__ import annotations
 
