@@ -133,7 +133,7 @@ def test_table_and_errors(tmp_path, capsys):
     blocker.write_text("x")
     for argv, what in ((["--out", str(blocker / "runs")], "--out"), (["--vehicles", "0"], "--vehicles"),
                        (["--spread", "1.5"], "--spread"), (["--workers", "2", "--scheduler", "tcp://x:1"], "exclude"),
-                       (["--experiment", "nope"], "nope")):
+                       (["--experiment", "nope"], "nope"), (["--scheduler", "nonsense"], "--scheduler nonsense")):
         assert main(["montecarlo", "--duration", "0.1", *argv]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and what in err, err
