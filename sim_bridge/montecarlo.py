@@ -76,7 +76,8 @@ def add_arguments(p) -> None:
     p.add_argument("--vehicles", type=int, default=1000, metavar="N", help="vehicles drawn (default 1000)")
     p.add_argument("--spread", type=float, default=0.2, help="relative range of m, kf, J: +-spread (default 0.2)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the draws and of the noise (default 2026)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds flown (default: the experiment's)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="seconds flown (default: the experiment's)")
     p.add_argument("--workers", type=int, default=None, metavar="K", help="start a local Dask cluster of K processes")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a running Dask scheduler to send the chunks to, e.g. tcp://127.0.0.1:8786")

@@ -9,8 +9,8 @@ processes at N = 1000 (two cores), and the scalar in-process runner
 the memory numpy and Python allocate while flying 10000 vehicles (tracemalloc).
 
 Keys (stable): ``vehicle_steps_per_s`` (``n1``, ``n100``, ``n1000``, ``n10000``),
-``two_processes_vehicle_steps_per_s_n1000``, ``scalar_vehicle_steps_per_s``, ``speedup_n1000`` (batch at
-N = 1000 over the scalar runner), ``two_processes_speedup_n1000``, ``memory_mb_n10000``, ``target_vehicle_steps_per_s_n1000``,
+``two_processes_vehicle_steps_per_s_n1000``, ``scalar_vehicle_steps_per_s``, ``speedup_n1000`` (batch
+at N = 1000 over the scalar runner), ``two_processes_speedup_n1000``, ``memory_mb_n10000``, ``target_vehicle_steps_per_s_n1000``,
 ``meets_target`` (the better of one and two processes at N = 1000), ``target_speedup``, ``meets_speedup``,
 ``periods``, ``repeat``.
 """
