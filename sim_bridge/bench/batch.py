@@ -10,9 +10,9 @@ the memory numpy and Python allocate while flying 10000 vehicles (tracemalloc).
 
 Keys (stable): ``vehicle_steps_per_s`` (``n1``, ``n100``, ``n1000``, ``n10000``),
 ``two_processes_vehicle_steps_per_s_n1000``, ``scalar_vehicle_steps_per_s``, ``speedup_n1000`` (batch
-at N = 1000 over the scalar runner), ``two_processes_speedup_n1000``, ``memory_mb_n10000``, ``target_vehicle_steps_per_s_n1000``,
-``meets_target`` (the better of one and two processes at N = 1000), ``target_speedup``, ``meets_speedup``,
-``periods``, ``repeat``.
+at N = 1000 over the scalar runner), ``two_processes_speedup_n1000``, ``memory_mb_n10000``,
+``target_vehicle_steps_per_s_n1000``, ``meets_target`` (the better of one and two processes at
+N = 1000), ``target_speedup``, ``meets_speedup`` (likewise), ``periods``, ``repeat``.
 """
 from __future__ import annotations
 
