@@ -54,9 +54,10 @@ class Tools:
         self.until(lambda: not self.tel.armed(), 20, "disarmed")
         self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
 
-    def drain_gcs(self):
+    def drain_gcs(self, most: float = 0.5):
         """Drop what queued on the GCS client while a test looked elsewhere (its streams run all along)."""
-        while self.gcs.recv(0.01) is not None:
+        end = time.monotonic() + most
+        while time.monotonic() < end and self.gcs.recv(0.001) is not None:   # (0 would return before reading)
             pass
 
     def ned(self):

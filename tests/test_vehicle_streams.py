@@ -132,6 +132,13 @@ PX4_STREAMS = {"GPS_RAW_INT": (10.0, 1.0), "SYSTEM_TIME": (1.0, 1.0), "VFR_HUD":
                "MISSION_CURRENT": (1.0, 1.0)}
 
 
+def _drain(link, most: float = 0.5) -> None:
+    """Drop what queued (and overflowed) while other tests ran; the streams go on, so at most ``most`` s."""
+    end = time.monotonic() + most
+    while time.monotonic() < end and link.recv(0.001) is not None:   # (0 would return before reading)
+        pass
+
+
 def _sim_time(m) -> float:
     return m.time_usec / 1e6 if hasattr(m, "time_usec") else m.time_boot_ms / 1e3
 
@@ -140,8 +147,7 @@ def test_px4_streams_at_their_default_rates(paper):
     """The streams PX4 sends, each link at PX4's default rate, spaced on the vehicle's clock; content checks."""
     _, off, gcs, _ = paper
     for link, col in ((off, 0), (gcs, 1)):
-        while link.recv(0.01) is not None:     # what queued (and overflowed) while other tests ran
-            pass
+        _drain(link)
         got = _collect(link, 2.5, set(PX4_STREAMS))
         for name, rates in PX4_STREAMS.items():
             msgs = got[name]
@@ -160,10 +166,9 @@ def test_px4_streams_at_their_default_rates(paper):
     st = got["SYSTEM_TIME"][-1]
     assert abs(st.time_unix_usec / 1e6 - time.time()) < 60
     mc = got["MISSION_CURRENT"][-1]
-    assert (mc.total, mc.mission_state) == (0, mavlink.MISSION_STATE_NO_MISSION)
+    assert (mc.total, mc.mission_state) == (0xFFFF, mavlink.MISSION_STATE_NO_MISSION)   # UINT16_MAX: no mission
     # Each of them can be asked for at another rate, and stopped.
-    while off.recv(0.01) is not None:
-        pass
+    _drain(off)
     assert off.set_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 100000).result == ACCEPTED     # 10 Hz -> ...
     assert off.set_interval(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, -1).result == ACCEPTED
     time.sleep(0.1)

@@ -52,7 +52,10 @@ _ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
 _UDP_MAX = 65535
 _BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdog) run between batches
-HOLD_FOR_ACK = 0.05    # s the answer to a state may wait for the acknowledgement of a command sent with it
+# s the answer to a state may wait for the acknowledgement of a command sent with it: long enough for a loaded
+# host (an acknowledgement 50 ms late was seen under a full test run), short of COM_OF_LOSS_T and of the vehicle's
+# lockstep timeout (1 s each); in real time an acknowledgement comes within milliseconds unless it is lost.
+HOLD_FOR_ACK = 0.5
 
 
 class _Stop(Exception):
