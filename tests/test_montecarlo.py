@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import math
 import re
 import subprocess
@@ -208,7 +209,11 @@ def test_scheduler_with_two_workers_gives_the_embedded_results(tmp_path, capsys)
 def test_local_cluster_gives_the_embedded_results(capsys):
     pytest.importorskip("distributed")
     args = ["montecarlo", "--vehicles", "24", "--duration", "0.5", "--controller", "adrc-gpc", "--json"]
+    env = dict(os.environ)
     assert main([*args, "--workers", "2", "--chunk", "5"]) == 0
+    # Dask's nanny sets the BLAS thread variables in this process to spawn its workers; they are put back (a
+    # later child would design its GPC on one BLAS thread, whose last bits differ).
+    assert dict(os.environ) == env
     cluster = json.loads(capsys.readouterr().out)
     assert main(args) == 0
     local = json.loads(capsys.readouterr().out)
