@@ -56,12 +56,16 @@ from sim_bridge.params import decode_value, encode_value
 from sim_bridge.vehicle import Vehicle, thrust_body_z
 from sim_bridge.vehicle.offboard import check_attitude_target, check_position_target
 
-__all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
+__all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints", "LOCKSTEP_SPIN"]
 
 OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
 RESEND_AFTER = 0.005           # s of wall clock before a lockstep vehicle sends the same ODOMETRY again
+# s a lockstep vehicle polls for the answer before it sleeps in select: the companion answers in about 50-100 us,
+# and waking a sleeping process costs as much again; spinning this long halves the lockstep period (measured:
+# the 10 s set-point flight in 0.36 s instead of 0.59 s) for at most this much CPU per period.
+LOCKSTEP_SPIN = 0.0003
 MAX_PEERS = 8                  # learned peers per link (the default destination is always served besides)
 MAX_DATAGRAMS = 256            # datagrams handled per link and poll
 MAX_STRANGER_DATAGRAMS = 32    # ... of which from senders that are not (yet) peers
@@ -668,6 +672,7 @@ class VehicleServer:
                 now = time.monotonic()
                 deadline = now + timeout
                 resend_at = now + RESEND_AFTER
+                spin_until = now + LOCKSTEP_SPIN
                 while v.sp_stamp_ms != t_ms and self._refused_stamp != t_ms:
                     now = time.monotonic()
                     remaining = deadline - now
@@ -683,6 +688,9 @@ class VehicleServer:
                         self.offboard.flush()
                         self.resends += 1
                         resend_at = now + RESEND_AFTER
+                    if now < spin_until:
+                        self.poll(0.0)        # the answer usually comes within LOCKSTEP_SPIN: do not sleep for it
+                        continue
                     self.poll(min(remaining, max(resend_at - now, 0.0)))
             else:
                 sp = speed if lockstep else 1.0

@@ -56,6 +56,9 @@ _BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdo
 # host (an acknowledgement 50 ms late was seen under a full test run), short of COM_OF_LOSS_T and of the vehicle's
 # lockstep timeout (1 s each); in real time an acknowledgement comes within milliseconds unless it is lost.
 HOLD_FOR_ACK = 0.5
+# s to poll for the next state after answering one, while states follow answers that fast (lockstep); a vehicle
+# in real time sends the next one a period later, and the companion then sleeps in select at once.
+LOCKSTEP_SPIN = 0.0003
 
 
 class _Stop(Exception):
@@ -109,6 +112,8 @@ class OffboardClient:
         self._airborne_at_arm = False   # the vehicle was armed and in the air before this companion armed it
         self._last_sp: Setpoint | None = None
         self._held: float | None = None    # wall time since which the newest answer waits for an acknowledgement
+        self._spin = False                 # the last state came within LOCKSTEP_SPIN of our answer (lockstep)
+        self._answered_at = 0.0            # perf_counter of the last answer sent
         self._rx_addr = None
         self.vehicle_type = None
         self.hover: float | None = None
@@ -213,6 +218,7 @@ class OffboardClient:
             self.mav.command_long_send(self.target[0], self.target[1], cmd, tries, *p)
 
     def _resend(self) -> None:
+        self._answered_at = time.perf_counter()
         sp = self._last_sp
         ts, tc = self.target
         self.mav.set_attitude_target_send(sp.time_boot_ms, ts, tc, TYPE_MASK_ATTITUDE, sp.q, 0.0, 0.0, 0.0,
@@ -292,7 +298,15 @@ class OffboardClient:
                 raise _Stop(*self.stop_flag)
             now = time.monotonic()
             self._timers(now)
-            r, _, _ = select.select([port], [], [], 0.05)
+            r = None
+            if self._spin:
+                # In lockstep the next state follows our answer within microseconds: poll for it a moment
+                # before sleeping (waking up costs as much as the vehicle's whole period).
+                end = time.perf_counter() + LOCKSTEP_SPIN
+                while not r and time.perf_counter() < end:
+                    r, _, _ = select.select([port], [], [], 0.0)
+            if not r:
+                r, _, _ = select.select([port], [], [], 0.05)
             if not r:
                 continue
             batch = []
@@ -314,6 +328,7 @@ class OffboardClient:
             if not batch:
                 continue
             t_rx = time.perf_counter_ns()
+            self._spin = t_rx * 1e-9 - self._answered_at < LOCKSTEP_SPIN
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
