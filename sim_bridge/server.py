@@ -38,6 +38,7 @@ time, so a ground station sees every mode of a fast run.
 from __future__ import annotations
 
 import math
+import os
 import select
 import socket
 import time
@@ -689,7 +690,10 @@ class VehicleServer:
                         self.resends += 1
                         resend_at = now + RESEND_AFTER
                     if now < spin_until:
-                        self.poll(0.0)        # the answer usually comes within LOCKSTEP_SPIN: do not sleep for it
+                        # The answer usually comes within LOCKSTEP_SPIN: do not sleep for it, but leave the core
+                        # to any other runnable process (a loaded host keeps its latency).
+                        if not self.poll(0.0):
+                            os.sched_yield()
                         continue
                     self.poll(min(remaining, max(resend_at - now, 0.0)))
             else:

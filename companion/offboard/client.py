@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import select
 import sys
 import time
@@ -303,8 +304,11 @@ class OffboardClient:
                 # In lockstep the next state follows our answer within microseconds: poll for it a moment
                 # before sleeping (waking up costs as much as the vehicle's whole period).
                 end = time.perf_counter() + LOCKSTEP_SPIN
-                while not r and time.perf_counter() < end:
+                while time.perf_counter() < end:
                     r, _, _ = select.select([port], [], [], 0.0)
+                    if r:
+                        break
+                    os.sched_yield()          # the core to any other runnable process meanwhile
             if not r:
                 r, _, _ = select.select([port], [], [], 0.05)
             if not r:
