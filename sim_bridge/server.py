@@ -549,12 +549,17 @@ class VehicleServer:
             link.send(out)
         if ms.upload is not None and ms.upload.partner == (msg.get_srcSystem(), msg.get_srcComponent()):
             self._mission_link = link      # the upload's retries go to its partner's link (not a denied one's)
-        for text in ms.notices:
-            self.v.event(text, mavlink.MAV_SEVERITY_WARNING)
-        ms.notices.clear()
+        self._mission_notices()
         if ms.version != version or ms.current != current:
             self.v.mission_changed = True
         self._flush_events()
+
+    def _mission_notices(self) -> None:
+        """The mission manager's notices as STATUSTEXT warnings."""
+        ms = self.v.missions
+        for text in ms.notices:
+            self.v.event(text, mavlink.MAV_SEVERITY_WARNING)
+        ms.notices.clear()
 
     def _mission_tick(self) -> None:
         """The upload's retries and timeout, and MISSION_ITEM_REACHED / MISSION_CURRENT when they change."""
@@ -563,9 +568,7 @@ class VehicleServer:
         if ms.upload is not None and self._mission_link is not None:
             for out in ms.tick(time.monotonic()):
                 self._mission_link.send(out)
-            for text in ms.notices:
-                v.event(text, mavlink.MAV_SEVERITY_WARNING)
-            ms.notices.clear()
+            self._mission_notices()
         if v.mission_reached or v.mission_changed:
             msgs = [self.mod.MAVLink_mission_item_reached_message(seq) for seq in v.mission_reached]
             msgs.append(telemetry.mission_current(v, self.mod))

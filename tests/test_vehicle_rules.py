@@ -339,7 +339,8 @@ def test_no_ground_profile_lands_only_at_the_end_of_a_landing():
     assert s.landed and texts(ev) == ["Landing detected"]
     s, _ = land_detector.auto_disarm(s, s.landed_t_us + 3_000_000, PARAMS, ground=False, landing=True)
     assert not s.armed
-    kept, _ = land_detector.auto_disarm(replace(in_mission, landed=True), 3_000_000, PARAMS, ground=False)
+    kept, _ = land_detector.auto_disarm(replace(in_mission, landed=True), 3_000_000, PARAMS, ground=False,
+                                        landing=False)
     assert kept.armed                                                          # not landing: no disarm
 
 
@@ -362,7 +363,9 @@ LANDED_AFTER_FLIGHT = replace(IN_OFFBOARD, main=AUTO, sub=LOITER, landed=True, l
 
 
 def _ad(s, now_us, ground=True, **params):
-    return land_detector.auto_disarm(s, now_us, dict(PARAMS, **params), ground=ground)
+    # ``landing``: the vehicle's input, the navigator landing it (here: the status is in AUTO_LAND)
+    return land_detector.auto_disarm(s, now_us, dict(PARAMS, **params), ground=ground,
+                                     landing=s.main == AUTO and s.sub == LAND)
 
 
 def test_auto_disarm_com_disarm_land_after_landing():

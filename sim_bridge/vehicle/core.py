@@ -100,7 +100,7 @@ class Vehicle:
         self.sp_target: offboard.PositionTarget | None = None   # a SET_POSITION_TARGET_LOCAL_NED's target
         self._sp_kind = None    # what the onboard loops flew last period in offboard ("attitude", "rates", ...)
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
-        self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping
+        self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.setpoints = 0
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
@@ -444,7 +444,7 @@ class Vehicle:
         """The attitude loop's reference from the newest offboard set-point (:mod:`.offboard`)."""
         m = self.meas
         tgt = self.sp_target
-        kind = ("position" if tgt.pos else "velocity" if tgt.vel else "acceleration") if tgt is not None else \
+        kind = tgt.kind if tgt is not None else \
             "rates" if self.sp_rates is not None else "attitude" if self.sp is not None else None
         if kind != self._sp_kind:
             # A new kind of set-point starts from where the vehicle is (bumpless).

@@ -59,10 +59,10 @@ def update(s: Status, now_us: int, z: float, vz: float, on_ground: bool, *, grou
 
 
 def auto_disarm(s: Status, now_us: int, params: Mapping[str, float], *, ground: bool,
-                landing: bool = False) -> tuple[Status, tuple[Event, ...]]:
+                landing: bool) -> tuple[Status, tuple[Event, ...]]:
     """Disarm a landed vehicle after COM_DISARM_LAND (it took off) or COM_DISARM_PRFLT (it never did); without
     ground only after a landing (``landing``: AUTO_LAND, or a mission's land item)."""
-    if not (s.armed and s.landed and (ground or landing or s.behaviour == LAND)):
+    if not (s.armed and s.landed and (ground or landing)):
         return s, ()
     since_landed = (now_us - s.landed_t_us) / 1e6
     if s.took_off or not ground:

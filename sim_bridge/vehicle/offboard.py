@@ -111,6 +111,10 @@ class PositionTarget:
     psi: float | None = None
     dpsi: float | None = None
 
+    @property
+    def kind(self) -> str:
+        return "position" if self.pos is not None else "velocity" if self.vel is not None else "acceleration"
+
 
 def position_target(msg, yaw_ned: float) -> PositionTarget:
     """The target of a SET_POSITION_TARGET_LOCAL_NED that :func:`check_position_target` passed; ``yaw_ned``
