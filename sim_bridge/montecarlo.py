@@ -266,14 +266,14 @@ def _histogram(results: dict[str, BatchResult], path: pathlib.Path, title: str) 
 def write_folder(root: pathlib.Path, report: dict, results: dict[str, BatchResult], pa: np.ndarray) -> pathlib.Path:
     """The run folder, built under a temporary name beside its final one and renamed when complete."""
     from companion.plots import PlotsUnavailable
-    from companion.runfolder import dumps
+    from companion.runfolder import write_json
     root.mkdir(parents=True, exist_ok=True)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
     label = "".join(c if c.isalnum() or c in "-_." else "_" for c in
                     f"montecarlo-{report['experiment']}-{report['profile']}")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{label}.", suffix=".tmp", dir=root))
     try:
-        (tmp / "summary.json").write_text(dumps(report, indent=2) + "\n")
+        write_json(tmp / "summary.json", report)
         (tmp / "draws.csv").write_text(_csv(results, pa))
         try:
             _histogram(results, tmp / "iae_histogram.png",
@@ -324,7 +324,6 @@ def _client(args):
     # The nanny sets OMP_NUM_THREADS, OPENBLAS_NUM_THREADS, ... = 1 in this process's environment to spawn its
     # workers, and leaves them set: every later child (a launch's vehicle and companion) would then design its
     # GPC on one BLAS thread, whose last bits differ.  The workers have their environment; ours is put back.
-    import os
     saved = dict(os.environ)
     try:
         cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
@@ -335,7 +334,7 @@ def _client(args):
 
 
 def run(args) -> int:
-    from companion.cli import UsageError
+    from companion.cli import UsageError, positive
     if args.vehicles < 1:
         raise UsageError(f"--vehicles: value {args.vehicles} out of range; allowed >= 1")
     if not 0 <= args.spread < 1:
@@ -348,8 +347,7 @@ def run(args) -> int:
         raise UsageError("--workers and --scheduler exclude each other (a scheduler has its own workers)")
     if args.chunk is not None and args.chunk < 1:
         raise UsageError(f"--chunk: value {args.chunk} out of range; allowed >= 1")
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration: value {args.duration} out of range; allowed > 0")
+    positive(args.duration, "--duration")
     root = _check_out(args.out) if args.out else None
     case = case_for(args.experiment, args.profile, args.duration)
     laws = CONTROLLER_KINDS if args.controller == "all" else (args.controller,)

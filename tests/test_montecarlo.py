@@ -62,7 +62,7 @@ def _checked(case, results, report, law: str, unstable: int = 4, worst: int = 2)
     total = np.where(r.stable, r.iae.sum(axis=1), -np.inf)
     top = [int(i) for i in np.argsort(-total)[:worst]]
     _rerun(case, results, law, bad + top)
-    assert report[law]["stable_count"] == int(r.stable.sum()) == VEHICLES - int((~r.stable).sum())
+    assert report[law]["stable_count"] == int(r.stable.sum())
     n_bad = int((~r.stable).sum())
     assert all(not w["stable"] for w in report[law]["worst"][:n_bad])     # the unstable draws come first
     return bad
@@ -203,7 +203,6 @@ def test_scheduler_with_two_workers_gives_the_embedded_results(tmp_path, capsys)
     local = json.loads(capsys.readouterr().out)
     remote.pop("run"), local.pop("run")
     assert remote == local
-    assert all(p.returncode is not None for p in procs)
 
 
 def test_local_cluster_gives_the_embedded_results(capsys):

@@ -26,11 +26,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from companion.config import airframe_layers, load_mapping, resolve_control
+from companion.config import airframe_layers, resolve_control
 from companion.control.cascade import ThrustLimits, cached_gpc_design
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.metrics import AXES
-from companion.mission import MISSION_DIR, Takeoff, build_mission
+from companion.mission import MISSION_DIR, Takeoff, load_mission
 from companion.reference import reference_series
 from sim_bridge.config import PROFILES, check_profile, load_vehicle_config
 from sim_bridge.experiment import Experiment, load_experiment
@@ -139,10 +139,6 @@ class Case:
             ref = ref - np.array([x0, y0, z0, psi0]) + np.array(self.offset)
         return ref
 
-    def with_duration(self, duration: float) -> "Case":
-        return replace(self, duration=float(duration))
-
-
 def check_controller(controller: str) -> str:
     if controller not in CONTROLLER_KINDS:
         raise ValueError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLER_KINDS)}")
@@ -153,7 +149,7 @@ def _realistic_mission(name: str):
     path = MISSION_DIR / f"realistic-{name}.yaml"
     if not path.exists():
         path = MISSION_DIR / "realistic-setpoint.yaml"
-    return build_mission(load_mapping(path), str(path), default_name=path.stem), str(path)
+    return load_mission(str(path)), str(path)
 
 
 def case_for(experiment: str, profile: str = "paper", duration: float | None = None,

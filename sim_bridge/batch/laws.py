@@ -204,7 +204,8 @@ class PositionLoop:
         if not self.limits.unlimited:
             ax, ay, az = self._limit(ux, uy, uz)
             sat = (ax != ux) | (ay != uy) | (az != uz)
-            self.laws.applied(np.stack([ax, ay, az - self.g]), sat)
+            if sat.any():          # nothing to feed back otherwise (the scalar loop feeds back only then too)
+                self.laws.applied(np.stack([ax, ay, az - self.g]), sat)
             ux, uy, uz = ax, ay, az
         U1, phi, theta = invert_virtual_inputs(ux, uy, uz, psi, self.exact)
         if self._tf is not None:

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.metrics import AXES
 
 from .case import Case, verdict
 from .laws import AttitudeLoop, PositionLoop
@@ -47,9 +46,6 @@ class BatchResult:
 
     def __len__(self) -> int:
         return len(self.periods)
-
-    def iae_of(self, i: int) -> dict:
-        return {a: float(self.iae[i, k]) for k, a in enumerate(AXES)}
 
     @staticmethod
     def concatenate(parts: list["BatchResult"]) -> "BatchResult":
@@ -106,10 +102,10 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
                 theta_d = np.minimum(np.maximum(theta_d, -tilt), tilt)
             att_ref = np.stack([phi_d, theta_d, np.full(n_veh, rpsi)])
             U234 = att.step(att_ref, meas[3:6])
-            e = np.abs(np.array([[rx], [ry], [rz], [rpsi]]) - s[out_rows])
-            err_sum += np.where(alive, e, 0.0)
+            e = np.where(alive, np.abs(np.array([[rx], [ry], [rz], [rpsi]]) - s[out_rows]), 0.0)
+            err_sum += e
             if k >= w0:
-                np.maximum(peak, np.where(alive, e, 0.0), out=peak)
+                np.maximum(peak, e, out=peak)
             U = np.concatenate([U1[None], U234])
             bad = alive & ~np.all((U > -1e9) & (U < 1e9), axis=0)
             if bad.any():
