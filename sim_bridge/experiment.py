@@ -63,6 +63,7 @@ Readings (options beside the defaults, which stay what they were):
 """
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass, replace
@@ -169,7 +170,7 @@ class Wire:
     thrust_range: tuple[float, float] = (-1.0, 1.0)
     gravity: float = GRAVITY
 
-    @property
+    @functools.cached_property
     def hover_read(self) -> float:
         """MPC_THR_HOVER as the companion has it: a PARAM_VALUE's float32."""
         return f32(self.hover)[0]
@@ -183,10 +184,14 @@ def paper_wire(profile: str = "paper") -> Wire:
     return Wire(hover=ParamStore(overrides=cfg.params).get("MPC_THR_HOVER"))
 
 
+_F32 = {n: struct.Struct(f"<{n}f") for n in range(1, 5)}
+
+
 def f32(*values: float) -> tuple[float, ...]:
     """``values`` as the float32 fields of a MAVLink message carry them."""
     n = len(values)
-    return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
+    st = _F32.get(n) or struct.Struct(f"<{n}f")
+    return st.unpack(st.pack(*values))
 
 
 class _Odometry(NamedTuple):
@@ -239,10 +244,11 @@ def vehicle_reference(q, thrust: float, psi_meas: float, wire: Wire, g: float) -
     return phi_d, theta_d, frames.wrap_near(psi_d, psi_meas), frames.normalized_to_thrust(thrust, wire.hover, g)
 
 
-def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:
+def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float,
+                       floor: float = -math.inf) -> float:
     """Eq. (4) at the attitude (phi, theta) instead of the desired (phi_d, theta_d) of eq. (5)-(6): the same
-    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta)."""
-    return U1 * math.cos(phi_d) * math.cos(theta_d) / (math.cos(phi) * math.cos(theta))
+    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta) (floored at ``floor``)."""
+    return U1 * math.cos(phi_d) * math.cos(theta_d) / max(math.cos(phi) * math.cos(theta), floor)
 
 
 TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``measured-bounded`` divides by
@@ -251,8 +257,7 @@ TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``mea
 def bounded_thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:
     """:func:`thrust_at_attitude` with cos(phi) cos(theta) floored at :data:`TILT_COMPENSATION_FLOOR` (never
     past the singularity at pi/2, the sign of U_z kept)."""
-    tilt = max(math.cos(phi) * math.cos(theta), TILT_COMPENSATION_FLOOR)
-    return U1 * math.cos(phi_d) * math.cos(theta_d) / tilt
+    return thrust_at_attitude(U1, phi_d, theta_d, phi, theta, TILT_COMPENSATION_FLOOR)
 
 
 def _inversion(angles: str):

@@ -11,8 +11,8 @@ import pytest
 from companion.config import load_mapping
 from companion.control.schema import ConfigError
 from companion.experiment import experiment_path
-from sim_bridge.experiment import (experiment_from_mapping, held_sampler, load_experiment, noise_hold,
-                                   run_experiment, thrust_at_attitude)
+from sim_bridge.experiment import (bounded_thrust_at_attitude, experiment_from_mapping, held_sampler,
+                                   load_experiment, noise_hold, run_experiment, thrust_at_attitude)
 from sim_bridge.reproduce import (DEFAULT_READING, READINGS, default_jobs, fit_error, load_configs, reading_named,
                                   reading_tables, reproduce_tables, with_reading)
 
@@ -97,9 +97,12 @@ def test_eq4_at_the_measured_angles_diverges_past_pi_over_2_and_the_floor_remove
     assert abs(default.command[:, 0]).max() < 1e3
     # the same U_z: only the attitude divided by differs
     assert thrust_at_attitude(10.0, 0.3, 0.2, 0.3, 0.2) == pytest.approx(10.0, rel=1e-15)
+    assert thrust_at_attitude(10.0, 0.3, 0.2, 0.0, 0.0) == pytest.approx(10.0 * math.cos(0.3) * math.cos(0.2))
+    assert bounded_thrust_at_attitude(10.0, 0.0, 0.0, 1.5, 0.0) == pytest.approx(20.0)     # floored at cos 60 deg
     bounded = run_experiment(load_configs((2,), reading=READINGS["measured-angles-bounded"])[0], "adrc-gpc")
     for a in ("x", "y", "z", "psi"):
         assert bounded.iae[a] == pytest.approx(default.iae[a], rel=1e-3)
+    assert not np.array_equal(bounded.command[:, 0], default.command[:, 0])   # the reading did act
 
 
 def test_cells_a_reading_cannot_change_are_the_defaults_runs():
@@ -111,7 +114,7 @@ def test_cells_a_reading_cannot_change_are_the_defaults_runs():
     assert run_experiment(exp, "adrc", seed=2).iae == run_experiment(base, "adrc", seed=2).iae
     default = reproduce_tables([base], seeds=2)["tables"]
     merged = reading_tables(default, pz, [exp], seeds=2)
-    assert merged["3"]["ADRC"] == default["3"]["ADRC"] and merged["3"]["PID"] != default["3"]["PID"]
+    assert merged["3"]["ADRC"] is default["3"]["ADRC"] and merged["3"]["PID"] != default["3"]["PID"]   # not re-flown
     assert fit_error(default)["cells"] == 12
 
 
