@@ -29,9 +29,9 @@ time seen before it in the same file (empty, or null, before the first).
 Output goes to stdout or ``--out``; files are written whole (a temporary file beside each, renamed when
 everything is decoded), so a failed run leaves nothing.  A record cut short at the end of a file (a
 log of a process that was killed) is one warning; what is whole is decoded.  ``read_tlog`` decodes
-through the inbound gate (:mod:`mavlink_defs.gate`), so frames it refuses (an unknown id, a bad
-checksum, NaN or Inf where the gate allows none) are left out and counted in that warning too, in
-bytes.  A file with no whole record is not a tlog: an error.  The wire package imports
+through the inbound gate (:mod:`mavlink_defs.gate`) without its value checks (a log keeps NaN
+fields), so the frames it refuses (an unknown id, a bad checksum) are left out and counted in that
+warning too, in bytes.  A file with no whole record is not a tlog: an error.  The wire package imports
 neither the companion nor the simulator, so this command reports bad input itself in the dispatcher's
 form: one line ``adrc-sitl log: error: ...`` on stderr, exit code 2.
 """
@@ -158,7 +158,7 @@ def _decode(path: pathlib.Path):
         yield stamp, msg
     if used < size:
         _warn(f"{path}: {size - used} of {size} bytes not decoded (a truncated last record, or frames the "
-              f"inbound gate refuses: unknown id, bad checksum, NaN or Inf); {count} messages decoded")
+              f"inbound gate refuses: unknown id, bad checksum); {count} messages decoded")
 
 
 class SimClock:

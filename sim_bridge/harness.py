@@ -118,6 +118,12 @@ class Client:
     def recv(self, timeout: float = 0.2):
         return self.conn.recv_match(blocking=True, timeout=timeout)
 
+    def drain(self, most: float = 0.5) -> None:
+        """Drop what queued while nobody read (the vehicle's streams go on, so for at most ``most`` s)."""
+        end = time.monotonic() + most
+        while time.monotonic() < end and self.recv(0.001) is not None:   # (0 would return before reading)
+            pass
+
     def wait(self, type_, timeout: float = 5.0, cond=None):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

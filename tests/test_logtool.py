@@ -16,6 +16,7 @@ import yaml
 
 from mavlink_defs import dialect
 from mavlink_defs.connection import free_udp_port
+from sim_bridge.harness import launch_json
 from mavlink_defs.tlog import TlogWriter, read_tlog
 
 MAVLOGDUMP = pathlib.Path(sys.executable).parent / "mavlogdump.py"
@@ -199,10 +200,10 @@ def test_every_eso_state_of_a_launched_run_folder(tmp_path):
     mission = tmp_path / "short.yaml"
     mission.write_text(yaml.safe_dump({"name": "short", "profile": "paper", "limits": None,
                                        "segments": [{"type": "hold", "duration": 1.0, "position": [1.0, 1.0, 1.0]}]}))
-    p = _child("-m", "companion.cli", "launch", "--mission", mission, "--json", "--no-plots",
-               "--out", tmp_path / "runs", "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}")
-    assert p.returncode == 0, p.stderr[-3000:]
-    run_dir = pathlib.Path(json.loads(p.stdout)["run_dir"])
+    code, summary, err = launch_json(["--mission", mission, "--no-plots", "--out", tmp_path / "runs",
+                                      "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}"], timeout=60)
+    assert code == 0, err[-3000:]
+    run_dir = pathlib.Path(summary["run_dir"])
     r = _run(run_dir, "--types", "ADRC_ESO_STATE", "--format", "json")
     assert r.returncode == 0, r.stderr
     want = [(f.name, t, m.to_dict()) for f in sorted(run_dir.glob("*.tlog")) for t, m in read_tlog(f)

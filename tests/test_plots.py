@@ -95,8 +95,8 @@ def _line(ax, label):
     return ln
 
 
-def test_the_three_figures():
-    assert set(build_figures(_record(), _plan())) == {"position.png", "commands.png", "track.png"}
+def test_the_three_figures(figs):
+    assert set(figs) == {"position.png", "commands.png", "track.png"}
 
 
 def test_u1_limits_exclude_the_spike_and_mark_it(figs):

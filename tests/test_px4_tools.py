@@ -54,12 +54,6 @@ class Tools:
         self.until(lambda: not self.tel.armed(), 20, "disarmed")
         self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
 
-    def drain_gcs(self, most: float = 0.5):
-        """Drop what queued on the GCS client while a test looked elsewhere (its streams run all along)."""
-        end = time.monotonic() + most
-        while time.monotonic() < end and self.gcs.recv(0.001) is not None:   # (0 would return before reading)
-            pass
-
     def ned(self):
         p = self.tel.position_velocity_ned()
         return (p.position.north_m, p.position.east_m, p.position.down_m), \
@@ -146,7 +140,7 @@ def test_mission_upload_download_and_fly(tools):
     assert raw[0].command == mavlink.MAV_CMD_NAV_TAKEOFF and raw[-1].command == mavlink.MAV_CMD_NAV_LAND
     # Fly it; a GCS sees MISSION_ITEM_REACHED for every item, in order.
     gcs = tools.gcs
-    tools.drain_gcs()
+    gcs.drain()
     tools.action.arm()
     tools.mission.start_mission()
     reached = []
@@ -207,7 +201,7 @@ def test_offboard_position_velocity_and_rates(tools):
 def test_qgc_style_sequence(tools):
     """What QGroundControl's initial connection does, on the GCS link, and a mission upload as it sends one."""
     gcs = tools.gcs
-    tools.drain_gcs()
+    gcs.drain()
     gcs.mav.param_request_list_send(8, 1)
     names = set()
     deadline = time.monotonic() + 5

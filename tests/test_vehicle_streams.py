@@ -132,13 +132,6 @@ PX4_STREAMS = {"GPS_RAW_INT": (10.0, 1.0), "SYSTEM_TIME": (1.0, 1.0), "VFR_HUD":
                "MISSION_CURRENT": (1.0, 1.0)}
 
 
-def _drain(link, most: float = 0.5) -> None:
-    """Drop what queued (and overflowed) while other tests ran; the streams go on, so at most ``most`` s."""
-    end = time.monotonic() + most
-    while time.monotonic() < end and link.recv(0.001) is not None:   # (0 would return before reading)
-        pass
-
-
 def _sim_time(m) -> float:
     return m.time_usec / 1e6 if hasattr(m, "time_usec") else m.time_boot_ms / 1e3
 
@@ -147,13 +140,16 @@ def test_px4_streams_at_their_default_rates(paper):
     """The streams PX4 sends, each link at PX4's default rate, spaced on the vehicle's clock; content checks."""
     _, off, gcs, _ = paper
     for link, col in ((off, 0), (gcs, 1)):
-        _drain(link)
+        link.drain()           # what queued (and overflowed) while other tests ran
         got = _collect(link, 2.5, set(PX4_STREAMS))
         for name, rates in PX4_STREAMS.items():
             msgs = got[name]
             want = rates[col]
             assert len(msgs) >= max(1, int(2.5 * want * 0.6)), (name, len(msgs))
-            if len(msgs) >= 2 and name in ("GPS_RAW_INT", "SYSTEM_TIME", "ALTITUDE", "ESTIMATOR_STATUS"):
+            # Spacing on the vehicle's clock, for every stream fast enough to show two in 2.5 s (not the GCS
+            # link's 0.5 Hz ESTIMATOR_STATUS: its count is checked above, its spacing on the offboard link).
+            if want >= 1.0 and name in ("GPS_RAW_INT", "SYSTEM_TIME", "ALTITUDE", "ESTIMATOR_STATUS"):
+                assert len(msgs) >= 2, (name, len(msgs))
                 gaps = {round(_sim_time(b) - _sim_time(a), 4) for a, b in zip(msgs, msgs[1:])}
                 assert gaps == {round(1.0 / want, 4)}, (name, gaps)
     gps = got["GPS_RAW_INT"][-1]
@@ -168,7 +164,7 @@ def test_px4_streams_at_their_default_rates(paper):
     mc = got["MISSION_CURRENT"][-1]
     assert (mc.total, mc.mission_state) == (0xFFFF, mavlink.MISSION_STATE_NO_MISSION)   # UINT16_MAX: no mission
     # Each of them can be asked for at another rate, and stopped.
-    _drain(off)
+    off.drain()
     assert off.set_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 100000).result == ACCEPTED     # 10 Hz -> ...
     assert off.set_interval(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, -1).result == ACCEPTED
     time.sleep(0.1)
