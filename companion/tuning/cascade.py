@@ -23,7 +23,7 @@ template plant, worst case over the template:
 
 The templates are the loops' own (:func:`companion.tuning.qft.make_templates`), so a spec's ``qft.input_gain``
 (the plant gain b = m_nom / m, J_nom / J uncertain) reaches all three checks: with it the realistic pair's
-noise-to-command peak rises from 618 to 664 (rad/s^2)/m and its crossover ratio falls from 3.04 to 2.31.
+noise-to-command peak rises from 617 to 664 (rad/s^2)/m and its crossover ratio falls from 3.04 to 2.31.
 
 Every function takes the controller responses of many candidates at once, C and F_p (n, F), so the search
 (:mod:`companion.tuning.autotune`) and the check of one design share them.
