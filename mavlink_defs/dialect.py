@@ -16,12 +16,24 @@ code computes CRC-16/MCRF4XX (the MAVLink X.25 checksum) in a Python loop
 unless the optional ``fastcrc`` package is present; :func:`mcrf4xx` gets the
 same checksum from :func:`binascii.crc_hqx` (the unreflected CCITT CRC) by
 reflecting the bytes and the result.
+
+It also installs the hot-path codec every control period goes through (two
+messages per period and link in lockstep): a frame packer
+(``MAVLink_message._pack``) and a decoder (``MAVLink.decode``) that do what
+the generated ones do with the per-message layout computed once and without
+the header, checksum and hash objects they build per frame.  Their frames
+and messages are the generated code's byte for byte and field by field,
+signed frames included (``tests/test_codec.py`` compares them on every
+message the vehicle and the companion send); anything they do not cover
+(MAVLink 1, ``MAVLINK_IGNORE_CRC``, a decoder holding a signing key,
+malformed frames) is handed to the generated code unchanged.
 """
 from __future__ import annotations
 
 import argparse
 import binascii
 import contextlib
+import hashlib
 import io
 import os
 import pathlib
@@ -118,6 +130,9 @@ def load():
         if not hasattr(mod.MAVLink, "decode_generated"):
             mod.MAVLink.decode_generated = mod.MAVLink.decode
             mod.MAVLink.decode = _make_fast_decode(mod)
+        if not hasattr(mod.MAVLink_message, "_pack_generated"):
+            mod.MAVLink_message._pack_generated = mod.MAVLink_message._pack
+            mod.MAVLink_message._pack = _make_fast_pack(mod)
         _loaded = mod
     return _loaded
 
@@ -133,6 +148,9 @@ def _make_fast_decode(mod):
 
     plans: dict = {}
     hdr2 = struct.Struct("<cBBBBBBHB")
+    marker_v2 = mod.PROTOCOL_MARKER_V2
+    flag_signed = mod.MAVLINK_IFLAG_SIGNED
+    sig_len = mod.MAVLINK_SIGNATURE_BLOCK_LEN
     header_cls = mod.MAVLink_header
     mapping = mod.mavlink_map
     unknown = mod.MAVLink_unknown
@@ -140,22 +158,28 @@ def _make_fast_decode(mod):
 
     def plan_for(cls):
         order_map, len_map = cls.orders, cls.lengths
-        if sum(len_map) == len(len_map):
+        plain = sum(len_map) == len(len_map) and "s" not in cls.unpacker.format
+        if plain:
+            items = list(order_map)
+        elif sum(len_map) == len(len_map):
             items = [(o, 1) for o in order_map]
         else:
             items = [(sum(len_map[:o]), len_map[o]) for o in order_map]
-        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items))
+        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items), plain)
         plans[cls.id] = plan
         return plan
 
     def decode(self, msgbuf, crc_checked: bool = False):
-        """``crc_checked``: the caller (the inbound gate) has verified the checksum already."""
-        if (self.signing.secret_key is not None or mod.MAVLINK_IGNORE_CRC or len(msgbuf) < 12
-                or msgbuf[0] != mod.PROTOCOL_MARKER_V2 or msgbuf[2] & mod.MAVLINK_IFLAG_SIGNED):
+        """``crc_checked``: the caller (the inbound gate) has verified the checksum already.  A signed frame is
+        parsed as the generated code parses it without a key (the gate checks signatures itself)."""
+        n = len(msgbuf)
+        if (self.signing.secret_key is not None or mod.MAVLINK_IGNORE_CRC or n < 12
+                or msgbuf[0] != marker_v2):
             return self.decode_generated(msgbuf)
         _, mlen, iflags, cflags, seq, src, comp, lo, hi = hdr2.unpack_from(msgbuf, 0)
         msgid = lo | (hi << 16)
-        if mlen != len(msgbuf) - 12:
+        tail = 2 + (sig_len if iflags & flag_signed else 0)
+        if mlen != n - 10 - tail:
             return self.decode_generated(msgbuf)
         plan = plans.get(msgid)
         if plan is None:
@@ -163,33 +187,78 @@ def _make_fast_decode(mod):
             if cls is None:
                 return unknown(msgid, msgbuf)
             plan = plan_for(cls)
-        cls, unpacker, csize, crc_extra, items = plan
-        crc = msgbuf[-2] | (msgbuf[-1] << 8)
-        if not crc_checked and crc_fn(bytes(msgbuf[1:-2]) + bytes((crc_extra,))) != crc:
+        cls, unpacker, csize, crc_extra, items, plain = plan
+        crc = msgbuf[n - tail] | (msgbuf[n - tail + 1] << 8)
+        if not crc_checked and crc_fn(bytes(msgbuf[1:n - tail]) + bytes((crc_extra,))) != crc:
             return self.decode_generated(msgbuf)   # raises the generated error
-        payload = bytes(msgbuf[10:-2])
-        if len(payload) < csize:
-            payload += bytes(csize - len(payload))
+        payload = bytes(msgbuf[10:n - tail])
+        if mlen < csize:
+            payload += bytes(csize - mlen)
         try:
             t = unpacker.unpack(payload[:csize])
         except struct.error:
             return self.decode_generated(msgbuf)
-        args = [t[a] if n == 1 or isinstance(t[a], bytes) else list(t[a:a + n]) for a, n in items]
-        for i, a in enumerate(args):
-            if isinstance(a, bytes):
-                args[i] = a.rstrip(b"\x00")
+        if plain:        # no arrays, no strings: the fields in declaration order
+            args = [t[o] for o in items]
+        else:
+            args = [t[a] if k == 1 or isinstance(t[a], bytes) else list(t[a:a + k]) for a, k in items]
+            for i, a in enumerate(args):
+                if isinstance(a, bytes):
+                    args[i] = a.rstrip(b"\x00")
         try:
             m = cls(*args)
         except Exception:
             return self.decode_generated(msgbuf)
+        if tail > 2:
+            self.signing.sig_count += 1
         m._signed = False
         m._msgbuf = msgbuf
-        m._payload = msgbuf[6:-2]
+        m._payload = msgbuf[6:n - tail]
         m._crc = crc
         m._header = header_cls(msgid, iflags, cflags, mlen, seq, src, comp)
         return m
 
     return decode
+
+
+def _make_fast_pack(mod):
+    """``MAVLink_message._pack`` (header, payload with its trailing zeros cut, checksum with CRC_EXTRA, the
+    signature when the link signs) in one pass: the generated frame byte for byte, the same state left on
+    the message (``_header``, ``_payload``, ``_crc``, ``_msgbuf``) and on the link (the signing timestamp)."""
+    import struct
+
+    header_cls = mod.MAVLink_header
+    hdr2 = struct.Struct("<BBBBBBBHB")
+    stamp = struct.Struct("<BQ")
+    crc16 = struct.Struct("<H")
+    sha256 = hashlib.sha256
+    marker_v2 = mod.PROTOCOL_MARKER_V2
+    flag_signed = mod.MAVLINK_IFLAG_SIGNED
+    v2 = float(mod.WIRE_PROTOCOL_VERSION) == 2.0
+
+    def _pack(self, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1 or not v2:
+            return self._pack_generated(mav, crc_extra, payload, force_mavlink1)
+        body = payload.rstrip(b"\x00") or payload[:1]      # MAVLink 2 cuts trailing zeros, keeps one byte
+        signing = mav.signing
+        signed = signing.sign_outgoing
+        flags = flag_signed if signed else 0
+        msgid, seq, src, comp = self._header.msgId, mav.seq, mav.srcSystem, mav.srcComponent
+        frame = hdr2.pack(marker_v2, len(body), flags, 0, seq, src, comp, msgid & 0xFFFF, msgid >> 16) + body
+        crc = mcrf4xx(frame[1:] + bytes((crc_extra,)))
+        frame += crc16.pack(crc)
+        if signed:
+            ts = signing.timestamp
+            frame += stamp.pack(signing.link_id, ts)[:7]
+            frame += sha256(bytes(signing.secret_key) + frame).digest()[:6]
+            signing.timestamp = ts + 1
+        self._payload = body
+        self._header = header_cls(msgid, flags, 0, len(body), seq, src, comp)
+        self._crc = crc
+        self._msgbuf = bytearray(frame)
+        return frame
+
+    return _pack
 
 
 def main(argv=None) -> int:

@@ -31,10 +31,15 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from collections import Counter
 from typing import Callable, Iterable
 
 from . import dialect
+from .dialect import mcrf4xx
+
+isfinite, isinf = math.isfinite, math.isinf
+fsum_plain = sum      # the sum of finite floats is finite (float32 values cannot overflow a double's range)
 
 __all__ = ["InboundGate", "REASONS", "NAN_ALLOWED"]
 
@@ -111,12 +116,19 @@ class InboundGate:
             if cls is None:
                 return None
             raw = BYTEWISE.get(cls.msgname, set())
+            nan_ok = NAN_ALLOWED.get(cls.msgname, set())
+            arrays = {n for n, k in zip(cls.ordered_fieldnames, cls.array_lengths) if k}   # wire order
             floats = tuple(n for n, t in zip(cls.fieldnames, cls.fieldtypes)
                            if t in ("float", "double") and n not in raw)
-            nan_ok = NAN_ALLOWED.get(cls.msgname, set())
+            # The quick check (:func:`_finite`): the sum of the scalar floats and of each array where NaN means
+            # nothing is finite, and the arrays where NaN means "unknown" hold no infinity.
+            scalars = operator.attrgetter(*s_) if (s_ := [n for n in floats if n not in arrays]) else None
+            strict = tuple(n for n in floats if n in arrays and n not in nan_ok)
+            loose = tuple(n for n in floats if n in arrays and n in nan_ok)
+            quick = (scalars, len(s_) == 1, strict, loose)
             target = "target_system" in cls.fieldnames
             target_comp = "target_component" in cls.fieldnames
-            info = (cls, cls.crc_extra, floats, nan_ok, target, target_comp)
+            info = (cls, cls.crc_extra, floats, nan_ok, target, target_comp, quick)
             self._info[msgid] = info
         return info
 
@@ -166,10 +178,10 @@ class InboundGate:
                 i += total
                 junk = False
                 continue
-            cls, crc_extra, floats, nan_ok, has_target, has_tcomp = info
+            cls, crc_extra, floats, nan_ok, has_target, has_tcomp, quick = info
             frame = data[i:i + total]
             crc = data[crc_end] | (data[crc_end + 1] << 8)
-            if dialect.mcrf4xx(data[i + 1:crc_end] + bytes((crc_extra,))) != crc:
+            if mcrf4xx(data[i + 1:crc_end] + bytes((crc_extra,))) != crc:
                 self._reject("bad_crc", f"{cls.msgname}", source)
                 i += 1
                 junk = True
@@ -197,7 +209,7 @@ class InboundGate:
                     if tc != 0 and tc != self.component_id:
                         self._reject("other_target", f"{cls.msgname} for component {tc}", source)
                         continue
-            bad = _non_finite(msg, floats, nan_ok) if self.check_values else None
+            bad = None if not self.check_values or _finite(msg, quick) else _non_finite(msg, floats, nan_ok)
             if bad:
                 self._reject("non_finite", f"{cls.msgname}.{bad}", source)
                 continue
@@ -214,6 +226,23 @@ class InboundGate:
             self.accepted += 1
             out.append(msg)
         return out
+
+
+def _finite(msg, quick) -> bool:
+    """True when no float field is NaN or Inf where it must not be (most frames: one sum per group); False
+    means "look field by field" (:func:`_non_finite` names the field, or finds that NaN was allowed there)."""
+    scalars, single, strict, loose = quick
+    if scalars is not None:
+        v = scalars(msg)
+        if not isfinite(v if single else fsum_plain(v)):
+            return False
+    for name in strict:
+        if not isfinite(fsum_plain(getattr(msg, name))):
+            return False
+    for name in loose:
+        if any(map(isinf, getattr(msg, name))):
+            return False
+    return True
 
 
 def _non_finite(msg, floats: Iterable[str], nan_ok) -> str | None:

@@ -1,0 +1,128 @@
+"""The hot-path codec (``mavlink_defs.dialect``): frames byte for byte and messages field by field the generated
+pymavlink code's, signed and unsigned, on every message the vehicle and the companion send."""
+from __future__ import annotations
+
+import math
+import random
+import types
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.control.params import ControllerParams
+from mavlink_defs import dialect
+from mavlink_defs.gate import InboundGate
+from mavlink_defs.signing import enable_signing
+from sim_bridge import telemetry
+from sim_bridge.config import load_vehicle_config
+from sim_bridge.vehicle import Vehicle
+
+mod = dialect.load()
+KEY = bytes(range(32))
+
+
+def _link(signed: bool, sysid=1, compid=1, seq=0, stamp=None):
+    mav = mod.MAVLink(None, sysid, compid)
+    mav.seq = seq
+    if signed:
+        enable_signing(mav, KEY, 2)
+        mav.signing.timestamp = stamp
+    return mav
+
+
+def generated_frame(msg, mav) -> bytes:
+    """``msg`` packed by the generated ``MAVLink_message._pack``."""
+    msg._pack = types.MethodType(mod.MAVLink_message._pack_generated, msg)
+    try:
+        return bytes(msg.pack(mav))
+    finally:
+        del msg._pack
+
+
+def _vehicle_messages() -> list:
+    """Every stream and answer the vehicle builds, from a vehicle that has flown a little (noise, set-point)."""
+    v = Vehicle(load_vehicle_config("paper"), ControllerParams())
+    for _ in range(20):
+        v.begin_period()
+        v.step()
+    msgs = [build(v, mod) for build in telemetry.BUILDERS.values()]
+    msgs += [telemetry.autopilot_version(v, mod), telemetry.protocol_version(v, mod),
+             mod.MAVLink_statustext_message(4, b"Failsafe activated", 0, 0),
+             mod.MAVLink_command_ack_message(511, 0, 0, 0, 245, 191),
+             mod.MAVLink_param_value_message(b"MPC_THR_HOVER", 0.5, 9, 31, 4)]
+    return msgs
+
+
+def _companion_messages(rng) -> list:
+    q = [rng.uniform(-1, 1) for _ in range(4)]
+    return [mod.MAVLink_set_attitude_target_message(rng.randrange(2 ** 32), 1, 1, 7, q, 0.0, 0.0, 0.0,
+                                                   rng.uniform(0, 1)),
+            mod.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                          mavlink.MAV_STATE_ACTIVE, 3),
+            mod.MAVLink_command_long_message(1, 1, 511, 0, 331.0, 5000.0, 0, 0, 0, 0, math.nan),
+            mod.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1),
+            mod.MAVLink_set_position_target_local_ned_message(7, 1, 1, 1, 0b110111111000, 1.0, -2.0, -3.0,
+                                                             0, 0, 0, 0, 0, 0, 0.5, 0.0)]
+
+
+def _state(m) -> dict:
+    """Everything a message object carries: its fields, header, payload, checksum, frame and signing marks."""
+    h = m.get_header()
+    return {"fields": repr([getattr(m, f) for f in m.get_fieldnames()]), "type": m.get_type(),
+            "header": (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent),
+            "payload": bytes(m.get_payload()), "crc": m.get_crc(), "msgbuf": bytes(m.get_msgbuf()),
+            "signed": m.get_signed(), "link_id": m.get_link_id()}
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+@pytest.mark.parametrize("side", ["vehicle", "companion"])
+def test_frames_equal_the_generated_packer_byte_for_byte(signed, side):
+    rng = random.Random(7)
+    msgs = _vehicle_messages() if side == "vehicle" else _companion_messages(rng)
+    stamp = 123_456_789_012
+    for k, msg in enumerate(msgs):
+        seq = (250 + k) % 256                      # across the wrap of the sequence number
+        fast_mav, gen_mav = _link(signed, seq=seq, stamp=stamp), _link(signed, seq=seq, stamp=stamp)
+        fast = msg.pack(fast_mav)
+        fast_state = _state(msg)
+        gen = generated_frame(msg, gen_mav)
+        assert isinstance(fast, bytes) and fast == gen, msg.get_type()
+        assert fast_state == _state(msg), msg.get_type()
+        if signed:
+            assert fast[2] & mavlink.MAVLINK_IFLAG_SIGNED and fast_mav.signing.timestamp == stamp + 1
+        assert fast_mav.signing.timestamp == gen_mav.signing.timestamp
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_messages_equal_the_generated_decoder_field_by_field(signed):
+    rng = random.Random(11)
+    msgs = _vehicle_messages() + _companion_messages(rng) + _companion_messages(rng)
+    fast_rx, gen_rx = mod.MAVLink(None, 245, 191), mod.MAVLink(None, 245, 191)
+    for msg in msgs:
+        frame = bytes(msg.pack(_link(signed, sysid=3, compid=7, seq=rng.randrange(256), stamp=99)))
+        a = fast_rx.decode(bytearray(frame), crc_checked=rng.random() < 0.5)
+        b = gen_rx.decode_generated(bytearray(frame))
+        assert type(a) is type(b) and _state(a) == _state(b), msg.get_type()
+        assert a.get_srcSystem() == 3 and a.get_srcComponent() == 7
+    assert fast_rx.signing.sig_count == gen_rx.signing.sig_count == (len(msgs) if signed else 0)
+
+
+def test_damaged_frames_go_to_the_generated_decoder_and_fail_as_it_does():
+    frame = bytearray(_companion_messages(random.Random(1))[0].pack(_link(True, stamp=5)))
+    rx = mod.MAVLink(None, 1, 1)
+    bad_crc = bytearray(frame)
+    bad_crc[-14] ^= 0xFF
+    with pytest.raises(mod.MAVError, match="invalid MAVLink CRC"):
+        rx.decode(bad_crc)
+    with pytest.raises(mod.MAVError, match="length"):
+        rx.decode(frame[:-3])
+
+
+def test_the_gate_passes_what_the_generated_decoder_gives():
+    gate = InboundGate(None)
+    for signed in (False, True):
+        for msg in _vehicle_messages():
+            frame = bytes(msg.pack(_link(signed, stamp=77)))
+            (got,) = gate.feed(frame)
+            assert _state(got) == _state(mod.MAVLink(None, 0, 0).decode_generated(bytearray(frame)))
+    assert gate.rejected_total == 0
