@@ -39,24 +39,43 @@ def read_tlog(path):
 
 
 class TlogWriter:
-    """Append frames to a .tlog file; ``write`` takes a pymavlink message or raw frame bytes."""
+    """Append frames to a .tlog file; ``write`` takes a pymavlink message or raw frame bytes.
+
+    ``write`` only stamps the frame and keeps it: the records reach the file at :meth:`commit` (a loop calls
+    it when it waits anyway, off the path from a state to its answer), when :data:`PENDING_MAX` are
+    waiting, and at :meth:`flush` and :meth:`close`.
+    """
+
+    PENDING_MAX = 256
 
     def __init__(self, path, buffering: int = 1 << 16):
         self.path = str(path)
         self.f = open(self.path, "wb", buffering=buffering)
+        self._pending: list = []
 
     def write(self, msg) -> None:
         if self.f is None:
             return
         buf = msg if isinstance(msg, (bytes, bytearray, memoryview)) else msg.get_msgbuf()
         if buf:
-            self.f.write(_STAMP.pack(int(time.time() * 1e6)) + bytes(buf))
+            self._pending.append((int(time.time() * 1e6), bytes(buf)))
+            if len(self._pending) >= self.PENDING_MAX:
+                self.commit()
+
+    def commit(self) -> None:
+        """Write the records kept since the last commit."""
+        if self._pending and self.f is not None:
+            pack = _STAMP.pack
+            self.f.write(b"".join([pack(t) + buf for t, buf in self._pending]))
+        self._pending.clear()
 
     def flush(self) -> None:
         if self.f is not None:
+            self.commit()
             self.f.flush()
 
     def close(self) -> None:
         if self.f is not None:
+            self.commit()
             self.f.close()
             self.f = None

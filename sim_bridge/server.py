@@ -227,6 +227,7 @@ class VehicleServer:
         self._mission_link: Link | None = None   # the link of the mission upload in progress
         vehicle.rx_rejected = self.gate.rejected
         self.truth = None
+        self._truth_rows: list = []
         # Sockets first, files after: a port that cannot be bound leaves no empty log behind.
         try:
             self.offboard = self._open("offboard", offboard, offboard_local, telemetry.OFFBOARD_RATES)
@@ -293,7 +294,16 @@ class VehicleServer:
         return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
 
     def _write_truth(self, t_us: int, s) -> None:
-        self.truth.write(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{s[4]!r},{s[5]!r}\n")
+        self._truth_rows.append((t_us, s[0], s[1], s[2], s[3], s[4], s[5]))
+
+    def commit(self) -> None:
+        """Write what the period logged (tlog records, truth rows): called while the loop waits anyway."""
+        if self.tlog is not None:
+            self.tlog.commit()
+        rows = self._truth_rows
+        if rows and self.truth is not None:
+            self.truth.write("".join([f"{t},{a!r},{b!r},{c!r},{d!r},{e!r},{f!r}\n" for t, a, b, c, d, e, f in rows]))
+        rows.clear()
 
     def close(self) -> None:
         self.v.params.flush()        # the last parameter changes reach their file before the process ends
@@ -304,6 +314,7 @@ class VehicleServer:
             self.tlog.close()
             self.tlog = None
         if getattr(self, "truth", None) is not None:
+            self.commit()
             self.v.truth_sink = None
             self.truth.close()
             self.truth = None
@@ -643,6 +654,7 @@ class VehicleServer:
                     link.send(builders[name](v, mod))
                     if name == "ODOMETRY" and link is self.offboard:
                         odom = True
+                        link.flush()     # the state leaves at once: the companion works while the rest is built
                 if not wall and (nxt is None or d < nxt):
                     nxt = d
             link.next_any = nxt if nxt is not None else 1 << 62
@@ -668,6 +680,7 @@ class VehicleServer:
             self._reject_warning()
             self._flush_events()
             self.flush()
+            self.commit()
             t_ms = v.t_us // 1000
             if lockstep and self.locked and odom:
                 # Wait for the set-point stamped t.  A lost ODOMETRY or set-point is recovered in milliseconds:

@@ -343,6 +343,8 @@ class OffboardClient:
                     self.stale_states += 1
                     continue
                 self._handle(msg, t_rx)
+            if self.tlog is not None:
+                self.tlog.commit()     # after the answer: the vehicle integrates meanwhile
 
     def _timers(self, now: float) -> None:
         opts = self.opts
