@@ -38,11 +38,12 @@ import io
 import os
 import pathlib
 import shutil
+import struct
 import sys
 import tempfile
 
 __all__ = ["XML_PATH", "BINDING_PATH", "DIALECT_NAME", "generate_source", "regenerate", "is_current",
-           "mcrf4xx", "load"]
+           "mcrf4xx", "load", "frame_v2", "frame_packer", "send_frame"]
 
 DIALECT_NAME = "adrc_sitl"
 HERE = pathlib.Path(__file__).resolve().parent
@@ -144,8 +145,6 @@ def _make_fast_decode(mod):
     need what only the generated code does (signing configured, MAV_IGNORE_CRC,
     anything malformed) are handed to it unchanged.
     """
-    import struct
-
     plans: dict = {}
     hdr2 = struct.Struct("<cBBBBBBHB")
     marker_v2 = mod.PROTOCOL_MARKER_V2
@@ -191,11 +190,11 @@ def _make_fast_decode(mod):
         crc = msgbuf[n - tail] | (msgbuf[n - tail + 1] << 8)
         if not crc_checked and crc_fn(bytes(msgbuf[1:n - tail]) + bytes((crc_extra,))) != crc:
             return self.decode_generated(msgbuf)   # raises the generated error
-        payload = bytes(msgbuf[10:n - tail])
-        if mlen < csize:
-            payload += bytes(csize - mlen)
         try:
-            t = unpacker.unpack(payload[:csize])
+            if mlen >= csize:     # the fields the binding knows (a longer payload carries extensions it does not)
+                t = unpacker.unpack_from(msgbuf, 10)
+            else:                 # trailing zeros cut by the sender
+                t = unpacker.unpack(bytes(msgbuf[10:n - tail]) + bytes(csize - mlen))
         except struct.error:
             return self.decode_generated(msgbuf)
         if plain:        # no arrays, no strings: the fields in declaration order
@@ -221,39 +220,69 @@ def _make_fast_decode(mod):
     return decode
 
 
-def _make_fast_pack(mod):
-    """``MAVLink_message._pack`` (header, payload with its trailing zeros cut, checksum with CRC_EXTRA, the
-    signature when the link signs) in one pass: the generated frame byte for byte, the same state left on
-    the message (``_header``, ``_payload``, ``_crc``, ``_msgbuf``) and on the link (the signing timestamp)."""
-    import struct
+_HDR2 = struct.Struct("<BBBBBBBHB")
+_SIG_STAMP = struct.Struct("<BQ")
+_CRC16 = struct.Struct("<H")
+_MARKER_V2, _IFLAG_SIGNED = 0xFD, 0x01
 
+
+def frame_v2(mav, msgid: int, crc_extra: int, payload: bytes) -> tuple[bytes, bytes, int, int]:
+    """The MAVLink 2 frame of ``payload`` from link ``mav`` (a pymavlink ``MAVLink``: its sequence number, ids
+    and signing): (frame, payload with its trailing zeros cut, incompat flags, checksum).  Signing advances
+    the link's signing timestamp by one, as the generated code does; the sequence number is the caller's."""
+    body = payload.rstrip(b"\x00") or payload[:1]      # MAVLink 2 cuts trailing zeros, keeps one byte
+    signing = mav.signing
+    signed = signing.sign_outgoing
+    flags = _IFLAG_SIGNED if signed else 0
+    frame = _HDR2.pack(_MARKER_V2, len(body), flags, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
+                       msgid >> 16) + body
+    crc = mcrf4xx(frame[1:] + bytes((crc_extra,)))
+    frame += _CRC16.pack(crc)
+    if signed:
+        ts = signing.timestamp
+        frame += _SIG_STAMP.pack(signing.link_id, ts)[:7]
+        frame += hashlib.sha256(bytes(signing.secret_key) + frame).digest()[:6]
+        signing.timestamp = ts + 1
+    return frame, body, flags, crc
+
+
+def frame_packer(cls):
+    """``pack(mav, *values) -> bytes``: the frame of message class ``cls`` straight from its payload values in
+    wire order (``cls.ordered_fieldnames``, arrays flattened), with no message object: the frame
+    ``cls(...).pack(mav)`` gives (``tests/test_codec.py``).  For the messages of every control period."""
+    payload = cls.unpacker.pack
+    msgid, crc_extra = cls.id, cls.crc_extra
+
+    def pack(mav, *values) -> bytes:
+        return frame_v2(mav, msgid, crc_extra, payload(*values))[0]
+
+    return pack
+
+
+def send_frame(mav, frame: bytes) -> None:
+    """Send a packed frame on ``mav``'s file as ``MAVLink.send`` sends a message (sequence number, counters, the
+    send callback with the frame)."""
+    mav.file.write(frame)
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(frame)
+    if mav.send_callback is not None:
+        mav.send_callback(frame, *mav.send_callback_args, **mav.send_callback_kwargs)
+
+
+def _make_fast_pack(mod):
+    """``MAVLink_message._pack`` by :func:`frame_v2`: the generated frame byte for byte, the same state left on
+    the message (``_header``, ``_payload``, ``_crc``, ``_msgbuf``) and on the link (the signing timestamp)."""
     header_cls = mod.MAVLink_header
-    hdr2 = struct.Struct("<BBBBBBBHB")
-    stamp = struct.Struct("<BQ")
-    crc16 = struct.Struct("<H")
-    sha256 = hashlib.sha256
-    marker_v2 = mod.PROTOCOL_MARKER_V2
-    flag_signed = mod.MAVLINK_IFLAG_SIGNED
     v2 = float(mod.WIRE_PROTOCOL_VERSION) == 2.0
 
     def _pack(self, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
         if force_mavlink1 or not v2:
             return self._pack_generated(mav, crc_extra, payload, force_mavlink1)
-        body = payload.rstrip(b"\x00") or payload[:1]      # MAVLink 2 cuts trailing zeros, keeps one byte
-        signing = mav.signing
-        signed = signing.sign_outgoing
-        flags = flag_signed if signed else 0
-        msgid, seq, src, comp = self._header.msgId, mav.seq, mav.srcSystem, mav.srcComponent
-        frame = hdr2.pack(marker_v2, len(body), flags, 0, seq, src, comp, msgid & 0xFFFF, msgid >> 16) + body
-        crc = mcrf4xx(frame[1:] + bytes((crc_extra,)))
-        frame += crc16.pack(crc)
-        if signed:
-            ts = signing.timestamp
-            frame += stamp.pack(signing.link_id, ts)[:7]
-            frame += sha256(bytes(signing.secret_key) + frame).digest()[:6]
-            signing.timestamp = ts + 1
+        msgid = self._header.msgId
+        frame, body, flags, crc = frame_v2(mav, msgid, crc_extra, payload)
         self._payload = body
-        self._header = header_cls(msgid, flags, 0, len(body), seq, src, comp)
+        self._header = header_cls(msgid, flags, 0, len(body), mav.seq, mav.srcSystem, mav.srcComponent)
         self._crc = crc
         self._msgbuf = bytearray(frame)
         return frame

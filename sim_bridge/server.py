@@ -155,13 +155,16 @@ class Link:
 
     def send(self, msg) -> None:
         """Queue ``msg``; queued frames leave in one datagram at :meth:`flush` (as PX4 batches UDP sends)."""
+        self.send_frame(msg.pack(self.mav), msg.msgname)
+
+    def send_frame(self, buf: bytes, name: str) -> None:
+        """Queue a frame packed for this link's MAVLink (its sequence number is then taken)."""
         mav = self.mav
-        buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         self._out.append(buf)
         self._out_len += len(buf)
         self.sent += 1
-        self.sent_by_name[msg.msgname] += 1
+        self.sent_by_name[name] += 1
         if self.tlog is not None:
             self.tlog.write(buf)
         if self._out_len >= _DATAGRAM_MAX:
@@ -633,6 +636,7 @@ class VehicleServer:
         t_wall = None
         odom = False
         builders = telemetry.BUILDERS
+        frame_builders = telemetry.FRAME_BUILDERS
         mod = self.mod
         for link in self.links:
             wall = link.wall_clock
@@ -651,7 +655,11 @@ class VehicleServer:
                 if t >= d:
                     nd = d + iv
                     due[name] = d = nd if nd > t else t + iv
-                    link.send(builders[name](v, mod))
+                    fb = frame_builders.get(name)
+                    if fb is not None:
+                        link.send_frame(fb(v, link.mav), name)
+                    else:
+                        link.send(builders[name](v, mod))
                     if name == "ODOMETRY" and link is self.offboard:
                         odom = True
                         link.flush()     # the state leaves at once: the companion works while the rest is built

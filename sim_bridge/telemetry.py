@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import base_mode_for, custom_mode
 
-__all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "MESSAGE_IDS", "MESSAGE_NAMES",
+__all__ = ["OFFBOARD_RATES", "GCS_RATES", "WALL_PACED", "BUILDERS", "FRAME_BUILDERS", "MESSAGE_IDS", "MESSAGE_NAMES",
            "autopilot_version", "protocol_version", "mission_current", "FLIGHT_SW_VERSION", "CAPABILITIES",
            "hardware_uid"]
 
@@ -110,13 +110,29 @@ def extended_sys_state(v, mod):
     return mod.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, v.landed_state())
 
 
-def odometry(v, mod):
-    (x, y, z), q, (vn, ve, vd), (p, qr, r), (roll, pitch, yaw) = v.published_state()
+def _odometry_values(v):
+    (x, y, z), q, (vn, ve, vd), (p, qr, r), _ = v.published_state()
     # twist in the body FRD frame (child_frame_id): R^T v_ned
     bx, by, bz = _ned_to_body(q, vn, ve, vd)
+    return x, y, z, q, bx, by, bz, p, qr, r
+
+
+def odometry(v, mod):
+    x, y, z, q, bx, by, bz, p, qr, r = _odometry_values(v)
     return mod.MAVLink_odometry_message(v.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, z,
                                         list(q), bx, by, bz, p, qr, r, _NAN_COV, _NAN_COV, v.reset_counter,
                                         mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+_ODOMETRY_FRAME = dialect.frame_packer(dialect.load().MAVLink_odometry_message)
+
+
+def odometry_frame(v, mav) -> bytes:
+    """The frame of :func:`odometry` for link ``mav``, packed without a message object (every period)."""
+    x, y, z, q, bx, by, bz, p, qr, r = _odometry_values(v)
+    return _ODOMETRY_FRAME(mav, v.t_us, x, y, z, q[0], q[1], q[2], q[3], bx, by, bz, p, qr, r, *_NAN_COV, *_NAN_COV,
+                           mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, v.reset_counter,
+                           mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
 
 
 def attitude(v, mod):
@@ -299,6 +315,9 @@ BUILDERS = {
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned, "ESTIMATOR_STATUS": estimator_status,
     "SERVO_OUTPUT_RAW": servo_output_raw,
 }
+
+# Streams packed straight to a frame (name -> fn(vehicle, link's MAVLink) -> bytes): the per-period ones.
+FRAME_BUILDERS = {"ODOMETRY": odometry_frame}
 
 # Message id of each message the vehicle builds (the dialect's MAVLINK_MSG_ID_*; ADRC_ESO_STATE is the project's).
 _DIALECT = dialect.load()

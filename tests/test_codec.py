@@ -126,3 +126,41 @@ def test_the_gate_passes_what_the_generated_decoder_gives():
             (got,) = gate.feed(frame)
             assert _state(got) == _state(mod.MAVLink(None, 0, 0).decode_generated(bytearray(frame)))
     assert gate.rejected_total == 0
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_per_period_frames_without_message_objects_equal_the_messages_frames(signed):
+    from companion.offboard import client
+
+    v = Vehicle(load_vehicle_config("paper"), ControllerParams())
+    rng = random.Random(3)
+    for k in range(5):
+        v.begin_period()
+        a, b = _link(signed, seq=k * 60, stamp=10 + k), _link(signed, seq=k * 60, stamp=10 + k)
+        assert telemetry.odometry_frame(v, a) == generated_frame(telemetry.odometry(v, mod), b)
+        q = [rng.uniform(-1, 1) for _ in range(4)]
+        stamp, thrust = rng.randrange(2 ** 32), rng.uniform(0, 1)
+        sp = client._SET_ATTITUDE_TARGET_FRAME(a, stamp, *q, 0.0, 0.0, 0.0, thrust, 1, 1, 7)
+        msg = mod.MAVLink_set_attitude_target_message(stamp, 1, 1, 7, q, 0.0, 0.0, 0.0, thrust)
+        assert sp == generated_frame(msg, b)
+        assert a.signing.timestamp == b.signing.timestamp and a.seq == b.seq
+        v.step()
+
+
+def test_send_frame_keeps_the_links_books_as_send_does():
+    sent, calls = [], []
+
+    class File:
+        def write(self, buf):
+            sent.append(bytes(buf))
+
+    a, b = mod.MAVLink(File(), 1, 1), mod.MAVLink(File(), 1, 1)
+    a.set_send_callback(calls.append)
+    b.set_send_callback(calls.append)
+    a.seq = b.seq = 255
+    msg = mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+    dialect.send_frame(a, bytes(msg.pack(a)))
+    b.send(msg)
+    assert sent[0] == sent[1] and a.seq == b.seq == 0
+    assert (a.total_packets_sent, a.total_bytes_sent) == (b.total_packets_sent, b.total_bytes_sent)
+    assert calls[0] == sent[0] and calls[1] is msg      # the callback gets the frame (a tlog writer takes both)
