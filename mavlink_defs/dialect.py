@@ -13,9 +13,10 @@ pymavlink that parses it on the other end of a link.
 
 :func:`load` returns the binding with a C-speed CRC installed: the generated
 code computes CRC-16/MCRF4XX (the MAVLink X.25 checksum) in a Python loop
-unless the optional ``fastcrc`` package is present; :func:`mcrf4xx` gets the
-same checksum from :func:`binascii.crc_hqx` (the unreflected CCITT CRC) by
-reflecting the bytes and the result.
+unless the ``fastcrc`` package (a dependency) is present; :func:`mcrf4xx` is
+fastcrc's, or where its wheel is missing the same checksum from
+:func:`binascii.crc_hqx` (the unreflected CCITT CRC) by reflecting the bytes
+and the result (:func:`mcrf4xx_binascii`, ten times slower).
 
 It also installs the hot-path codec every control period goes through (two
 messages per period and link in lockstep): a frame packer
@@ -43,7 +44,7 @@ import sys
 import tempfile
 
 __all__ = ["XML_PATH", "BINDING_PATH", "DIALECT_NAME", "generate_source", "regenerate", "is_current",
-           "mcrf4xx", "load", "frame_v2", "frame_packer", "send_frame"]
+           "mcrf4xx", "mcrf4xx_binascii", "load", "frame_v2", "frame_packer", "send_frame"]
 
 DIALECT_NAME = "adrc_sitl"
 HERE = pathlib.Path(__file__).resolve().parent
@@ -57,9 +58,15 @@ def _rev16(x: int) -> int:
     return (_REVERSE[x & 0xFF] << 8) | _REVERSE[x >> 8]
 
 
-def mcrf4xx(buf, crc: int = 0xFFFF) -> int:
+def mcrf4xx_binascii(buf, crc: int = 0xFFFF) -> int:
     """CRC-16/MCRF4XX of ``buf`` continuing from ``crc`` (the MAVLink checksum), in C via binascii."""
     return _rev16(binascii.crc_hqx(bytes(buf).translate(_REVERSE), _rev16(crc)))
+
+
+try:       # the same checksum from fastcrc (a tenth of the time), where its wheel is installed
+    from fastcrc.crc16 import mcrf4xx
+except ImportError:       # pragma: no cover - the dependency is declared; a platform without its wheel
+    mcrf4xx = mcrf4xx_binascii
 
 
 def _pymavlink_v20_dir() -> pathlib.Path:

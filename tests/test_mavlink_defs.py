@@ -40,7 +40,7 @@ def test_fast_crc_equals_pymavlink_crc(data, seed):
     slow = mod._x25crc_slow()
     slow.crc = seed
     slow.accumulate(data)
-    assert dialect.mcrf4xx(data, seed) == slow.crc
+    assert dialect.mcrf4xx(data, seed) == dialect.mcrf4xx_binascii(data, seed) == slow.crc
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=32)
