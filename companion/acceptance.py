@@ -120,6 +120,10 @@ class SegmentMonitor:
         recent.append((tau, error, abs(yaw_error), tilt, z))
         while recent[0][0] < tau - self._window:
             recent.popleft()
+        return self.within(error)
+
+    def within(self, error: float) -> bool:
+        """False when ``error`` means the flight has diverged: past max_error, or NaN (when max_error is set)."""
         lim = self.accept.max_error
         return lim is None or error <= lim        # NaN or inf: diverged
 

@@ -108,4 +108,5 @@ def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float 
         if not v.armed or v.main != MainMode.OFFBOARD:
             event = "taken_over"    # the vehicle left OFFBOARD or disarmed itself (a failsafe, a crash)
             break
+    c.commit()
     return InProcessFlight(event, c, truth, v)

@@ -249,6 +249,7 @@ class OffboardClient:
         res = c.step(state, landed)
         self._send_setpoint(res.setpoint)
         self.latency_ns.append(time.perf_counter_ns() - self._t_rx)
+        c.commit()                  # the state's bookkeeping, after the answer: the vehicle integrates meanwhile
         if res.event is None:
             self.last_mission_usec = state.time_usec
             if self._csv is not None:

@@ -134,11 +134,11 @@ class ControlStep:
         self.timeline: Timeline | None = None
         self.t0_usec: int | None = None
         self.keep_rows = keep_rows
-        self.rows: list[tuple] = []          # every row, when keep_rows
-        self.last_row: tuple | None = None
+        self._rows: list[tuple] = []         # every row, when keep_rows
+        self._last_row: tuple | None = None
         self._abs_sum = [0.0, 0.0, 0.0, 0.0]
         self._peak = [0.0, 0.0, 0.0, 0.0]
-        self.samples = 0
+        self._samples = 0
         self.clamped = 0
         self.saturated_steps = 0
         self._euler_prev: tuple | None = None
@@ -147,6 +147,7 @@ class ControlStep:
         self.aborted: str | None = None      # "diverged" / "land_timeout": the mission ended unflown
         self.outcomes: list[dict] = []       # per finished segment: its acceptance criteria, measured
         self._monitor: tuple[int, SegmentMonitor] | None = None
+        self._pending: tuple | None = None   # (row, error) of the answered state, until commit()
 
     # -- helpers -----------------------------------------------------------------------------
     def _continuous(self, state: VehicleState) -> tuple[float, float, float]:
@@ -215,7 +216,9 @@ class ControlStep:
             self.yaw_shaper.reset((state.psi if self._euler_prev is None else self._euler_prev[2],))
 
     def step(self, state: VehicleState, landed: bool | None = None) -> StepResult:
-        """One control period at this state; ``landed`` is the vehicle's own landed state if known."""
+        """One control period at this state; ``landed`` is the vehicle's own landed state if known.  The
+        answer comes first; the state's bookkeeping waits for :meth:`commit` (or the next call)."""
+        self.commit()
         if self.aborted is not None:      # asked again after the end: the same answer, nothing re-judged
             return StepResult(self.neutral(state, idle=self.aborted == "land_timeout"), self.aborted,
                               len(self.mission.segments))
@@ -247,28 +250,61 @@ class ControlStep:
         if sat:
             self.saturated_steps += 1
         sp, thrust = self._setpoint(state.time_usec, phi_d, theta_d, psi_d, U1)
-        row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
-               state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0)
-        self.last_row = row
-        if self.keep_rows:
-            self.rows.append(row)
-        self.samples += 1
-        acc, peak = self._abs_sum, self._peak
-        for k, e in enumerate((abs(rx - state.x), abs(ry - state.y), abs(rz - state.z), abs(rpsi - psi))):
-            acc[k] += e
-            if e > peak[k]:
-                peak[k] = e
         err = math.sqrt((rx - state.x) ** 2 + (ry - state.y) ** 2 + (rz - state.z) ** 2)
         if not math.isfinite(U1 + phi_d + theta_d):
             err = math.inf      # the loop's output is no command: the flight has diverged
-        if not self._watch(i, tau, err, wrap_near(rpsi - psi, 0.0), phi, theta, state.z):
+        row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
+               state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0)
+        self._pending = (row, err)
+        if not self._monitor_for(i).within(err):
+            self.commit()
             self._abort(i, "diverged")
             return StepResult(self.neutral(state), "diverged", i)
         return StepResult(sp, None, i)
 
+    @property
+    def last_row(self) -> tuple | None:
+        """The record row of the last answered state."""
+        self.commit()
+        return self._last_row
+
+    @property
+    def rows(self) -> list[tuple]:
+        """Every record row (with ``keep_rows``)."""
+        self.commit()
+        return self._rows
+
+    @property
+    def samples(self) -> int:
+        """States answered by the position loop."""
+        self.commit()
+        return self._samples
+
+    def commit(self) -> None:
+        """The bookkeeping of the last answered state: its record row, the IAE sums and peaks, the segment's
+        acceptance monitor.  A caller that answers first calls it after sending the set-point (the vehicle
+        integrates meanwhile); :meth:`step`, :meth:`metrics` and :meth:`failure` call it too, so nothing is
+        ever left out."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        row, err = pending
+        self._last_row = row
+        if self.keep_rows:
+            self._rows.append(row)
+        self._samples += 1
+        tau, _, i, rx, ry, rz, rpsi, x, y, z, phi, theta, psi = row[:13]
+        acc, peak = self._abs_sum, self._peak
+        for k, e in enumerate((abs(rx - x), abs(ry - y), abs(rz - z), abs(rpsi - psi))):
+            acc[k] += e
+            if e > peak[k]:
+                peak[k] = e
+        self._monitor[1].add(tau, err, wrap_near(rpsi - psi, 0.0), phi, theta, z)
+
     # -- acceptance -------------------------------------------------------------------------------
-    def _watch(self, i: int, tau: float, err: float, yaw_err: float, phi: float, theta: float, z: float) -> bool:
-        """Feed segment i's monitor (finishing the one before); False when the flight has diverged."""
+    def _monitor_for(self, i: int) -> SegmentMonitor:
+        """Segment i's acceptance monitor (finishing the one before at a segment change)."""
         if self._monitor is None or self._monitor[0] != i:
             self._finish_segment()
             tl = self.timeline
@@ -276,7 +312,7 @@ class ControlStep:
             ground = tl.ctx.ground_z if self.mission.takes_off else None
             self._monitor = (i, SegmentMonitor(acceptance(seg), ground, seg.end(start, tl.ctx).z,
                                                seg.settle_time(start, tl.ctx)))
-        return self._monitor[1].add(tau, err, yaw_err, phi, theta, z)
+        return self._monitor[1]
 
     def _finish_segment(self) -> None:
         if self._monitor is None:
@@ -302,6 +338,7 @@ class ControlStep:
 
     def failure(self) -> str:
         """The first failed criterion of the flight as a sentence; "" when every segment passed."""
+        self.commit()
         for out in self.outcomes:
             for name, c in out["criteria"].items():
                 if not c["passed"]:
@@ -312,6 +349,7 @@ class ControlStep:
 
     def metrics(self) -> dict:
         """IAE per axis (eq. (49), rectangle rule as the in-process runner), peak |error|, time flown."""
+        self.commit()
         if not self.samples:
             return flight_metrics([], self.T)
         return {"iae": {a: v * self.T for a, v in zip(AXES, self._abs_sum)},
