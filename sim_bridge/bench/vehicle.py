@@ -3,9 +3,12 @@
 * :func:`bench_lockstep` - a vehicle process in lockstep (paper profile,
   armed in OFFBOARD and hovering: ADRC-GPC attitude loop and RK4 physics
   run every period; T = 5 ms, 1 ms physics step, ODOMETRY every period)
-  and a minimal pymavlink responder in this process that answers every
-  ODOMETRY with a hover set-point stamped with its time; reports control periods per wall
-  second and the speed-up over real time.  ``streams="default"`` keeps every
+  and a minimal responder in this process that answers every
+  ODOMETRY with a hover set-point stamped with its time (pymavlink arms it; the timed runs read
+  the socket directly, find ODOMETRY by its message id, take its time stamp from the payload and
+  answer with one frame packed by :func:`mavlink_defs.dialect.frame_packer`, polling before it
+  sleeps as the companion does); reports control periods per wall second and the speed-up over
+  real time.  ``streams="default"`` keeps every
   PX4 default stream on both links; ``"odometry"`` turns all but ODOMETRY and
   HEARTBEAT off with SET_MESSAGE_INTERVAL.
 * :func:`bench_realtime_jitter` - a real-time vehicle with ODOMETRY at
@@ -16,11 +19,14 @@ Both return plain dicts; figures are wall-clock measurements of this host.
 """
 from __future__ import annotations
 
+import select
 import statistics
+import struct
 import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlink_defs import dialect
 from mavlink_defs.px4 import BASE_MODE_ARMED, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 from sim_bridge.telemetry import MESSAGE_IDS, OFFBOARD_RATES
@@ -43,6 +49,48 @@ def _only_odometry(client: Client) -> None:
             client.set_interval(MESSAGE_IDS[name], -1)
 
 
+_ODOMETRY_ID = mavlink.MAVLINK_MSG_ID_ODOMETRY
+_STAMP = struct.Struct("<Q")
+_SET_ATTITUDE_TARGET = dialect.frame_packer(dialect.load().MAVLink_set_attitude_target_message)
+
+
+def _odometry_stamps(data: bytes):
+    """time_usec of every ODOMETRY frame in one datagram (unsigned MAVLink 2 frames, the bench's link)."""
+    i, n = 0, len(data)
+    while i + 12 <= n and data[i] == 0xFD:
+        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16) == _ODOMETRY_ID:
+            yield _STAMP.unpack_from(data, i + 10)[0]
+        i += size
+
+
+def _respond(client: Client, periods: int, spin: float = 0.0003) -> float:
+    """Answer ``periods`` states with a hover set-point; the wall time it took (from the first state)."""
+    sock, mav = client.conn.port, client.mav
+    frame = _SET_ATTITUDE_TARGET
+    dest = None
+    n, t0 = 0, None
+    while n < periods:
+        end = time.perf_counter() + spin
+        while True:
+            try:
+                data, addr = sock.recvfrom(65535)
+                break
+            except BlockingIOError:
+                if time.perf_counter() > end:
+                    if not select.select([sock], [], [], 2.0)[0]:
+                        raise RuntimeError(f"vehicle stopped sending ODOMETRY (period {n})")
+        for stamp in _odometry_stamps(data):
+            if t0 is None:
+                t0 = time.perf_counter()
+            # Hover: thrust = MPC_THR_HOVER of the paper profile, level attitude.
+            sock.sendto(frame(mav, stamp // 1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.05, 1, 1, TYPE_MASK_ATTITUDE),
+                        addr)
+            mav.seq = (mav.seq + 1) % 256
+            n += 1
+    return time.perf_counter() - t0
+
+
 def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int = 3) -> dict:
     """Lockstep speed with a minimal responder; median over ``repeats`` runs of ``periods`` periods."""
     vp, client, gcs = _start("paper", "--lockstep")
@@ -53,32 +101,29 @@ def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int =
             _only_odometry(client)
         mav = client.mav
         conn = client.conn
-        rates = []
         armed = False
-        for run in range(repeats + 1):       # the first run warms up, locks, switches to OFFBOARD and arms
-            n = 0
-            t0 = None
-            while n < periods:
-                m = conn.recv_match(type=["ODOMETRY", "HEARTBEAT"], blocking=True, timeout=2.0)
-                if m is None:
-                    raise RuntimeError(f"vehicle stopped sending ODOMETRY (run {run}, period {n})")
-                if m.get_type() == "HEARTBEAT":
-                    armed = bool(m.base_mode & BASE_MODE_ARMED)
-                    continue
-                if t0 is None:
-                    t0 = time.perf_counter()
-                # Hover: thrust = MPC_THR_HOVER of the paper profile, level attitude.
-                mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, TYPE_MASK_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
-                                             0.0, 0.0, 0.0, 0.05)
-                n += 1
-                if run == 0 and n == 200:
-                    mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MainMode.OFFBOARD, 0, 0, 0, 0, 0)
-                if run == 0 and n == 400:
-                    mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-            rates.append(periods / (time.perf_counter() - t0))
+        n = 0
+        while n < 600:       # warm up, lock, switch to OFFBOARD and arm (pymavlink: the commands and their ACKs)
+            m = conn.recv_match(type=["ODOMETRY", "HEARTBEAT"], blocking=True, timeout=2.0)
+            if m is None:
+                raise RuntimeError(f"vehicle stopped sending ODOMETRY (warm-up, period {n})")
+            if m.get_type() == "HEARTBEAT":
+                armed = bool(m.base_mode & BASE_MODE_ARMED)
+                continue
+            mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, TYPE_MASK_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
+                                         0.0, 0.0, 0.0, 0.05)
+            n += 1
+            if n == 200:
+                mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MainMode.OFFBOARD, 0, 0, 0, 0, 0)
+            if n == 400:
+                mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        if not armed:
+            m = client.wait("HEARTBEAT", 2.0, lambda h: h.base_mode & BASE_MODE_ARMED)
+            armed = m is not None
         if not armed:
             raise RuntimeError("the vehicle did not arm in OFFBOARD")
-        rates = rates[1:]
+        conn.port.setblocking(False)
+        rates = [periods / _respond(client, periods) for _ in range(repeats)]
         med = statistics.median(rates)
         return {"bench": "lockstep", "streams": streams, "periods": periods, "repeats": repeats,
                 "periods_per_s_median": med, "realtime_factor_median": med * 0.005,
