@@ -163,15 +163,26 @@ def _make_fast_decode(mod):
     crc_fn = mod.mcrf4xx if getattr(mod, "mcrf4xx", None) is not None else mcrf4xx
 
     def plan_for(cls):
+        """The class's unpacker and a builder compiled once: ``build(t)`` makes the message from the unpacked
+        tuple as the generated decoder does (fields in declaration order, arrays as lists, strings cut at
+        the first trailing NUL run), in one call instead of a loop over the fields."""
         order_map, len_map = cls.orders, cls.lengths
-        plain = sum(len_map) == len(len_map) and "s" not in cls.unpacker.format
-        if plain:
-            items = list(order_map)
-        elif sum(len_map) == len(len_map):
+        if sum(len_map) == len(len_map):
             items = [(o, 1) for o in order_map]
         else:
             items = [(sum(len_map[:o]), len_map[o]) for o in order_map]
-        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, tuple(items), plain)
+        zero = cls.unpacker.unpack(bytes(cls.unpacker.size))
+        parts = []
+        for a, k in items:
+            if isinstance(zero[a], bytes):
+                parts.append(f"t[{a}].rstrip(NUL)")
+            elif k == 1:
+                parts.append(f"t[{a}]")
+            else:
+                parts.append(f"list(t[{a}:{a + k}])")
+        scope = {"cls": cls, "NUL": b"\x00"}
+        exec(f"def build(t):\n    return cls({', '.join(parts)})\n", scope)   # noqa: S102 - indices only
+        plan = (cls, cls.unpacker, cls.unpacker.size, cls.crc_extra, scope["build"])
         plans[cls.id] = plan
         return plan
 
@@ -193,7 +204,7 @@ def _make_fast_decode(mod):
             if cls is None:
                 return unknown(msgid, msgbuf)
             plan = plan_for(cls)
-        cls, unpacker, csize, crc_extra, items, plain = plan
+        cls, unpacker, csize, crc_extra, build = plan
         crc = msgbuf[n - tail] | (msgbuf[n - tail + 1] << 8)
         if not crc_checked and crc_fn(bytes(msgbuf[1:n - tail]) + bytes((crc_extra,))) != crc:
             return self.decode_generated(msgbuf)   # raises the generated error
@@ -204,15 +215,8 @@ def _make_fast_decode(mod):
                 t = unpacker.unpack(bytes(msgbuf[10:n - tail]) + bytes(csize - mlen))
         except struct.error:
             return self.decode_generated(msgbuf)
-        if plain:        # no arrays, no strings: the fields in declaration order
-            args = [t[o] for o in items]
-        else:
-            args = [t[a] if k == 1 or isinstance(t[a], bytes) else list(t[a:a + k]) for a, k in items]
-            for i, a in enumerate(args):
-                if isinstance(a, bytes):
-                    args[i] = a.rstrip(b"\x00")
         try:
-            m = cls(*args)
+            m = build(t)
         except Exception:
             return self.decode_generated(msgbuf)
         if tail > 2:

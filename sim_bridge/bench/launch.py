@@ -2,8 +2,9 @@
 
 * lockstep: wall time of the flight (mission start to mission end, as the
   companion stamps them) for the paper's 10 s set-point experiment, its ratio
-  to real time (target: 3 s or less, 30x), and the processes' start-up
-  (launch to first mission step) reported separately;
+  to real time (target: 0.2 s or less, 50x) and to the in-process run of the
+  same experiment measured between the launches (target: 4 or less), and the
+  processes' start-up (launch to first mission step) reported separately;
 * real time: how long the companion takes to answer each state, seen from
   both ends: inside the companion (datagram read to setpoint sent) and from
   the vehicle's own log (ODOMETRY sent to the matching SET_ATTITUDE_TARGET
@@ -17,6 +18,8 @@ import argparse
 import pathlib
 import statistics
 import tempfile
+
+from sim_bridge.bench import median_time
 
 __all__ = ["run", "bench_lockstep", "bench_realtime", "answer_latencies"]
 
@@ -62,7 +65,12 @@ def _pct(values, p):
 
 
 def bench_lockstep(repeat: int = 5) -> dict:
-    flights, startups, totals = [], [], []
+    """The lockstep launch of the set-point mission, each run beside the in-process run of its experiment (a
+    noisy host slows both alike: the ratio of the medians is the figure to compare)."""
+    from sim_bridge.experiment import load_experiment, run_experiment
+    exp = load_experiment("setpoint")
+    run_experiment(exp, "adrc-gpc")           # designs the GPC laws once (cached), as the core suite does
+    flights, startups, totals, inproc = [], [], [], []
     with tempfile.TemporaryDirectory() as root:
         for _ in range(repeat):
             s = _launch("setpoint", False, root)
@@ -72,8 +80,11 @@ def bench_lockstep(repeat: int = 5) -> dict:
             flights.append(t["flight_wall_s"])
             startups.append(t["startup_s"])
             totals.append(t["total_wall_s"])
+            inproc.append(median_time(lambda: run_experiment(exp, "adrc-gpc"), 3))
     flight = statistics.median(flights)
-    return {"flight_wall_s": flight, "realtime_factor": 10.0 / flight, "target_s": 3.0, "meets_target": flight <= 3.0,
+    inprocess = statistics.median(inproc)
+    return {"flight_wall_s": flight, "realtime_factor": 10.0 / flight, "target_s": 0.2, "meets_target": flight <= 0.2,
+            "inprocess_s": inprocess, "vs_inprocess": flight / inprocess, "vs_inprocess_target": 4.0,
             "startup_s": statistics.median(startups), "total_wall_s": statistics.median(totals), "runs": repeat}
 
 
