@@ -82,7 +82,7 @@ def quaternion_to_euler(q):
     n = quaternion_norm(q)
     if not (n > 0 and math.isfinite(n)):
         raise ValueError(f"quaternion {tuple(q)} has no direction")
-    w, x, y, z = (c / n for c in q)
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -117,16 +117,22 @@ def nearest_euler(euler, near):
     """The ZYX triple equivalent to ``euler`` (the same rotation) closest to ``near``.
 
     Candidates are (phi, theta, psi) and (phi + pi, pi - theta, psi + pi), each
-    angle shifted by multiples of 2 pi toward ``near``.
+    angle shifted by multiples of 2 pi toward ``near`` (:func:`wrap_near`, written out: this runs every
+    control period).
     """
     phi, theta, psi = euler
-    best = None
-    for c in ((phi, theta, psi), (phi + math.pi, math.pi - theta, psi + math.pi)):
-        w = tuple(wrap_near(a, r) for a, r in zip(c, near))
-        d = sum((a - r) ** 2 for a, r in zip(w, near))
-        if best is None or d < best[0]:
-            best = (d, w)
-    return best[1]
+    r1, r2, r3 = near
+    tau, pi = 2 * math.pi, math.pi
+    a1 = phi + tau * round((r1 - phi) / tau)
+    a2 = theta + tau * round((r2 - theta) / tau)
+    a3 = psi + tau * round((r3 - psi) / tau)
+    b1, b2, b3 = phi + pi, pi - theta, psi + pi
+    b1 = b1 + tau * round((r1 - b1) / tau)
+    b2 = b2 + tau * round((r2 - b2) / tau)
+    b3 = b3 + tau * round((r3 - b3) / tau)
+    if (b1 - r1) ** 2 + (b2 - r2) ** 2 + (b3 - r3) ** 2 < (a1 - r1) ** 2 + (a2 - r2) ** 2 + (a3 - r3) ** 2:
+        return (b1, b2, b3)
+    return (a1, a2, a3)
 
 
 def quaternion_rotate(q, v):

@@ -172,6 +172,23 @@ def test_gate_never_raises_on_corrupted_frames(noise, where):
 
 
 # ---------------------------------------------------------------- frames
+angle = st.floats(-20, 20, allow_nan=False)
+
+
+@given(st.tuples(angle, angle, angle), st.tuples(angle, angle, angle), st.booleans())
+@settings(max_examples=300, deadline=None)
+def test_nearest_euler_is_its_definition_to_the_last_bit(euler, near, close):
+    """The written-out nearest_euler against its definition: both candidates wrapped toward ``near`` by
+    wrap_near, the nearer kept (the first on a tie)."""
+    if close:
+        near = tuple(e + d for e, d in zip(euler, (1e-12, math.pi, -2 * math.pi)))
+    phi, theta, psi = euler
+    cands = [tuple(frames.wrap_near(a, r) for a, r in zip(c, near))
+             for c in ((phi, theta, psi), (phi + math.pi, math.pi - theta, psi + math.pi))]
+    d = [sum((a - r) ** 2 for a, r in zip(c, near)) for c in cands]
+    assert frames.nearest_euler(euler, near) == (cands[1] if d[1] < d[0] else cands[0])
+
+
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-6, 6))
 @settings(max_examples=200, deadline=None)
 def test_nearest_euler_recovers_integrated_angles(phi, theta, psi):
