@@ -11,7 +11,10 @@ receives passes the single inbound gate (:class:`mavlink_defs.gate.InboundGate`)
 before any handler sees it.  Rejections are counted by reason (SYS_STATUS
 errors_comm and errors_count1..4) and reported by a STATUSTEXT warning at
 most once a second.  The frames a link queues while handling one period or
-one burst of input leave in one datagram (PX4 batches its UDP sends too).
+one burst of input leave in one datagram (PX4 batches its UDP sends too),
+except the offboard link's ODOMETRY, which leaves alone the moment it is
+packed: in lockstep the companion works on it while the vehicle builds the
+period's other streams and writes its logs (:meth:`VehicleServer.commit`).
 
 Lockstep handshake (docs/architecture.md).  Each control period at
 simulation time t the vehicle latches its state, publishes the streams that
