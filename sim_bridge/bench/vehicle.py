@@ -13,12 +13,15 @@
   HEARTBEAT off with SET_MESSAGE_INTERVAL.
 * :func:`bench_realtime_jitter` - a real-time vehicle with ODOMETRY at
   200 Hz; reports the receive-time period statistics (median, p99, max
-  deviation from 5 ms).
+  deviation from 5 ms) and the vehicle's CPU time per wall second
+  (``cpu_fraction``: its pacing sleeps in ``select`` to 0.4 ms before each
+  period, then polls).
 
 Both return plain dicts; figures are wall-clock measurements of this host.
 """
 from __future__ import annotations
 
+import os
 import select
 import statistics
 import struct
@@ -134,6 +137,16 @@ def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int =
         vp.stop()
 
 
+def _cpu_seconds(pid: int) -> float | None:
+    """CPU time (user + system) of process ``pid`` so far, from /proc (None where there is none)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime, stime
+
+
 def bench_realtime_jitter(seconds: float = 5.0) -> dict:
     """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver."""
     vp, client, gcs = _start("realistic", "--realtime")
@@ -146,17 +159,20 @@ def bench_realtime_jitter(seconds: float = 5.0) -> dict:
         while time.perf_counter() < t_end:
             conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.1)
         stamps = []
-        t_end = time.perf_counter() + seconds
+        cpu0, t0 = _cpu_seconds(vp.proc.pid), time.perf_counter()
+        t_end = t0 + seconds
         while time.perf_counter() < t_end:
             m = conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.5)
             if m is not None:
                 stamps.append(time.perf_counter())
+        cpu1, t1 = _cpu_seconds(vp.proc.pid), time.perf_counter()
+        cpu = (cpu1 - cpu0) / (t1 - t0) if cpu0 is not None and cpu1 is not None else float("nan")
         d = [b - a for a, b in zip(stamps, stamps[1:])]
         dev = sorted(abs(x - 0.005) for x in d)
         p99 = dev[int(0.99 * (len(dev) - 1))] if dev else float("nan")
         return {"bench": "realtime_jitter", "samples": len(d), "period_median_ms": statistics.median(d) * 1e3,
                 "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": p99 * 1e3,
-                "abs_dev_max_ms": dev[-1] * 1e3 if dev else float("nan")}
+                "abs_dev_max_ms": dev[-1] * 1e3 if dev else float("nan"), "cpu_fraction": cpu}
     finally:
         client.close()
         gcs.close()
@@ -178,7 +194,7 @@ def run(repeat: int = 3) -> dict:
         "realtime_odometry_200hz": {"period_median_ms": rt["period_median_ms"],
                                     "abs_dev_median_ms": rt["abs_dev_median_ms"],
                                     "abs_dev_p99_ms": rt["abs_dev_p99_ms"], "target_p99_ms": 1.0,
-                                    "abs_dev_max_ms": rt["abs_dev_max_ms"]},
+                                    "abs_dev_max_ms": rt["abs_dev_max_ms"], "cpu_fraction": rt["cpu_fraction"]},
     }
 
 
