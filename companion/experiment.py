@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from companion.config import load_mapping, shipped_file
-from companion.control.params import CONTROLLER_KINDS, ControllerParams
+from companion.control.eso import DISCRETIZATIONS
+from companion.control.params import CONTROLLER_KINDS, FEEDBACKS, ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, field
 from companion.reference import ReferenceParams
 
@@ -33,18 +34,37 @@ PID_READINGS = {"printed": None, "pz40": {"z": {"kp": 40.0}}}
 
 @dataclass(frozen=True)
 class Readings:
-    """Readings of what the paper prints ambiguously; the defaults are what we fly (README, "Where we differ").
+    """Readings of what the paper prints ambiguously, the defaults the ones that fit Tables 2-4 best (README,
+    "Where we differ from the paper": the fit of every combination, and what each other reading gives).
 
-    ``pid``: the position PID gains as printed, or with P_z = 40.  ``angles``: the attitude eq. (4) divides
-    U_z by, U1 = U_z / (cos phi cos theta): the desired angles of eq. (5)-(6) just computed, the measured ones,
-    or the measured ones with cos phi cos theta floored at cos 60 deg (``measured-bounded``: the measured form
-    diverges once the attitude swings past pi/2, see ``sim_bridge.experiment``).  ``angles`` acts in the
-    in-process runner only: a flight plan (launch, companion) and the batch simulator refuse another one.
+    ``pid``: the position PID gains as printed, or with P_z = 40 (default).  ``feedback``: the output the GPC law
+    of both loops feeds back, the measured y as eq. (28) prints (``measurement``, default) or the ESO estimate z1
+    (``estimate``).  ``eso``: the discrete form of the ESOs of eq. (9) in both loops, the forward-Euler one
+    (``euler``, default) or the ZOH current observer (``zoh-current``; :mod:`companion.control.eso`).  These three
+    are the paper's controller values as this experiment reads them: the layer under an airframe's design (which
+    replaces the paper's values), the experiment's ``control:`` and the mission's
+    (:func:`companion.flightplan.control_layers`).
+    ``angles``: the attitude eq. (4) divides U_z by, U1 = U_z / (cos phi cos theta): the desired angles of eq.
+    (5)-(6) just computed (default), the measured ones, or the measured ones with cos phi cos theta floored at
+    cos 60 deg (``measured-bounded``: the measured form diverges once the attitude swings past pi/2, see
+    ``sim_bridge.experiment``).  ``angles`` acts in the in-process runner only: a flight plan (launch,
+    companion) and the batch simulator refuse another one.  The noise reading is the vehicle's
+    (``conditions.noise.convention``, ``sim_bridge.dynamics.NoiseParams``).
     """
 
-    pid: str = field("printed", choices=tuple(PID_READINGS), doc="position PID gains: as printed, or P_z = 40")
+    pid: str = field("pz40", choices=tuple(PID_READINGS), doc="position PID gains: as printed, or P_z = 40")
+    feedback: str = field("measurement", choices=FEEDBACKS,
+                          doc="output the GPC of both loops feeds back: y as eq. (28) prints, or the ESO estimate z1")
+    eso: str = field("euler", choices=DISCRETIZATIONS, doc="discrete ESO form of both loops")
     angles: str = field("desired", choices=("desired", "measured", "measured-bounded"),
                         doc="attitude eq. (4) is evaluated at")
+
+    def overrides(self) -> Overrides[ControllerParams]:
+        """The controller readings (``pid``, ``feedback``, ``eso``) as an override of the paper's values."""
+        loop = {"gpc": {"feedback": self.feedback}, "eso": {"discretization": self.eso}}
+        pid = PID_READINGS[self.pid]
+        position = {**loop, "pid": pid} if pid is not None else loop
+        return Overrides(ControllerParams, {"position": position, "attitude": loop}, "readings")
 
 
 @dataclass(frozen=True)
@@ -82,17 +102,13 @@ class ExperimentSpec:
             raise ConfigError("", f"conditions.{key}", f"expected a list of 3 numbers, got {v!r}")
         return tuple(float(c) for c in v)
 
-    def reading_overrides(self) -> Overrides[ControllerParams] | None:
-        """This experiment's PID reading as an override of the paper's values (None: as printed)."""
-        pid = PID_READINGS[self.readings.pid]
-        return None if pid is None else Overrides(ControllerParams, {"position": {"pid": pid}}, "readings.pid")
+    def reading_overrides(self) -> Overrides[ControllerParams]:
+        """This experiment's controller readings as an override of the paper's values (:meth:`Readings.overrides`)."""
+        return self.readings.overrides()
 
     def controller_params(self) -> ControllerParams:
-        """The paper's values (in this experiment's PID reading) with its ``control:`` applied."""
-        base = ControllerParams()
-        reading = self.reading_overrides()
-        if reading is not None:
-            base = reading.apply(base)
+        """The paper's values in this experiment's readings, with its ``control:`` applied."""
+        base = self.reading_overrides().apply(ControllerParams())
         return self.control.apply(base) if self.control is not None else base
 
 

@@ -21,8 +21,8 @@ from companion.control.schema import ConfigError, Overrides, build, to_mapping
 from companion.experiment import ExperimentSpec, experiment_spec
 from companion.mission import Mission, build_mission, mission_experiment, mission_path, mission_to_mapping
 
-__all__ = ["FlightPlan", "plan_for", "load_flight_plan", "flight_plan_from_run_plan", "read_run_plan",
-           "RUN_PLAN_BLOCKS"]
+__all__ = ["FlightPlan", "plan_for", "control_layers", "load_flight_plan", "flight_plan_from_run_plan",
+           "read_run_plan", "RUN_PLAN_BLOCKS"]
 
 RUN_PLAN_BLOCKS = ("mission", "experiment", "control", "vehicle", "launch")
 
@@ -52,6 +52,16 @@ class FlightPlan:
 _READ = object()
 
 
+def control_layers(exp: ExperimentSpec | None, profile: str | None, vehicle_attitude: Overrides | None = None
+                   ) -> list[Overrides | None]:
+    """The controller parameter layers of a flight up to its experiment (:func:`companion.config.resolve_control`
+    applies each over the one before): the experiment's readings of the paper's values
+    (:meth:`companion.experiment.ExperimentSpec.reading_overrides`), the airframe's design for ``profile`` (it
+    replaces the paper's values), the vehicle's own attitude loop, the experiment's ``control:``."""
+    return [exp.reading_overrides() if exp is not None else None, *airframe_layers(profile, vehicle_attitude),
+            exp.control if exp is not None else None]
+
+
 def plan_for(mission: Mission, where: str = "", params: Overrides | None = None, controller: str | None = None,
              profile: str | None = None, vehicle_attitude: Overrides | None = None,
              experiment=_READ) -> FlightPlan:
@@ -62,9 +72,7 @@ def plan_for(mission: Mission, where: str = "", params: Overrides | None = None,
     if exp is not None and exp.readings.angles != "desired":
         raise ConfigError(where, "experiment.readings.angles", f"value {exp.readings.angles!r} is flown by "
                           "`adrc-sitl reproduce` only; the companion's loop evaluates eq. (4) at the desired angles")
-    layers = [*airframe_layers(profile or mission.profile, vehicle_attitude),
-              exp.reading_overrides() if exp is not None else None,
-              exp.control if exp is not None else None, mission.control, params]
+    layers = [*control_layers(exp, profile or mission.profile, vehicle_attitude), mission.control, params]
     control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None)
     return FlightPlan(mission, exp, control)
 

@@ -17,7 +17,11 @@ gain b than the b0 the ESO assumes, and different drag and inertia coupling:
 the (b - b0) u and a_1 terms of eq. (7).
 
 Disturbances of eq. (50) act on the three attitude accelerations.  Noise
-"power" follows Simulink's band-limited white noise: variance = power / Ts.
+"power" P follows Simulink's band-limited white noise (Section V-B gives
+powers, that block's parameter): a sample of variance P / Ts every Ts, held
+in between, Ts 0.1 s as the block's default (``convention: simulink``);
+``convention: per-period`` draws a sample of variance P / Ts every control
+period instead.
 
 Coupling terms.  Eq. (1) prints theta' psi' in all three attitude equations;
 the usual Euler-Lagrange model has phi' psi' in the pitch equation and
@@ -92,14 +96,19 @@ class DisturbanceParams:
 
 @dataclass(frozen=True)
 class NoiseParams:
-    """Band-limited white measurement noise, Simulink convention: variance = power / sample_time."""
+    """Band-limited white measurement noise as Simulink's block draws it: variance = power / sample_time, each
+    sample held sample_time (default 0.1 s, the block's); ``per-period`` draws one every control period."""
 
     position_power: float = field(0.0, ge=0, doc="m^2 s")
     attitude_power: float = field(0.0, ge=0, doc="rad^2 s")
-    sample_time: float = field(0.005, gt=0, doc="noise sample time Ts, s")
-    convention: str = field("per-period", choices=("per-period", "simulink"),
-                            doc="per-period: a new sample every control period; simulink: band-limited white "
-                                "noise, each sample held for sample_time (a whole number of control periods)")
+    sample_time: float = field(0.1, gt=0, doc="noise sample time Ts, s")
+    convention: str = field("simulink", choices=("simulink", "per-period"),
+                            doc="simulink: band-limited white noise, each sample held for sample_time (a whole "
+                                "number of control periods); per-period: a new sample every control period")
+
+    @property
+    def enabled(self) -> bool:
+        return self.position_power > 0 or self.attitude_power > 0
 
     @property
     def position_sigma(self) -> float:
@@ -344,9 +353,9 @@ class QuadrotorDynamics:
 
 
 def noise_hold(noise: NoiseParams, T: float) -> int:
-    """Control periods each noise sample is held: 1 per period; Ts / T for Simulink's band-limited white noise
-    (a sample of variance P / Ts every Ts, held), Ts a whole number of control periods."""
-    if noise.convention == "per-period":
+    """Control periods each noise sample is held: Ts / T for Simulink's band-limited white noise (a sample of
+    variance P / Ts every Ts, held), Ts a whole number of control periods; 1 per period, and without noise."""
+    if noise.convention == "per-period" or not noise.enabled:
         return 1
     n = noise.sample_time / T
     if abs(n - round(n)) > 1e-9 or round(n) < 1:

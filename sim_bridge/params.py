@@ -5,7 +5,8 @@ float field, as PX4 does), a default and a range.  The attitude-loop
 parameters map onto :class:`companion.control.params.AttitudeLoopParams`
 (the laws of Section III: ESO eq. (8)-(11), ADRC eq. (12), GPC eq. (23)-(28),
 PID), and their ranges are that dataclass's own field limits, so the file
-and the wire accept the same values.
+and the wire accept the same values.  The fields no parameter maps (the
+GPC's feedback of eq. (28) and its constraints) keep the configured loop's.
 
 :class:`ParamStore` holds the values, checks a set (range, type, and the
 cross-field rule Nu <= N by building the dataclass), and persists changes to
@@ -149,6 +150,7 @@ class ParamStore:
     def __init__(self, base_attitude: AttitudeLoopParams | None = None, overrides: dict | None = None,
                  persist_path: str | os.PathLike | None = None, where: str = "params", T: float | None = None):
         base = base_attitude or AttitudeLoopParams()
+        self._base = base   # what no parameter sets (the GPC's feedback and constraints) stays the base's
         self.T = T   # control period: with it, a change must also give a law that can be designed
         self.persist_error: str | None = None    # the last save's failure (None: saved)
         self.persist_notice: str | None = None   # a failure not reported yet
@@ -257,7 +259,7 @@ class ParamStore:
             for p in s.path[:-1]:
                 d = d.setdefault(p, {})
             d[s.path[-1]] = v
-        return build(AttitudeLoopParams, data, "params")
+        return build(AttitudeLoopParams, data, "params", base=self._base)
 
     def attitude_params(self) -> AttitudeLoopParams:
         return self._build(self.values)

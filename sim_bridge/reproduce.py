@@ -29,6 +29,12 @@ Readings (``--reading NAME``, repeatable; ``--readings``: all of
 prints ambiguously and print each beside the default, cell by cell, with the
 mean |relative error| over the cells (:func:`fit_error`).  A reading is a set
 of keys over the experiment file (:class:`Reading`); ``a+b`` combines two.
+Each question the paper leaves open has its readings (:data:`DIMENSIONS`:
+the noise of Section V-B, the output eq. (28) feeds back, the position PID's
+P_z, the discrete form of the ESO of eq. (9), the angles of eq. (4)), the
+default's first: the experiment files fly the combination that fits Tables
+2-4 best.  ``--combinations`` flies every combination (:func:`combinations`,
+:func:`combination_tables`) and ranks them by that fit.
 :func:`differences_markdown` gives the README's "Where we differ from the
 paper" from these runs.
 """
@@ -36,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import itertools
 import math
 import os
 import pathlib
@@ -56,9 +63,10 @@ from sim_bridge.experiment import Experiment, Wire, experiment_from_mapping, pap
 from sim_bridge.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
 
 __all__ = ["add_arguments", "run", "load_configs", "reproduce_tables", "format_table", "DEFAULT_SEEDS",
-           "is_noisy", "seed_list", "cell_stats", "default_jobs", "Reading", "READINGS", "reading_named",
+           "is_noisy", "seed_list", "cell_stats", "default_jobs", "Reading", "READINGS", "DIMENSIONS", "reading_named",
+           "combinations", "combination_tables", "format_combinations",
            "with_reading", "fit_error", "format_readings", "differences_markdown",
-           "README_SEEDS", "DIFFER_START", "DIFFER_END", "readme_differences", "reading_tables"]
+           "README_SEEDS", "DIFFER_START", "DIFFER_END", "readme_differences", "reading_tables", "PREVIOUS_DEFAULT"]
 
 DEFAULT_SEEDS = 20       # seeds per noisy experiment
 PM = "\u00b1"
@@ -91,6 +99,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also fly this reading of the paper and print it beside the default, cell by cell "
                         f"(repeatable; a+b combines; one of: {', '.join(READINGS)})")
     p.add_argument("--readings", action="store_true", help="beside the default, fly every named reading")
+    p.add_argument("--combinations", action="store_true",
+                   help="fly every combination of the readings (one per question the paper leaves open: noise, the "
+                        "GPC's feedback, the position PID, the ESO form, eq. (4)'s angles) and rank them by their "
+                        "fit to the paper")
     p.add_argument("--jobs", type=int, metavar="N", help="processes for the runs (default: the CPUs available)")
     p.add_argument("--out", default="runs", metavar="DIR", help="root of the run folder (default: ./runs)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -125,25 +137,33 @@ class Reading:
                        both, self.noisy_only and other.noisy_only)
 
 
-DEFAULT_READING = Reading("default", "what we fly: noise per period, GPC on z1, the printed gains, eq. (4) at the "
-                                     "desired angles")
-_GPC = frozenset({"adrc-gpc"})
+DEFAULT_READING = Reading("default", "what we fly: Simulink's held noise, the GPC on y, P_z = 40, forward-Euler "
+                                     "ESOs, eq. (4) at the desired angles")
+_GPC, _ESO, _PID = frozenset({"adrc-gpc"}), frozenset({"adrc", "adrc-gpc"}), frozenset({"pid"})
 READINGS = {r.name: r for r in (
     Reading("simulink", "noise as Simulink's band-limited white noise at its default sample time: a sample of "
                         "variance P / 0.1 held 0.1 s", {"conditions.noise.convention": "simulink",
                                                         "conditions.noise.sample_time": 0.1}, noisy_only=True),
+    Reading("per-period", "noise drawn every control period: a sample of variance P / 0.005 each 5 ms",
+            {"conditions.noise.convention": "per-period", "conditions.noise.sample_time": 0.005}, noisy_only=True),
     Reading("y-fed", "eq. (28) as printed: the GPC feeds back the measured y (both loops)",
-            {"control.position.gpc.feedback": "measurement", "control.attitude.gpc.feedback": "measurement"},
-            _GPC, noisy_only=True),
+            {"readings.feedback": "measurement"}, _GPC),
+    Reading("z1-fed", "the GPC feeds back the ESO estimate z1 (both loops)", {"readings.feedback": "estimate"},
+            _GPC),
     Reading("pz40", "the position PID with P_z = 40 (a zero dropped from the printed 4)", {"readings.pid": "pz40"},
-            frozenset({"pid"})),
+            _PID),
+    Reading("printed", "the position PID as printed (P_z = 4)", {"readings.pid": "printed"}, _PID),
+    Reading("euler-eso", "forward-Euler ESOs (both loops)", {"readings.eso": "euler"}, _ESO),
+    Reading("zoh-eso", "ZOH current ESOs (both loops)", {"readings.eso": "zoh-current"}, _ESO),
+    Reading("desired-angles", "eq. (4) at the desired roll and pitch of eq. (5)-(6)", {"readings.angles": "desired"}),
     Reading("measured-angles", "eq. (4) at the measured roll and pitch", {"readings.angles": "measured"}),
     Reading("measured-angles-bounded", "eq. (4) at the measured roll and pitch, cos phi cos theta >= cos 60 deg",
             {"readings.angles": "measured-bounded"}),
-    Reading("euler-eso", "forward-Euler ESOs (both loops)", {"control.position.eso.discretization": "euler",
-                                                            "control.attitude.eso.discretization": "euler"},
-            frozenset({"adrc", "adrc-gpc"})),
 )}
+# What the paper leaves open, one dimension each (noise, the GPC's feedback, the position PID, the ESO form, the
+# angles of eq. (4)): the readings of each, the default's first.  A combination takes one of each.
+DIMENSIONS = (("simulink", "per-period"), ("y-fed", "z1-fed"), ("pz40", "printed"), ("euler-eso", "zoh-eso"),
+              ("desired-angles", "measured-angles", "measured-angles-bounded"))
 
 
 def reading_named(name: str) -> Reading:
@@ -155,6 +175,16 @@ def reading_named(name: str) -> Reading:
     out = READINGS[parts[0]]
     for n in parts[1:]:
         out = out + READINGS[n]
+    return out
+
+
+def combinations() -> dict[str, tuple[str, ...]]:
+    """Every combination of one reading per dimension of :data:`DIMENSIONS`: its readings, by its name (the
+    readings that are not the default's, joined by ``+``; ``default`` when none)."""
+    out = {}
+    for parts in itertools.product(*DIMENSIONS):
+        name = "+".join(p for p, dim in zip(parts, DIMENSIONS) if p != dim[0]) or DEFAULT_READING.name
+        out[name] = parts
     return out
 
 
@@ -184,8 +214,7 @@ def load_configs(tables=(2, 3, 4), experiments=(), params: Overrides | None = No
 
 def is_noisy(exp: Experiment) -> bool:
     """Whether the experiment has measurement noise: only then does the seed change the run."""
-    n = exp.conditions.noise
-    return n.position_power > 0 or n.attitude_power > 0
+    return exp.conditions.noise.enabled
 
 
 def seed_list(exp: Experiment, seeds: int | None = None) -> list[int]:
@@ -330,6 +359,50 @@ def reading_tables(default_tables: dict, reading: Reading, cfgs: list[Experiment
     return {t: {c: got.get(t, {}).get(c, cell) for c, cell in cells.items()} for t, cells in default_tables.items()}
 
 
+def combination_tables(tables=(2, 3, 4), seeds: int | None = None, jobs: int = 1, tick=None,
+                       seed: int | None = None) -> dict[str, dict]:
+    """The tables of every combination of readings (:func:`combinations`), by its name, each run flown once: a
+    law's cells depend only on the readings that can change its runs (:meth:`Reading.changes`), so every
+    combination that agrees on those shares them.  ``seeds``, ``jobs``, ``tick``: :func:`reproduce_tables`'s;
+    ``seed``: the first seed (default: each experiment's)."""
+    base = {t: load_configs((t,), seed=seed)[0] for t in tables}
+    plan = {name: [(t, kind, tuple(r for r in parts if READINGS[r].changes(exp, kind)))
+                   for t, exp in base.items() for kind in exp.spec.controllers]
+            for name, parts in combinations().items()}
+    groups = {}
+    for keys in plan.values():
+        for key in keys:
+            if key not in groups:
+                t, _, parts = key
+                reading = reading_named("+".join(parts)) if parts else DEFAULT_READING
+                groups[key] = load_configs((t,), seed=seed, reading=reading)[0]
+    seeds_of = {key: seed_list(exp, seeds) for key, exp in groups.items()}
+    results = iter(_fly_all([(exp, key[1], s, None, False) for key, exp in groups.items() for s in seeds_of[key]],
+                            jobs, tick))
+    cells = {}
+    for key, exp in groups.items():
+        got = [next(results) for _ in seeds_of[key]]
+        paper = PAPER_IAE.get(key[0], {}).get(LABELS[key[1]], {})
+        cells[key] = {a: cell_stats([g[a] for g in got], paper.get(a, math.nan), is_noisy(exp)) for a in AXES}
+    return {name: {str(t): {LABELS[kind]: cells[(t, kind, parts)] for t2, kind, parts in keys if t2 == t}
+                   for t in base} for name, keys in plan.items()}
+
+
+def format_combinations(tables: Mapping[str, dict]) -> str:
+    """The combinations ranked by :func:`fit_error` (the diverged ones last), with the fit of each table."""
+    fits = {n: fit_error(t) for n, t in tables.items()}
+    order = sorted(fits, key=lambda n: (fits[n]["diverged"] > 0, fits[n]["mean_abs_rel_error"]))
+    width = max(len(n) for n in fits)
+    head = f"{'':>4s} {'combination':<{width}s} | " + " | ".join(f"{'Table ' + t:>17s}" for t in next(iter(
+        tables.values()))) + f" | {'all':>17s}"
+    lines = [head, "-" * len(head)]
+    for i, n in enumerate(order, 1):
+        per = [_fit_text(fit_error({t: c})) for t, c in tables[n].items()]
+        lines.append(f"{i:>4d} {n:<{width}s} | " + " | ".join(f"{x:>17s}" for x in per)
+                     + f" | {_fit_text(fits[n]):>17s}")
+    return "\n".join(lines)
+
+
 DIVERGED_RATIO = 100.0   # a cell's mean this many times the paper's: the run left the envelope (counted diverged)
 
 
@@ -407,6 +480,13 @@ def run(args) -> int:
         chosen = [reading_named(n) for n in names]
     except ValueError as exc:
         raise UsageError(f"--reading: {exc}") from None
+    if args.combinations:
+        given = [f for f, v in (("--experiment", args.experiment), ("--params", args.params), ("--wire", args.wire),
+                                ("--reading", args.reading), ("--readings", args.readings)) if v]
+        if given:
+            raise UsageError(f"--combinations flies the shipped experiments in-process under every combination of "
+                             f"the readings; not with {', '.join(given)}")
+        return _run_combinations(args, tables, seeds)
     cfgs = load_configs(tables, args.experiment or (), params, args.seed)  # all input checked before any write
     readings = [(r, load_configs(tables, args.experiment or (), params, args.seed, r)) for r in chosen]
     wire = paper_wire() if args.wire else None
@@ -441,6 +521,25 @@ def run(args) -> int:
         print("mean \u00b1 sd: over the seeds (sample sd); a noise-free experiment flies once (sd 0).  "
               "err = (mean - paper) / paper.\n2sd: the paper's figure lies within mean \u00b1 2 sd."
               f"{'  Flown over the modelled wire (--wire).' if wire else ''}  Run folder: {run_dir}")
+    return 0
+
+
+def _run_combinations(args, tables, seeds) -> int:
+    """``reproduce --combinations``: every combination's fit, ranked; ``results.json`` holds their tables."""
+    run_dir = make_run_dir(args.out, "reproduce")
+    tick = _terminal_tick(sys.stderr) if sys.stderr.isatty() else None
+    got = combination_tables(tables, seeds, args.jobs or default_jobs(), tick, args.seed)
+    parts = combinations()
+    result = {"combinations": {n: {"readings": list(parts[n]), "fit": fit_error(t), "tables": t}
+                               for n, t in got.items()}, "run_dir": str(run_dir)}
+    write_json(run_dir / "results.json", result)
+    if args.json:
+        print(dumps(result))
+    else:
+        print(format_combinations(got))
+        print(f"\nfit: mean |err| over the cells, err = (mean - paper) / paper (means over the seeds); a name lists "
+              f"the readings other than the default's ({', '.join(d[0] for d in DIMENSIONS)}).  Run folder: "
+              f"{run_dir}")
     return 0
 
 
@@ -493,8 +592,11 @@ def plot_experiment(runs, out_dir: pathlib.Path, name: str) -> list[pathlib.Path
 # The README's "Where we differ from the paper": its figures, regenerated by differences_markdown().
 README_SEEDS = 4           # seeds per noisy cell there (a fast test regenerates it); --readings flies 20
 DIFFER_START, DIFFER_END = "<!-- differ:start -->", "<!-- differ:end -->"
-README_READINGS = ("simulink", "y-fed", "simulink+y-fed", "pz40", "simulink+pz40", "simulink+y-fed+pz40",
-                   "measured-angles", "measured-angles-bounded", "euler-eso")
+PREVIOUS_DEFAULT = "per-period+z1-fed+printed+zoh-eso"    # the readings flown by default before this fit
+README_READINGS = ("per-period", "z1-fed", "printed", "zoh-eso", "measured-angles", "measured-angles-bounded",
+                   "z1-fed+zoh-eso", "per-period+z1-fed+zoh-eso", PREVIOUS_DEFAULT)
+_WHAT = {"z1-fed+zoh-eso": "together", "per-period+z1-fed+zoh-eso": "together",
+         PREVIOUS_DEFAULT: "the previous default: noise per period, GPC on z1, the printed gains, ZOH ESOs"}
 
 
 def _iae(tables: dict, table: int, ctrl: str, axes=AXES) -> str:
@@ -512,87 +614,114 @@ def _fit_row(name: str, what: str, tables: dict) -> str:
     return f"| `{name}` | {what} | " + " | ".join(per) + f" | {_fit_text(fit_error(tables))} |"
 
 
+def _diverged_laws(tables: dict) -> str:
+    """The controllers with a diverged cell, table by table, as ``Table 3 ADRC-GPC, ...``."""
+    return ", ".join(f"Table {t} {c}" for t, cells in tables.items() for c, axes in cells.items()
+                     if any(_diverged(cell) for cell in axes.values()))
+
+
 def _setpoint_traits(reading: Reading) -> dict:
-    """What the Table 2 runs show beside their IAE: the PID's z overshoot below the set-point, the ADRC-GPC's
-    largest tilt in its first 30 ms, and its largest |U1| and last time flown (a divergence ends the run)."""
+    """What the Table 2 runs show beside their IAE: the PID's z overshoot below the set-point and the ADRC-GPC's
+    largest tilt in its first 30 ms."""
     exp = load_configs((2,), reading=reading)[0]
     pid, gpc = run_experiment(exp, "pid"), run_experiment(exp, "adrc-gpc")
     early = gpc.t < 0.03 + 1e-9
-    return {"overshoot": max(0.0, -float(pid.state[:, 2].min())),
-            "tilt": float(abs(gpc.state[early, 3:5]).max()),
-            "u1": float(abs(gpc.command[:, 0]).max()), "t_end": float(gpc.t[-1])}
+    return {"overshoot": max(0.0, -float(pid.state[:, 2].min())), "tilt": float(abs(gpc.state[early, 3:5]).max())}
+
+
+def _run_end(reading: Reading, table: int, kind: str) -> dict:
+    """The largest |U1| of a run (the experiment's own seed) and the last time it flew (a divergence ends it)."""
+    r = run_experiment(load_configs((table,), reading=reading)[0], kind)
+    return {"u1": float(abs(r.command[:, 0]).max()), "t_end": float(r.t[-1])}
 
 
 def differences_markdown(seeds: int = README_SEEDS, jobs: int | None = None) -> str:
     """The README's "Where we differ from the paper" between :data:`DIFFER_START` and :data:`DIFFER_END`: each
-    difference, its cause and our figures under the default and under the readings (:data:`README_READINGS`),
-    means over ``seeds`` seeds of each noisy experiment."""
-    fly = dict(seeds=seeds, jobs=jobs or default_jobs())
-    default = reproduce_tables(load_configs(), **fly)["tables"]
-    reads = {n: reading_tables(default, reading_named(n), load_configs(reading=reading_named(n)), **fly)
-             for n in README_READINGS}
-    printed, pz40 = _setpoint_traits(DEFAULT_READING), _setpoint_traits(READINGS["pz40"])
-    measured = _setpoint_traits(READINGS["measured-angles"])
-    fits = {n: fit_error(t) for n, t in {"default": default, **reads}.items()}
-    best = min((n for n in fits if fits[n]["diverged"] == 0), key=lambda n: fits[n]["mean_abs_rel_error"])
+    difference, its cause and our figures under the default and under the other readings (the fit of every
+    combination, :func:`combination_tables`; rows for :data:`README_READINGS`), means over ``seeds`` seeds of
+    each noisy experiment."""
+    every = combination_tables(seeds=seeds, jobs=jobs or default_jobs())
+    fits = {n: fit_error(t) for n, t in every.items()}
+    ranked = sorted((n for n in fits if fits[n]["diverged"] == 0), key=lambda n: fits[n]["mean_abs_rel_error"])
+    best, d, r = ranked[0], every["default"], every
+    default_traits, printed = _setpoint_traits(DEFAULT_READING), _setpoint_traits(READINGS["printed"])
+    off = _run_end(READINGS["measured-angles"], 3, "adrc-gpc")
+    cells = fits["default"]["cells"]
     xyz = ("x", "y", "z")
-    d, r = default, reads
-    rows = [_fit_row("default", DEFAULT_READING.what, default)]
-    rows += [_fit_row(n, reading_named(n).what if "+" not in n else "together", reads[n]) for n in README_READINGS]
+    rows = [_fit_row("default", DEFAULT_READING.what, d)]
+    rows += [_fit_row(n, _WHAT.get(n) or reading_named(n).what, r[n]) for n in README_READINGS]
+    verdict = "" if best == "default" else f", not the default ({_fit_text(fits['default'])})"
+    chosen = ": that is why it is the default" if best == "default" else ""
+    previous = " / ".join(_fit_text(fit_error({t: r[PREVIOUS_DEFAULT][t]})) for t in ("2", "3", "4"))
+    past = "past" if default_traits["tilt"] > math.pi / 2 else "near"
+    questions = ", ".join(" | ".join(f"`{n}`" for n in dim) for dim in DIMENSIONS)
     return "\n".join([
         DIFFER_START,
         f"Generated by `sim_bridge.reproduce.differences_markdown()` and checked by "
         f"`tests/test_readme_differences.py`: means over seeds 1-{seeds} of each noisy experiment ({seeds} to keep "
-        f"the check fast, so the heavy-tailed cells, PID z and the circle's ADRC-GPC, move with another draw; "
-        f"`adrc-sitl reproduce --readings` flies 20). Each reading is flown with `adrc-sitl reproduce --reading "
-        f"NAME` (`a+b` combines) and printed beside the default cell by cell. Fit: the mean |relative error| "
-        f"against the paper over the cells of Tables 2-4 (a cell {DIVERGED_RATIO:.0f} times the paper's or with a "
-        f"diverged run is counted as diverged, outside the mean).",
+        f"the check fast, so a cell that is heavy-tailed under a reading, where a seed tilts the vehicle near pi/2, "
+        f"moves with another draw; `adrc-sitl reproduce --readings` and `--combinations` fly 20). Each reading is flown with `adrc-sitl "
+        f"reproduce --reading NAME` (`a+b` combines) and printed beside the default cell by cell; `--combinations` "
+        f"flies every combination of one reading per question ({questions}; the default's first) and ranks them. "
+        f"Fit: the mean |relative error| against the paper over the cells of Tables 2-4 (a cell "
+        f"{DIVERGED_RATIO:.0f} times the paper's or with a diverged run is counted as diverged, outside the mean).",
         "",
-        f"| reading | what | Table 2 | Table 3 | Table 4 | all {fits['default']['cells']} cells |",
+        f"| reading | what | Table 2 | Table 3 | Table 4 | all {cells} cells |",
         "|---|---|---|---|---|---|",
         *rows,
         "",
+        f"- **Best fit.** Of the {len(fits)} combinations `{best}` fits the paper best{verdict} "
+        f"({_fit_text(fits[best])} over the {cells} cells){chosen}; next come `{ranked[1]}` "
+        f"({_fit_text(fits[ranked[1]])}) and `{ranked[2]}` ({_fit_text(fits[ranked[2]])}), and the previous default "
+        f"`{PREVIOUS_DEFAULT}` gives {_fit_text(fits[PREVIOUS_DEFAULT])} ({previous} in Tables 2 / 3 / 4). Each "
+        f"reading is an "
+        f"option of an experiment file (`conditions.noise.convention` and `sample_time`, `readings.feedback`, "
+        f"`readings.pid`, `readings.eso`, `readings.angles`); `launch`, the companion, the vehicle and "
+        f"`montecarlo` fly the same default (the angles of eq. (4) other than the desired ones in-process only).",
         f"- **Measurement noise (`conditions.noise.convention`).** Section V-B gives noise *powers* P, the "
         f"parameter of Simulink's band-limited white noise block; the block draws a sample of variance P / Ts "
-        f"every Ts and holds it, Ts 0.1 s by default. We draw one of variance P / 0.005 every period "
-        f"(`per-period`, default). With `simulink` (Ts 0.1 s) Table 3 ADRC-GPC x / y / z / psi is "
-        f"{_iae(r['simulink'], 3, 'ADRC-GPC')} with the GPC on z1 and {_iae(r['simulink+y-fed'], 3, 'ADRC-GPC')} "
-        f"with eq. (28) as printed (`simulink+y-fed`), against the paper's {_paper(3, 'ADRC-GPC')} (default "
-        f"{_iae(d, 3, 'ADRC-GPC')}): under that noise feeding z1 or y no longer matters, and the psi cell comes "
-        f"near the paper's. The circle moves the other way: Table 4 ADRC-GPC x / y / z "
-        f"{_iae(r['simulink'], 4, 'ADRC-GPC', xyz)} (paper {_paper(4, 'ADRC-GPC', xyz)}, default "
-        f"{_iae(d, 4, 'ADRC-GPC', xyz)}).",
-        f"- **The GPC feeds back the ESO estimate z1 (`gpc.feedback`).** Eq. (28) writes y(k); the paper's noise "
-        f"analysis (Fig. 4, eq. (35)) lets noise reach the loop only through the ESO, which holds when the GPC acts "
-        f"on z1. Noise-free both give the same response. With our per-period noise the measured y passes the "
-        f"high-frequency gain of the GPC law (about 4850 in the position loop, 1e5 in the attitude loop): `y-fed` "
-        f"(both loops) gives Table 3 ADRC-GPC {_iae(r['y-fed'], 3, 'ADRC-GPC')}.",
-        f"- **PID: the printed P_z = 4, or 40 (`readings.pid: pz40`).** A PD-dominated loop on a double integrator "
-        f"without overshoot has IAE about kd/kp: 4/6 = 0.667 for x and y and 4/4 = 1.0 for z, so the paper's z "
-        f"of 0.390 \"with a large overshoot\" needs a larger P_z than printed. With P_z = 40 Table 2 PID x / y / z is "
-        f"{_iae(r['pz40'], 2, 'PID', xyz)} against the paper's {_paper(2, 'PID', xyz)} (printed gains "
-        f"{_iae(d, 2, 'PID', xyz)}): z overshoots the set-point by {pz40['overshoot']:.3f} m "
-        f"(printed: {printed['overshoot']:.3f} m) and x and y differ as the paper's do. Table 3 PID z becomes "
-        f"{_iae(r['pz40'], 3, 'PID', 'z')} (paper {_paper(3, 'PID', 'z')}). The PID psi cells stay off "
-        f"({_iae(d, 2, 'PID', ['psi'])} against {_paper(2, 'PID', ['psi'])}): the paper's is below kd/kp = 0.133 "
-        f"of the printed attitude gains.",
+        f"every Ts and holds it, Ts 0.1 s by default, and so do we (`simulink`). `per-period` draws one of "
+        f"variance P / 0.005 every 5 ms period, 4.5 times the standard deviation and white up to 100 Hz: fed back "
+        f"as eq. (28) prints, it passes the high-frequency gain of the GPC law (about 4850 in the position loop, "
+        f"1e5 in the attitude loop), and Table 3 ADRC-GPC x / y / z / psi becomes "
+        f"{_iae(r['per-period'], 3, 'ADRC-GPC')} against the paper's {_paper(3, 'ADRC-GPC')} (default "
+        f"{_iae(d, 3, 'ADRC-GPC')}). Under that noise the "
+        f"GPC has to act on the ESO's z1 (`per-period+z1-fed+zoh-eso`: "
+        f"{_iae(r['per-period+z1-fed+zoh-eso'], 3, 'ADRC-GPC')}), and the psi cell stays off.",
+        f"- **The GPC feeds back y (`readings.feedback`).** Eq. (28) writes y(k); the paper's noise analysis (Fig. "
+        f"4, eq. (35)) lets noise reach the loop only through the ESO, which holds when the GPC acts on z1 "
+        f"(`z1-fed`). Under the held noise Table 3 is the same either way (ADRC-GPC with the ZOH ESOs: "
+        f"{_iae(r['zoh-eso'], 3, 'ADRC-GPC')} fed y, {_iae(r['z1-fed+zoh-eso'], 3, 'ADRC-GPC')} fed z1), but in "
+        f"the circle the estimate lags: Table 4 ADRC-GPC x / y / z {_iae(r['z1-fed+zoh-eso'], 4, 'ADRC-GPC', xyz)} "
+        f"fed z1 against {_iae(r['zoh-eso'], 4, 'ADRC-GPC', xyz)} fed y (paper {_paper(4, 'ADRC-GPC', xyz)}). "
+        f"With the forward-Euler ESOs the GPC fed z1 diverges (`z1-fed`: {_diverged_laws(r['z1-fed'])}).",
+        f"- **PID: P_z = 40 (`readings.pid: pz40`), not the printed 4 (`printed`).** A PD-dominated loop on a "
+        f"double integrator without overshoot has IAE about kd/kp: 4/6 = 0.667 for x and y and 4/4 = 1.0 for z, "
+        f"so the paper's z of 0.390 \"with a large overshoot\" needs a larger P_z than printed. With P_z = 40 "
+        f"Table 2 PID x / y / z is {_iae(d, 2, 'PID', xyz)} against the paper's {_paper(2, 'PID', xyz)} (printed "
+        f"gains {_iae(r['printed'], 2, 'PID', xyz)}): z overshoots the set-point by {default_traits['overshoot']:.3f}"
+        f" m (printed: {printed['overshoot']:.3f} m) and x and y differ as the paper's do. Table 3 PID z is "
+        f"{_iae(d, 3, 'PID', 'z')} (paper {_paper(3, 'PID', 'z')}, printed {_iae(r['printed'], 3, 'PID', 'z')}). "
+        f"The PID psi cells stay off ({_iae(d, 2, 'PID', ['psi'])} against {_paper(2, 'PID', ['psi'])}): the "
+        f"paper's is below kd/kp = 0.133 of the printed attitude gains.",
+        f"- **Forward-Euler ESOs (`readings.eso: euler`).** The paper gives the ESO of eq. (9) in continuous time. "
+        f"With the ZOH current observer (`zoh-eso`) Table 2 ADRC psi is {_iae(r['zoh-eso'], 2, 'ADRC', ['psi'])}, "
+        f"the ideal 2/omega_c = 2/80 of an ADRC loop whose observer does not lag, against the paper's "
+        f"{_paper(2, 'ADRC', ['psi'])}; forward-Euler ESOs give {_iae(d, 2, 'ADRC', ['psi'])}, so the paper's "
+        f"observer likely lagged as the Euler form does. The position cells pay a little for it (Table 2 ADRC x "
+        f"{_iae(d, 2, 'ADRC', 'x')}, ZOH {_iae(r['zoh-eso'], 2, 'ADRC', 'x')}, paper {_paper(2, 'ADRC', 'x')}).",
         f"- **Eq. (4) at the desired angles (`readings.angles`).** The paper does not say which roll and pitch "
         f"U1 = U_z / (cos phi cos theta) is evaluated at; we use the desired ones eq. (5)-(6) just gave. On the "
         f"unit steps the GPC's first move asks reverse thrust (U_z < 0) at about 1 rad of roll and pitch, and the "
-        f"fast attitude loop swings the vehicle to {printed['tilt']:.2f} rad in the first 30 ms, past pi/2. The "
-        f"desired angles are arctangents inside (-pi/2, pi/2), so the printed form never meets the singularity; "
-        f"the measured ones cross it: cos phi cos theta passes zero, U1 grows without bound and changes sign, the "
-        f"horizontal thrust points the wrong way, the laws ask for more, eq. (5)-(6) saturate at +-pi/2 and hold "
-        f"the vehicle there (`measured-angles`: Table 2 ADRC-GPC |U1| reaches {measured['u1']:.1e} m/s^2 and the "
-        f"run ends at t = {measured['t_end']:.2f} s; Table 3 ADRC also runs off). It is not an algebraic loop (the "
-        f"attitude is measured before the inversion). Flooring cos phi cos theta at cos 60 deg "
-        f"(`measured-angles-bounded`) removes it: Table 2 ADRC-GPC {_iae(r['measured-angles-bounded'], 2, 'ADRC-GPC')}"
-        f" (default {_iae(d, 2, 'ADRC-GPC')}).",
-        f"- **ADRC psi** (Table 2: {_iae(d, 2, 'ADRC', ['psi'])} against {_paper(2, 'ADRC', ['psi'])}) is the ideal "
-        f"2/omega_c = 2/80 of an ADRC loop whose observer does not lag; forward-Euler ESOs (`euler-eso`) give "
-        f"{_iae(r['euler-eso'], 2, 'ADRC', ['psi'])}, so the paper's observer likely lagged more than the ZOH "
-        f"current form, but with them the ADRC-GPC loops diverge.",
+        f"fast attitude loop swings the vehicle to {default_traits['tilt']:.2f} rad in the first 30 ms, {past} pi/2. "
+        f"The desired angles are arctangents inside (-pi/2, pi/2), so the printed form never meets the "
+        f"singularity; the measured ones can cross it: cos phi cos theta passes zero, U1 grows without bound and "
+        f"changes sign, the horizontal thrust points the wrong way, the laws ask for more, eq. (5)-(6) saturate at "
+        f"+-pi/2 and hold the vehicle there (`measured-angles`: diverged in {_diverged_laws(r['measured-angles'])}; "
+        f"at seed 1 |U1| reaches {off['u1']:.1e} m/s^2 and the run ends at t = {off['t_end']:.2f} s). It is not an "
+        f"algebraic loop (the attitude is measured before the inversion). Flooring cos phi cos theta at cos 60 deg "
+        f"(`measured-angles-bounded`) removes it: Table 3 ADRC-GPC {_iae(r['measured-angles-bounded'], 3, 'ADRC-GPC')}"
+        f" (default {_iae(d, 3, 'ADRC-GPC')}).",
         f"- **Circle psi (Table 4)**: ours is the disturbance experiment's (ADRC-GPC {_iae(d, 4, 'ADRC-GPC', ['psi'])}"
         f", paper {_paper(4, 'ADRC-GPC', ['psi'])}). With J_x = J_y (Table 1) nothing in eq. (1) couples the "
         f"circle into yaw; the paper's five-fold rise points to a coupling or yaw reference its text does not give. "
@@ -600,13 +729,6 @@ def differences_markdown(seeds: int = README_SEEDS, jobs: int | None = None) -> 
         f"- **Circle x, y** depend on the speed and run length, which the paper does not give; we chose x = cos t, "
         f"y = sin t over 10 s before comparing. The ADRC column is then near its analytic value (a (s + 2.8)^-2 "
         f"loop lags a 1 rad/s circle by 0.64 m): {_iae(d, 4, 'ADRC', xyz)} against {_paper(4, 'ADRC', xyz)}.",
-        f"- **Best fit.** By the mean |relative error| over the {fits['default']['cells']} cells, `{best}` "
-        f"fits the paper best "
-        f"({_fit_text(fits[best])} against the default's {_fit_text(fits['default'])}). The shipped default stays "
-        f"as it is (per-period noise, the GPC on z1, the printed gains, eq. (4) at the desired angles) so that our "
-        f"published figures, their regression pins and the batch simulator keep reproducing it; the readings are "
-        f"options beside it (`conditions.noise.convention` and `sample_time`, `control.*.gpc.feedback`, "
-        f"`readings.pid`, `readings.angles` in an experiment file).",
         DIFFER_END,
     ])
 

@@ -15,7 +15,7 @@ from sim_bridge.batch import (
     fly_scalar,
     perturbation_array,
 )
-from sim_bridge.dynamics import Perturbation
+from sim_bridge.dynamics import Perturbation, noise_hold
 from sim_bridge.experiment import run_experiment
 from sim_bridge.robustness import perturbations
 
@@ -66,6 +66,58 @@ def test_batch_equals_scalar_draw_by_draw(profile, experiment, controller, draws
         assert (batch.stable[i], batch.settled[i], batch.diverged[i], batch.on_ground[i]) == \
             (one.stable, one.settled, one.diverged, one.on_ground)
         assert np.array_equal(batch.window_peak[i], one.window_peak)
+
+
+@pytest.mark.parametrize("convention,sample_time,hold", [("simulink", 0.1, 20), ("per-period", 0.005, 1)])
+def test_batch_equals_scalar_under_either_noise_convention(convention, sample_time, hold, draws):
+    # Simulink's band-limited white noise (the experiments' default: each sample held Ts / T = 20 periods) and a
+    # sample every period: vehicle i's samples are the scalar run's, held over the same periods.
+    case = case_for("disturbance", "paper", duration=0.6)
+    exp = case.experiment
+    noise = dataclasses.replace(exp.conditions.noise, convention=convention, sample_time=sample_time)
+    case = dataclasses.replace(case, experiment=dataclasses.replace(
+        exp, conditions=dataclasses.replace(exp.conditions, noise=noise)))
+    assert noise_hold(case.experiment.conditions.noise, case.T) == hold
+    seeds = [[7, i] for i in range(3)]
+    batch = fly_batch(case, "adrc-gpc", draws[:3], seeds)
+    for i, p in enumerate(draws[:3]):
+        one = fly_scalar(case, "adrc-gpc", p, seeds[i])
+        assert np.array_equal(batch.final_state[i], one.final_state), (i, convention)
+        assert _close(batch.iae[i], [one.iae[a] for a in AXES])
+    other = "per-period" if convention == "simulink" else "simulink"
+    flipped = dataclasses.replace(case, experiment=dataclasses.replace(case.experiment, conditions=dataclasses.replace(
+        case.experiment.conditions, noise=dataclasses.replace(noise, convention=other))))
+    same = np.array_equal(fly_batch(flipped, "adrc-gpc", draws[:1], seeds[:1]).final_state[0], batch.final_state[0])
+    assert same == (sample_time == case.T)      # held Ts / T periods: the same noise only when Ts = T
+
+
+def test_a_diverging_vehicle_stops_where_its_scalar_run_stops(draws):
+    # The GPC fed the lagging forward-Euler ESOs' z1 diverges within 0.1 s: the commands leave 1e9, |z| leaves 1e6,
+    # or an angle becomes infinite within a period's RK4 (where the scalar integrator's sine raises and its run
+    # keeps the state of the period's start).
+    case = case_for("setpoint", "paper", duration=0.5)
+    c = case.control
+    z1 = {n: dataclasses.replace(getattr(c, n), gpc=dataclasses.replace(getattr(c, n).gpc, feedback="estimate"))
+          for n in ("position", "attitude")}
+    case = dataclasses.replace(case, control=dataclasses.replace(c, **z1))
+    seeds = [[3, i] for i in range(len(draws))]
+    batch = fly_batch(case, "adrc-gpc", draws, seeds)
+    assert batch.diverged.all() and (batch.periods < 100).all()
+    for i, p in enumerate(draws):
+        one = fly_scalar(case, "adrc-gpc", p, seeds[i])
+        assert one.diverged and batch.periods[i] == one.periods, i
+        assert np.array_equal(batch.final_state[i], one.final_state, equal_nan=True), (i, batch.final_state[i],
+                                                                                        one.final_state)
+    assert np.isfinite(batch.final_state).all()     # each stopped before its state became infinite or NaN
+
+
+def test_eq4_at_the_measured_angles_is_refused_with_the_reason():
+    case = case_for("setpoint", "paper", duration=0.1)
+    spec = case.experiment.spec
+    measured = dataclasses.replace(case, experiment=dataclasses.replace(case.experiment, spec=dataclasses.replace(
+        spec, readings=dataclasses.replace(spec.readings, angles="measured"))))
+    with pytest.raises(ValueError, match="readings.angles: measured is flown by the in-process runner only"):
+        fly_batch(measured, "pid", [Perturbation()], [0])
 
 
 def test_noise_is_drawn_per_vehicle_and_matters():

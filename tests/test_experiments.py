@@ -28,26 +28,26 @@ def test_table2_adrc_gpc_xyz_within_5_percent_of_paper(tables):
         assert abs(cell["rel_error"]) < 0.05, (a, cell)
 
 
-def test_table2_adrc_equals_ideal_second_order_iae(tables):
-    # An ideal (s + wc)^-2 loop has IAE 2 / wc for a unit step; the ESO makes ADRC close to it.
+def test_table2_adrc_is_near_the_ideal_second_order_iae(tables):
+    # An ideal (s + wc)^-2 loop has IAE 2 / wc for a unit step; the forward-Euler ESO lags it by under 1 %.
     for a in ("x", "y", "z"):
-        assert tables["2"]["ADRC"][a]["ours"] == pytest.approx(2 / 2.8, rel=2e-3)
+        assert 2 / 2.8 < tables["2"]["ADRC"][a]["ours"] < 1.01 * 2 / 2.8
 
 
 # Our own figures, pinned so that a change in behaviour is seen: per cell the mean and the sample sd of the IAE
-# over seeds 1..20 (x, y, z, psi).  Table 2 is noise-free (one run, sd 0).  They are not the paper's numbers;
-# the README's reproduction section gives both and the reasons.  The spread is heavy-tailed where a seed tilts
-# the vehicle near pi/2 (PID z, the circle's ADRC-GPC): eq. (4) then asks for a huge U1.
+# over seeds 1..20 (x, y, z, psi), in the experiments' default readings (Simulink's held noise, eq. (28) as
+# printed, P_z = 40, forward-Euler ESOs).  Table 2 is noise-free (one run, sd 0).  They are not the paper's
+# numbers; the README's reproduction section gives both and the reasons.
 PINNED = {
-    "2": {"PID": ((0.80301, 0.80607, 1.62558, 0.24028), (0.0, 0.0, 0.0, 0.0)),
-          "ADRC": ((0.71429, 0.71429, 0.71429, 0.02500), (0.0, 0.0, 0.0, 0.0)),
-          "ADRC-GPC": ((0.43967, 0.43967, 0.43967, 0.01336), (0.0, 0.0, 0.0, 0.0))},
-    "3": {"PID": ((1.00792, 1.02341, 3.19808, 0.27326), (0.10997, 0.12492, 5.63384, 0.00148)),
-          "ADRC": ((0.71815, 0.71825, 0.69817, 0.04538), (0.00066, 0.00075, 0.00073, 0.00086)),
-          "ADRC-GPC": ((0.44844, 0.44876, 0.44456, 0.03963), (0.00115, 0.00105, 0.00071, 0.00089))},
-    "4": {"PID": ((1.17653, 1.59723, 3.54144, 0.27326), (0.76903, 0.36282, 6.84516, 0.00148)),
-          "ADRC": ((3.92650, 3.84777, 0.69820, 0.04538), (0.00091, 0.00096, 0.00074, 0.00086)),
-          "ADRC-GPC": ((2.61077, 2.75062, 1.03007, 0.03963), (0.25148, 0.47893, 2.52903, 0.00089))},
+    "2": {"PID": ((0.80379, 0.66884, 0.38075, 0.24028), (0.00000, 0.00000, 0.00000, 0.00000)),
+          "ADRC": ((0.71929, 0.71929, 0.71929, 0.03600), (0.00000, 0.00000, 0.00000, 0.00000)),
+          "ADRC-GPC": ((0.43967, 0.43967, 0.43967, 0.01386), (0.00000, 0.00000, 0.00000, 0.00000))},
+    "3": {"PID": ((0.90287, 0.70775, 0.59890, 0.27294), (0.00223, 0.00232, 0.00099, 0.00077)),
+          "ADRC": ((0.72309, 0.72320, 0.70244, 0.04556), (0.00070, 0.00064, 0.00064, 0.00079)),
+          "ADRC-GPC": ((0.44405, 0.44420, 0.43894, 0.02230), (0.00060, 0.00067, 0.00063, 0.00061))},
+    "4": {"PID": ((1.04439, 1.60449, 0.58856, 0.27294), (0.00183, 0.00219, 0.00102, 0.00077)),
+          "ADRC": ((3.95845, 3.87836, 0.70247, 0.04556), (0.00072, 0.00095, 0.00064, 0.00079)),
+          "ADRC-GPC": ((2.53508, 2.64328, 0.43895, 0.02230), (0.00574, 0.01342, 0.00064, 0.00061))},
 }
 
 
@@ -114,17 +114,6 @@ def test_same_seed_same_numbers_other_seed_other_numbers():
     c = run_experiment(cfg, "adrc-gpc", seed=cfg.conditions.seed + 1)
     assert np.array_equal(a.state, b.state) and a.iae == b.iae
     assert not np.array_equal(a.state, c.state)
-
-
-def test_gpc_on_measured_output_is_worse_under_noise():
-    """Why the ESO estimate is fed to the GPC law by default (see companion.control.laws)."""
-    from dataclasses import replace
-    cfg = load_experiment("disturbance")
-    meas = replace(cfg, control=replace(cfg.control, position=replace(
-        cfg.control.position, gpc=replace(cfg.control.position.gpc, feedback="measurement"))))
-    est = run_experiment(cfg, "adrc-gpc").iae
-    raw = run_experiment(meas, "adrc-gpc").iae
-    assert raw["x"] > 1.5 * est["x"] and raw["z"] > 1.5 * est["z"]
 
 
 def _cli(*args, cwd=None):
@@ -195,8 +184,9 @@ def test_reproduce_refuses_a_bad_count_before_writing(tmp_path, flag, value):
 def test_a_diverging_run_reports_infinite_iae_without_crashing():
     from dataclasses import replace
     cfg = load_experiment("setpoint")
-    eso = replace(cfg.control.attitude.eso, discretization="euler")
-    cfg = replace(cfg, control=replace(cfg.control, attitude=replace(cfg.control.attitude, eso=eso)))
-    r = run_experiment(cfg, "adrc-gpc")   # the attitude GPC gain (5e4) is too high for the lagging Euler ESO
+    gpc = replace(cfg.control.attitude.gpc, feedback="estimate")
+    cfg = replace(cfg, control=replace(cfg.control, attitude=replace(cfg.control.attitude, gpc=gpc)))
+    assert cfg.control.attitude.eso.discretization == "euler"
+    r = run_experiment(cfg, "adrc-gpc")   # the attitude GPC (gain 5e4) fed the lagging Euler ESO's z1
     assert all(math.isinf(v) for v in r.iae.values())
     assert len(r.t) == len(r.state) == len(r.command) < 2000

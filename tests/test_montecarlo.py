@@ -71,21 +71,21 @@ def _checked(case, results, report, law: str, unstable: int = 4, worst: int = 2)
 def test_paper_profile_adrc_gpc_stable_fraction(paper):
     case, _, results, report = paper
     _checked(case, results, report, "adrc-gpc")
-    # Measured: 1000 of 1000 vehicles stable (and settled) with ADRC-GPC on the paper's set-point experiment;
-    # the worst (draw 352, IAE x 538 m s) tumbles for about 2 s (the attitude GPC's first command is -1.4e4
-    # rad/s^2) and is caught by the paper profile's unlimited thrust.
-    assert report["adrc-gpc"]["stable"] >= 0.99
+    # Measured: 1000 of 1000 vehicles stable and settled with ADRC-GPC on the paper's set-point experiment (its
+    # default readings: eq. (28) fed y, forward-Euler ESOs); the largest IAE x is 3.59 m s (p50 0.440).
+    assert report["adrc-gpc"]["stable"] >= 0.99 and report["adrc-gpc"]["settled"] >= 0.99
     assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5
 
 
 def test_paper_profile_adrc_and_pid(paper):
     case, _, results, report = paper
     bad = _checked(case, results, report, "adrc")
-    # Measured: ADRC 995 of 1000 stable (draw 616 diverged, four more still off by more than 2 m at the end after
-    # tumbling), PID 1000 of 1000 (27.1 % settled: its z integral is slow).
-    assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] >= 1
+    # Measured: ADRC 996 of 1000 stable (draws 6, 276, 649, 828 still off by more than 2 m at the end after
+    # tumbling; none diverges), PID 1000 of 1000 and all settled (P_z = 40).  A diverged vehicle against its
+    # scalar run: tests/test_batch.py.
+    assert bad and report["adrc"]["stable"] >= 0.99
     _checked(case, results, report, "pid")
-    assert report["pid"]["stable"] >= 0.99
+    assert report["pid"]["stable"] >= 0.99 and report["pid"]["settled"] >= 0.99
 
 
 def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):

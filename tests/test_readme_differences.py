@@ -12,3 +12,5 @@ def test_readme_differences_are_regenerated_equal():
     assert block.startswith(DIFFER_START), "README.md has no generated differences block"
     assert block == differences_markdown(), ("README.md's differences are stale: replace the block with "
                                              "sim_bridge.reproduce.differences_markdown()")
+    # The experiments' default is the combination of readings that fits Tables 2-4 best (the block ranks them all).
+    assert "Of the 48 combinations `default` fits the paper best (" in block

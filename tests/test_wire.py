@@ -4,8 +4,8 @@ Three levels: the wire's conversions; the runner over the wire against the in-pr
 vehicle and the companion's control step, messages packed and parsed) to the last bit; and against real lockstep
 launches (two processes, sockets), whose IAE is computed from the flight record's reference (written with 9
 significant digits) and the vehicle's truth: the bound there is that rounding, 2000 samples x T x 5e-10 m.
-The launches are the three paper missions at seed 1 and the circle at seed 6, a seed whose tilt comes near
-pi/2, where eq. (4) asks for more thrust than the wire's range carries (about 15 s in all).
+The launches are the three paper missions at seed 1 (about 12 s in all); over the wire the circle's transient
+there asks for more thrust than the wire's range carries.
 """
 from __future__ import annotations
 
@@ -80,11 +80,12 @@ def test_over_the_wire_is_the_in_process_mission_flight_to_the_last_bit(mission,
 
 def test_the_wire_changes_the_figures_the_companions_start_and_the_thrust_range():
     exp = load_experiment("circle")
-    wired = run_experiment(exp, "adrc-gpc", seed=6, wire=paper_wire())
-    plain = run_experiment(exp, "adrc-gpc", seed=6)
-    assert np.abs(wired.command[:, 0]).max() <= 9.8 / paper_wire().hover     # the vehicle scales by its own value
-    assert np.abs(plain.command[:, 0]).max() > 1e4           # eq. (4) near theta = pi/2, unlimited in-process
-    assert wired.iae["z"] < 0.5 and plain.iae["z"] > 10
+    wired = run_experiment(exp, "adrc-gpc", seed=12, wire=paper_wire())
+    plain = run_experiment(exp, "adrc-gpc", seed=12)
+    top = 9.8 / paper_wire().hover                           # the vehicle scales by its own value
+    assert (wired.command[:, 0].min(), wired.command[:, 0].max()) == (-top, top)    # both ends of the range
+    assert np.abs(plain.command[:, 0]).max() > 1e3           # eq. (4) near theta = pi/2, unlimited in-process
+    assert abs(wired.iae["y"] - plain.iae["y"]) > 5e-3
 
 
 def _launch(tmp_path, mission, seed):
@@ -98,7 +99,7 @@ def _launch(tmp_path, mission, seed):
 @pytest.fixture(scope="module")
 def launches(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("launch")
-    return {(m, s): _launch(tmp, m, s) for m, s in [(m, 1) for m in MISSIONS] + [("circle", 6)]}
+    return {(m, s): _launch(tmp, m, s) for m, s in [(m, 1) for m in MISSIONS]}
 
 
 @pytest.fixture(scope="module")
@@ -125,10 +126,10 @@ def test_launch_and_reproduce_wire_agree(launches, reproduced, mission):
 
 @pytest.mark.slow
 def test_launch_and_the_wire_agree_where_the_thrust_range_limits(launches):
-    s = launches[("circle", 6)]
-    assert s["completed"] and s["seed"] == 6
-    run = run_experiment(load_experiment("circle"), "adrc-gpc", seed=6, wire=paper_wire())
-    assert run.command[:, 0].min() == -9.8 / paper_wire().hover   # the range was reached
+    s = launches[("circle", 1)]
+    assert s["completed"] and s["seed"] == 1
+    run = run_experiment(load_experiment("circle"), "adrc-gpc", seed=1, wire=paper_wire())
+    assert run.command[:, 0].max() == 9.8 / paper_wire().hover    # the range was reached (in-process |U1| <= 121)
     for a, v in s["iae"].items():
         assert abs(run.iae[a] - v) <= CSV_BOUND, a
 
@@ -145,12 +146,14 @@ def _mission_of(tmp_path, mission: str, change) -> str:
     return str(tmp_path / "mission.yaml")
 
 
-def test_the_vehicle_draws_simulink_noise_as_the_in_process_runner(tmp_path):
-    """``conditions.noise.convention: simulink`` (each sample held Ts = 0.1 s) is flown by the vehicle too: a
-    mission of that experiment is the in-process run over the wire to the last bit."""
-    def simulink(exp):
-        exp["conditions"]["noise"] = dict(exp["conditions"]["noise"], convention="simulink", sample_time=0.1)
-    plan = _plan(_mission_of(tmp_path, "disturbance", simulink))
+def test_the_vehicle_flies_the_previous_default_as_the_in_process_runner(tmp_path):
+    """``conditions.noise.convention: per-period`` (the default holds each sample Ts = 0.1 s), with the GPC on z1
+    and ZOH ESOs as it needs (the previous default), is flown by the vehicle too: a mission of that experiment is
+    the in-process run over the wire to the last bit."""
+    def previous(exp):
+        exp["conditions"]["noise"] = dict(exp["conditions"]["noise"], convention="per-period", sample_time=0.005)
+        exp["readings"] = {"pid": "printed", "feedback": "estimate", "eso": "zoh-current"}
+    plan = _plan(_mission_of(tmp_path, "disturbance", previous))
     flight = fly_mission(plan.flight, plan.vehicle, hover_as_read=True)
     assert flight.event == "complete"
     run = run_experiment(load_experiment(str(tmp_path / "experiment.yaml")), "adrc-gpc", wire=paper_wire())
@@ -167,7 +170,32 @@ def test_a_flight_plan_refuses_the_measured_angles_reading(tmp_path):
         _plan(path)
 
 
-def test_a_flight_plan_flies_the_experiments_pid_reading(tmp_path):
-    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"pid": "pz40"}))
-    assert _plan(path).flight.control.position.pid.z.kp == 40.0
-    assert _plan("setpoint").flight.control.position.pid.z.kp == 4.0
+def test_a_flight_plan_flies_the_experiments_controller_readings(tmp_path):
+    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(
+        readings={"pid": "printed", "feedback": "estimate", "eso": "zoh-current"}))
+    for plan, kp, feedback, eso in ((_plan(path), 4.0, "estimate", "zoh-current"),
+                                    (_plan("setpoint"), 40.0, "measurement", "euler")):
+        c = plan.flight.control
+        assert c.position.pid.z.kp == kp
+        assert c.position.gpc.feedback == c.attitude.gpc.feedback == feedback
+        assert c.position.eso.discretization == c.attitude.eso.discretization == eso
+    # The airframe's design replaces the paper's values the readings read (realistic: z1, ZOH ESOs, P_z = 4).
+    c = _plan("realistic-setpoint").flight.control
+    assert (c.position.pid.z.kp, c.attitude.gpc.feedback, c.attitude.eso.discretization) == (4.0, "estimate",
+                                                                                               "zoh-current")
+
+
+def test_the_vehicle_flies_the_attitude_gpc_on_the_planned_output(tmp_path):
+    """The attitude GPC's feedback has no vehicle parameter: the vehicle keeps the plan's (eq. (28)'s y by
+    default), and a mission fed z1 flies the in-process run of its experiment to the last bit."""
+    from sim_bridge.vehicle import Vehicle
+    plan = _plan("setpoint")
+    assert Vehicle(plan.vehicle, plan.flight.control).params.attitude_params().gpc.feedback == "measurement"
+    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"feedback": "estimate",
+                                                                              "eso": "zoh-current"}))
+    z1 = _plan(path)
+    assert Vehicle(z1.vehicle, z1.flight.control).params.attitude_params().gpc.feedback == "estimate"
+    flight = fly_mission(z1.flight, z1.vehicle, hover_as_read=True)
+    run = run_experiment(load_experiment(str(tmp_path / "experiment.yaml")), "adrc-gpc", wire=paper_wire())
+    truth = np.asarray([s for _, s in flight.truth])[:len(run.state)]
+    assert np.array_equal(truth[:, :6], run.state[:, :6])

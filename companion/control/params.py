@@ -21,14 +21,16 @@ from dataclasses import dataclass
 
 from .constrained import SOLVERS, require_osqp
 from .eso import DISCRETIZATIONS
+from .laws import ADRCGPCController
 from .schema import ConfigError, field
 
 __all__ = [
     "CONTROLLER_KINDS", "ESOParams", "ADRCParams", "GPCParams", "PIDGains", "PositionPID", "AttitudePID",
-    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams",
+    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams", "FEEDBACKS",
 ]
 
 CONTROLLER_KINDS = ("adrc-gpc", "adrc", "pid")
+FEEDBACKS = ADRCGPCController.FEEDBACKS     # the output the GPC law feeds back: the ESO estimate z1, or y
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,7 @@ class GPCParams:
     Nu: int = field(20, ge=1, le=2000, doc="control horizon, 1 <= Nu <= N")
     lam: float = field(0.001, gt=0, doc="control weighting lambda > 0 (eq. 23)")
     alpha: float = field(0.9, ge=0, lt=1, doc="reference softening factor, 0 <= alpha < 1 (eq. 24)")
-    feedback: str = field("estimate", choices=("estimate", "measurement"),
+    feedback: str = field("estimate", choices=FEEDBACKS,
                           doc="output the GPC law feeds back: ESO estimate z1, or the measured y (eq. 28)")
     constraints: str = field("none", choices=("none", "qp"),
                              doc="none: the closed-form law (28); qp: the cost (23) solved each period as a QP "

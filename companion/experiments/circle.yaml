@@ -16,7 +16,4 @@ conditions:                 # the simulated vehicle's (sim_bridge VehicleConditi
   initial_attitude: [0.0, 0.0, 0.0]
   perturbation: {m: 0.1, kf: 0.1, Jx: 0.1, Jy: 0.1, Jz: 0.1, kc: 0.1}
   disturbance: {kind: paper}
-  noise: {position_power: 5.0e-8, attitude_power: 1.0e-7, sample_time: 0.005}
-  # Reading (README, "Where we differ from the paper"): convention: simulink with sample_time: 0.1 draws
-  # Simulink's band-limited white noise at its default sample time (variance P / 0.1, each sample held 0.1 s);
-  # the default per-period draws one sample of variance P / sample_time every control period.
+  noise: {position_power: 5.0e-8, attitude_power: 1.0e-7}   # Table 3's (disturbance.yaml says how they are drawn)

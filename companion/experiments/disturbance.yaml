@@ -17,9 +17,9 @@ conditions:                 # the simulated vehicle's (sim_bridge VehicleConditi
   # the controllers and the nominal allocation assume (g is a constant, not perturbed).
   perturbation: {m: 0.1, kf: 0.1, Jx: 0.1, Jy: 0.1, Jz: 0.1, kc: 0.1}
   disturbance: {kind: paper}      # eq. (50) on the attitude accelerations
-  # Noise powers of Section V-B, Simulink band-limited white noise with sample time T:
-  # variance = power / Ts -> sigma 3.16e-3 m (position) and 4.47e-3 rad (attitude).
-  noise: {position_power: 5.0e-8, attitude_power: 1.0e-7, sample_time: 0.005}
-  # Reading (README, "Where we differ from the paper"): convention: simulink with sample_time: 0.1 draws
-  # Simulink's band-limited white noise at its default sample time (variance P / 0.1, each sample held 0.1 s);
-  # the default per-period draws one sample of variance P / sample_time every control period.
+  # Noise powers of Section V-B, the parameter of Simulink's band-limited white noise block, drawn as that
+  # block draws them at its default sample time (the defaults convention: simulink, sample_time: 0.1): a
+  # sample of variance power / Ts held Ts -> sigma 7.07e-4 m (position), 1.0e-3 rad (attitude).  Reading
+  # (README, "Where we differ from the paper"): convention: per-period with sample_time: 0.005 draws one of
+  # variance power / 0.005 every control period (sigma 3.16e-3 m, 4.47e-3 rad).
+  noise: {position_power: 5.0e-8, attitude_power: 1.0e-7}

@@ -5,8 +5,10 @@ paper_table: 2
 duration: 10.0          # assumption: the paper's figures span 10 s
 reference: {kind: step, position: [0.0, 0.0, 0.0], psi: 1.0}
 inversion: paper        # eq. (6) as printed
-# readings: {pid: printed, angles: desired}   # the defaults; pid: pz40 flies P_z = 40, angles: measured
-#   (or measured-bounded) evaluates eq. (4) at the measured roll and pitch (README, "Where we differ")
+# readings: {pid: pz40, feedback: measurement, eso: euler, angles: desired}   # the defaults, the best fit to
+#   Tables 2-4 (README, "Where we differ"); pid: printed flies P_z = 4, feedback: estimate feeds the GPC the
+#   ESO's z1, eso: zoh-current the ZOH current observer, angles: measured (or measured-bounded) eq. (4) at the
+#   measured roll and pitch
 controllers: [pid, adrc, adrc-gpc]
 control: {T: 0.005}     # the paper's parameters (Section V) are the defaults
 conditions:                 # the simulated vehicle's (sim_bridge VehicleConditions)

@@ -8,12 +8,13 @@ initial pose.
 <experiment>.yaml``, else ``realistic-setpoint``) after its take-off: from rest at the hover point
 (the profile's start, raised to the take-off altitude), the reference shifted as an ``experiment``
 segment with ``relative: true`` shifts it, the airframe's controller design
-(``companion/airframes/realistic.yaml``, :func:`companion.config.resolve_control`) under the
-experiment's ``control:``, the mission's position-loop limits (thrust range in normalized thrust times
-g / MPC_THR_HOVER, tilt; the laws fed the realized input, :mod:`companion.control.cascade`), the
-vehicle's set-point tilt clamp, the rotor voltage range of eq. (2) with its prioritizing mixer and the
-applied attitude inputs fed back to the attitude ESOs (:class:`sim_bridge.vehicle.Vehicle`), and the
-ground plane.  The mission's take-off and landing and the MAVLink wire are not flown.
+(``companion/airframes/realistic.yaml``) layered as a flight plan layers it (over the experiment's
+readings, under its ``control:``: :func:`companion.flightplan.control_layers`), the mission's
+position-loop limits (thrust range in normalized thrust times g / MPC_THR_HOVER, tilt; the laws fed the
+realized input, :mod:`companion.control.cascade`), the vehicle's set-point tilt clamp, the rotor voltage
+range of eq. (2) with its prioritizing mixer and the applied attitude inputs fed back to the attitude ESOs
+(:class:`sim_bridge.vehicle.Vehicle`), and the ground plane.  The mission's take-off and landing and the
+MAVLink wire are not flown.
 
 The verdicts of a run (:func:`verdict`), the same for the scalar and the batch runner: *stable* when it
 did not diverge (commands finite within 1e9, |z| < 1e6, as the in-process runner stops), ended no
@@ -26,9 +27,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from companion.config import airframe_layers, resolve_control
+from companion.config import resolve_control
 from companion.control.cascade import ThrustLimits, cached_gpc_design
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
+from companion.flightplan import control_layers
 from companion.metrics import AXES
 from companion.mission import MISSION_DIR, Takeoff, load_mission
 from companion.reference import reference_series
@@ -112,11 +114,7 @@ class Case:
 
     def check(self, controller: str) -> None:
         """Raise ValueError when a batch cannot fly ``controller`` here: the constrained GPC (qp), and the
-        in-process runner's own readings (noise held as Simulink's blocks, eq. (4) at the measured angles)."""
-        convention = getattr(self.experiment.conditions.noise, "convention", "per-period")
-        if convention != "per-period":
-            raise ValueError(f"conditions.noise.convention: {convention} is flown by the in-process runner only; "
-                             "batch runs draw a sample every control period (per-period)")
+        in-process runner's own reading of eq. (4) (at the measured angles)."""
         readings = getattr(self.experiment.spec, "readings", None)
         if getattr(readings, "angles", "desired") != "desired":
             raise ValueError(f"readings.angles: {readings.angles} is flown by the in-process runner only; batch "
@@ -169,8 +167,8 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
     lim = mission.limits
     if lim is not None and (lim.speed is not None or lim.yaw_rate is not None):
         raise ValueError(f"{where}: reference shaping (limits.speed, limits.yaw_rate) is not flown by batch runs")
-    control = resolve_control([*airframe_layers(profile, None), exp.spec.control, mission.control],
-                              None, mission.controller, both_loops=True)
+    control = resolve_control([*control_layers(exp.spec, profile), mission.control], None, mission.controller,
+                              both_loops=True)
     hover = float(cfg.params.get("MPC_THR_HOVER", 0.5))
     g = cond.vehicle.g
     scale = g / hover

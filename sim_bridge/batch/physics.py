@@ -12,8 +12,8 @@ scalar integrator in its order.
 
 :class:`BatchNoise` gives each vehicle its own generator, seeded as
 :class:`sim_bridge.dynamics.MeasurementNoise` seeds one run, and draws each vehicle's sequence in
-blocks of periods (numpy's standard normal sequence does not depend on how it is split into calls),
-so vehicle i's noise at period k is the scalar run's.
+blocks of samples (numpy's standard normal sequence does not depend on how it is split into calls),
+so vehicle i's n-th sample is the scalar run's (held over the same periods, :func:`sim_bridge.dynamics.noise_hold`).
 
 Bit for bit: the matrix-vector products of eq. (2) are formed as the scalar ``M @ u`` forms them (the
 BLAS's order of sums, checked once per process, else stacked matmuls of (4, 4) @ (4, 1) items); sums of
@@ -97,6 +97,7 @@ class BatchDynamics:
         self.s = np.zeros((12, n))
         self.V = None
         self.on_ground = np.zeros(n, bool)
+        self.raised = None
 
     def reset(self, position, attitude, t: float = 0.0) -> None:
         self.s[...] = 0.0
@@ -169,7 +170,7 @@ class BatchDynamics:
         self._buf = (st, ks, tmp, state(self.s), state(st), [slope(k) for k in ks])
         return self._buf
 
-    def _acc(self, sv, kv, U1, U234, d) -> None:
+    def _acc(self, sv, kv, U1, U234, d, infinite=None) -> None:
         """Eq. (1) at a stage state (views ``sv``): its rates and accelerations into the slope (views ``kv``).
 
         Element by element the operations of the scalar stage (sim_bridge.dynamics._ACCELERATIONS), in
@@ -179,6 +180,8 @@ class BatchDynamics:
         rates, acc3, accz, rot, acc6 = kv
         t_sin, t_cos, sph, sth, ps_sc, ps_cs, cth, cph, D, D0, D1, C, C0, C1, E, Ex, Ey, Ez, dv, w = self._shared
         mul, add, sub = np.multiply, np.add, np.subtract
+        if infinite is not None:
+            infinite |= np.isinf(ang).any(axis=0)
         np.sin(ang, t_sin)
         np.cos(ang_rev, t_cos)
         np.copyto(rates, vel)
@@ -205,9 +208,27 @@ class BatchDynamics:
             add(rot, d, rot)
 
     def advance(self, U, steps: int) -> None:
-        """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period)."""
+        """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period).
+
+        Where a vehicle's state became infinite or NaN, :attr:`raised` marks those whose RK4 met an infinite angle:
+        there the scalar integrator's ``math.sin`` raises and its run stops with the state of the period's start
+        (numpy's sine gives NaN and goes on), so the period is flown again noting it, and those vehicles get that
+        state back.  Else :attr:`raised` is None."""
         Ut = self.true_inputs(U)
-        U1, U234 = Ut[0], Ut[1:4]
+        start, t0 = self.s.copy(), self.t
+        self._integrate(Ut[0], Ut[1:4], steps)
+        self.raised = None
+        if not np.isfinite(self.s).all():
+            self.s[...] = start
+            self.t = t0
+            raised = np.zeros(self.n, bool)
+            self._integrate(Ut[0], Ut[1:4], steps, raised)
+            self.s[:, raised] = start[:, raised]
+            self.raised = raised
+
+    def _integrate(self, U1, U234, steps: int, infinite=None) -> None:
+        """RK4 of eq. (1) over ``steps`` physics steps with the true U held; ``infinite`` (N,): set where a stage
+        angle was infinite."""
         dt = self.dt
         h2, h6 = dt / 2, dt / 6
         s = self.s
@@ -222,13 +243,13 @@ class BatchDynamics:
         for _ in range(steps):
             m = self._dist(t + h2) if dist else None
             f = self._dist(t + dt) if dist else None
-            acc_(sv, kv1, U1, U234, e)
+            acc_(sv, kv1, U1, U234, e, infinite)
             add(s, mul(k1, h2, acc), st)
-            acc_(svt, kv2, U1, U234, m)
+            acc_(svt, kv2, U1, U234, m, infinite)
             add(s, mul(k2, h2, acc), st)
-            acc_(svt, kv3, U1, U234, m)
+            acc_(svt, kv3, U1, U234, m, infinite)
             add(s, mul(k3, dt, acc), st)
-            acc_(svt, kv4, U1, U234, f)
+            acc_(svt, kv4, U1, U234, f, infinite)
             add(k2, k3, acc)                    # h6 (k1 + 2 (k2 + k3) + k4)
             mul(acc, 2, acc)
             add(k1, acc, acc)

@@ -2,15 +2,17 @@
 
 Every control period T, for all vehicles together (no loop over vehicles):
 
-1. measure: true outputs plus each vehicle's own seeded noise;
+1. measure: true outputs plus each vehicle's own seeded noise (a sample every period, or held over Ts / T
+   periods as Simulink's band-limited white noise holds it, :func:`sim_bridge.dynamics.noise_hold`);
 2. position loop, eq. (3)-(6), with the case's limits and the realized inputs fed back;
 3. the vehicle's tilt clamp of the roll / pitch set-points (realistic profile);
 4. attitude loop -> U2, U3, U4;
 5. IAE of eq. (49) accumulated on the true outputs, and the peak error of the final window;
 6. eq. (1)-(2) over T by RK4 at the physics step; with voltage limits the attitude laws get the
    inputs the clipped voltages produce;
-7. a vehicle whose commands are not finite within 1e9, or whose |z| leaves 1e6, stops there (its IAE
-   is inf, its final state the one it stopped at): exactly where its scalar run stops.
+7. a vehicle whose commands are not finite within 1e9, whose RK4 meets an infinite angle (the scalar
+   integrator's sine raises), or whose |z| leaves 1e6, stops there (its IAE is inf, its final state the one
+   it stopped at): exactly where its scalar run stops.
 
 Vehicle i of a batch flies as ``fly_scalar(case, controller, draw i, seed i)`` flies: the same final
 state to the last bit, the IAE but for its summation order (tests/test_batch.py), whichever other
@@ -22,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
+from sim_bridge.dynamics import held_sampler, noise_hold
 
 from .case import Case, verdict
 from .laws import AttitudeLoop, PositionLoop
@@ -74,7 +78,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     att = AttitudeLoop(ctl.attitude, T, n_veh, case.gpc_design(ctl.attitude))
     dyn = BatchDynamics(cond.vehicle, pa, cond.disturbance, cond.physics_dt, case.voltage_limits, case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
-    noise = BatchNoise(cond.noise, seeds)
+    noise = held_sampler(BatchNoise(cond.noise, seeds).sample, noise_hold(cond.noise, T))
     pos.reset(case.initial_position)
     att.reset(case.initial_attitude)
     ref_all = case.reference()
@@ -94,7 +98,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     with np.errstate(all="ignore"):
         for k, (rx, ry, rz, rpsi) in enumerate(ref_all.tolist()):
             s = dyn.s
-            nz = noise.sample()
+            nz = noise()
             meas = s[0:6] + (0.0 if nz is None else nz)    # as the scalar run adds its (zero) noise
             U1, phi_d, theta_d = pos.step(np.array([[rx], [ry], [rz]]), meas[0:3], meas[5])
             if tilt is not None:
@@ -114,6 +118,12 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
                 diverged |= bad
                 alive &= ~bad
             dyn.advance(U, steps)
+            if dyn.raised is not None:          # the scalar integrator raised: its run stops at the period's start
+                gone = alive & dyn.raised
+                final[:, gone] = dyn.s[:, gone]
+                periods[gone] = k + 1
+                diverged |= gone
+                alive &= ~gone
             if feedback:
                 a = dyn.nominal_inputs_from_voltages(U)
                 att.applied(a[1:4], alive)

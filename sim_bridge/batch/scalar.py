@@ -2,7 +2,8 @@
 
 The loop of :func:`sim_bridge.experiment.run_experiment` (Section V), period by period:
 
-1. measure: true outputs plus the seeded noise (:class:`sim_bridge.dynamics.MeasurementNoise`);
+1. measure: true outputs plus the seeded noise (:class:`sim_bridge.dynamics.MeasurementNoise`, each sample
+   held :func:`sim_bridge.dynamics.noise_hold` periods);
 2. position loop, eq. (3)-(6) (:class:`companion.control.cascade.PositionController`, with the case's
    limits: the laws get the realized virtual input back);
 3. the vehicle clamps the roll / pitch set-points to its tilt limit (realistic profile);
@@ -10,7 +11,8 @@ The loop of :func:`sim_bridge.experiment.run_experiment` (Section V), period by 
 5. eq. (1)-(2) over T by RK4 (:class:`sim_bridge.dynamics.QuadrotorDynamics`, the profile's voltage
    limits and ground); with voltage limits the attitude laws get the inputs the clipped rotor voltages
    produce (as :class:`sim_bridge.vehicle.Vehicle` does);
-6. a run stops when the commands are not finite within 1e9 or |z| leaves 1e6 (IAE inf).
+6. a run stops when the commands are not finite within 1e9, the integration fails (an infinite angle:
+   ``math.sin`` raises) or |z| leaves 1e6 (IAE inf).
 
 IAE is eq. (49) over the true outputs (:func:`companion.metrics.iae`).  On the paper profile this is
 ``run_experiment`` itself, operation for operation (tests/test_batch.py checks it).
@@ -24,7 +26,7 @@ import numpy as np
 
 from companion.control.cascade import AttitudeController, PositionController
 from companion.metrics import AXES, iae
-from sim_bridge.dynamics import MeasurementNoise, Perturbation, QuadrotorDynamics
+from sim_bridge.dynamics import MeasurementNoise, Perturbation, QuadrotorDynamics, held_sampler, noise_hold
 
 from .case import Case, verdict
 
@@ -58,7 +60,8 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
     dyn = QuadrotorDynamics(cond.vehicle, pert, cond.disturbance, cond.physics_dt,
                             voltage_limits=case.voltage_limits, ground_z=case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
-    noise = MeasurementNoise(cond.noise, cond.seed if seed is None else seed)
+    noise = held_sampler(MeasurementNoise(cond.noise, cond.seed if seed is None else seed).sample,
+                         noise_hold(cond.noise, T))
     pos.reset(*case.initial_position)
     att.reset(*case.initial_attitude)
     ref_all = case.reference()
@@ -68,7 +71,7 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
     diverged = on_ground = False
     for rx, ry, rz, rpsi in ref_all.tolist():
         s = dyn.s
-        nz = noise.sample()
+        nz = noise()
         mx, my, mz = s[0] + nz[0], s[1] + nz[1], s[2] + nz[2]
         mphi, mth, mpsi = s[3] + nz[3], s[4] + nz[4], s[5] + nz[5]
         U1, phi_d, theta_d = pos.step((rx, ry, rz), (mx, my, mz, mpsi))
