@@ -38,28 +38,31 @@ the two ends of MAVLink, so between steps 1 and 3
 The conversions are :mod:`mavlink_defs.frames` and the companion's own
 (:mod:`companion.offboard.step`), so nothing but the sockets is left out.
 
-Readings (options beside the defaults, which stay what they were):
+Readings of what the paper prints ambiguously (README, "Where we differ from
+the paper"); the defaults are the combination that fits Tables 2-4 best:
 
-* ``conditions.noise.convention: simulink`` draws the noise as Simulink's
-  band-limited white noise does: one sample of variance P / Ts every
-  ``sample_time`` Ts, held over the Ts / T control periods in between
-  (:func:`noise_hold`); ``per-period`` (default) draws one every period.
+* ``conditions.noise.convention: simulink`` (default) draws the noise as
+  Simulink's band-limited white noise does: one sample of variance P / Ts
+  every ``sample_time`` Ts (default 0.1 s), held over the Ts / T control
+  periods in between (:func:`noise_hold`); ``per-period`` draws one every
+  period.
+* ``readings.feedback``, ``readings.eso``, ``readings.pid`` (defaults: eq. (28)
+  fed the measured y, forward-Euler ESOs, P_z = 40) act through the controller
+  parameters (:meth:`companion.experiment.ExperimentSpec.controller_params`).
 * ``readings.angles: measured`` evaluates eq. (4), U1 = U_z / (cos phi cos
   theta), at the measured roll and pitch instead of the desired ones of eq.
-  (5)-(6) (:func:`thrust_at_attitude`: the same U_z).  With ADRC-GPC it
-  diverges: the GPC's first move on the unit steps asks U_z < 0 (reverse
+  (5)-(6) (:func:`thrust_at_attitude`: the same U_z).  With ADRC-GPC it can
+  diverge: the GPC's first move on the unit steps asks U_z < 0 (reverse
   thrust) at about 1 rad of roll and pitch, the fast attitude loop swings past
-  pi/2 (theta 2.0 rad in the first 30 ms, also with the desired angles), and
-  there cos phi cos theta crosses zero: U1 = U_z / (cos phi cos theta) grows
-  without bound and changes sign, the horizontal thrust U1 sin theta ... points
-  the wrong way, the laws ask for more, eq. (5)-(6) saturate at +-pi/2 and
-  hold the vehicle at the singularity (U1 ~ 1e9 within 0.5 s).  The desired
-  angles of eq. (5)-(6) are arctangents, inside (-pi/2, pi/2), so the printed
-  form cannot cross it.  ``measured-bounded`` floors cos phi cos theta at
-  cos 60 deg (:data:`TILT_COMPENSATION_FLOOR`, the sign of U_z kept): the
-  measured reading then flies as the desired one does.
-* ``readings.pid: pz40`` (the position PID's P_z) acts through the controller
-  parameters (:meth:`companion.experiment.ExperimentSpec.controller_params`).
+  pi/2 (1.6 rad in the first 30 ms, also with the desired angles), and there
+  cos phi cos theta crosses zero: U1 = U_z / (cos phi cos theta) grows without
+  bound and changes sign, the horizontal thrust U1 sin theta ... points the
+  wrong way, the laws ask for more, eq. (5)-(6) saturate at +-pi/2 and hold
+  the vehicle at the singularity (Table 3 at seed 1: U1 ~ 1e9 within 2.1 s).
+  The desired angles of eq. (5)-(6) are arctangents, inside (-pi/2, pi/2), so
+  the printed form cannot cross it.  ``measured-bounded`` floors cos phi cos
+  theta at cos 60 deg (:data:`TILT_COMPENSATION_FLOOR`, the sign of U_z kept):
+  the measured reading then flies as the desired one does.
 """
 from __future__ import annotations
 

@@ -204,9 +204,11 @@ def test_paper_experiments_over_mavlink(launch, name, bounds):
         # Same loop, same vehicle conditions, same noise draw; the IAE is on the vehicle's ground truth, so
         # it matches the in-process runner up to float32 on the wire.
         assert s["iae"][a] == pytest.approx(ref[a], rel=1e-2), (a, s["iae"][a], ref[a])
-        if name == "disturbance":
-            # Near the set-point the estimate's measurement noise only adds to the error.
-            assert s["iae_estimate"][a] > s["iae"][a]
+        # The estimate (ODOMETRY) carries the measurement noise, held 0.1 s as Simulink's block holds it.
+        assert 0 < abs(s["iae_estimate"][a] - s["iae"][a]) < 0.01, (a, s["iae_estimate"][a], s["iae"][a])
+    # Held that long the noise is inside the loops' bandwidth and the yaw loop follows it: its error on the
+    # estimate is the smaller (about 0.015 against 0.022 rad s on the truth).
+    assert s["iae_estimate"]["psi"] < 0.8 * s["iae"]["psi"]
     assert "ground truth" in s["iae_source"]
     assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
     cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]

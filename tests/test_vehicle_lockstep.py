@@ -23,7 +23,8 @@ ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="setpoint"):
     """A paper experiment over MAVLink: this test is the companion (position loop, eq. (3)-(6)).
 
-    The vehicle gets the experiment's physics (perturbation, disturbance, noise) through its config file.
+    The vehicle gets the experiment's physics (perturbation, disturbance, noise) and attitude loop through its
+    config file.
     """
     cfg = load_experiment(experiment)
     T = cfg.control.T
@@ -32,6 +33,7 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
     if noise is not None:
         cond["noise"] = {"position_power": noise[0], "attitude_power": noise[1]}
     phys = {"conditions": cond,
+            "attitude": to_mapping(cfg.control.attitude),   # the experiment's readings (eq. (28) fed y, Euler ESO)
             "lockstep_timeout": 10.0}   # a loaded CI host must not make the vehicle give up on this test
     vcfg.write_text(yaml.safe_dump(phys))
     po, pg = free_udp_port(), free_udp_port()
@@ -63,7 +65,9 @@ def _fly_setpoint_experiment(tmp_path, periods, noise=None, seed=1, experiment="
             rows.append((m.time_usec, m.reset_counter, m.x, m.y, m.z, *m.q, rx, ry, rz, rpsi, x, y, z, psi))
             U1, phi_d, theta_d = pos.step((rx, ry, rz), (x, y, z, psi))
             state["k"] = k + 1
-            return phi_d, theta_d, rpsi, frames.thrust_to_normalized(U1, hover)
+            # As the companion does: the normalized thrust within the wire's [-1, 1] (the set-point's first GPC move
+            # asks 1.5, which the vehicle would refuse).
+            return phi_d, theta_d, rpsi, min(max(frames.thrust_to_normalized(U1, hover), -1.0), 1.0)
 
         p.fly(answer, periods=periods, wall_timeout=60)
         texts = [m.text for m in p.of_type("STATUSTEXT") if m.text.startswith("Rejected")]

@@ -19,11 +19,15 @@ observer, see :mod:`companion.control.eso`).
 Which output the GPC law feeds back is a choice the paper leaves implicit.
 Eq. (28) writes y(k); but the paper's noise analysis (Fig. 4, eq. (35)) has
 measurement noise reach the loop only through the ESO, which holds when the
-GPC acts on the ESO's output estimate z1.  ``feedback="estimate"`` (default)
-uses z1; ``feedback="measurement"`` uses y(k) as printed.  Noise-free the two
-give the same response to four digits; with the noise of Section V-B the
+GPC acts on the ESO's output estimate z1.  ``feedback="estimate"`` (the
+parameters' default) uses z1; ``feedback="measurement"`` uses y(k) as
+printed, and the paper's experiments read it so (``readings.feedback``, the
+fit to Tables 2-4).  With ZOH ESOs and no noise the two give the same
+response to four digits; with forward-Euler ESOs the lagging z1 makes the
+paper's ADRC-GPC diverge.  Under noise drawn afresh every period the
 measured output passes through the high-frequency gain of C (about 4850 in
-the position loop) and degrades tracking severalfold.
+the position loop) and degrades tracking severalfold; under Simulink's held
+noise of Section V-B the two give Table 3 within 2 %.
 """
 from __future__ import annotations
 

@@ -14,11 +14,12 @@ b_min) above omega_o (below it the ESO compensates the gain error) and the z1 te
 only (the ESO's estimate follows its own model b0 / s^2 far above it).
 
 Which output the GPC feeds back follows the loop's ``gpc.feedback``: y as in
-eq. (28) (``measurement``; then the loop plant is G_eq), or the ESO's
-estimate z1 (``estimate``, the runner's default; then the loop plant is
-u0 -> z1, :func:`companion.tuning.models.Geq_estimate`).  ``Templates.P`` is
-the loop plant, ``Templates.Py`` the u0 -> y path used by the input bound and
-the tracking check; the two coincide for eq. (28).
+eq. (28) (``measurement``, as the paper's experiments read it; then the loop
+plant is G_eq), or the ESO's estimate z1 (``estimate``, the parameters'
+default; then the loop plant is u0 -> z1,
+:func:`companion.tuning.models.Geq_estimate`).  ``Templates.P`` is the loop
+plant, ``Templates.Py`` the u0 -> y path used by the input bound and the
+tracking check; the two coincide for eq. (28).
 
 Bounds, eq. (42).  With G_eq(jw_i) = p e^{j beta} and C(jw_i) = q e^{j gamma},
 each specification is a quadratic A q^2 + B q + Cc >= 0 in the controller
