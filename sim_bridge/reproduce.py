@@ -20,15 +20,16 @@ The run folder has one CSV per experiment and controller (the first seed's
 run), PNG figures (analogues of Fig. 13-19) and ``results.json`` (the object
 ``--json`` prints): ``tables.<n>.<controller>.<axis>`` is ``{"ours": mean,
 "sd": sd, "paper": p, "seeds": K, "in_2sd": bool, "rel_error": (mean - p) / p,
-"diverged": runs, "median", "min", "max"}`` (the spread is heavy-tailed: a
-seed that tilts the vehicle near pi/2 makes eq. (4) ask for a huge U1);
+"diverged": runs, "median", "min", "max"}`` (under some readings the spread is
+heavy-tailed: a seed that tilts the vehicle near pi/2 makes eq. (4) ask for a huge U1);
 ``in_2sd`` and ``sd`` are null for one run of a noisy experiment.  ``experiments.<n>`` names the experiment and its ``seeds``.
 
-Readings (``--reading NAME``, repeatable; ``--readings``: all of
-:data:`READINGS`) fly the experiments again under a reading of what the paper
-prints ambiguously and print each beside the default, cell by cell, with the
-mean |relative error| over the cells (:func:`fit_error`).  A reading is a set
-of keys over the experiment file (:class:`Reading`); ``a+b`` combines two.
+Readings (``--reading NAME``, repeatable; ``--readings``: those of
+:data:`READINGS` that are not the default's) fly the experiments again under a
+reading of what the paper prints ambiguously and print each beside the
+default, cell by cell, with the mean |relative error| over the cells
+(:func:`fit_error`).  A reading is a set of keys over the experiment file
+(:class:`Reading`); ``a+b`` combines two.
 Each question the paper leaves open has its readings (:data:`DIMENSIONS`:
 the noise of Section V-B, the output eq. (28) feeds back, the position PID's
 P_z, the discrete form of the ESO of eq. (9), the angles of eq. (4)), the
@@ -98,7 +99,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reading", action="append", metavar="NAME",
                    help="also fly this reading of the paper and print it beside the default, cell by cell "
                         f"(repeatable; a+b combines; one of: {', '.join(READINGS)})")
-    p.add_argument("--readings", action="store_true", help="beside the default, fly every named reading")
+    p.add_argument("--readings", action="store_true",
+                   help="beside the default, fly every named reading other than the default's")
     p.add_argument("--combinations", action="store_true",
                    help="fly every combination of the readings (one per question the paper leaves open: noise, the "
                         "GPC's feedback, the position PID, the ESO form, eq. (4)'s angles) and rank them by their "
@@ -475,7 +477,9 @@ def run(args) -> int:
         if v is not None and v < 1:
             raise UsageError(f"{flag}: value {v} out of range; allowed >= 1")
     seeds = args.seeds if args.seeds is not None else (1 if args.seed is not None else None)
-    names = list(READINGS) if args.readings else list(dict.fromkeys(args.reading or ()))
+    defaults = {dim[0] for dim in DIMENSIONS}      # what the experiment files fly already
+    names = ([n for n in READINGS if n not in defaults] if args.readings
+             else list(dict.fromkeys(args.reading or ())))
     try:
         chosen = [reading_named(n) for n in names]
     except ValueError as exc:

@@ -11,6 +11,7 @@ from companion.control.params import ControllerParams
 from companion.config import load_file, load_overrides
 from companion.metrics import AXES
 from sim_bridge.experiment import load_experiment, run_experiment
+from sim_bridge.reproduce import READINGS, load_configs
 from companion.tuning.autotune import Infeasible, autotune
 from companion.tuning.spec import load_spec
 
@@ -18,8 +19,9 @@ BASE = ControllerParams()
 SPEC = load_spec()
 
 
-def _fly(params: ControllerParams) -> dict:
-    return run_experiment(replace(load_experiment("disturbance"), control=params), "adrc-gpc").iae
+def _fly(params: ControllerParams, experiment=None) -> dict:
+    exp = load_experiment("disturbance") if experiment is None else experiment
+    return run_experiment(replace(exp, control=params), "adrc-gpc").iae
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +108,10 @@ def test_attitude_at_the_papers_speed_is_infeasible():
 
 def test_without_the_caps_the_largest_margin_design_fails_in_flight(paper_iae):
     """Why tune auto caps the noise gain: the uncapped largest-margin design raises the controller gain about
-    3.6 times; its noise-free step is faster than the paper's, but under the Table 3 measurement noise it
-    flies worse on x, y and z (measured 0.84, 0.68, 1.22 against 0.45, 0.45, 0.45)."""
+    3.6 times; its noise-free step is faster than the paper's, but under the Table 3 noise powers drawn every
+    period (white up to 100 Hz, the noise the gain acts on) it flies worse on x, y and z (measured 0.95, 0.69,
+    0.97 against 0.45, 0.45, 0.45).  Under the experiments' Simulink-held noise (most of its power below the
+    loop's bandwidth) it flies better (0.35 against 0.44)."""
     pos = SPEC.position
     free = replace(pos, search=replace(pos.search, noise_gain=1e12, step_iae=1e12, N=(200,), Nu=(5, 20),
                                        refine=1))
@@ -116,8 +120,11 @@ def test_without_the_caps_the_largest_margin_design_fails_in_flight(paper_iae):
     assert res.design.Q_poly[0] > 2.0 * 2369.4
     assert res.check.noise_gain > 2.0 * res.check.extra["base_noise_gain"]
     assert res.check.extra["step_iae"] < res.check.extra["base_step_iae"]
-    tuned = _fly(replace(BASE, position=res.params))
-    assert all(tuned[a] > 1.3 * paper_iae[a] for a in ("x", "y", "z")), tuned
+    per_period = load_configs((3,), reading=READINGS["per-period"])[0]
+    tuned, base = _fly(replace(BASE, position=res.params), per_period), _fly(BASE, per_period)
+    assert all(tuned[a] > 1.3 * base[a] for a in ("x", "y", "z")), (tuned, base)
+    held = _fly(replace(BASE, position=res.params))
+    assert all(held[a] < 0.9 * paper_iae[a] for a in ("x", "y", "z")), (held, paper_iae)
 
 
 def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
@@ -141,7 +148,7 @@ def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
     assert list(tmp_path.glob(".tune-*")) == []                            # no temporary left behind
     # Over an experiment it changes the position loop only.
     flown = load_experiment("setpoint", tuned).control
-    assert flown.position == params.position and flown.attitude == BASE.attitude
+    assert flown.position == params.position and flown.attitude == load_experiment("setpoint").control.attitude
 
 
 def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
