@@ -15,12 +15,14 @@
   200 Hz; reports the receive-time period statistics (median, p99, max
   deviation from 5 ms) and the vehicle's CPU time per wall second
   (``cpu_fraction``: its pacing sleeps in ``select`` to 0.4 ms before each
-  period, then polls).
+  period, then polls); the same statistics from the vehicle's own send
+  times (its tlog), which leave out this process's wake-ups (``sender_*``).
 
 Both return plain dicts; figures are wall-clock measurements of this host.
 """
 from __future__ import annotations
 
+import math
 import os
 import select
 import statistics
@@ -147,36 +149,53 @@ def _cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime, stime
 
 
+def _deviations(stamps) -> dict:
+    """Period statistics (ms) of a series of send or receive times (s)."""
+    d = [b - a for a, b in zip(stamps, stamps[1:])]
+    dev = sorted(abs(x - 0.005) for x in d)
+    if not dev:
+        return {"samples": 0, "period_median_ms": math.nan, "abs_dev_median_ms": math.nan,
+                "abs_dev_p99_ms": math.nan, "abs_dev_max_ms": math.nan}
+    return {"samples": len(d), "period_median_ms": statistics.median(d) * 1e3,
+            "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": dev[int(0.99 * (len(dev) - 1))] * 1e3,
+            "abs_dev_max_ms": dev[-1] * 1e3}
+
+
 def bench_realtime_jitter(seconds: float = 5.0) -> dict:
-    """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver."""
-    vp, client, gcs = _start("realistic", "--realtime")
-    try:
-        client.wait("HEARTBEAT", 10)
-        client.set_interval(MESSAGE_IDS["ODOMETRY"], 5000)
-        conn = client.conn
-        # settle
-        t_end = time.perf_counter() + 0.5
-        while time.perf_counter() < t_end:
-            conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.1)
-        stamps = []
-        cpu0, t0 = _cpu_seconds(vp.proc.pid), time.perf_counter()
-        t_end = t0 + seconds
-        while time.perf_counter() < t_end:
-            m = conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.5)
-            if m is not None:
-                stamps.append(time.perf_counter())
-        cpu1, t1 = _cpu_seconds(vp.proc.pid), time.perf_counter()
-        cpu = (cpu1 - cpu0) / (t1 - t0) if cpu0 is not None and cpu1 is not None else float("nan")
-        d = [b - a for a, b in zip(stamps, stamps[1:])]
-        dev = sorted(abs(x - 0.005) for x in d)
-        p99 = dev[int(0.99 * (len(dev) - 1))] if dev else float("nan")
-        return {"bench": "realtime_jitter", "samples": len(d), "period_median_ms": statistics.median(d) * 1e3,
-                "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": p99 * 1e3,
-                "abs_dev_max_ms": dev[-1] * 1e3 if dev else float("nan"), "cpu_fraction": cpu}
-    finally:
-        client.close()
-        gcs.close()
-        vp.stop()
+    """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver (this process's wake-ups
+    included) and at the sender (the vehicle's own send times, from its tlog: the pacing alone)."""
+    import tempfile
+
+    from mavlink_defs.tlog import read_tlog
+    with tempfile.TemporaryDirectory() as tmp:
+        tlog = f"{tmp}/vehicle.tlog"
+        vp, client, gcs = _start("realistic", "--realtime", ("--tlog", tlog))
+        try:
+            client.wait("HEARTBEAT", 10)
+            client.set_interval(MESSAGE_IDS["ODOMETRY"], 5000)
+            conn = client.conn
+            # settle
+            t_end = time.perf_counter() + 0.5
+            while time.perf_counter() < t_end:
+                conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.1)
+            stamps = []
+            cpu0, t0, w0 = _cpu_seconds(vp.proc.pid), time.perf_counter(), time.time()
+            t_end = t0 + seconds
+            while time.perf_counter() < t_end:
+                m = conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.5)
+                if m is not None:
+                    stamps.append(time.perf_counter())
+            cpu1, t1, w1 = _cpu_seconds(vp.proc.pid), time.perf_counter(), time.time()
+        finally:
+            client.close()
+            gcs.close()
+            vp.stop()
+        cpu = (cpu1 - cpu0) / (t1 - t0) if cpu0 is not None and cpu1 is not None else math.nan
+        # The vehicle's tlog stamps each frame as it is sent (wall clock, us); the offboard link's ODOMETRY.
+        sent = [t * 1e-6 for t, m in read_tlog(tlog) if m.get_type() == "ODOMETRY" and w0 <= t * 1e-6 <= w1]
+    out = {"bench": "realtime_jitter", **_deviations(stamps), "cpu_fraction": cpu}
+    out["sender"] = _deviations(sent)
+    return out
 
 
 def run(repeat: int = 3) -> dict:
@@ -194,7 +213,9 @@ def run(repeat: int = 3) -> dict:
         "realtime_odometry_200hz": {"period_median_ms": rt["period_median_ms"],
                                     "abs_dev_median_ms": rt["abs_dev_median_ms"],
                                     "abs_dev_p99_ms": rt["abs_dev_p99_ms"], "target_p99_ms": 1.0,
-                                    "abs_dev_max_ms": rt["abs_dev_max_ms"], "cpu_fraction": rt["cpu_fraction"]},
+                                    "abs_dev_max_ms": rt["abs_dev_max_ms"], "cpu_fraction": rt["cpu_fraction"],
+                                    "sender_abs_dev_p99_ms": rt["sender"]["abs_dev_p99_ms"],
+                                    "sender_abs_dev_max_ms": rt["sender"]["abs_dev_max_ms"]},
     }
 
 
