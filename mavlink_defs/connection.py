@@ -21,10 +21,14 @@ from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES"]
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN"]
 
 MODES = ("udpin", "udpout")
 PEER_TIMEOUT = 5.0   # s
+# s either end of a lockstep link polls for the other's next message before it sleeps in select: each answers
+# in about 50-100 us, and waking a sleeping process costs as much again on this kind of host; spinning this long
+# halved the lockstep period (the 10 s set-point flight 0.59 -> 0.36 s) for at most this much CPU per period.
+LOCKSTEP_SPIN = 0.0003
 INSTANCES = range(0, 255)   # PX4 SITL instance N flies as system id N + 1 (<= 255)
 
 

@@ -39,7 +39,6 @@ from . import dialect
 from .dialect import mcrf4xx
 
 isfinite, isinf = math.isfinite, math.isinf
-fsum_plain = sum      # the sum of finite floats is finite (float32 values cannot overflow a double's range)
 
 __all__ = ["InboundGate", "REASONS", "NAN_ALLOWED"]
 
@@ -234,10 +233,11 @@ def _finite(msg, quick) -> bool:
     scalars, single, strict, loose = quick
     if scalars is not None:
         v = scalars(msg)
-        if not isfinite(v if single else fsum_plain(v)):
+        # a sum of float32 values cannot overflow a double: it is finite exactly when every term is
+        if not isfinite(v if single else sum(v)):
             return False
     for name in strict:
-        if not isfinite(fsum_plain(getattr(msg, name))):
+        if not isfinite(sum(getattr(msg, name))):
             return False
     for name in loose:
         if any(map(isinf, getattr(msg, name))):

@@ -28,10 +28,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.flightplan import FlightPlan
 from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID
 from companion.offboard.phases import ClientOptions
-from companion.offboard.step import ControlStep, decode_odometry
+from companion.offboard.step import ControlStep, decode_odometry, setpoint_frame
 from mavlink_defs import dialect
 from mavlink_defs.gate import InboundGate
-from mavlink_defs.px4 import BASE_MODE_CUSTOM, TYPE_MASK_ATTITUDE, MainMode
+from mavlink_defs.px4 import BASE_MODE_CUSTOM, MainMode
 from sim_bridge import telemetry
 from sim_bridge.config import VehicleConfig
 from sim_bridge.experiment import f32
@@ -71,9 +71,7 @@ def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float 
     ground = mavlink.MAV_LANDED_STATE_ON_GROUND
 
     def answer(sp) -> None:
-        msg = mod.MAVLink_set_attitude_target_message(sp.time_boot_ms, v.sysid, v.compid, TYPE_MASK_ATTITUDE,
-                                                      list(sp.q), 0.0, 0.0, 0.0, sp.thrust)
-        for m in gate.feed(bytes(msg.pack(to_vehicle))):
+        for m in gate.feed(setpoint_frame(to_vehicle, sp, (v.sysid, v.compid))):
             v.on_setpoint(m)
 
     def state():

@@ -50,7 +50,7 @@ from collections import Counter, deque
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import dialect
-from mavlink_defs.connection import PEER_TIMEOUT, Endpoint
+from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
 from mavlink_defs.px4 import decode_custom_mode
@@ -60,16 +60,12 @@ from sim_bridge.params import decode_value, encode_value
 from sim_bridge.vehicle import Vehicle, thrust_body_z
 from sim_bridge.vehicle.offboard import check_attitude_target, check_position_target
 
-__all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints", "LOCKSTEP_SPIN"]
+__all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 
 OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
 RESEND_AFTER = 0.005           # s of wall clock before a lockstep vehicle sends the same ODOMETRY again
-# s a lockstep vehicle polls for the answer before it sleeps in select: the companion answers in about 50-100 us,
-# and waking a sleeping process costs as much again; spinning this long halves the lockstep period (measured:
-# the 10 s set-point flight in 0.36 s instead of 0.59 s) for at most this much CPU per period.
-LOCKSTEP_SPIN = 0.0003
 MAX_PEERS = 8                  # learned peers per link (the default destination is always served besides)
 MAX_DATAGRAMS = 256            # datagrams handled per link and poll
 MAX_STRANGER_DATAGRAMS = 32    # ... of which from senders that are not (yet) peers

@@ -130,7 +130,7 @@ def test_the_gate_passes_what_the_generated_decoder_gives():
 
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_per_period_frames_without_message_objects_equal_the_messages_frames(signed):
-    from companion.offboard import client
+    from companion.offboard.step import Setpoint, setpoint_frame
 
     v = Vehicle(load_vehicle_config("paper"), ControllerParams())
     rng = random.Random(3)
@@ -140,7 +140,7 @@ def test_per_period_frames_without_message_objects_equal_the_messages_frames(sig
         assert telemetry.odometry_frame(v, a) == generated_frame(telemetry.odometry(v, mod), b)
         q = [rng.uniform(-1, 1) for _ in range(4)]
         stamp, thrust = rng.randrange(2 ** 32), rng.uniform(0, 1)
-        sp = client._SET_ATTITUDE_TARGET_FRAME(a, stamp, *q, 0.0, 0.0, 0.0, thrust, 1, 1, 7)
+        sp = setpoint_frame(a, Setpoint(stamp, tuple(q), thrust), (1, 1))
         msg = mod.MAVLink_set_attitude_target_message(stamp, 1, 1, 7, q, 0.0, 0.0, 0.0, thrust)
         assert sp == generated_frame(msg, b)
         assert a.signing.timestamp == b.signing.timestamp and a.seq == b.seq

@@ -38,8 +38,9 @@ from companion.offboard import phases as ph
 from companion.offboard.phases import (EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
                                        ClientOptions, State, transition)
 from companion.offboard.record import FlightCsv, FlightResult, flight_metrics, percentiles
-from companion.offboard.step import ControlStep, Setpoint, VehicleState, decode_odometry
-from mavlink_defs.dialect import frame_packer, load as load_dialect, send_frame
+from companion.offboard.step import ControlStep, Setpoint, VehicleState, decode_odometry, setpoint_frame
+from mavlink_defs.connection import LOCKSTEP_SPIN
+from mavlink_defs.dialect import send_frame
 from mavlink_defs.px4 import TYPE_MASK_ATTITUDE, decode_custom_mode, mode_name
 from mavlink_defs.tlog import TlogWriter
 
@@ -58,10 +59,6 @@ _BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdo
 # host (an acknowledgement 50 ms late was seen under a full test run), short of COM_OF_LOSS_T and of the vehicle's
 # lockstep timeout (1 s each); in real time an acknowledgement comes within milliseconds unless it is lost.
 HOLD_FOR_ACK = 0.5
-# s to poll for the next state after answering one, while states follow answers that fast (lockstep); a vehicle
-# in real time sends the next one a period later, and the companion then sleeps in select at once.
-LOCKSTEP_SPIN = 0.0003
-_SET_ATTITUDE_TARGET_FRAME = frame_packer(load_dialect().MAVLink_set_attitude_target_message)
 
 
 class _Stop(Exception):
@@ -222,12 +219,7 @@ class OffboardClient:
 
     def _resend(self) -> None:
         self._answered_at = time.perf_counter()
-        sp = self._last_sp
-        ts, tc = self.target
-        q = sp.q
-        # SET_ATTITUDE_TARGET packed straight to its frame (wire order: time, q, body rates, thrust, target, mask)
-        send_frame(self.mav, _SET_ATTITUDE_TARGET_FRAME(self.mav, sp.time_boot_ms, q[0], q[1], q[2], q[3], 0.0, 0.0,
-                                                       0.0, sp.thrust, ts, tc, TYPE_MASK_ATTITUDE))
+        send_frame(self.mav, setpoint_frame(self.mav, self._last_sp, self.target))
 
     def _send_neutral(self, a: ph.SendNeutral) -> None:
         self._send_setpoint(self.control.neutral(self._last_state, idle=a.idle))

@@ -28,9 +28,11 @@ from companion.offboard.record import flight_metrics
 from mavlink_defs.frames import (wrap_near, ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
                                  paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
                                  thrust_to_normalized)
+from mavlink_defs.dialect import frame_packer, load as load_dialect
+from mavlink_defs.px4 import TYPE_MASK_ATTITUDE
 
 __all__ = ["VehicleState", "decode_odometry", "Setpoint", "StepResult", "attitude_setpoint",
-           "ControlStep"]
+           "setpoint_frame", "ControlStep"]
 
 _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 
@@ -81,6 +83,18 @@ class Setpoint(NamedTuple):
     time_boot_ms: int
     q: tuple
     thrust: float
+
+
+_SET_ATTITUDE_TARGET = frame_packer(load_dialect().MAVLink_set_attitude_target_message)
+
+
+def setpoint_frame(mav, sp: Setpoint, target: tuple[int, int]) -> bytes:
+    """``sp`` as a SET_ATTITUDE_TARGET frame (type_mask 7: attitude and thrust) from link ``mav`` to ``target``
+    (system, component), packed straight from its values in wire order (time, q, body rates, thrust, target,
+    mask): the frame the message object would give (``tests/test_codec.py``)."""
+    q = sp.q
+    return _SET_ATTITUDE_TARGET(mav, sp.time_boot_ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, sp.thrust,
+                                target[0], target[1], TYPE_MASK_ATTITUDE)
 
 
 class StepResult(NamedTuple):

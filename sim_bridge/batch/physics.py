@@ -207,10 +207,11 @@ class BatchDynamics:
         if d is not None:
             add(rot, d, rot)
 
-    def advance(self, U, steps: int) -> None:
-        """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period).
+    def advance(self, U, steps: int, alive=None) -> None:
+        """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period).  ``alive`` (N,
+        bool): the vehicles still flying; the others are integrated too (no copy per period) but not watched.
 
-        Where a vehicle's state became infinite or NaN, :attr:`raised` marks those whose RK4 met an infinite angle:
+        Where a flying vehicle's state became infinite or NaN, :attr:`raised` marks those whose RK4 met an infinite angle:
         there the scalar integrator's ``math.sin`` raises and its run stops with the state of the period's start
         (numpy's sine gives NaN and goes on), so the period is flown again noting it, and those vehicles get that
         state back.  Else :attr:`raised` is None."""
@@ -218,7 +219,8 @@ class BatchDynamics:
         start, t0 = self.s.copy(), self.t
         self._integrate(Ut[0], Ut[1:4], steps)
         self.raised = None
-        if not np.isfinite(self.s).all():
+        watched = self.s if alive is None or alive.all() else self.s[:, alive]
+        if not np.isfinite(watched).all():
             self.s[...] = start
             self.t = t0
             raised = np.zeros(self.n, bool)

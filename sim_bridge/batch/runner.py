@@ -96,17 +96,19 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     grounded = np.zeros(n_veh, bool)
     out_rows = [0, 1, 2, 5]
     with np.errstate(all="ignore"):
-        for k, (rx, ry, rz, rpsi) in enumerate(ref_all.tolist()):
+        refs = ref_all[:, :, None]           # r(kT) as columns: (4, 1) per period, views made once
+        for k, rpsi in enumerate(ref_all[:, 3].tolist()):
             s = dyn.s
             nz = noise()
             meas = s[0:6] + (0.0 if nz is None else nz)    # as the scalar run adds its (zero) noise
-            U1, phi_d, theta_d = pos.step(np.array([[rx], [ry], [rz]]), meas[0:3], meas[5])
+            r = refs[k]
+            U1, phi_d, theta_d = pos.step(r[0:3], meas[0:3], meas[5])
             if tilt is not None:
                 phi_d = np.minimum(np.maximum(phi_d, -tilt), tilt)
                 theta_d = np.minimum(np.maximum(theta_d, -tilt), tilt)
             att_ref = np.stack([phi_d, theta_d, np.full(n_veh, rpsi)])
             U234 = att.step(att_ref, meas[3:6])
-            e = np.where(alive, np.abs(np.array([[rx], [ry], [rz], [rpsi]]) - s[out_rows]), 0.0)
+            e = np.where(alive, np.abs(r - s[out_rows]), 0.0)
             err_sum += e
             if k >= w0:
                 np.maximum(peak, e, out=peak)
@@ -117,7 +119,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
                 periods[bad] = k + 1
                 diverged |= bad
                 alive &= ~bad
-            dyn.advance(U, steps)
+            dyn.advance(U, steps, alive)   # a stopped vehicle's NaN state does not make every period twice
             if dyn.raised is not None:          # the scalar integrator raised: its run stops at the period's start
                 gone = alive & dyn.raised
                 final[:, gone] = dyn.s[:, gone]

@@ -6,7 +6,7 @@
   and a minimal responder in this process that answers every
   ODOMETRY with a hover set-point stamped with its time (pymavlink arms it; the timed runs read
   the socket directly, find ODOMETRY by its message id, take its time stamp from the payload and
-  answer with one frame packed by :func:`mavlink_defs.dialect.frame_packer`, polling before it
+  answer with one frame packed by :func:`companion.offboard.step.setpoint_frame`, polling before it
   sleeps as the companion does); reports control periods per wall second and the speed-up over
   real time.  ``streams="default"`` keeps every
   PX4 default stream on both links; ``"odometry"`` turns all but ODOMETRY and
@@ -31,7 +31,8 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlink_defs import dialect
+from companion.offboard.step import Setpoint, setpoint_frame
+from mavlink_defs.connection import LOCKSTEP_SPIN
 from mavlink_defs.px4 import BASE_MODE_ARMED, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 from sim_bridge.telemetry import MESSAGE_IDS, OFFBOARD_RATES
@@ -56,7 +57,7 @@ def _only_odometry(client: Client) -> None:
 
 _ODOMETRY_ID = mavlink.MAVLINK_MSG_ID_ODOMETRY
 _STAMP = struct.Struct("<Q")
-_SET_ATTITUDE_TARGET = dialect.frame_packer(dialect.load().MAVLink_set_attitude_target_message)
+_HOVER = Setpoint(0, (1.0, 0.0, 0.0, 0.0), 0.05)     # level, thrust = MPC_THR_HOVER of the paper profile
 
 
 def _odometry_stamps(data: bytes):
@@ -69,14 +70,12 @@ def _odometry_stamps(data: bytes):
         i += size
 
 
-def _respond(client: Client, periods: int, spin: float = 0.0003) -> float:
+def _respond(client: Client, periods: int) -> float:
     """Answer ``periods`` states with a hover set-point; the wall time it took (from the first state)."""
     sock, mav = client.conn.port, client.mav
-    frame = _SET_ATTITUDE_TARGET
-    dest = None
     n, t0 = 0, None
     while n < periods:
-        end = time.perf_counter() + spin
+        end = time.perf_counter() + LOCKSTEP_SPIN
         while True:
             try:
                 data, addr = sock.recvfrom(65535)
@@ -88,9 +87,7 @@ def _respond(client: Client, periods: int, spin: float = 0.0003) -> float:
         for stamp in _odometry_stamps(data):
             if t0 is None:
                 t0 = time.perf_counter()
-            # Hover: thrust = MPC_THR_HOVER of the paper profile, level attitude.
-            sock.sendto(frame(mav, stamp // 1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.05, 1, 1, TYPE_MASK_ATTITUDE),
-                        addr)
+            sock.sendto(setpoint_frame(mav, _HOVER._replace(time_boot_ms=stamp // 1000), (1, 1)), addr)
             mav.seq = (mav.seq + 1) % 256
             n += 1
     return time.perf_counter() - t0
