@@ -42,7 +42,7 @@ from companion.control.schema import ConfigError, field
 __all__ = [
     "QuadrotorParams", "Perturbation", "DisturbanceParams", "NoiseParams", "allocation_matrix",
     "voltages_from_inputs", "inputs_from_voltages", "paper_disturbance", "QuadrotorDynamics",
-    "MeasurementNoise", "STATE_NAMES", "noise_hold", "held_sampler",
+    "MeasurementNoise", "STATE_NAMES", "noise_hold", "held_sampler", "held_noise",
 ]
 
 STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "vx", "vy", "vz", "dphi", "dtheta", "dpsi")
@@ -364,6 +364,12 @@ def noise_hold(noise: NoiseParams, T: float) -> int:
     return int(round(n))
 
 
+def held_noise(noise, T: float):
+    """The per-period sampler of a noise source (``noise.sample``, ``noise.params``): its samples held as its
+    convention says (:func:`noise_hold`)."""
+    return held_sampler(noise.sample, noise_hold(noise.params, T))
+
+
 def held_sampler(sample, hold: int):
     """``sample`` drawn every ``hold``-th call and repeated in between (the zero-order hold of a noise block)."""
     if hold == 1:
@@ -387,7 +393,7 @@ class MeasurementNoise:
         self.params = params
         self.rng = np.random.default_rng(seed)
         self._sig = np.array([params.position_sigma] * 3 + [params.attitude_sigma] * 3)
-        self._enabled = bool(self._sig.any())
+        self._enabled = params.enabled
         self._buf = None
         self._i = self.BATCH
 

@@ -83,12 +83,11 @@ from companion.metrics import AXES, LABELS, iae
 from companion.reference import reference_at, reference_series
 from mavlink_defs import frames
 from sim_bridge.conditions import VehicleConditions, check_control_period
-from sim_bridge.dynamics import (STATE_NAMES, MeasurementNoise, QuadrotorDynamics, held_sampler,
-                                 noise_hold)
+from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, QuadrotorDynamics, held_noise, noise_hold
 
 __all__ = ["Experiment", "RunResult", "run_experiment", "load_experiment", "experiment_from_mapping",
            "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference",
-           "noise_hold", "held_sampler", "thrust_at_attitude", "bounded_thrust_at_attitude",
+           "thrust_at_attitude", "bounded_thrust_at_attitude",
            "TILT_COMPENSATION_FLOOR"]
 
 
@@ -331,7 +330,7 @@ def run_experiment(exp: Experiment, controller: str, seed: int | None = None, wi
     t_all = np.arange(n) * T
     ref_all = _reference(spec, n, T, wire)
     rows_s, rows_mc = [], []
-    att_step, advance, sample = att.step, dyn.advance, held_sampler(noise.sample, noise_hold(cond.noise, T))
+    att_step, advance, sample = att.step, dyn.advance, held_noise(noise, T)
     diverged = False
     for k, r in enumerate(ref_all.tolist()):
         s = dyn.s

@@ -74,7 +74,7 @@ def test_paper_profile_adrc_gpc_stable_fraction(paper):
     # Measured: 1000 of 1000 vehicles stable and settled with ADRC-GPC on the paper's set-point experiment (its
     # default readings: eq. (28) fed y, forward-Euler ESOs); the largest IAE x is 3.59 m s (p50 0.440).
     assert report["adrc-gpc"]["stable"] >= 0.99 and report["adrc-gpc"]["settled"] >= 0.99
-    assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5
+    assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5 and report["adrc-gpc"]["iae"]["x"]["max"] < 4.0
 
 
 def test_paper_profile_adrc_and_pid(paper):
@@ -83,7 +83,7 @@ def test_paper_profile_adrc_and_pid(paper):
     # Measured: ADRC 996 of 1000 stable (draws 6, 276, 649, 828 still off by more than 2 m at the end after
     # tumbling; none diverges), PID 1000 of 1000 and all settled (P_z = 40).  A diverged vehicle against its
     # scalar run: tests/test_batch.py.
-    assert bad and report["adrc"]["stable"] >= 0.99
+    assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] == 0
     _checked(case, results, report, "pid")
     assert report["pid"]["stable"] >= 0.99 and report["pid"]["settled"] >= 0.99
 
@@ -96,6 +96,7 @@ def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
     # ADRC and PID fly the airframe's ADRC / PID entries, which are not its tuned design: measured 26.9 % and
     # 0.5 % stable (ADRC: 483 ground contacts, PID: 18), so the report says so.  No ADRC-GPC vehicle settles
     # within 0.05 rad in yaw by 10 s (the 1 rad yaw step against about 0.3 rad/s^2 of yaw authority).
+    assert report["adrc-gpc"]["settled_axis"]["psi"] == 0.0
     for law in ("adrc", "pid"):
         _checked(case, results, report, law, unstable=2, worst=1)
         assert report[law]["stable"] < 0.5

@@ -11,8 +11,9 @@ import pytest
 from companion.config import load_mapping
 from companion.control.schema import ConfigError
 from companion.experiment import experiment_path
-from sim_bridge.experiment import (bounded_thrust_at_attitude, experiment_from_mapping, held_sampler,
-                                   load_experiment, noise_hold, run_experiment, thrust_at_attitude)
+from sim_bridge.dynamics import held_sampler, noise_hold
+from sim_bridge.experiment import (bounded_thrust_at_attitude, experiment_from_mapping, load_experiment,
+                                   run_experiment, thrust_at_attitude)
 from sim_bridge.reproduce import (DEFAULT_READING, DIMENSIONS, PREVIOUS_DEFAULT, READINGS, combination_tables,
                                   combinations, default_jobs, fit_error, load_configs, reading_named,
                                   reading_tables, reproduce_tables, with_reading)

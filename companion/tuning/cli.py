@@ -420,11 +420,12 @@ _METRIC_ROWS = (("worst_margin_db", "worst QFT margin, dB", "{:.3f}"),
                 ("noise_command", "noise to command, (rad/s^2)/m", "{:.4g}"))
 
 
-def _comparison(args, spec, base: ControllerParams, out: ControllerParams) -> dict:
-    """The tuned loop beside the base's (companion.tuning.compare), judged on the limits tune auto constrains it by."""
+def _comparison(args, spec, base: ControllerParams, out: ControllerParams, out_intervals: dict, out_check) -> dict:
+    """The tuned loop beside the base's (companion.tuning.compare), judged on the limits tune auto constrains it by;
+    the tuned loop's intervals and full check are the caller's."""
     limits = ("actuator",) if args.loop == "attitude" else None
     bm = design_metrics(spec, base, args.loop, _intervals(args, spec, base), limits)
-    tm = design_metrics(spec, out, args.loop, _intervals(args, spec, out), limits)
+    tm = design_metrics(spec, out, args.loop, out_intervals, limits, check=out_check)
     rows = compare(bm, tm)
     return {"base": bm.as_json(), "tuned": tm.as_json(), "metrics": rows, "verdict": verdict(rows, bm.met)}
 
@@ -468,7 +469,8 @@ def _run_auto(args) -> int:
                        attitude=att)
         out = replace(base, **{args.loop: res.params})
         chk = res.check
-        _, _, full = check_loop(spec, out, args.loop, _intervals(args, spec, out))
+        out_intervals = _intervals(args, spec, out)
+        _, _, full = check_loop(spec, out, args.loop, out_intervals)
         chk.limits = full.limits
         if args.loop == "attitude":
             # The inner loop is designed first: the cascade specifications bind when the position loop is tuned
@@ -491,7 +493,7 @@ def _run_auto(args) -> int:
               f"# Only the {args.loop} loop: a partial parameter file, applied over the mission's (and, here, the "
               f"base's) parameters.\n")
     _write_params(pathlib.Path(args.out), out, args.loop, header)
-    cmp = _comparison(args, spec, base, out)
+    cmp = _comparison(args, spec, base, out, out_intervals, full)
     if args.json:
         _print_json({"loop": args.loop, "out": str(args.out), "params": to_mapping(res.params), "met": chk.met,
                      "worst": {"spec": spec_, "omega": w, "margin_db": m}, "objective": chk.extra["objective"],

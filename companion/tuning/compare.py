@@ -108,10 +108,11 @@ def _judged(chk: QFTCheck, limits) -> tuple[bool, tuple]:
     return chk.met, chk.worst()
 
 
-def design_metrics(spec, params, loop: str, intervals: dict, limits=None) -> DesignMetrics:
+def design_metrics(spec, params, loop: str, intervals: dict, limits=None, check=None) -> DesignMetrics:
     """The metrics of ``loop`` of ``params``; ``limits``: the names of the limit specifications judged (the ones
-    ``tune auto`` constrains the loop by; None: every one that is on)."""
-    _, _, chk = check_loop(spec, params, loop, intervals)
+    ``tune auto`` constrains the loop by; None: every one that is on); ``check``: the loop's
+    :func:`check_loop` result against ``spec`` where the caller has it already."""
+    chk = check if check is not None else check_loop(spec, params, loop, intervals)[2]
     _, _, chk_b = check_loop(with_input_gain(spec), params, loop, intervals)
     met, worst = _judged(chk, limits)
     met_b, worst_b = _judged(chk_b, limits)

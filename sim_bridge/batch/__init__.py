@@ -12,8 +12,8 @@ in arrays whose last axis is the vehicle; one control period is one step for all
 
 Vehicle i of a batch flies its scalar run, noise included: the same state at every period to the last
 bit (every elementary operation as the scalar code does it, :mod:`.physics`), so the same final state,
-verdicts and divergence, and the same IAE but for the order its sum adds the periods in (about 1e-15
-relative).  ``adrc-sitl montecarlo`` (:mod:`sim_bridge.montecarlo`) is built on it.
+verdicts and divergence, and the same IAE but for the order its sum adds the periods in (rounding;
+``tests/test_batch.py`` holds it to 1e-9 relative).  ``adrc-sitl montecarlo`` (:mod:`sim_bridge.montecarlo`) is built on it.
 """
 from __future__ import annotations
 

@@ -115,9 +115,9 @@ class Case:
     def check(self, controller: str) -> None:
         """Raise ValueError when a batch cannot fly ``controller`` here: the constrained GPC (qp), and the
         in-process runner's own reading of eq. (4) (at the measured angles)."""
-        readings = getattr(self.experiment.spec, "readings", None)
-        if getattr(readings, "angles", "desired") != "desired":
-            raise ValueError(f"readings.angles: {readings.angles} is flown by the in-process runner only; batch "
+        angles = self.experiment.spec.readings.angles
+        if angles != "desired":
+            raise ValueError(f"readings.angles: {angles} is flown by the in-process runner only; batch "
                              "runs evaluate eq. (4) at the desired angles")
         if check_controller(controller) != "adrc-gpc":
             return

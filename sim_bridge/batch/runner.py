@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-from sim_bridge.dynamics import held_sampler, noise_hold
+from sim_bridge.dynamics import held_noise
 
 from .case import Case, verdict
 from .laws import AttitudeLoop, PositionLoop
@@ -78,7 +78,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     att = AttitudeLoop(ctl.attitude, T, n_veh, case.gpc_design(ctl.attitude))
     dyn = BatchDynamics(cond.vehicle, pa, cond.disturbance, cond.physics_dt, case.voltage_limits, case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
-    noise = held_sampler(BatchNoise(cond.noise, seeds).sample, noise_hold(cond.noise, T))
+    noise = held_noise(BatchNoise(cond.noise, seeds), T)
     pos.reset(case.initial_position)
     att.reset(case.initial_attitude)
     ref_all = case.reference()

@@ -26,7 +26,7 @@ import numpy as np
 
 from companion.control.cascade import AttitudeController, PositionController
 from companion.metrics import AXES, iae
-from sim_bridge.dynamics import MeasurementNoise, Perturbation, QuadrotorDynamics, held_sampler, noise_hold
+from sim_bridge.dynamics import MeasurementNoise, Perturbation, QuadrotorDynamics, held_noise
 
 from .case import Case, verdict
 
@@ -60,8 +60,7 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
     dyn = QuadrotorDynamics(cond.vehicle, pert, cond.disturbance, cond.physics_dt,
                             voltage_limits=case.voltage_limits, ground_z=case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
-    noise = held_sampler(MeasurementNoise(cond.noise, cond.seed if seed is None else seed).sample,
-                         noise_hold(cond.noise, T))
+    noise = held_noise(MeasurementNoise(cond.noise, cond.seed if seed is None else seed), T)
     pos.reset(*case.initial_position)
     att.reset(*case.initial_attitude)
     ref_all = case.reference()

@@ -18,7 +18,7 @@ import statistics
 import sys
 import time
 
-__all__ = ["add_arguments", "run", "median_time", "SUITES", "DEFAULT_SUITES"]
+__all__ = ["add_arguments", "run", "median_time", "percentile", "SUITES", "DEFAULT_SUITES"]
 
 SUITES = {
     "core": ("sim_bridge.bench.core", "bench_core"),
@@ -45,6 +45,12 @@ def median_time(fn, repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def percentile(values, p: float) -> float:
+    """The ``p`` quantile (0..1) of ``values`` as the nearest rank (NaN for none)."""
+    v = sorted(values)
+    return v[min(len(v) - 1, int(round(p * (len(v) - 1))))] if v else float("nan")
 
 
 def _resolve(name: str):

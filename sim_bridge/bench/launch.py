@@ -19,7 +19,7 @@ import pathlib
 import statistics
 import tempfile
 
-from sim_bridge.bench import median_time
+from sim_bridge.bench import median_time, percentile
 
 __all__ = ["run", "bench_lockstep", "bench_realtime", "answer_latencies"]
 
@@ -59,11 +59,6 @@ def answer_latencies(vehicle_tlog) -> list[float]:
     return out
 
 
-def _pct(values, p):
-    v = sorted(values)
-    return v[min(len(v) - 1, int(round(p * (len(v) - 1))))] if v else float("nan")
-
-
 def bench_lockstep(repeat: int = 5) -> dict:
     """The lockstep launch of the set-point mission, each run beside the in-process run of its experiment (a
     noisy host slows both alike: the ratio of the medians is the figure to compare)."""
@@ -99,8 +94,8 @@ def bench_realtime(repeat: int = 1) -> dict:
             inside_p50.append(lat["p50"])
             inside_p99.append(lat["p99"])
             wire = answer_latencies(pathlib.Path(s["run_dir"]) / "vehicle.tlog")
-            wire_p50.append(_pct(wire, 0.5))
-            wire_p99.append(_pct(wire, 0.99))
+            wire_p50.append(percentile(wire, 0.5))
+            wire_p99.append(percentile(wire, 0.99))
             wire_max.append(max(wire) if wire else float("nan"))
     p99 = statistics.median(wire_p99)
     return {"companion_p50_us": statistics.median(inside_p50), "companion_p99_us": statistics.median(inside_p99),

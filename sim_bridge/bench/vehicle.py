@@ -32,6 +32,7 @@ import time
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.offboard.step import Setpoint, setpoint_frame
+from sim_bridge.bench import percentile
 from mavlink_defs.connection import LOCKSTEP_SPIN
 from mavlink_defs.px4 import BASE_MODE_ARMED, TYPE_MASK_ATTITUDE, MainMode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
@@ -154,7 +155,7 @@ def _deviations(stamps) -> dict:
         return {"samples": 0, "period_median_ms": math.nan, "abs_dev_median_ms": math.nan,
                 "abs_dev_p99_ms": math.nan, "abs_dev_max_ms": math.nan}
     return {"samples": len(d), "period_median_ms": statistics.median(d) * 1e3,
-            "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": dev[int(0.99 * (len(dev) - 1))] * 1e3,
+            "abs_dev_median_ms": statistics.median(dev) * 1e3, "abs_dev_p99_ms": percentile(dev, 0.99) * 1e3,
             "abs_dev_max_ms": dev[-1] * 1e3}
 
 
