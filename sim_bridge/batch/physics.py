@@ -89,12 +89,15 @@ class BatchDynamics:
         self._damp = np.stack([np.broadcast_to(v, (n,)) for v in (self._kp, self._kt, self._ky)])
         self._coupling = np.stack([np.broadcast_to(v, (n,)) for v in (self._cphi, self._cth, self._cpsi)])
         self._friction = np.concatenate([self._drag, self._damp])
-        self._buf = None
+        self._stages = None
         self.g = p.g
         self.standard = p.coupling == "standard"
         self._dgain = disturbance.gain if disturbance.kind == "paper" else 0.0
         self.t = 0.0
-        self.s = np.zeros((12, n))
+        # The state lives in the first of four stage buffers (rows 0-11 a stage's state, 12-17 its
+        # accelerations), so a stage's slope (rows 6-17) needs no copy of its velocities (_plan).
+        self._stage_buf = [np.zeros((18, n)) for _ in range(4)]
+        self.s = self._stage_buf[0][0:12]
         self.V = None
         self.on_ground = np.zeros(n, bool)
         self.raised = None
@@ -150,62 +153,60 @@ class BatchDynamics:
 
     # ---------------------------------------------------------------- eq. (1) by RK4 over one period
     def _plan(self):
-        """Work buffers and their views, made once: the RK4 stages' states and slopes, the trigonometry."""
-        if self._buf is not None:
-            return self._buf
-        n = self.s.shape[1]
-        st, tmp = np.empty((12, n)), np.empty((12, n))
-        ks = [np.empty((12, n)) for _ in range(4)]
+        """The four stage functions, made once: each evaluates eq. (1) at its stage buffer's state (rows
+        0-11) into that buffer's rows 12-17, so rows 6-17 are the stage's slope (its state's velocities,
+        then its accelerations), and the trigonometry goes to one shared buffer."""
+        if self._stages is not None:
+            return self._stages
+        n = self.n
         tr, E, D, C, dv, w = np.empty((6, n)), np.empty((3, n)), np.empty((2, n)), np.empty((2, n)), \
             np.empty((6, n)), np.empty(n)
-        # tr = sin(phi, theta, psi), cos(psi, theta, phi): s_ph, s_th, s_ps, c_ps, c_th, c_ph
-        self._shared = (tr[0:3], tr[3:6], tr[0], tr[1], tr[2:4], tr[3:1:-1], tr[4], tr[5], D, D[0], D[1],
-                        C, C[0], C[1], E, E[0], E[1], E[2], dv, w)
+        # tr = sin(phi, theta, psi), cos(phi, theta, psi), both from the state's angles in place
+        t_sin, t_cos, sph, sth, sps, cph, cth, cps = tr[0:3], tr[3:6], tr[0], tr[1], tr[2], tr[3], tr[4], tr[5]
+        D0, D1, C0, C1, Ex, Ey, Ez = D[0], D[1], C[0], C[1], E[0], E[1], E[2]
+        mul, add, sub, sin, cos, isinf = np.multiply, np.add, np.subtract, np.sin, np.cos, np.isinf
+        g, standard, coupling, friction = self.g, self.standard, self._coupling, self._friction
+        U1r = self._U1r = np.empty((3, n))
 
-        def state(x):
-            return x[3:6], x[5:2:-1], x[6:12], x[9], x[10], x[11]
+        def make(B):
+            ang, vel, wp, wt, wy = B[3:6], B[6:12], B[9], B[10], B[11]
+            acc3, accz, rot, acc6 = B[12:15], B[14], B[15:18], B[12:18]
 
-        def slope(k):
-            return k[0:6], k[6:9], k[8], k[9:12], k[6:12]
-        self._buf = (st, ks, tmp, state(self.s), state(st), [slope(k) for k in ks])
-        return self._buf
-
-    def _acc(self, sv, kv, U1, U234, d, infinite=None) -> None:
-        """Eq. (1) at a stage state (views ``sv``): its rates and accelerations into the slope (views ``kv``).
-
-        Element by element the operations of the scalar stage (sim_bridge.dynamics._ACCELERATIONS), in
-        its order: U1 (s_th c_ph c_ps + s_ph s_ps) - a v_x, U1 (s_th c_ph s_ps - s_ph c_ps) - a v_y,
-        U1 c_ph c_th - g - a v_z, c_phi (th' psi') - k_p phi' + U2 + d1, ..."""
-        ang, ang_rev, vel, wp, wt, wy = sv
-        rates, acc3, accz, rot, acc6 = kv
-        t_sin, t_cos, sph, sth, ps_sc, ps_cs, cth, cph, D, D0, D1, C, C0, C1, E, Ex, Ey, Ez, dv, w = self._shared
-        mul, add, sub = np.multiply, np.add, np.subtract
-        if infinite is not None:
-            infinite |= np.isinf(ang).any(axis=0)
-        np.sin(ang, t_sin)
-        np.cos(ang_rev, t_cos)
-        np.copyto(rates, vel)
-        mul(sth, cph, w)                        # s_th c_ph
-        mul(w, ps_sc, D)                        # s_th c_ph s_ps, s_th c_ph c_ps
-        mul(sph, ps_cs, C)                      # s_ph c_ps, s_ph s_ps
-        add(D1, C1, Ex)
-        sub(D0, C0, Ey)
-        mul(cph, cth, Ez)
-        mul(E, U1, acc3)
-        sub(accz, self.g, accz)
-        if self.standard:
-            mul(wt, wy, E[0])
-            mul(wp, wy, E[1])
-            mul(wp, wt, E[2])
-            mul(self._coupling, E, rot)
-        else:
-            mul(wt, wy, w)                      # th' psi'
-            mul(self._coupling, w, rot)
-        mul(self._friction, vel, dv)            # a v, k w
-        sub(acc6, dv, acc6)
-        add(rot, U234, rot)
-        if d is not None:
-            add(rot, d, rot)
+            def stage(U234, d, infinite):
+                """Element by element the operations of the scalar stage (sim_bridge.dynamics._ACCELERATIONS),
+                in its order: U1 (s_th c_ph c_ps + s_ph s_ps) - a v_x, U1 (s_th c_ph s_ps - s_ph c_ps) - a v_y,
+                U1 c_ph c_th - g - a v_z, c_phi (th' psi') - k_p phi' + U2 + d1, ..."""
+                if infinite is not None:
+                    infinite |= isinf(ang).any(axis=0)
+                sin(ang, t_sin)
+                cos(ang, t_cos)
+                mul(sth, cph, w)                        # s_th c_ph
+                mul(w, sps, D0)
+                mul(w, cps, D1)
+                mul(sph, cps, C0)
+                mul(sph, sps, C1)
+                add(D1, C1, Ex)
+                sub(D0, C0, Ey)
+                mul(cph, cth, Ez)
+                mul(E, U1r, acc3)
+                sub(accz, g, accz)
+                if standard:
+                    mul(wt, wy, E[0])
+                    mul(wp, wy, E[1])
+                    mul(wp, wt, E[2])
+                    mul(coupling, E, rot)
+                else:
+                    mul(wt, wy, w)                      # th' psi'
+                    mul(coupling, w, rot)
+                mul(friction, vel, dv)                  # a v, k w
+                sub(acc6, dv, acc6)
+                add(rot, U234, rot)
+                if d is not None:
+                    add(rot, d, rot)
+            return stage
+        bufs = self._stage_buf
+        self._stages = ([make(B) for B in bufs], [B[0:12] for B in bufs], [B[6:18] for B in bufs], np.empty((12, n)))
+        return self._stages
 
     def advance(self, U, steps: int, alive=None) -> None:
         """Hold the commanded U (4, N) for ``steps`` physics steps (the whole control period).  ``alive`` (N,
@@ -234,9 +235,9 @@ class BatchDynamics:
         dt = self.dt
         h2, h6 = dt / 2, dt / 6
         s = self.s
-        st, (k1, k2, k3, k4), acc, sv, svt, (kv1, kv2, kv3, kv4) = self._plan()
+        (f1, f2, f3, f4), (_, st2, st3, st4), (k1, k2, k3, k4), acc = self._plan()
+        self._U1r[...] = U1
         mul, add = np.multiply, np.add
-        acc_ = self._acc
         dist = self._dgain != 0.0
         t = self.t
         e = self._dist(t) if dist else None
@@ -245,13 +246,13 @@ class BatchDynamics:
         for _ in range(steps):
             m = self._dist(t + h2) if dist else None
             f = self._dist(t + dt) if dist else None
-            acc_(sv, kv1, U1, U234, e, infinite)
-            add(s, mul(k1, h2, acc), st)
-            acc_(svt, kv2, U1, U234, m, infinite)
-            add(s, mul(k2, h2, acc), st)
-            acc_(svt, kv3, U1, U234, m, infinite)
-            add(s, mul(k3, dt, acc), st)
-            acc_(svt, kv4, U1, U234, f, infinite)
+            f1(U234, e, infinite)
+            add(s, mul(k1, h2, acc), st2)
+            f2(U234, m, infinite)
+            add(s, mul(k2, h2, acc), st3)
+            f3(U234, m, infinite)
+            add(s, mul(k3, dt, acc), st4)
+            f4(U234, f, infinite)
             add(k2, k3, acc)                    # h6 (k1 + 2 (k2 + k3) + k4)
             mul(acc, 2, acc)
             add(k1, acc, acc)
