@@ -112,7 +112,11 @@ class OffboardClient:
         self._airborne_at_arm = False   # the vehicle was armed and in the air before this companion armed it
         self._last_sp: Setpoint | None = None
         self._held: float | None = None    # wall time since which the newest answer waits for an acknowledgement
-        self._spin = False                 # the last state came within LOCKSTEP_SPIN of our answer (lockstep)
+        # Lockstep: the last state came within half a control period of our answer (a real-time vehicle's comes a
+        # period later).  Not "within LOCKSTEP_SPIN": then one slow wake-up from select made the next gap long
+        # too, and the client slept through a run of periods after every stall of either process.
+        self._spin = False
+        self._lockstep_gap = 0.5 * params.T
         self._answered_at = 0.0            # perf_counter of the last answer sent
         self._rx_addr = None
         self.vehicle_type = None
@@ -329,7 +333,7 @@ class OffboardClient:
             if not batch:
                 continue
             t_rx = time.perf_counter_ns()
-            self._spin = t_rx * 1e-9 - self._answered_at < LOCKSTEP_SPIN
+            self._spin = t_rx * 1e-9 - self._answered_at < self._lockstep_gap
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
