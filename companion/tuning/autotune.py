@@ -61,7 +61,7 @@ import numpy as np
 from companion.control.gpc import GPCDesign, design_gpc, double_integrator_diophantine
 
 from .eso_select import ESOInterval, select_omega_o
-from .models import C_response, phi_polynomials, sampled_geq_tf, step_iae
+from .models import C_response, step_iae_predictor
 from .cascade import actuator_margins, cascade_frequencies, limit_frequencies, position_limit_margins
 from .qft import QFTCheck, SPEC_EQUATION, SPECS, check_design, closed_loop_margins, make_templates, \
     noise_frequencies, noise_gain, spec_path, tracking_margins
@@ -266,14 +266,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
         return worst
 
     # Speed: the predicted IAE of the nominal unit step (exact sampled loop, eq. (45), (49)).
-    n_steps = max(1, int(round(srch.horizon / T)))
-    nominal_a = 0.012 / tuning.plant.nominal_inertia
-    geq_tf = {float(wo): sampled_geq_tf(float(wo), nominal_a, 1.0, b0, T, disc, fb) for wo in wos}
-
-    def predicted_iae(wo, q0, q1, t1, P):
-        gy, gf, gd = geq_tf[float(wo)]
-        num, den = phi_polynomials(gy, gf, gd, q0, q1, t1, P)
-        return step_iae(num, den, n_steps, T)
+    predicted_iae = step_iae_predictor(tuning.plant.nominal_a, b0, T, disc, fb, srch.horizon)
 
     # The base design fixes the caps (unless given explicitly): cost of feedback and speed.
     g = base.gpc

@@ -22,7 +22,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 
 from .cascade import design_of, limit_checks
-from .models import phi_polynomials, sampled_geq_tf, step_iae
+from .models import step_iae_predictor
 from .qft import QFTCheck, check_design, make_templates, noise_frequencies
 
 __all__ = ["DesignMetrics", "METRICS", "MARGIN_TIE_DB", "RELATIVE_TIE", "limits_on", "check_loop",
@@ -59,11 +59,10 @@ def check_loop(spec, params, loop: str, intervals: dict) -> tuple:
 def predicted_step_iae(tuning, lp, T: float) -> float:
     """Eq. (49) of the unit step of Phi, eq. (45), exact sampled loop, nominal plant (the ``search.horizon``)."""
     d = design_of(lp, T)
-    gy, gf, gd = sampled_geq_tf(lp.eso.omega_o, 0.012 / tuning.plant.nominal_inertia, 1.0, lp.eso.b0, T,
-                                lp.eso.discretization, lp.gpc.feedback)
     q, t = d.Q_poly, d.T_poly
-    num, den = phi_polynomials(gy, gf, gd, [q[0]], [q[1]], [t[1]], [d.P])
-    return float(step_iae(num, den, max(1, int(round(tuning.search.horizon / T))), T)[0])
+    predict = step_iae_predictor(tuning.plant.nominal_a, lp.eso.b0, T, lp.eso.discretization, lp.gpc.feedback,
+                                 tuning.search.horizon)
+    return float(predict(lp.eso.omega_o, [q[0]], [q[1]], [t[1]], [d.P])[0])
 
 
 def with_input_gain(spec):

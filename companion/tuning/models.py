@@ -47,6 +47,7 @@ __all__ = [
     "plant_G", "Gp", "G0", "Geq", "Gn", "geq_polynomials", "eval_zinv", "C_response", "Fp_response",
     "zoh_plant", "eso_matrices", "Geq_sampled", "closed_loop", "closed_loop_poles", "step_phi",
     "step_closed_loop", "geq_zoh", "sampled_geq_tf", "phi_polynomials", "batched_step", "step_iae",
+    "step_iae_predictor",
     "sampled_open_loop", "sampled_response", "Geq_estimate", "FEEDBACKS", "OUTPUTS",
 ]
 
@@ -391,3 +392,20 @@ def step_iae(num, den, n: int, T: float) -> np.ndarray:
         y = lfilter(num[i], den[i], u)
         out[i] = np.abs(1.0 - y).sum() * T
     return out
+
+
+def step_iae_predictor(a: float, b0: float, T: float, discretization: str, feedback: str, horizon: float):
+    """``predict(omega_o, q0, q1, t1, P) -> (k,)``: eq. (49) over ``horizon`` s of the unit step of Phi, eq. (45),
+    for the exact sampled loop around the plant ``a`` (b = 1) and candidates (q0, q1, t1, P) (arrays of k);
+    the loop's transfer functions made once per omega_o."""
+    n_steps = max(1, int(round(horizon / T)))
+    loops: dict[float, tuple] = {}
+
+    def predict(omega_o, q0, q1, t1, P):
+        wo = float(omega_o)
+        if wo not in loops:
+            loops[wo] = sampled_geq_tf(wo, a, 1.0, b0, T, discretization, feedback)
+        gy, gf, gd = loops[wo]
+        num, den = phi_polynomials(gy, gf, gd, q0, q1, t1, P)
+        return step_iae(num, den, n_steps, T)
+    return predict

@@ -162,7 +162,7 @@ def make_templates(tuning, omega_o: float, interval: tuple[float, float] | None,
     out = _responses(qft.model, omega, samples["omega_o"], samples["a"], samples["b"], b0, T, discretization,
                      feedback, noise)
     nom = nominal or {}
-    a0 = nom.get("a", 0.012 / tuning.plant.nominal_inertia)
+    a0 = nom.get("a", tuning.plant.nominal_a)
     bn = nom.get("b", b0)
     P0, P0y = _responses(qft.model, omega, np.array([float(omega_o)]), np.array([a0]), np.array([bn]), b0, T,
                          discretization, feedback)

@@ -153,6 +153,12 @@ class PositionPlantSet:
         return (self.m,)
 
     nominal_inertia = 2.0   # Table 1: m
+    nominal_kf = 0.012      # Table 1: k_f
+
+    @property
+    def nominal_a(self) -> float:
+        """The nominal plant's a = k_f / inertia (eq. (30)): the plant of the nominal step and templates."""
+        return self.nominal_kf / self.nominal_inertia
 
 
 @dataclass(frozen=True)
@@ -174,6 +180,12 @@ class AttitudePlantSet:
         return tuple(self.J)
 
     nominal_inertia = 1.25  # Table 1: J_x = J_y (roll and pitch are the binding channels)
+    nominal_kf = 0.012      # Table 1: k_f
+
+    @property
+    def nominal_a(self) -> float:
+        """The nominal plant's a = k_f / inertia (eq. (30)): the plant of the nominal step and templates."""
+        return self.nominal_kf / self.nominal_inertia
 
 
 @dataclass(frozen=True)
