@@ -42,7 +42,6 @@ paper" from these runs.
 from __future__ import annotations
 
 import argparse
-import copy
 import itertools
 import math
 import os
@@ -60,6 +59,7 @@ from companion.control.params import ControllerParams
 from companion.control.schema import Overrides
 from companion.metrics import AXES, LABELS
 from companion.runfolder import dumps, make_run_dir, write_csv, write_json
+from sim_bridge.config import merge
 from sim_bridge.experiment import Experiment, Wire, experiment_from_mapping, paper_wire, run_experiment
 from sim_bridge.paper import EXPERIMENT_OF_TABLE, PAPER_IAE
 
@@ -191,17 +191,15 @@ def combinations() -> dict[str, tuple[str, ...]]:
 
 
 def with_reading(data: Mapping[str, Any], reading: Reading) -> dict:
-    """An experiment mapping with the reading's keys set (a new mapping; ``data`` is left as it is)."""
-    out = copy.deepcopy(dict(data))
+    """An experiment mapping with the reading's keys merged over it (a new mapping; ``data`` is left as it is)."""
+    over: dict = {}
     for path, value in reading.keys.items():
-        node = out
         *parents, last = path.split(".")
+        node = over
         for k in parents:
-            if not isinstance(node.get(k), dict):
-                node[k] = {}
-            node = node[k]
+            node = node.setdefault(k, {})
         node[last] = value
-    return out
+    return merge(data, over)
 
 
 def load_configs(tables=(2, 3, 4), experiments=(), params: Overrides | None = None,
