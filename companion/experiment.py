@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from companion.config import load_mapping, shipped_file
 from companion.control.eso import DISCRETIZATIONS
-from companion.control.params import CONTROLLER_KINDS, FEEDBACKS, ControllerParams
+from companion.control.params import CONTROLLER_KINDS, FEEDBACKS, THRUST_ANGLES, ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, field
 from companion.reference import ReferenceParams
 
@@ -47,8 +47,7 @@ class Readings:
     ``angles``: the attitude eq. (4) divides U_z by, U1 = U_z / (cos phi cos theta): the desired angles of eq.
     (5)-(6) just computed (default), the measured ones, or the measured ones with cos phi cos theta floored at
     cos 60 deg (``measured-bounded``: the measured form diverges once the attitude swings past pi/2, see
-    ``sim_bridge.experiment``).  ``angles`` acts in the in-process runner only: a flight plan (launch,
-    companion) and the batch simulator refuse another one.  The noise reading is the vehicle's
+    ``sim_bridge.experiment``); it is the position loop's ``thrust_angles``.  The noise reading is the vehicle's
     (``conditions.noise.convention``, ``sim_bridge.dynamics.NoiseParams``).
     """
 
@@ -56,14 +55,15 @@ class Readings:
     feedback: str = field("measurement", choices=FEEDBACKS,
                           doc="output the GPC of both loops feeds back: y as eq. (28) prints, or the ESO estimate z1")
     eso: str = field("euler", choices=DISCRETIZATIONS, doc="discrete ESO form of both loops")
-    angles: str = field("desired", choices=("desired", "measured", "measured-bounded"),
-                        doc="attitude eq. (4) is evaluated at")
+    angles: str = field("desired", choices=THRUST_ANGLES, doc="attitude eq. (4) is evaluated at")
 
     def overrides(self) -> Overrides[ControllerParams]:
-        """The controller readings (``pid``, ``feedback``, ``eso``) as an override of the paper's values."""
+        """The readings (``pid``, ``feedback``, ``eso``, ``angles``) as an override of the paper's values."""
         loop = {"gpc": {"feedback": self.feedback}, "eso": {"discretization": self.eso}}
         pid = PID_READINGS[self.pid]
-        position = {**loop, "pid": pid} if pid is not None else loop
+        position = {**loop, "thrust_angles": self.angles}
+        if pid is not None:
+            position["pid"] = pid
         return Overrides(ControllerParams, {"position": position, "attitude": loop}, "readings")
 
 

@@ -69,9 +69,6 @@ def plan_for(mission: Mission, where: str = "", params: Overrides | None = None,
     layered (:func:`companion.config.resolve_control`) over the airframe's design for ``profile`` (default:
     the mission's) and the vehicle's own attitude loop, when given."""
     exp = mission_experiment(mission, where) if experiment is _READ else experiment
-    if exp is not None and exp.readings.angles != "desired":
-        raise ConfigError(where, "experiment.readings.angles", f"value {exp.readings.angles!r} is flown by "
-                          "`adrc-sitl reproduce` only; the companion's loop evaluates eq. (4) at the desired angles")
     layers = [*control_layers(exp, profile or mission.profile, vehicle_attitude), mission.control, params]
     control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None)
     return FlightPlan(mission, exp, control)

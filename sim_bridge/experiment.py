@@ -46,12 +46,15 @@ the paper"); the defaults are the combination that fits Tables 2-4 best:
   every ``sample_time`` Ts (default 0.1 s), held over the Ts / T control
   periods in between (:func:`noise_hold`); ``per-period`` draws one every
   period.
-* ``readings.feedback``, ``readings.eso``, ``readings.pid`` (defaults: eq. (28)
-  fed the measured y, forward-Euler ESOs, P_z = 40) act through the controller
-  parameters (:meth:`companion.experiment.ExperimentSpec.controller_params`).
+* ``readings.feedback``, ``readings.eso``, ``readings.pid``, ``readings.angles``
+  (defaults: eq. (28) fed the measured y, forward-Euler ESOs, P_z = 40, eq. (4)
+  at the desired angles) act through the controller parameters
+  (:meth:`companion.experiment.ExperimentSpec.controller_params`), so every
+  runner flies them: this one, the batch, a launch.
 * ``readings.angles: measured`` evaluates eq. (4), U1 = U_z / (cos phi cos
   theta), at the measured roll and pitch instead of the desired ones of eq.
-  (5)-(6) (:func:`thrust_at_attitude`: the same U_z).  With ADRC-GPC it can
+  (5)-(6) (``control.position.thrust_angles``,
+  :func:`companion.control.cascade.thrust_at_attitude`: the same U_z).  With ADRC-GPC it can
   diverge: the GPC's first move on the unit steps asks U_z < 0 (reverse
   thrust) at about 1 rad of roll and pitch, the fast attitude loop swings past
   pi/2 (1.6 rad in the first 30 ms, also with the desired angles), and there
@@ -61,7 +64,7 @@ the paper"); the defaults are the combination that fits Tables 2-4 best:
   the vehicle at the singularity (Table 3 at seed 1: U1 ~ 1e9 within 2.1 s).
   The desired angles of eq. (5)-(6) are arctangents, inside (-pi/2, pi/2), so
   the printed form cannot cross it.  ``measured-bounded`` floors cos phi cos
-  theta at cos 60 deg (:data:`TILT_COMPENSATION_FLOOR`, the sign of U_z kept):
+  theta at cos 60 deg (``TILT_COMPENSATION_FLOOR``, the sign of U_z kept):
   the measured reading then flies as the desired one does.
 """
 from __future__ import annotations
@@ -86,9 +89,7 @@ from sim_bridge.conditions import VehicleConditions, check_control_period
 from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, QuadrotorDynamics, held_noise, noise_hold
 
 __all__ = ["Experiment", "RunResult", "run_experiment", "load_experiment", "experiment_from_mapping",
-           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference",
-           "thrust_at_attitude", "bounded_thrust_at_attitude",
-           "TILT_COMPENSATION_FLOOR"]
+           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference"]
 
 
 @dataclass(frozen=True)
@@ -102,10 +103,6 @@ class Experiment:
     def __post_init__(self):
         check_control_period(self.control.T, self.conditions.physics_dt, over_the_wire=False)
         noise_hold(self.conditions.noise, self.control.T)
-        angles = self.spec.readings.angles
-        if angles != "desired" and self.control.position.tilt_filter > 0:
-            raise ConfigError("", "readings.angles", f"value {angles!r} not allowed with control.position."
-                              "tilt_filter > 0 (eq. (4) needs the unfiltered desired angles); allowed: desired")
 
     @property
     def name(self) -> str:
@@ -246,41 +243,19 @@ def vehicle_reference(q, thrust: float, psi_meas: float, wire: Wire, g: float) -
     return phi_d, theta_d, frames.wrap_near(psi_d, psi_meas), frames.normalized_to_thrust(thrust, wire.hover, g)
 
 
-def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float,
-                       floor: float = -math.inf) -> float:
-    """Eq. (4) at the attitude (phi, theta) instead of the desired (phi_d, theta_d) of eq. (5)-(6): the same
-    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta) (floored at ``floor``)."""
-    return U1 * math.cos(phi_d) * math.cos(theta_d) / max(math.cos(phi) * math.cos(theta), floor)
-
-
-TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``measured-bounded`` divides by
-
-
-def bounded_thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float) -> float:
-    """:func:`thrust_at_attitude` with cos(phi) cos(theta) floored at :data:`TILT_COMPENSATION_FLOOR` (never
-    past the singularity at pi/2, the sign of U_z kept)."""
-    return thrust_at_attitude(U1, phi_d, theta_d, phi, theta, TILT_COMPENSATION_FLOOR)
-
-
-def _inversion(angles: str):
-    """(U1, phi_d, theta_d, phi, theta) -> U1 of eq. (4) at the reading's angles (``desired``: as computed)."""
-    return {"desired": lambda U1, phi_d, theta_d, phi, theta: U1,
-            "measured": thrust_at_attitude, "measured-bounded": bounded_thrust_at_attitude}[angles]
-
-
-def _paper_link(pos: PositionController, angles: str = "desired"):
+def _paper_link(pos: PositionController):
     """Both loops in one process (Fig. 2): the position loop on the measurement, psi_d the reference's."""
-    step, eq4 = pos.step, _inversion(angles)
+    step = pos.step
 
     def command(k, r, m):
-        U1, phi_d, theta_d = step((r[0], r[1], r[2]), (m[0], m[1], m[2], m[5]))
-        return phi_d, theta_d, r[3], eq4(U1, phi_d, theta_d, m[3], m[4])
+        U1, phi_d, theta_d = step((r[0], r[1], r[2]), (m[0], m[1], m[2], m[5]), (m[3], m[4]))
+        return phi_d, theta_d, r[3], U1
     return command
 
 
-def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, angles: str = "desired"):
+def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int):
     """The position loop at the companion's end of :class:`Wire`, the attitude loop's reference at the vehicle's."""
-    step, eq4 = pos.step, _inversion(angles)
+    step = pos.step
     near = [None]
 
     def command(k, r, m):
@@ -288,8 +263,7 @@ def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, angles:
         near[0] = pose[3:]
         if k == 0:
             pos.reset(pose[0], pose[1], pose[2])      # the companion starts its loops at the first state
-        U1, phi_d, theta_d = step((r[0], r[1], r[2]), (pose[0], pose[1], pose[2], pose[5]))
-        U1 = eq4(U1, phi_d, theta_d, pose[3], pose[4])
+        U1, phi_d, theta_d = step((r[0], r[1], r[2]), (pose[0], pose[1], pose[2], pose[5]), (pose[3], pose[4]))
         if not math.isfinite(U1 + phi_d + theta_d):
             return None                                # no command: the companion ends the flight (diverged)
         q, thrust = setpoint_fields(phi_d, theta_d, r[3], U1, wire)
@@ -323,9 +297,7 @@ def run_experiment(exp: Experiment, controller: str, seed: int | None = None, wi
     noise = MeasurementNoise(cond.noise, cond.seed if seed is None else seed)
     pos.reset(*cond.initial_position)
     att.reset(*cond.initial_attitude)
-    angles = spec.readings.angles
-    command = (_paper_link(pos, angles) if wire is None
-               else _wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)), angles))
+    command = _paper_link(pos) if wire is None else _wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)))
     n = int(round(spec.duration / T))
     t_all = np.arange(n) * T
     ref_all = _reference(spec, n, T, wire)

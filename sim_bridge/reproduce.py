@@ -679,7 +679,7 @@ def differences_markdown(seeds: int = README_SEEDS, jobs: int | None = None) -> 
         f"reading is an "
         f"option of an experiment file (`conditions.noise.convention` and `sample_time`, `readings.feedback`, "
         f"`readings.pid`, `readings.eso`, `readings.angles`); `launch`, the companion, the vehicle and "
-        f"`montecarlo` fly the same default (the angles of eq. (4) other than the desired ones in-process only).",
+        f"`montecarlo` fly the same default and each reading.",
         f"- **Measurement noise (`conditions.noise.convention`).** Section V-B gives noise *powers* P, the "
         f"parameter of Simulink's band-limited white noise block; the block draws a sample of variance P / Ts "
         f"every Ts and holds it, Ts 0.1 s by default, and so do we (`simulink`). `per-period` draws one of "

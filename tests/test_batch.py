@@ -111,13 +111,29 @@ def test_a_diverging_vehicle_stops_where_its_scalar_run_stops(draws):
     assert np.isfinite(batch.final_state).all()     # each stopped before its state became infinite or NaN
 
 
-def test_eq4_at_the_measured_angles_is_refused_with_the_reason():
-    case = case_for("setpoint", "paper", duration=0.1)
-    spec = case.experiment.spec
-    measured = dataclasses.replace(case, experiment=dataclasses.replace(case.experiment, spec=dataclasses.replace(
-        spec, readings=dataclasses.replace(spec.readings, angles="measured"))))
-    with pytest.raises(ValueError, match="readings.angles: measured is flown by the in-process runner only"):
-        fly_batch(measured, "pid", [Perturbation()], [0])
+@pytest.mark.parametrize("angles", ["measured", "measured-bounded"])
+def test_eq4_at_the_measured_angles_flies_as_the_scalar_run(angles, tmp_path):
+    """``readings.angles`` is the position loop's ``thrust_angles``: the batch divides U_z by the measured
+    attitude as the scalar loop does, draw by draw (Table 3's conditions and noise)."""
+    import yaml
+    from companion.experiment import experiment_path
+    data = yaml.safe_load(experiment_path("disturbance").read_text())
+    data["readings"] = {"angles": angles}
+    (tmp_path / "experiment.yaml").write_text(yaml.safe_dump(data))
+    measured = case_for(str(tmp_path / "experiment.yaml"), "paper", duration=1.0)
+    case = case_for("disturbance", "paper", duration=1.0)
+    assert measured.control.position.thrust_angles == angles
+    draws = [Perturbation(), Perturbation(m=0.2, kf=-0.2, Jx=0.2), Perturbation(m=-0.2, Jy=-0.2, Jz=0.2)]
+    seeds = [[5, i] for i in range(len(draws))]
+    batch = fly_batch(measured, "adrc-gpc", draws, seeds)
+    plain = fly_batch(case, "adrc-gpc", draws, seeds)
+    assert not np.array_equal(batch.final_state, plain.final_state)       # the reading did act
+    for i, p in enumerate(draws):
+        one = fly_scalar(measured, "adrc-gpc", p, seeds[i])
+        assert batch.diverged[i] == one.diverged and batch.periods[i] == one.periods, i
+        assert np.array_equal(batch.final_state[i], one.final_state, equal_nan=True), i
+        for a, v in one.iae.items():
+            assert batch.iae[i][AXES.index(a)] == pytest.approx(v, rel=1e-9, abs=1e-12), (i, a)
 
 
 def test_noise_is_drawn_per_vehicle_and_matters():

@@ -12,8 +12,8 @@ from companion.config import load_mapping
 from companion.control.schema import ConfigError
 from companion.experiment import experiment_path
 from sim_bridge.dynamics import held_sampler, noise_hold
-from sim_bridge.experiment import (bounded_thrust_at_attitude, experiment_from_mapping, load_experiment,
-                                   run_experiment, thrust_at_attitude)
+from companion.control.cascade import TILT_COMPENSATION_FLOOR, thrust_at_attitude
+from sim_bridge.experiment import experiment_from_mapping, load_experiment, run_experiment
 from sim_bridge.reproduce import (DEFAULT_READING, DIMENSIONS, PREVIOUS_DEFAULT, READINGS, combination_tables,
                                   combinations, default_jobs, fit_error, load_configs, reading_named,
                                   reading_tables, reproduce_tables, with_reading)
@@ -156,7 +156,7 @@ def test_eq4_at_the_measured_angles_diverges_past_pi_over_2_and_the_floor_remove
     # the same U_z: only the attitude divided by differs
     assert thrust_at_attitude(10.0, 0.3, 0.2, 0.3, 0.2) == pytest.approx(10.0, rel=1e-15)
     assert thrust_at_attitude(10.0, 0.3, 0.2, 0.0, 0.0) == pytest.approx(10.0 * math.cos(0.3) * math.cos(0.2))
-    assert bounded_thrust_at_attitude(10.0, 0.0, 0.0, 1.5, 0.0) == pytest.approx(20.0)     # floored at cos 60 deg
+    assert thrust_at_attitude(10.0, 0.0, 0.0, 1.5, 0.0, TILT_COMPENSATION_FLOOR) == pytest.approx(20.0)  # cos 60 deg
     bounded = run_experiment(load_configs((3,), reading=READINGS["measured-angles-bounded"])[0], "adrc-gpc")
     plain = run_experiment(load_experiment("disturbance"), "adrc-gpc")
     for a in ("x", "y", "z", "psi"):
@@ -211,3 +211,14 @@ def test_reproduce_combinations_cli_ranks_them_and_refuses_other_flights(tmp_pat
     bad = subprocess.run([sys.executable, "-m", "companion.cli", "reproduce", "--combinations", "--wire", "--out",
                           str(out)], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--combinations" in bad.stderr and "--wire" in bad.stderr and not out.exists()
+
+
+def test_eq4_at_the_measured_angles_is_refused_with_a_tilt_filter():
+    """The tilt filter delays the desired angles eq. (4) would divide by: the two together are one clear error."""
+    data = load_mapping(experiment_path("setpoint"))
+    data = {**data, "readings": {"angles": "measured"},
+            "control": {"position": {"tilt_filter": 20.0}}}
+    with pytest.raises(ConfigError, match=r"position\.thrust_angles.*tilt_filter"):
+        experiment_from_mapping(data, "exp.yaml")
+    data["readings"] = {"angles": "desired"}
+    assert experiment_from_mapping(data, "exp.yaml").control.position.tilt_filter == 20.0

@@ -163,11 +163,19 @@ def test_the_vehicle_flies_the_previous_default_as_the_in_process_runner(tmp_pat
     assert not np.array_equal(default.state[:, :6], run.state[:, :6])      # the reading changed the flight
 
 
-def test_a_flight_plan_refuses_the_measured_angles_reading(tmp_path):
-    from companion.control.schema import ConfigError
-    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"angles": "measured"}))
-    with pytest.raises(ConfigError, match="readings.angles"):
-        _plan(path)
+def test_the_companion_flies_eq4_at_the_measured_angles_as_the_in_process_runner(tmp_path):
+    """``readings.angles: measured-bounded`` is the position loop's ``thrust_angles``: the companion's loop
+    divides U_z by its decoded attitude as the in-process run over the wire does, to the last bit."""
+    path = _mission_of(tmp_path, "setpoint", lambda exp: exp.update(readings={"angles": "measured-bounded"}))
+    plan = _plan(path)
+    assert plan.flight.control.position.thrust_angles == "measured-bounded"
+    flight = fly_mission(plan.flight, plan.vehicle, hover_as_read=True)
+    assert flight.event == "complete"
+    run = run_experiment(load_experiment(str(tmp_path / "experiment.yaml")), "adrc-gpc", wire=paper_wire())
+    truth = np.asarray([s for _, s in flight.truth])[:len(run.state)]
+    assert len(run.state) == 2000 and np.array_equal(truth[:, :6], run.state[:, :6])
+    default = run_experiment(load_experiment("setpoint"), "adrc-gpc", wire=paper_wire())
+    assert not np.array_equal(default.command[:, 0], run.command[:, 0])      # the reading did act
 
 
 def test_a_flight_plan_flies_the_experiments_controller_readings(tmp_path):

@@ -25,7 +25,8 @@ from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams
 from .shaping import TiltFilter
 
 __all__ = [
-    "GRAVITY", "ThrustLimits", "virtual_inputs", "invert_virtual_inputs", "make_channel",
+    "GRAVITY", "ThrustLimits", "virtual_inputs", "invert_virtual_inputs", "thrust_at_attitude",
+    "TILT_COMPENSATION_FLOOR", "THRUST_ANGLE_FLOORS", "make_channel",
     "PositionController", "AttitudeController", "cached_gpc_design",
 ]
 
@@ -83,6 +84,20 @@ def invert_virtual_inputs(Ux: float, Uy: float, Uz: float, psi: float, exact: bo
     return U1, phi, theta
 
 
+TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``measured-bounded`` divides by
+
+
+def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float,
+                       floor: float = -math.inf) -> float:
+    """Eq. (4) at the attitude (phi, theta) instead of the desired (phi_d, theta_d) of eq. (5)-(6): the same
+    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta) (floored at ``floor``)."""
+    return U1 * math.cos(phi_d) * math.cos(theta_d) / max(math.cos(phi) * math.cos(theta), floor)
+
+
+# PositionLoopParams.thrust_angles -> the floor of cos phi cos theta (None: eq. (4) at the desired angles)
+THRUST_ANGLE_FLOORS = {"desired": None, "measured": -math.inf, "measured-bounded": TILT_COMPENSATION_FLOOR}
+
+
 def _finite(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
@@ -101,7 +116,10 @@ class ThrustLimits:
 
 
 class PositionController:
-    """Position loop: reference (x, y, z) and measured (x, y, z, psi) -> (U1, phi_d, theta_d)."""
+    """Position loop: reference (x, y, z) and measured (x, y, z, psi) -> (U1, phi_d, theta_d).
+
+    With ``params.thrust_angles`` other than ``desired``, eq. (4) divides U_z by the measured attitude's
+    cos phi cos theta (:func:`thrust_at_attitude`): :meth:`step` then takes the measured (phi, theta) too."""
 
     def __init__(self, params: PositionLoopParams, T: float, limits: ThrustLimits = ThrustLimits(),
                  exact_inversion: bool = False, gravity: float = GRAVITY):
@@ -120,6 +138,7 @@ class PositionController:
                           limits.u1_max if limits.u1_max is not None else math.inf)
         self._tilt_box = math.tan(limits.tilt_max) / math.sqrt(2.0) if limits.tilt_max is not None else math.inf
         self.tilt_filter = TiltFilter(params.tilt_filter, T) if params.tilt_filter > 0 else None
+        self._thrust_floor = THRUST_ANGLE_FLOORS[params.thrust_angles]
 
     def reset(self, x: float, y: float, z: float) -> None:
         for ch, v in zip(self.channels, (x, y, z)):
@@ -127,10 +146,15 @@ class PositionController:
         if self.tilt_filter is not None:
             self.tilt_filter.reset()
 
-    def step(self, reference, measurement) -> tuple[float, float, float]:
+    def step(self, reference, measurement, attitude=None) -> tuple[float, float, float]:
+        """``attitude``: the measured (phi, theta), used (and needed) only when eq. (4) is evaluated there."""
         U1, phi_d, theta_d = self._step(reference, measurement)
         if self.tilt_filter is not None:
             phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))
+        if self._thrust_floor is not None:
+            if attitude is None:
+                raise ValueError(f"thrust_angles: {self.params.thrust_angles} needs the measured attitude")
+            U1 = thrust_at_attitude(U1, phi_d, theta_d, attitude[0], attitude[1], self._thrust_floor)
         return U1, phi_d, theta_d
 
     def _step(self, reference, measurement) -> tuple[float, float, float]:

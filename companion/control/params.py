@@ -26,11 +26,12 @@ from .schema import ConfigError, field
 
 __all__ = [
     "CONTROLLER_KINDS", "ESOParams", "ADRCParams", "GPCParams", "PIDGains", "PositionPID", "AttitudePID",
-    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams", "FEEDBACKS",
+    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams", "FEEDBACKS", "THRUST_ANGLES",
 ]
 
 CONTROLLER_KINDS = ("adrc-gpc", "adrc", "pid")
 FEEDBACKS = ADRCGPCController.FEEDBACKS     # the output the GPC law feeds back: the ESO estimate z1, or y
+THRUST_ANGLES = ("desired", "measured", "measured-bounded")    # the attitude eq. (4) is evaluated at
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,15 @@ class PositionLoopParams:
     tilt_filter: float = field(0.0, ge=0, le=1000,
                                doc="cutoff, rad/s, of a second-order low-pass on the roll/pitch set-points the loop "
                                    "sends (reference shaping for the attitude loop); 0: none (the paper)")
+    thrust_angles: str = field("desired", choices=THRUST_ANGLES,
+                               doc="the roll and pitch eq. (4) divides U_z by: the desired ones of eq. (5)-(6) (the "
+                                   "paper), the measured ones, or the measured ones with cos phi cos theta floored at "
+                                   "cos 60 deg (measured-bounded)")
+
+    def __post_init__(self):
+        if self.thrust_angles != "desired" and self.tilt_filter > 0:
+            raise ConfigError("", "thrust_angles", f"value {self.thrust_angles!r} not allowed with tilt_filter > 0 "
+                              "(eq. (4) needs the unfiltered desired angles); allowed: desired")
 
 
 @dataclass(frozen=True)

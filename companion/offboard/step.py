@@ -259,7 +259,7 @@ class ControlStep:
         _, (rx, ry, rz, rpsi) = tl.at(tau)
         target = (rx, ry, rz) if self.shaper is None else self.shaper.step((rx, ry, rz))
         psi_d = rpsi if self.yaw_shaper is None else self.yaw_shaper.step((rpsi,))[0]
-        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi))
+        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta))
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1

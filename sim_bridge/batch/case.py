@@ -113,12 +113,7 @@ class Case:
                        attitude=replace(c.attitude, controller=controller))
 
     def check(self, controller: str) -> None:
-        """Raise ValueError when a batch cannot fly ``controller`` here: the constrained GPC (qp), and the
-        in-process runner's own reading of eq. (4) (at the measured angles)."""
-        angles = self.experiment.spec.readings.angles
-        if angles != "desired":
-            raise ValueError(f"readings.angles: {angles} is flown by the in-process runner only; batch "
-                             "runs evaluate eq. (4) at the desired angles")
+        """Raise ValueError when a batch cannot fly ``controller`` here: the constrained GPC (qp)."""
         if check_controller(controller) != "adrc-gpc":
             return
         for name, loop in (("position", self.control.position), ("attitude", self.control.attitude)):

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from companion.control.cascade import ThrustLimits, cached_gpc_design
+from companion.control.cascade import THRUST_ANGLE_FLOORS, ThrustLimits, cached_gpc_design
 from companion.control.eso import design_eso
 from companion.control.params import AttitudeLoopParams, PositionLoopParams
 
@@ -188,6 +188,7 @@ class PositionLoop:
         self._lo = limits.u1_min if limits.u1_min is not None else -math.inf
         self._hi = limits.u1_max if limits.u1_max is not None else math.inf
         self._tf = 1.0 - math.exp(-params.tilt_filter * T) if params.tilt_filter > 0 else None
+        self._thrust_floor = THRUST_ANGLE_FLOORS[params.thrust_angles]
         self._tf_a = np.zeros((2, n))
         self._tf_b = np.zeros((2, n))
         self._g_row = np.array([[0.0], [0.0], [self.g]])
@@ -197,7 +198,8 @@ class PositionLoop:
         self._tf_a[...] = 0.0
         self._tf_b[...] = 0.0
 
-    def step(self, r, y, psi):
+    def step(self, r, y, psi, attitude=None):
+        """``attitude`` (2, N): the measured (phi, theta), used (and needed) only when eq. (4) is evaluated there."""
         u = self.laws.step(r, y)
         ux, uy = u[0], u[1]
         uz = u[2] + self.g
@@ -214,6 +216,9 @@ class PositionLoop:
             a += k * (v - a)
             b += k * (a - b)
             phi, theta = b[0].copy(), b[1].copy()
+        if self._thrust_floor is not None:     # eq. (4) at the measured attitude, as thrust_at_attitude
+            c = np.maximum(np.cos(attitude[0]) * np.cos(attitude[1]), self._thrust_floor)
+            U1 = U1 * np.cos(phi) * np.cos(theta) / c
         return U1, phi, theta
 
     def _limit(self, ux, uy, uz):

@@ -102,7 +102,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
             nz = noise()
             meas = s[0:6] + (0.0 if nz is None else nz)    # as the scalar run adds its (zero) noise
             r = refs[k]
-            U1, phi_d, theta_d = pos.step(r[0:3], meas[0:3], meas[5])
+            U1, phi_d, theta_d = pos.step(r[0:3], meas[0:3], meas[5], meas[3:5])
             if tilt is not None:
                 phi_d = np.minimum(np.maximum(phi_d, -tilt), tilt)
                 theta_d = np.minimum(np.maximum(theta_d, -tilt), tilt)

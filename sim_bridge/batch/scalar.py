@@ -73,7 +73,7 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
         nz = noise()
         mx, my, mz = s[0] + nz[0], s[1] + nz[1], s[2] + nz[2]
         mphi, mth, mpsi = s[3] + nz[3], s[4] + nz[4], s[5] + nz[5]
-        U1, phi_d, theta_d = pos.step((rx, ry, rz), (mx, my, mz, mpsi))
+        U1, phi_d, theta_d = pos.step((rx, ry, rz), (mx, my, mz, mpsi), (mphi, mth))
         if tilt is not None:
             phi_d = min(max(phi_d, -tilt), tilt)
             theta_d = min(max(theta_d, -tilt), tilt)

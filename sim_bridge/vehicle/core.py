@@ -506,7 +506,7 @@ class Vehicle:
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``."""
         m = self.meas
         x, y, z, psi = self._shaped(ref)
-        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]))
+        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]))
         return phi_d, theta_d, psi, U1
 
     @functools.cached_property
