@@ -400,10 +400,11 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     """Write the tuned loop's block as a partial parameter file, atomically (nothing half-written), and check
     that it applies over ``params`` without changing them (so it gives exactly the tuned loop over any base).
 
-    The law (``controller``) is not written: the mission or ``--controller`` chooses it."""
+    Not written, since they are not the design's: the law (``controller``: the mission or ``--controller``
+    chooses it) and the angles of eq. (4) (``thrust_angles``: an experiment's ``readings.angles``)."""
     from companion.runfolder import atomic_write_text, check_writable
     check_writable("--out", path)
-    block = {k: v for k, v in to_mapping(getattr(params, loop)).items() if k != "controller"}
+    block = {k: v for k, v in to_mapping(getattr(params, loop)).items() if k not in ("controller", "thrust_angles")}
     text = header + yaml.safe_dump({"T": params.T, loop: block}, sort_keys=False)
 
     def loads_back(tmp):
