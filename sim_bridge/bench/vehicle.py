@@ -16,7 +16,9 @@
   deviation from 5 ms) and the vehicle's CPU time per wall second
   (``cpu_fraction``: its pacing sleeps in ``select`` to 0.4 ms before each
   period, then polls); the same statistics from the vehicle's own send
-  times (its tlog), which leave out this process's wake-ups (``sender_*``).
+  times (its tlog), which leave out this process's wake-ups (``sender_*``), and
+  from the kernel's arrival stamps on this process's socket (``SO_TIMESTAMPNS``:
+  the pacing and the loopback path, not when this process woke; ``arrival_*``).
 
 Both return plain dicts; figures are wall-clock measurements of this host.
 """
@@ -25,6 +27,7 @@ from __future__ import annotations
 import math
 import os
 import select
+import socket
 import statistics
 import struct
 import time
@@ -159,9 +162,35 @@ def _deviations(stamps) -> dict:
             "abs_dev_max_ms": dev[-1] * 1e3}
 
 
+# Linux's SO_TIMESTAMPNS (<asm-generic/socket.h>; also the control message's type): the kernel stamps each
+# datagram with the time it reached the socket (CLOCK_REALTIME, a struct timespec).  Python does not name it.
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+
+
+def _receive_odometry(sock, seconds: float) -> tuple[list[float], list[float]]:
+    """ODOMETRY arrival times over ``seconds`` (s): the kernel's, as each datagram reached the socket (empty where
+    the kernel does not stamp), and this process's, once it woke up and read it."""
+    kernel, woke = [], []
+    end = time.perf_counter() + seconds
+    while (now := time.perf_counter()) < end:
+        if not select.select([sock], [], [], min(0.5, end - now))[0]:
+            continue
+        data, anc, _, _ = sock.recvmsg(65535, 64)
+        t = time.perf_counter()
+        stamp = next((_TIMESPEC.unpack_from(d) for level, kind, d in anc
+                      if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS), None)
+        for _ in _odometry_stamps(data):
+            woke.append(t)
+            if stamp is not None:
+                kernel.append(stamp[0] + stamp[1] * 1e-9)
+    return kernel, woke
+
+
 def bench_realtime_jitter(seconds: float = 5.0) -> dict:
-    """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver (this process's wake-ups
-    included) and at the sender (the vehicle's own send times, from its tlog: the pacing alone)."""
+    """ODOMETRY period statistics at 200 Hz in real time, measured at the receiver: as its datagrams reach the
+    socket (the kernel's stamps: pacing and loopback, no wake-up of the receiver) and as this process reads them
+    (its wake-ups included), and at the sender (the vehicle's own send times, from its tlog: the pacing alone)."""
     import tempfile
 
     from mavlink_defs.tlog import read_tlog
@@ -171,18 +200,14 @@ def bench_realtime_jitter(seconds: float = 5.0) -> dict:
         try:
             client.wait("HEARTBEAT", 10)
             client.set_interval(MESSAGE_IDS["ODOMETRY"], 5000)
-            conn = client.conn
-            # settle
-            t_end = time.perf_counter() + 0.5
-            while time.perf_counter() < t_end:
-                conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.1)
-            stamps = []
+            sock = client.conn.port
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            except OSError:
+                pass                           # no kernel stamps here: the arrival figures stay empty
+            _receive_odometry(sock, 0.5)       # settle
             cpu0, t0, w0 = _cpu_seconds(vp.proc.pid), time.perf_counter(), time.time()
-            t_end = t0 + seconds
-            while time.perf_counter() < t_end:
-                m = conn.recv_match(type="ODOMETRY", blocking=True, timeout=0.5)
-                if m is not None:
-                    stamps.append(time.perf_counter())
+            arrived, stamps = _receive_odometry(sock, seconds)
             cpu1, t1, w1 = _cpu_seconds(vp.proc.pid), time.perf_counter(), time.time()
         finally:
             client.close()
@@ -193,6 +218,7 @@ def bench_realtime_jitter(seconds: float = 5.0) -> dict:
         sent = [t * 1e-6 for t, m in read_tlog(tlog) if m.get_type() == "ODOMETRY" and w0 <= t * 1e-6 <= w1]
     out = {"bench": "realtime_jitter", **_deviations(stamps), "cpu_fraction": cpu}
     out["sender"] = _deviations(sent)
+    out["arrival"] = _deviations(arrived)
     return out
 
 
@@ -205,15 +231,17 @@ def run(repeat: int = 3) -> dict:
     rt = bench_realtime_jitter(seconds=5.0)
     return {
         "lockstep_default_streams": {"periods_per_s_median": ls["periods_per_s_median"],
-                                     "realtime_factor_median": ls["realtime_factor_median"], "target": 30.0},
+                                     "realtime_factor_median": ls["realtime_factor_median"], "target": 60.0},
         "lockstep_odometry_only": {"periods_per_s_median": lo["periods_per_s_median"],
-                                   "realtime_factor_median": lo["realtime_factor_median"], "target": 30.0},
+                                   "realtime_factor_median": lo["realtime_factor_median"], "target": 60.0},
         "realtime_odometry_200hz": {"period_median_ms": rt["period_median_ms"],
                                     "abs_dev_median_ms": rt["abs_dev_median_ms"],
                                     "abs_dev_p99_ms": rt["abs_dev_p99_ms"], "target_p99_ms": 1.0,
                                     "abs_dev_max_ms": rt["abs_dev_max_ms"], "cpu_fraction": rt["cpu_fraction"],
                                     "sender_abs_dev_p99_ms": rt["sender"]["abs_dev_p99_ms"],
-                                    "sender_abs_dev_max_ms": rt["sender"]["abs_dev_max_ms"]},
+                                    "sender_abs_dev_max_ms": rt["sender"]["abs_dev_max_ms"],
+                                    "arrival_abs_dev_p99_ms": rt["arrival"]["abs_dev_p99_ms"],
+                                    "arrival_abs_dev_max_ms": rt["arrival"]["abs_dev_max_ms"]},
     }
 
 
