@@ -26,9 +26,12 @@ __all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port",
 MODES = ("udpin", "udpout")
 PEER_TIMEOUT = 5.0   # s
 # s either end of a lockstep link polls for the other's next message before it sleeps in select: each answers
-# in about 50-100 us, and waking a sleeping process costs as much again on this kind of host; spinning this long
-# halved the lockstep period (the 10 s set-point flight 0.59 -> 0.36 s) for at most this much CPU per period.
-LOCKSTEP_SPIN = 0.0003
+# in about 50-100 us, and waking a sleeping process costs as much again on this kind of host (20 us in the
+# sender's sendto, 40 us more before the woken one runs).  0.3 ms of polling halved the lockstep period (the 10 s
+# set-point flight 0.59 -> 0.36 s); 2 ms also rides out most of the host's stalls, after which a process that
+# slept paid a wake-up on each side for several periods (median flight of eight alternating launches 0.50 ->
+# 0.42 s; 10 ms gave nothing more).  Only lockstep polls (a real-time vehicle's next state is a period away).
+LOCKSTEP_SPIN = 0.002
 INSTANCES = range(0, 255)   # PX4 SITL instance N flies as system id N + 1 (<= 255)
 
 
