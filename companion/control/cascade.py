@@ -90,7 +90,10 @@ TILT_COMPENSATION_FLOOR = 0.5    # cos 60 deg: the least cos phi cos theta ``mea
 def thrust_at_attitude(U1: float, phi_d: float, theta_d: float, phi: float, theta: float,
                        floor: float = -math.inf) -> float:
     """Eq. (4) at the attitude (phi, theta) instead of the desired (phi_d, theta_d) of eq. (5)-(6): the same
-    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta) (floored at ``floor``)."""
+    U_z = U1 cos(phi_d) cos(theta_d), divided by cos(phi) cos(theta) (floored at ``floor``).  An infinite angle
+    gives NaN (no command), as numpy's cosine does, where ``math.cos`` raises."""
+    if not math.isfinite(phi + theta + phi_d + theta_d):
+        return math.nan
     return U1 * math.cos(phi_d) * math.cos(theta_d) / max(math.cos(phi) * math.cos(theta), floor)
 
 
@@ -190,7 +193,8 @@ class PositionController:
 
     def accelerate(self, ax: float, ay: float, az: float, psi: float) -> tuple[float, float, float]:
         """(U1, phi_d, theta_d) for the acceleration (ax, ay, az) (paper frame, m/s^2, gravity not included) at
-        yaw psi, within the limits: eq. (4)-(6) without the channel laws (an acceleration set-point)."""
+        yaw psi, within the limits: eq. (4)-(6) without the channel laws (an acceleration set-point), at the
+        desired angles whatever ``thrust_angles`` says (the vehicle's built-in acceleration control)."""
         ux, uy, uz = ax, ay, az + self.g
         if not self.limits.unlimited:
             ux, uy, uz = self._limit(ux, uy, uz)

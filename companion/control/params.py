@@ -103,12 +103,14 @@ class PositionLoopParams:
     thrust_angles: str = field("desired", choices=THRUST_ANGLES,
                                doc="the roll and pitch eq. (4) divides U_z by: the desired ones of eq. (5)-(6) (the "
                                    "paper), the measured ones, or the measured ones with cos phi cos theta floored at "
-                                   "cos 60 deg (measured-bounded)")
+                                   "cos 60 deg (measured-bounded); the division comes after the thrust and tilt "
+                                   "limits, so U1 may leave the thrust range (the vehicle's range still clamps it)")
 
     def __post_init__(self):
         if self.thrust_angles != "desired" and self.tilt_filter > 0:
-            raise ConfigError("", "thrust_angles", f"value {self.thrust_angles!r} not allowed with tilt_filter > 0 "
-                              "(eq. (4) needs the unfiltered desired angles); allowed: desired")
+            raise ConfigError("", "thrust_angles", f"value {self.thrust_angles!r} (an experiment's readings.angles) "
+                              "not allowed with tilt_filter > 0 (eq. (4) needs the unfiltered desired angles); "
+                              "allowed: desired")
 
 
 @dataclass(frozen=True)

@@ -313,6 +313,7 @@ class OffboardClient:
             if not r:
                 r, _, _ = select.select([port], [], [], 0.05)
             if not r:
+                self._spin = False     # nothing for 50 ms: not lockstep now (a stalled or dead vehicle)
                 continue
             batch = []
             while len(batch) < _BATCH_MAX:
@@ -333,10 +334,13 @@ class OffboardClient:
             if not batch:
                 continue
             t_rx = time.perf_counter_ns()
-            self._spin = t_rx * 1e-9 - self._answered_at < self._lockstep_gap
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
+            if newest >= 0:
+                # Judged on states only: a real-time vehicle's other streams of the period come right after our
+                # answer too, and would make the client poll through every period that carries them.
+                self._spin = t_rx * 1e-9 - self._answered_at < self._lockstep_gap
             for i, msg in enumerate(batch):
                 if self.tlog is not None:
                     self.tlog.write(msg)

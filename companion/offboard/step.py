@@ -171,7 +171,8 @@ class ControlStep:
         (phi + pi, pi - theta, psi + pi) are the same attitude, and each angle is known
         modulo 2 pi.  The angles eq. (1) integrates are continuous, and |theta| may pass
         pi/2 in an aggressive transient, so of the equivalent triplets the one nearest the
-        previous sample is taken (the loop uses psi; phi and theta go to the record).
+        previous sample is taken (the loop uses psi, and phi and theta where eq. (4) is
+        evaluated at the measured attitude, ``thrust_angles``; all three go to the record).
         """
         phi, theta, psi = state.phi, state.theta, state.psi
         if self._euler_prev is not None:

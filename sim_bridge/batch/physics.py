@@ -97,10 +97,15 @@ class BatchDynamics:
         # The state lives in the first of four stage buffers (rows 0-11 a stage's state, 12-17 its
         # accelerations), so a stage's slope (rows 6-17) needs no copy of its velocities (_plan).
         self._stage_buf = [np.zeros((18, n)) for _ in range(4)]
-        self.s = self._stage_buf[0][0:12]
+        self._s = self._stage_buf[0][0:12]
         self.V = None
         self.on_ground = np.zeros(n, bool)
         self.raised = None
+
+    @property
+    def s(self) -> np.ndarray:
+        """The state (12, N), a view of the first stage buffer (written in place, never rebound)."""
+        return self._s
 
     def reset(self, position, attitude, t: float = 0.0) -> None:
         self.s[...] = 0.0

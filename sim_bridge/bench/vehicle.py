@@ -165,7 +165,7 @@ def _deviations(stamps) -> dict:
 # Linux's SO_TIMESTAMPNS (<asm-generic/socket.h>; also the control message's type): the kernel stamps each
 # datagram with the time it reached the socket (CLOCK_REALTIME, a struct timespec).  Python does not name it.
 _SO_TIMESTAMPNS = 35
-_TIMESPEC = struct.Struct("@qq")
+_TIMESPEC = struct.Struct("@ll")     # struct timespec: tv_sec, tv_nsec (C longs for this option)
 
 
 def _receive_odometry(sock, seconds: float) -> tuple[list[float], list[float]]:
