@@ -102,13 +102,9 @@ class ExperimentSpec:
             raise ConfigError("", f"conditions.{key}", f"expected a list of 3 numbers, got {v!r}")
         return tuple(float(c) for c in v)
 
-    def reading_overrides(self) -> Overrides[ControllerParams]:
-        """This experiment's controller readings as an override of the paper's values (:meth:`Readings.overrides`)."""
-        return self.readings.overrides()
-
     def controller_params(self) -> ControllerParams:
         """The paper's values in this experiment's readings, with its ``control:`` applied."""
-        base = self.reading_overrides().apply(ControllerParams())
+        base = self.readings.overrides().apply(ControllerParams())
         return self.control.apply(base) if self.control is not None else base
 
 

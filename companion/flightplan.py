@@ -56,9 +56,9 @@ def control_layers(exp: ExperimentSpec | None, profile: str | None, vehicle_atti
                    ) -> list[Overrides | None]:
     """The controller parameter layers of a flight up to its experiment (:func:`companion.config.resolve_control`
     applies each over the one before): the experiment's readings of the paper's values
-    (:meth:`companion.experiment.ExperimentSpec.reading_overrides`), the airframe's design for ``profile`` (it
+    (:meth:`companion.experiment.Readings.overrides`), the airframe's design for ``profile`` (it
     replaces the paper's values), the vehicle's own attitude loop, the experiment's ``control:``."""
-    return [exp.reading_overrides() if exp is not None else None, *airframe_layers(profile, vehicle_attitude),
+    return [exp.readings.overrides() if exp is not None else None, *airframe_layers(profile, vehicle_attitude),
             exp.control if exp is not None else None]
 
 

@@ -43,10 +43,18 @@ import struct
 import sys
 import tempfile
 
+from pymavlink.dialects.v20 import common as _common
+
 __all__ = ["XML_PATH", "BINDING_PATH", "DIALECT_NAME", "generate_source", "regenerate", "is_current",
-           "mcrf4xx", "mcrf4xx_binascii", "load", "frame_v2", "frame_packer", "send_frame"]
+           "mcrf4xx", "mcrf4xx_binascii", "load", "frame_v2", "frame_packer", "send_frame", "MARKER_V1",
+           "MARKER_V2", "IFLAG_SIGNED", "SIGNATURE_LEN"]
 
 DIALECT_NAME = "adrc_sitl"
+# MAVLink's framing constants (pymavlink's): the markers, the signed-frame flag and the signature's length, and
+# the MAVLink 2 header (marker, length, incompat and compat flags, sequence, system, component, message id).
+MARKER_V1, MARKER_V2 = _common.PROTOCOL_MARKER_V1, _common.PROTOCOL_MARKER_V2
+IFLAG_SIGNED, SIGNATURE_LEN = _common.MAVLINK_IFLAG_SIGNED, _common.MAVLINK_SIGNATURE_BLOCK_LEN
+_HDR2 = struct.Struct("<BBBBBBBHB")
 HERE = pathlib.Path(__file__).resolve().parent
 XML_PATH = HERE / f"{DIALECT_NAME}.xml"
 BINDING_PATH = HERE / f"{DIALECT_NAME}.py"
@@ -153,10 +161,6 @@ def _make_fast_decode(mod):
     anything malformed) are handed to it unchanged.
     """
     plans: dict = {}
-    hdr2 = struct.Struct("<cBBBBBBHB")
-    marker_v2 = mod.PROTOCOL_MARKER_V2
-    flag_signed = mod.MAVLINK_IFLAG_SIGNED
-    sig_len = mod.MAVLINK_SIGNATURE_BLOCK_LEN
     header_cls = mod.MAVLink_header
     mapping = mod.mavlink_map
     unknown = mod.MAVLink_unknown
@@ -191,11 +195,11 @@ def _make_fast_decode(mod):
         parsed as the generated code parses it without a key (the gate checks signatures itself)."""
         n = len(msgbuf)
         if (self.signing.secret_key is not None or mod.MAVLINK_IGNORE_CRC or n < 12
-                or msgbuf[0] != marker_v2):
+                or msgbuf[0] != MARKER_V2):
             return self.decode_generated(msgbuf)
-        _, mlen, iflags, cflags, seq, src, comp, lo, hi = hdr2.unpack_from(msgbuf, 0)
+        _, mlen, iflags, cflags, seq, src, comp, lo, hi = _HDR2.unpack_from(msgbuf, 0)
         msgid = lo | (hi << 16)
-        tail = 2 + (sig_len if iflags & flag_signed else 0)
+        tail = 2 + (SIGNATURE_LEN if iflags & IFLAG_SIGNED else 0)
         if mlen != n - 10 - tail:
             return self.decode_generated(msgbuf)
         plan = plans.get(msgid)
@@ -231,10 +235,8 @@ def _make_fast_decode(mod):
     return decode
 
 
-_HDR2 = struct.Struct("<BBBBBBBHB")
 _SIG_STAMP = struct.Struct("<BQ")
 _CRC16 = struct.Struct("<H")
-_MARKER_V2, _IFLAG_SIGNED = 0xFD, 0x01
 
 
 def frame_v2(mav, msgid: int, crc_extra: int, payload: bytes) -> tuple[bytes, bytes, int, int]:
@@ -244,8 +246,8 @@ def frame_v2(mav, msgid: int, crc_extra: int, payload: bytes) -> tuple[bytes, by
     body = payload.rstrip(b"\x00") or payload[:1]      # MAVLink 2 cuts trailing zeros, keeps one byte
     signing = mav.signing
     signed = signing.sign_outgoing
-    flags = _IFLAG_SIGNED if signed else 0
-    frame = _HDR2.pack(_MARKER_V2, len(body), flags, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
+    flags = IFLAG_SIGNED if signed else 0
+    frame = _HDR2.pack(MARKER_V2, len(body), flags, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF,
                        msgid >> 16) + body
     crc = mcrf4xx(frame[1:] + bytes((crc_extra,)))
     frame += _CRC16.pack(crc)

@@ -36,7 +36,7 @@ from collections import Counter
 from typing import Callable, Iterable
 
 from . import dialect
-from .dialect import mcrf4xx
+from .dialect import IFLAG_SIGNED, MARKER_V1, MARKER_V2, SIGNATURE_LEN, mcrf4xx
 
 isfinite, isinf = math.isfinite, math.isinf
 
@@ -45,9 +45,6 @@ __all__ = ["InboundGate", "REASONS", "NAN_ALLOWED"]
 REASONS = ("garbage", "truncated", "bad_flags", "bad_crc", "unknown_id", "bad_signature", "malformed",
            "other_target", "non_finite", "invalid")
 
-_V1, _V2 = 0xFE, 0xFD
-_SIGNED = 0x01
-_SIG_LEN = 13
 
 # Float fields that carry raw bytes, not a float: int32 parameters travel bytewise, so any bit pattern
 # (NaN and Inf included) is a valid value there; the parameter handler checks it by the parameter's type.
@@ -139,20 +136,20 @@ class InboundGate:
         junk = False
         while i < n:
             magic = data[i]
-            if magic == _V2:
+            if magic == MARKER_V2:
                 if n - i < 12:
                     self._reject("truncated", f"{n - i} bytes after the MAVLink 2 marker", source)
                     break
                 plen, iflags = data[i + 1], data[i + 2]
-                total = 12 + plen + (_SIG_LEN if iflags & _SIGNED else 0)
+                total = 12 + plen + (SIGNATURE_LEN if iflags & IFLAG_SIGNED else 0)
                 msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
                 crc_end = i + 10 + plen
-                if iflags & ~_SIGNED:
+                if iflags & ~IFLAG_SIGNED:
                     self._reject("bad_flags", f"incompat_flags 0x{iflags:02x}", source)
                     i += 1
                     junk = True
                     continue
-            elif magic == _V1:
+            elif magic == MARKER_V1:
                 if n - i < 8:
                     self._reject("truncated", f"{n - i} bytes after the MAVLink 1 marker", source)
                     break
@@ -187,7 +184,7 @@ class InboundGate:
                 continue
             i += total
             junk = False
-            if self.signing is not None and not self.signing(frame, bool(iflags & _SIGNED)):
+            if self.signing is not None and not self.signing(frame, bool(iflags & IFLAG_SIGNED)):
                 self.refused_unsigned[cls.msgname] += 1
                 why = getattr(self.signing, "why", "")
                 self._reject("bad_signature", f"{cls.msgname} ({why})" if why else cls.msgname, source)

@@ -171,7 +171,7 @@ class BatchDynamics:
         D0, D1, C0, C1, Ex, Ey, Ez = D[0], D[1], C[0], C[1], E[0], E[1], E[2]
         mul, add, sub, sin, cos, isinf = np.multiply, np.add, np.subtract, np.sin, np.cos, np.isinf
         g, standard, coupling, friction = self.g, self.standard, self._coupling, self._friction
-        U1r = self._U1r = np.empty((3, n))
+        U1r = np.empty((3, n))             # U1 of the period on every row of the translational slopes
 
         def make(B):
             ang, vel, wp, wt, wy = B[3:6], B[6:12], B[9], B[10], B[11]
@@ -210,7 +210,8 @@ class BatchDynamics:
                     add(rot, d, rot)
             return stage
         bufs = self._stage_buf
-        self._stages = ([make(B) for B in bufs], [B[0:12] for B in bufs], [B[6:18] for B in bufs], np.empty((12, n)))
+        self._stages = ([make(B) for B in bufs], [B[0:12] for B in bufs], [B[6:18] for B in bufs], np.empty((12, n)),
+                        U1r)
         return self._stages
 
     def advance(self, U, steps: int, alive=None) -> None:
@@ -240,8 +241,8 @@ class BatchDynamics:
         dt = self.dt
         h2, h6 = dt / 2, dt / 6
         s = self.s
-        (f1, f2, f3, f4), (_, st2, st3, st4), (k1, k2, k3, k4), acc = self._plan()
-        self._U1r[...] = U1
+        (f1, f2, f3, f4), (_, st2, st3, st4), (k1, k2, k3, k4), acc, U1r = self._plan()
+        U1r[...] = U1
         mul, add = np.multiply, np.add
         dist = self._dgain != 0.0
         t = self.t

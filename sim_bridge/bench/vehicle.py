@@ -37,7 +37,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.offboard.step import Setpoint, setpoint_frame
 from sim_bridge.bench import percentile
 from mavlink_defs.connection import LOCKSTEP_SPIN
-from mavlink_defs.px4 import BASE_MODE_ARMED, TYPE_MASK_ATTITUDE, MainMode
+from mavlink_defs.dialect import IFLAG_SIGNED, MARKER_V2, SIGNATURE_LEN, send_frame
+from mavlink_defs.px4 import BASE_MODE_ARMED, MainMode
 from sim_bridge.harness import Client, VehicleProcess, free_udp_port
 from sim_bridge.telemetry import MESSAGE_IDS, OFFBOARD_RATES
 
@@ -67,8 +68,8 @@ _HOVER = Setpoint(0, (1.0, 0.0, 0.0, 0.0), 0.05)     # level, thrust = MPC_THR_H
 def _odometry_stamps(data: bytes):
     """time_usec of every ODOMETRY frame in one datagram (unsigned MAVLink 2 frames, the bench's link)."""
     i, n = 0, len(data)
-    while i + 12 <= n and data[i] == 0xFD:
-        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+    while i + 12 <= n and data[i] == MARKER_V2:
+        size = 12 + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & IFLAG_SIGNED else 0)
         if data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16) == _ODOMETRY_ID:
             yield _STAMP.unpack_from(data, i + 10)[0]
         i += size
@@ -116,8 +117,7 @@ def bench_lockstep(periods: int = 6000, streams: str = "default", repeats: int =
             if m.get_type() == "HEARTBEAT":
                 armed = bool(m.base_mode & BASE_MODE_ARMED)
                 continue
-            mav.set_attitude_target_send(m.time_usec // 1000, 1, 1, TYPE_MASK_ATTITUDE, [1.0, 0.0, 0.0, 0.0],
-                                         0.0, 0.0, 0.0, 0.05)
+            send_frame(mav, setpoint_frame(mav, _HOVER._replace(time_boot_ms=m.time_usec // 1000), (1, 1)))
             n += 1
             if n == 200:
                 mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, MainMode.OFFBOARD, 0, 0, 0, 0, 0)
