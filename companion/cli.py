@@ -21,7 +21,7 @@ import sys
 
 from companion.control.schema import ConfigError
 
-__all__ = ["main", "standalone_main", "die_with_parent", "PARENT_ENV", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
+__all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PARENT_ENV", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
            "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
@@ -34,6 +34,14 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 class UsageError(Exception):
     """Bad input that is not a configuration file problem (a CLI value, a URL): exit code 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the project's usage errors: one line on stderr naming the option and what is allowed, exit
+    2 (argparse's usage block only with ``--help``)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def positive(value, flag: str):
@@ -57,7 +65,7 @@ def _summary(module) -> str:
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser with every registered subcommand, or just ``only`` (imported alone)."""
-    parser = argparse.ArgumentParser(prog="adrc-sitl", description="ADRC-GPC quadrotor control over MAVLink SITL")
+    parser = OneLineParser(prog="adrc-sitl", description="ADRC-GPC quadrotor control over MAVLink SITL")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     table = {only: OWN[only]} if only in OWN else commands()
     for name, module in table.items():
@@ -90,7 +98,10 @@ def main(argv=None) -> int:
     first = argv[0] if argv else None
     known = first if first in OWN or (first and first in commands()) else None
     parser = build_parser(known)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:       # a usage error (one line printed) or --help: its exit code, also in-process
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE
@@ -120,7 +131,7 @@ def die_with_parent() -> None:
 def standalone_main(command: str, module, argv=None) -> int:
     """``python -m <module>`` = ``adrc-sitl <command>`` (same arguments, errors and exit codes)."""
     die_with_parent()
-    parser = argparse.ArgumentParser(prog=f"adrc-sitl {command}", description=_summary(module) or command)
+    parser = OneLineParser(prog=f"adrc-sitl {command}", description=_summary(module) or command)
     module.add_arguments(parser)
     return _run_guarded(command, module.run, parser.parse_args(argv))
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.control import portable
 from companion.control.schema import field
 
 __all__ = ["ReferenceParams", "reference_at", "reference_series"]
@@ -42,8 +43,8 @@ def reference_series(ref: ReferenceParams, t) -> np.ndarray:
     x, y, z = ref.position
     if ref.kind == "circle":
         a = ref.omega * t + ref.phase
-        out[:, 0] = x + ref.radius * np.cos(a)
-        out[:, 1] = y + ref.radius * np.sin(a)
+        out[:, 0] = x + ref.radius * portable.cos(a)
+        out[:, 1] = y + ref.radius * portable.sin(a)
     else:
         out[:, 0], out[:, 1] = x, y
     out[:, 2], out[:, 3] = z, ref.psi

@@ -130,7 +130,8 @@ def nearest_euler(euler, near):
     b1 = b1 + tau * round((r1 - b1) / tau)
     b2 = b2 + tau * round((r2 - b2) / tau)
     b3 = b3 + tau * round((r3 - b3) / tau)
-    if (b1 - r1) ** 2 + (b2 - r2) ** 2 + (b3 - r3) ** 2 < (a1 - r1) ** 2 + (a2 - r2) ** 2 + (a3 - r3) ** 2:
+    d1, d2, d3, e1, e2, e3 = b1 - r1, b2 - r2, b3 - r3, a1 - r1, a2 - r2, a3 - r3
+    if d1 * d1 + d2 * d2 + d3 * d3 < e1 * e1 + e2 * e2 + e3 * e3:
         return (b1, b2, b3)
     return (a1, a2, a3)
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from companion.control import portable
 from companion.control.schema import ConfigError, field
 
 __all__ = [
@@ -132,11 +133,11 @@ def allocation_matrix(p: QuadrotorParams) -> np.ndarray:
 
 def voltages_from_inputs(p: QuadrotorParams, U) -> np.ndarray:
     """Inverse of eq. (2) (M is invertible for any positive parameters)."""
-    return np.linalg.solve(allocation_matrix(p), np.asarray(U, float))
+    return portable.solve(allocation_matrix(p), np.asarray(U, float))
 
 
 def inputs_from_voltages(p: QuadrotorParams, V) -> np.ndarray:
-    return allocation_matrix(p) @ np.asarray(V, float)
+    return portable.matvec(allocation_matrix(p), np.asarray(V, float))
 
 
 def paper_disturbance(t: float) -> tuple[float, float, float]:
@@ -241,9 +242,8 @@ class QuadrotorDynamics:
         self.voltage_limits = voltage_limits
         self.ground_z = ground_z
         # U_true = M_true M_nom^-1 U_cmd when the voltages are not clipped.
-        self._M_nom_inv = np.linalg.inv(allocation_matrix(nominal))
+        self._M_nom_inv = portable.inv(allocation_matrix(nominal))
         self._M_true = allocation_matrix(self.true)
-        self._input_map = self._M_true @ self._M_nom_inv
         self._identity_map = perturbation.is_zero and voltage_limits is None
         p = self.true
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
@@ -271,9 +271,9 @@ class QuadrotorDynamics:
         if self.voltage_limits is not None:
             V = self._mix_with_priority(U)
         else:
-            V = self._M_nom_inv @ np.asarray(U, float)
+            V = portable.matvec(self._M_nom_inv, np.asarray(U, float))
         self._V = V
-        return tuple((self._M_true @ V).tolist())
+        return tuple(portable.matvec(self._M_true, V).tolist())
 
     def _mix_with_priority(self, U) -> np.ndarray:
         """Rotor voltages within the limits, giving up yaw first, then thrust, then roll/pitch.
@@ -308,12 +308,12 @@ class QuadrotorDynamics:
     def voltages(self) -> tuple[float, float, float, float]:
         """Rotor voltages of the last period (eq. (2) inverted with the nominal parameters, then clipped)."""
         if self._V is None:
-            return tuple((self._M_nom_inv @ np.asarray(self.applied_inputs, float)).tolist())
+            return tuple(portable.matvec(self._M_nom_inv, np.asarray(self.applied_inputs, float)).tolist())
         return tuple(self._V.tolist())
 
     def nominal_inputs_from_voltages(self) -> tuple[float, float, float, float]:
         """The commanded-frame U that the (possibly clipped) voltages correspond to, for ESO feedback."""
-        return tuple(float(u) for u in allocation_matrix(self.nominal) @ np.asarray(self.voltages))
+        return tuple(float(u) for u in portable.matvec(allocation_matrix(self.nominal), np.asarray(self.voltages)))
 
     def advance(self, U, duration: float) -> None:
         """Hold U for ``duration`` seconds (a whole number of physics steps)."""

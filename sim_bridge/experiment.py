@@ -89,7 +89,8 @@ from sim_bridge.conditions import VehicleConditions, check_control_period
 from sim_bridge.dynamics import STATE_NAMES, MeasurementNoise, QuadrotorDynamics, held_noise, noise_hold
 
 __all__ = ["Experiment", "RunResult", "run_experiment", "load_experiment", "experiment_from_mapping",
-           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference"]
+           "Wire", "paper_wire", "f32", "odometry_pose", "companion_pose", "setpoint_fields", "vehicle_reference",
+           "wire_link"]
 
 
 @dataclass(frozen=True)
@@ -253,12 +254,16 @@ def _paper_link(pos: PositionController):
     return command
 
 
-def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int):
-    """The position loop at the companion's end of :class:`Wire`, the attitude loop's reference at the vehicle's."""
+def wire_link(pos: PositionController, wire: Wire, g: float, T_us: int, max_error: float | None = None):
+    """The position loop at the companion's end of :class:`Wire`, the attitude loop's reference at the vehicle's;
+    with ``max_error`` the companion ends the flight where its position error (on the pose it decoded) exceeds it,
+    as a mission's divergence criterion does."""
     step = pos.step
     near = [None]
 
     def command(k, r, m):
+        if not all(map(math.isfinite, m)):
+            return None            # no ODOMETRY the companion takes (the gate drops it): the flight has diverged
         pose = companion_pose(odometry_pose(m, k * T_us), near[0])
         near[0] = pose[3:]
         if k == 0:
@@ -266,6 +271,10 @@ def _wire_link(pos: PositionController, wire: Wire, g: float, T_us: int):
         U1, phi_d, theta_d = step((r[0], r[1], r[2]), (pose[0], pose[1], pose[2], pose[5]), (pose[3], pose[4]))
         if not math.isfinite(U1 + phi_d + theta_d):
             return None                                # no command: the companion ends the flight (diverged)
+        if max_error is not None:
+            dx, dy, dz = r[0] - pose[0], r[1] - pose[1], r[2] - pose[2]
+            if not math.sqrt(dx * dx + dy * dy + dz * dz) <= max_error:
+                return None
         q, thrust = setpoint_fields(phi_d, theta_d, r[3], U1, wire)
         return vehicle_reference(q, thrust, m[5], wire, g)
     return command
@@ -297,7 +306,7 @@ def run_experiment(exp: Experiment, controller: str, seed: int | None = None, wi
     noise = MeasurementNoise(cond.noise, cond.seed if seed is None else seed)
     pos.reset(*cond.initial_position)
     att.reset(*cond.initial_attitude)
-    command = _paper_link(pos) if wire is None else _wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)))
+    command = _paper_link(pos) if wire is None else wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)))
     n = int(round(spec.duration / T))
     t_all = np.arange(n) * T
     ref_all = _reference(spec, n, T, wire)

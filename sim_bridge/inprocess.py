@@ -55,11 +55,12 @@ class InProcessFlight:
 
 
 def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float | None = None,
-                hover_as_read: bool = False) -> InProcessFlight:
+                hover_as_read: bool = False, noise_seed=None) -> InProcessFlight:
     """Fly ``flight`` on a vehicle configured by ``vehicle_cfg``, in this process; ``hover_as_read``: the
-    companion's MPC_THR_HOVER as read over the wire (float32), as in a launch."""
+    companion's MPC_THR_HOVER as read over the wire (float32), as in a launch; ``noise_seed``: the flight's
+    measurement-noise seed (default the vehicle conditions')."""
     mod = dialect.load()
-    v = Vehicle(vehicle_cfg, flight.control)
+    v = Vehicle(vehicle_cfg, flight.control, noise_seed=noise_seed)
     hover = v.params.get("MPC_THR_HOVER")
     c = ControlStep(flight, f32(hover)[0] if hover_as_read else hover, keep_rows=True)
     to_companion = mod.MAVLink(None, v.sysid, v.compid)

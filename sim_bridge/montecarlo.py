@@ -51,14 +51,16 @@ import shutil
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from companion.control.params import CONTROLLER_KINDS
 from companion.metrics import AXES, LABELS
-from sim_bridge.batch import BatchResult, Case, case_for, fly_batch, perturbation_array
+from sim_bridge.batch import BatchResult, Case, Criteria, case_for, fly_batch, perturbation_array
+from sim_bridge.batch.case import MODELS
 from sim_bridge.config import PROFILES
-from sim_bridge.robustness import PERTURBED, perturbations
+from sim_bridge.robustness import PERTURBED, fly_mission_draws, mission_plan, perturbations
 
 __all__ = ["add_arguments", "run", "draw_vehicles", "noise_seeds", "fly_chunk", "simulate", "summarize",
            "format_table", "WORST"]
@@ -68,11 +70,19 @@ CHUNK = 2000      # vehicles per batch by default: past a few thousand the array
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--experiment", default="setpoint", metavar="NAME|FILE",
+    p.add_argument("--experiment", default=None, metavar="NAME|FILE",
                    help="shipped experiment (setpoint, disturbance, circle) or an experiment file (default setpoint)")
     p.add_argument("--controller", default="all", choices=(*CONTROLLER_KINDS, "all"),
                    help="the law in both loops, or all three side by side (default all)")
-    p.add_argument("--profile", default="paper", choices=PROFILES, help="vehicle profile (default paper)")
+    p.add_argument("--mission", default=None, metavar="NAME|FILE",
+                   help="fly this mission once per vehicle, in process, as launch flies it (instead of an experiment "
+                        "in the batch simulator)")
+    p.add_argument("--model", default=None, choices=MODELS,
+                   help="the batch's link between the loops: wire (default; what launch flies: float32 ODOMETRY and "
+                        "set-points, the thrust range of MPC_THR_HOVER, the mission's max_error) or paper (the paper "
+                        "runner's loops in one process)")
+    p.add_argument("--profile", default=None, choices=PROFILES,
+                   help="vehicle profile (default paper; with --mission, the mission's)")
     p.add_argument("--vehicles", type=int, default=1000, metavar="N", help="vehicles drawn (default 1000)")
     p.add_argument("--spread", type=float, default=0.2, help="relative range of m, kf, J: +-spread (default 0.2)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the draws and of the noise (default 2026)")
@@ -99,28 +109,55 @@ def noise_seeds(seed: int, start: int, stop: int) -> list:
     return [[int(seed), i] for i in range(start, stop)]
 
 
+@dataclass(frozen=True)
+class BatchJob:
+    """Vehicles of an experiment ``case`` flown together by the batch simulator (:func:`fly_batch`)."""
+
+    case: Case
+    controller: str
+
+    def __call__(self, pa: np.ndarray, seed: int, start: int, progress=None) -> BatchResult:
+        return fly_batch(self.case, self.controller, pa, noise_seeds(seed, start, start + pa.shape[1]), progress)
+
+
+@dataclass(frozen=True)
+class MissionJob:
+    """Vehicles flying a whole mission one by one, as launch flies it (:func:`fly_mission_draws`)."""
+
+    mission: str
+    controller: str
+    profile: str | None = None
+
+    def __call__(self, pa: np.ndarray, seed: int, start: int, progress=None) -> BatchResult:
+        return fly_mission_draws(self.mission, self.controller, pa, seed, start, self.profile, progress=progress)
+
+
 def fly_chunk(case: Case, controller: str, pa: np.ndarray, seed: int, start: int) -> BatchResult:
     """Vehicles start .. start + pa.shape[1] - 1 of a Monte Carlo (what one worker task flies)."""
-    return fly_batch(case, controller, pa, noise_seeds(seed, start, start + pa.shape[1]))
+    return BatchJob(case, controller)(pa, seed, start)
 
 
 def _chunks(n: int, chunk: int) -> list[tuple[int, int]]:
     return [(i, min(i + chunk, n)) for i in range(0, n, chunk)]
 
 
-def simulate(case: Case, controller: str, pa: np.ndarray, seed: int, chunk: int, client=None,
-             progress=None) -> BatchResult:
-    """Every vehicle of ``pa`` (7, N), in chunks: in this process, or as tasks of a Dask ``client``."""
+def _run_chunk(job, pa: np.ndarray, seed: int, start: int) -> BatchResult:
+    return job(pa, seed, start)
+
+
+def simulate(job, pa: np.ndarray, seed: int, chunk: int, client=None, progress=None) -> BatchResult:
+    """Every vehicle of ``pa`` (7, N) flown by ``job`` (:class:`BatchJob`, :class:`MissionJob`), in chunks: in this
+    process, or as tasks of a Dask ``client``."""
     n = pa.shape[1]
     parts = _chunks(n, chunk)
     if client is None:
         out = []
         for a, b in parts:
             tick = (lambda k, m, a=a, b=b: progress(a + (b - a) * k / m, n)) if progress else None
-            out.append(fly_batch(case, controller, pa[:, a:b], noise_seeds(seed, a, b), progress=tick))
+            out.append(job(pa[:, a:b], seed, a, tick))
         return BatchResult.concatenate(out)
     from distributed import as_completed
-    futures = [client.submit(fly_chunk, case, controller, pa[:, a:b], seed, a, pure=False) for a, b in parts]
+    futures = [client.submit(_run_chunk, job, pa[:, a:b], seed, a, pure=False) for a, b in parts]
     size = {f.key: b - a for f, (a, b) in zip(futures, parts)}
     done = 0
     for f in as_completed(futures):
@@ -158,7 +195,9 @@ def summarize(result: BatchResult, pa: np.ndarray, tolerance: float, worst: int 
             "settled_axis": {a: float(axis_ok[:, k].mean()) if n else 0.0 for k, a in enumerate(AXES)},
             "stable_count": int(st.sum()), "settled_count": int(result.settled.sum()),
             "diverged_count": int(result.diverged.sum()), "ground_count": int(result.on_ground.sum()),
-            "iae": {a: _pct(iae[st, k]) for k, a in enumerate(AXES)}, "worst": rows}
+            "iae": {a: _pct(iae[st, k]) for k, a in enumerate(AXES)}, "worst": rows,
+            **({} if result.completed is None else {"completed": float(result.completed.mean()) if n else 0.0,
+                                                     "completed_count": int(result.completed.sum())})}
 
 
 def _f(v: float) -> str:
@@ -173,10 +212,13 @@ def format_table(report: dict) -> str:
     laws = list(report["controllers"])
     cw = 27
     head = f"{'':<20s}" + "".join(f"{LABELS[c]:>{cw}s}" for c in laws)
-    title = (f"{report['experiment']} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
+    what = (f"mission {report['mission']} (flown whole, one vehicle at a time)" if report.get("mission")
+            else f"{report['experiment']} ({report.get('model', 'wire')} model)")
+    title = (f"{what} on the {report['profile']} profile: {report['vehicles']} vehicles, m, kf, J "
              f"within \u00b1{report['spread'] * 100:g} %, seed {report['seed']}, {report['duration']:g} s")
     lines = [title, head, "-" * len(head)]
-    for key in ("stable", "settled"):
+    keys = ("stable", "settled") + (("completed",) if "completed" in report["controllers"][laws[0]] else ())
+    for key in keys:
         lines.append(f"{key:<20s}" + "".join(
             f"{report['controllers'][c][key] * 100:>{cw - 2}.1f} %" for c in laws))
     lines.append(f"{'settled x/y/z/psi':<20s}" + "".join(
@@ -270,14 +312,15 @@ def write_folder(root: pathlib.Path, report: dict, results: dict[str, BatchResul
     root.mkdir(parents=True, exist_ok=True)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S")
     label = "".join(c if c.isalnum() or c in "-_." else "_" for c in
-                    f"montecarlo-{report['experiment']}-{report['profile']}")
+                    f"montecarlo-{report.get('mission') or report['experiment']}-{report['profile']}")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{label}.", suffix=".tmp", dir=root))
     try:
         write_json(tmp / "summary.json", report)
         (tmp / "draws.csv").write_text(_csv(results, pa))
         try:
             _histogram(results, tmp / "iae_histogram.png",
-                       f"{report['experiment']} ({report['profile']}): IAE over {report['vehicles']} vehicles")
+                       f"{report.get('mission') or report['experiment']} ({report['profile']}): IAE over "
+                       f"{report['vehicles']} vehicles")
         except PlotsUnavailable as exc:
             print(f"adrc-sitl montecarlo: no histogram: {exc}", file=sys.stderr)
         os.chmod(tmp, 0o755)
@@ -349,13 +392,33 @@ def run(args) -> int:
         raise UsageError(f"--chunk: value {args.chunk} out of range; allowed >= 1")
     positive(args.duration, "--duration")
     root = _check_out(args.out) if args.out else None
-    case = case_for(args.experiment, args.profile, args.duration)
     laws = CONTROLLER_KINDS if args.controller == "all" else (args.controller,)
-    for law in laws:
-        try:
-            case.check(law)
-        except ValueError as exc:
-            raise UsageError(f"--controller {law}: {exc}") from None
+    if args.mission is not None:
+        if args.experiment is not None:
+            raise UsageError("--mission and --experiment exclude each other (a mission names its experiment)")
+        if args.model is not None:
+            raise UsageError("--model: a mission is flown as launch flies it (the wire); --model is for --experiment")
+        if args.duration is not None:
+            raise UsageError("--duration: a mission's segments give its duration; --duration is for --experiment")
+        plan = mission_plan(args.mission, None, args.profile)
+        jobs = {law: MissionJob(args.mission, law, args.profile) for law in laws}
+        criteria = Criteria()
+        exp = plan.flight.experiment
+        info = {"mode": "mission", "mission": plan.flight.mission.name, "model": "wire",
+                "experiment": exp.name if exp is not None else None, "profile": plan.profile,
+                "duration": plan.flight_time, "periods": int(round(plan.flight_time / plan.flight.control.T))}
+    else:
+        model = args.model or "wire"
+        case = case_for(args.experiment or "setpoint", args.profile or "paper", args.duration, model=model)
+        for law in laws:
+            try:
+                case.check(law)
+            except ValueError as exc:
+                raise UsageError(f"--controller {law}: {exc}") from None
+        jobs = {law: BatchJob(case, law) for law in laws}
+        criteria = case.criteria
+        info = {"mode": "batch", "mission": None, "model": model, "experiment": case.name, "profile": case.profile,
+                "duration": case.duration, "periods": case.periods}
     pa = draw_vehicles(args.vehicles, args.spread, args.seed)
     distributed = bool(args.workers or args.scheduler)
     client = cluster = None
@@ -370,21 +433,19 @@ def run(args) -> int:
         for law in laws:
             bar = _progress_bar(sys.stderr, law) if sys.stderr.isatty() else None
             t0 = time.perf_counter()
-            results[law] = simulate(case, law, pa, args.seed, chunk, client, bar)
+            results[law] = simulate(jobs[law], pa, args.seed, chunk, client, bar)
             wall = time.perf_counter() - t0
-            timing[law] = {"wall_s": wall, "vehicle_steps_per_s": args.vehicles * case.periods / wall}
+            timing[law] = {"wall_s": wall, "vehicle_steps_per_s": args.vehicles * info["periods"] / wall}
     finally:
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
     report = {
-        "experiment": case.name, "profile": case.profile, "vehicles": args.vehicles, "spread": args.spread,
-        "seed": args.seed, "duration": case.duration, "periods": case.periods,
-        "criteria": {"window": case.criteria.window, "bound": case.criteria.bound,
-                     "tolerance": case.criteria.tolerance},
+        **info, "vehicles": args.vehicles, "spread": args.spread, "seed": args.seed,
+        "criteria": {"window": criteria.window, "bound": criteria.bound, "tolerance": criteria.tolerance},
         "perturbed": list(PERTURBED),
-        "controllers": {law: summarize(r, pa, case.criteria.tolerance) for law, r in results.items()},
+        "controllers": {law: summarize(r, pa, criteria.tolerance) for law, r in results.items()},
         "run": {"backend": "scheduler" if args.scheduler else "local-cluster" if args.workers else "embedded",
                 "workers": n_workers if distributed else None, "chunk": chunk, "timing": timing},
     }

@@ -607,6 +607,12 @@ def _iae(tables: dict, table: int, ctrl: str, axes=AXES) -> str:
     return " / ".join("diverged" if _diverged(cells[a]) else f"{cells[a]['ours']:.4f}" for a in axes)
 
 
+def _spread(tables: dict, table: int, ctrl: str, axis: str) -> str:
+    """One cell's spread over its seeds: ``median M, from A to B``."""
+    c = tables[str(table)][ctrl][axis]
+    return f"median {c['median']:.4f}, from {c['min']:.4f} to {c['max']:.4f}"
+
+
 def _paper(table: int, ctrl: str, axes=AXES) -> str:
     return " / ".join(f"{PAPER_IAE[table][ctrl][a]:.4f}" for a in axes)
 
@@ -687,7 +693,8 @@ def differences_markdown(seeds: int = README_SEEDS, jobs: int | None = None) -> 
         f"as eq. (28) prints, it passes the high-frequency gain of the GPC law (about 4850 in the position loop, "
         f"1e5 in the attitude loop), and Table 3 ADRC-GPC x / y / z / psi becomes "
         f"{_iae(r['per-period'], 3, 'ADRC-GPC')} against the paper's {_paper(3, 'ADRC-GPC')} (default "
-        f"{_iae(d, 3, 'ADRC-GPC')}). Under that noise the "
+        f"{_iae(d, 3, 'ADRC-GPC')}); the mean is heavy-tailed, a seed that tilts the vehicle near pi/2 carries it "
+        f"(z over the {seeds} seeds: {_spread(r['per-period'], 3, 'ADRC-GPC', 'z')}). Under that noise the "
         f"GPC has to act on the ESO's z1 (`per-period+z1-fed+zoh-eso`: "
         f"{_iae(r['per-period+z1-fed+zoh-eso'], 3, 'ADRC-GPC')}), and the psi cell stays off.",
         f"- **The GPC feeds back y (`readings.feedback`).** Eq. (28) writes y(k); the paper's noise analysis (Fig. "

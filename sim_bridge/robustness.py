@@ -1,42 +1,33 @@
-"""Robustness over a set of vehicles: seeded draws of m, kf and J flown one by one in this process.
+"""Drawn vehicles: the draws of m, kf and J, and whole missions flown once per draw (``montecarlo --mission``).
 
 Each draw perturbs the true vehicle (Table 1's m, kf, J_x, J_y, J_z, each uniform within +-``spread``,
-drawn from one seeded generator, :class:`sim_bridge.dynamics.Perturbation`) and flies the mission as
-``launch`` would plan it (:func:`sim_bridge.launch.plan.plan_from_args`), in process
-(:func:`sim_bridge.inprocess.fly_mission`).  A draw is *stable* when the flight was not ended by
-divergence, ground contact in the air or a land timeout and the vehicle landed (or completed); it is
-*completed* when every acceptance criterion of every segment passed.
-
-    python -m sim_bridge.robustness --mission realistic-setpoint --draws 200 --seed 2026 [--controller all]
-
-prints the stable and completed fractions and the IAE per axis at p50 / p95 / max for each controller.
+drawn from one seeded generator, :class:`sim_bridge.dynamics.Perturbation`).  :func:`fly_mission_draws`
+flies a mission once per draw as ``launch`` plans and flies it (:func:`sim_bridge.launch.plan.plan_from_args`;
+in process, :func:`sim_bridge.inprocess.fly_mission`: the vehicle and the companion's control step with
+every message packed and parsed, MPC_THR_HOVER read as float32), draw i measuring with noise seed
+``[seed, i]`` as a batch vehicle does, and judges each flight as :func:`sim_bridge.batch.verdict` judges a
+batch run, on the vehicle's true state over the mission's experiment segment (the whole flight when it has
+none): *diverged* when the flight did not run to its end (the companion ended it: max_error, no command;
+or the vehicle left OFFBOARD), *stable* and *settled* over the segment's final window.  *completed* is the
+mission's own verdict: every acceptance criterion passed.  ``adrc-sitl montecarlo --mission NAME`` reports
+them beside the batch's verdicts of the same draws.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
+import math
 import sys
-from dataclasses import dataclass
 
 import numpy as np
 
-from companion.metrics import AXES
 from sim_bridge.dynamics import Perturbation
 
-__all__ = ["DrawResult", "perturbations", "fly_draws", "summarize", "main"]
+__all__ = ["PERTURBED", "perturbations", "fly_mission_draws", "main"]
 
 PERTURBED = ("m", "kf", "Jx", "Jy", "Jz")
-
-
-@dataclass(frozen=True)
-class DrawResult:
-    index: int
-    perturbation: Perturbation
-    event: str | None
-    stable: bool
-    completed: bool
-    failure: str
-    iae: tuple[float, float, float, float]      # x, y, z, psi over the whole flight
+_EVENTS_RUN_TO_THE_END = ("complete", "landed")
 
 
 def perturbations(n: int, spread: float, seed: int) -> list[Perturbation]:
@@ -46,7 +37,10 @@ def perturbations(n: int, spread: float, seed: int) -> list[Perturbation]:
     return [Perturbation(**dict(zip(PERTURBED, map(float, row)))) for row in values]
 
 
-def _plan(mission: str, controller: str | None, profile: str | None):
+@functools.lru_cache(maxsize=8)
+def mission_plan(mission: str, controller: str | None, profile: str | None):
+    """The run plan ``adrc-sitl launch --mission MISSION [--controller] [--profile]`` makes (ValueError or
+    UsageError on a bad name)."""
     from sim_bridge.launch import add_arguments, plan_from_args
     parser = argparse.ArgumentParser()
     add_arguments(parser)
@@ -55,66 +49,82 @@ def _plan(mission: str, controller: str | None, profile: str | None):
     return plan_from_args(parser.parse_args(argv))
 
 
-def fly_draws(mission: str, draws: list[Perturbation], controller: str | None = None, profile: str | None = None,
-              progress=None) -> list[DrawResult]:
-    """Fly ``mission`` once per draw (the vehicle's perturbation replaced by the draw's)."""
+def _judged_segment(plan) -> int | None:
+    """Index of the mission's experiment segment, None when it has none (the whole flight is judged)."""
+    from companion.mission import ExperimentSegment
+    for i, seg in enumerate(plan.flight.mission.segments):
+        if isinstance(seg, ExperimentSegment):
+            return i
+    return None
+
+
+def _judge(flight, segment: int | None, T: float, window_periods: int, ground: bool):
+    """(iae (4,), window_peak (4,), periods, diverged, on_ground, final_state (12,)) of one flight."""
+    truth = dict(flight.truth)
+    rows = [r for r in flight.control.rows if segment is None or r[2] == segment]
+    pairs = [(r[3:7], truth[r[1]]) for r in rows if r[1] in truth]
+    diverged = flight.event not in _EVENTS_RUN_TO_THE_END
+    if not pairs:
+        return np.full(4, math.inf), np.full(4, math.inf), 0, True, False, np.full(12, math.nan)
+    ref = np.array([p[0] for p in pairs], float)
+    state = np.array([p[1] for p in pairs], float)
+    err = np.abs(ref - state[:, [0, 1, 2, 5]])
+    on_ground = bool(ground and np.any(state[:, 2] <= 0.0))
+    if diverged:
+        iae = peak = np.full(4, math.inf)
+    else:
+        iae = err.sum(axis=0) * T
+        peak = err[-window_periods:].max(axis=0)
+    return iae, peak, len(pairs), diverged, on_ground, state[-1]
+
+
+def fly_mission_draws(mission: str, controller: str, pa: np.ndarray, seed: int, start: int = 0,
+                      profile: str | None = None, criteria=None, progress=None):
+    """Fly ``mission`` once per vehicle of ``pa`` (7, N) (:func:`sim_bridge.batch.perturbation_array`; vehicle j is
+    draw ``start + j``, noise seed ``[seed, start + j]``); a :class:`sim_bridge.batch.BatchResult` with
+    ``completed`` set.  ``progress(k, n)`` after each flight."""
+    from sim_bridge.batch import PERTURBATION_FIELDS, BatchResult, Criteria, verdict
     from sim_bridge.inprocess import fly_mission
-    plan = _plan(mission, controller, profile)
-    out = []
-    for i, p in enumerate(draws):
+    criteria = criteria or Criteria()
+    plan = mission_plan(mission, controller, profile)
+    T = plan.flight.control.T
+    window = max(1, int(round(criteria.window / T)))
+    segment = _judged_segment(plan)
+    ground = bool(plan.vehicle.profile.ground)
+    n = pa.shape[1]
+    out = {k: [] for k in ("iae", "peak", "periods", "diverged", "on_ground", "final", "completed")}
+    for j in range(n):
+        p = Perturbation(**{f: float(pa[i, j]) for i, f in enumerate(PERTURBATION_FIELDS)})
         vehicle = dataclasses.replace(plan.vehicle, conditions=dataclasses.replace(plan.vehicle.conditions,
                                                                                    perturbation=p))
-        f = fly_mission(plan.flight, vehicle, max_time=plan.flight_time + 30.0)
-        iae = f.control.metrics()["iae"]
-        failure = f.control.failure()
-        stable = f.event in ("landed", "complete") and not any(
-            key in failure for key in ("max_error", "clearance", "diverged"))
-        out.append(DrawResult(i, p, f.event, stable, f.completed, failure, tuple(float(iae[a]) for a in AXES)))
+        f = fly_mission(plan.flight, vehicle, max_time=plan.flight_time + 30.0, hover_as_read=True,
+                        noise_seed=[int(seed), start + j])
+        iae, peak, periods, diverged, on_ground, final = _judge(f, segment, T, window, ground)
+        for k, v in zip(out, (iae, peak, periods, diverged, on_ground, final, f.completed)):
+            out[k].append(v)
         if progress:
-            progress(i + 1, len(draws))
-    return out
-
-
-def summarize(results: list[DrawResult]) -> dict:
-    """Stable and completed fractions, IAE per axis at p50 / p95 / max (over the stable draws)."""
-    n = len(results)
-    stable = [r for r in results if r.stable]
-    iae = np.array([r.iae for r in stable]) if stable else np.full((1, len(AXES)), np.nan)
-    return {"draws": n, "stable": len(stable) / n if n else 0.0,
-            "completed": sum(r.completed for r in results) / n if n else 0.0,
-            "iae": {a: {"p50": float(np.percentile(iae[:, k], 50)), "p95": float(np.percentile(iae[:, k], 95)),
-                        "max": float(np.max(iae[:, k]))} for k, a in enumerate(AXES)},
-            "unstable": [{"draw": r.index, "failure": r.failure, "event": r.event,
-                          **{k: getattr(r.perturbation, k) for k in PERTURBED}} for r in results if not r.stable]}
+            progress(j + 1, n)
+    diverged, on_ground, peak = np.array(out["diverged"]), np.array(out["on_ground"]), np.array(out["peak"])
+    stable, settled = verdict(criteria, diverged, on_ground, peak)
+    return BatchResult(controller, np.array(out["iae"]), np.array(out["final"]), np.array(out["periods"]),
+                       diverged, on_ground, peak, stable, settled, completed=np.array(out["completed"]))
 
 
 def main(argv=None) -> int:
+    """The former command line of this module: ``adrc-sitl montecarlo --mission`` flies it now."""
     p = argparse.ArgumentParser(prog="python -m sim_bridge.robustness", description=__doc__.splitlines()[0])
     p.add_argument("--mission", default="realistic-setpoint")
-    p.add_argument("--controller", default="all", help="adrc-gpc | adrc | pid | all")
-    p.add_argument("--profile", default=None, help="default: the mission's")
+    p.add_argument("--controller", default="all")
+    p.add_argument("--profile", default=None)
     p.add_argument("--draws", type=int, default=200)
     p.add_argument("--spread", type=float, default=0.2)
     p.add_argument("--seed", type=int, default=2026)
     args = p.parse_args(argv)
-    if args.draws < 1 or not 0 <= args.spread < 1:
-        p.error("--draws must be >= 1 and --spread in [0, 1)")
-    laws = ("adrc-gpc", "adrc", "pid") if args.controller == "all" else (args.controller,)
-    draws = perturbations(args.draws, args.spread, args.seed)
-    print(f"{args.mission}: {args.draws} draws of m, kf, J within +-{args.spread:g}, seed {args.seed}")
-    print(f"{'controller':<10} {'stable':>7} {'complete':>8}  " + "  ".join(f"{'IAE ' + a + ' p50/p95/max':>24}"
-                                                                       for a in AXES))
-    for law in laws:
-        def progress(i, n):
-            if sys.stderr.isatty():
-                print(f"\r{law}: {i}/{n}", end="" if i < n else "\n", file=sys.stderr)
-        s = summarize(fly_draws(args.mission, draws, law, args.profile, progress))
-        cells = "  ".join(f"{s['iae'][a]['p50']:7.3f}/{s['iae'][a]['p95']:7.3f}/{s['iae'][a]['max']:8.3f}"
-                          for a in AXES)
-        print(f"{law:<10} {s['stable']:7.1%} {s['completed']:8.1%}  {cells}")
-        for u in s["unstable"][:5]:
-            print(f"   unstable draw {u['draw']}: {u['event']} {u['failure'][:80]}")
-    return 0
+    from companion.cli import main as cli
+    print("python -m sim_bridge.robustness is adrc-sitl montecarlo --mission now", file=sys.stderr)
+    return cli(["montecarlo", "--mission", args.mission, "--controller", args.controller, "--vehicles",
+                str(args.draws), "--spread", str(args.spread), "--seed", str(args.seed)]
+               + (["--profile", args.profile] if args.profile else []))
 
 
 if __name__ == "__main__":

@@ -176,3 +176,34 @@ def test_a_launch_parses_each_file_once_per_process(tmp_path, monkeypatch):
         parsed = [ln.split()[-1] for ln in (run_dir / f"{child}.log").read_text().splitlines()
                   if "config: parsed" in ln]
         assert parsed == [str((run_dir / "plan.yaml").resolve())], (child, parsed)
+
+
+# The modules that design a flight's laws or run in its periods (companion.control.portable's contract):
+# no BLAS/LAPACK (the @ operator, np.dot, np.linalg, ...) and none of numpy's SIMD transcendental loops.
+FLIGHT_MODULES = [ROOT / "companion" / "reference.py", ROOT / "sim_bridge" / "dynamics.py",
+                  ROOT / "sim_bridge" / "experiment.py", ROOT / "sim_bridge" / "inprocess.py",
+                  *(p for p in _modules("companion/control") if p.name not in ("portable.py", "shaping.py")),
+                  *_modules("companion/offboard"), *_modules("sim_bridge/batch"), *_modules("sim_bridge/vehicle")]
+MACHINE_DEPENDENT = {"dot", "vdot", "inner", "matmul", "einsum", "tensordot", "linalg", "sin", "cos", "tan", "exp",
+                     "expm1", "log", "log1p", "log10", "log2", "power", "arctan", "arctan2", "arcsin", "arccos",
+                     "tanh", "sinh", "cosh", "hypot", "float_power", "polyval", "convolve"}
+# A diagnostic that no flight uses: the ESO's poles (an eigenvalue solve, reported by tune).
+ALLOWED = {("eso.py", "poles")}
+
+
+def test_flight_code_uses_no_machine_dependent_arithmetic():
+    bad = []
+    for p in FLIGHT_MODULES:
+        tree = ast.parse(p.read_text(), str(p))
+        for fn in [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.Module))]:
+            if (p.name, getattr(fn, "name", None)) in ALLOWED:
+                continue
+            body = fn.body if isinstance(fn, ast.FunctionDef) else [s for s in fn.body
+                                                                     if not isinstance(s, (ast.FunctionDef, ast.ClassDef))]
+            for node in (n for s in body for n in ast.walk(s)):
+                if isinstance(node, (ast.BinOp, ast.AugAssign)) and isinstance(node.op, ast.MatMult):
+                    bad.append(f"{p.relative_to(ROOT)}:{node.lineno} uses @")
+                elif (isinstance(node, ast.Attribute) and node.attr in MACHINE_DEPENDENT
+                      and isinstance(node.value, ast.Name) and node.value.id in ("np", "numpy", "scipy")):
+                    bad.append(f"{p.relative_to(ROOT)}:{node.lineno} uses {node.value.id}.{node.attr}")
+    assert sorted(set(bad)) == []

@@ -15,6 +15,7 @@ from sim_bridge.batch import (
     fly_scalar,
     perturbation_array,
 )
+from sim_bridge.batch.case import MODELS
 from sim_bridge.dynamics import Perturbation, noise_hold
 from sim_bridge.experiment import run_experiment
 from sim_bridge.robustness import perturbations
@@ -35,27 +36,31 @@ def draws():
     return perturbations(5, 0.2, 11)
 
 
+@pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_scalar_definition_is_run_experiment_on_the_paper_profile(controller):
-    case = case_for("disturbance", "paper", duration=1.0)
+def test_scalar_definition_is_run_experiment_on_the_paper_profile(controller, model):
+    """Model paper: run_experiment itself; model wire: run_experiment over the wire (reproduce --wire)."""
+    case = case_for("disturbance", "paper", duration=1.0, model=model)
     p = Perturbation(m=0.15, kf=-0.1, Jx=0.2, Jy=-0.05, Jz=0.1)
     exp = case.experiment
     exp = dataclasses.replace(exp, spec=dataclasses.replace(exp.spec, duration=1.0),
                               conditions=dataclasses.replace(exp.conditions, perturbation=p))
-    ref = run_experiment(exp, controller, seed=[3, 1])
+    ref = run_experiment(exp, controller, seed=[3, 1], wire=case.wire)
     got = fly_scalar(case, controller, p, [3, 1])
     assert got.iae == ref.iae
     assert np.array_equal(got.state, ref.state)
     assert np.array_equal(got.command, ref.command)
 
 
-@pytest.mark.parametrize("profile,experiment", [("paper", "disturbance"), ("paper", "setpoint"),
-                                                ("realistic", "setpoint"), ("realistic", "disturbance")])
+@pytest.mark.parametrize("profile,experiment,model", [
+    ("paper", "disturbance", "wire"), ("paper", "setpoint", "wire"), ("paper", "setpoint", "paper"),
+    ("paper", "disturbance", "paper"), ("realistic", "setpoint", "wire"), ("realistic", "disturbance", "paper")])
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_batch_equals_scalar_draw_by_draw(profile, experiment, controller, draws):
+def test_batch_equals_scalar_draw_by_draw(profile, experiment, model, controller, draws):
     # Truncated runs (1.5 s = 300 periods).  The disturbance experiment has the noise of Section V-B and the
-    # disturbances of eq. (50); the realistic profile adds thrust, tilt and rotor voltage limits and the ground.
-    case = case_for(experiment, profile, duration=1.5)
+    # disturbances of eq. (50); the realistic profile adds thrust, tilt and rotor voltage limits and the ground;
+    # the wire model the float32 fields, the companion's start and clock and the wire's thrust range.
+    case = case_for(experiment, profile, duration=1.5, model=model)
     seeds = [[11, i] for i in range(len(draws))]
     batch = fly_batch(case, controller, draws, seeds)
     for i, p in enumerate(draws):
@@ -91,11 +96,13 @@ def test_batch_equals_scalar_under_either_noise_convention(convention, sample_ti
     assert same == (sample_time == case.T)      # held Ts / T periods: the same noise only when Ts = T
 
 
-def test_a_diverging_vehicle_stops_where_its_scalar_run_stops(draws):
+@pytest.mark.parametrize("model", MODELS)
+def test_a_diverging_vehicle_stops_where_its_scalar_run_stops(draws, model):
     # The GPC fed the lagging forward-Euler ESOs' z1 diverges within 0.1 s: the commands leave 1e9, |z| leaves 1e6,
     # or an angle becomes infinite within a period's RK4 (where the scalar integrator's sine raises and its run
-    # keeps the state of the period's start).
-    case = case_for("setpoint", "paper", duration=0.5)
+    # keeps the state of the period's start); over the wire also where the position error passes max_error or the
+    # measured state is no longer finite (no ODOMETRY the companion takes).
+    case = case_for("setpoint", "paper", duration=0.5, model=model)
     c = case.control
     z1 = {n: dataclasses.replace(getattr(c, n), gpc=dataclasses.replace(getattr(c, n).gpc, feedback="estimate"))
           for n in ("position", "attitude")}
@@ -108,7 +115,8 @@ def test_a_diverging_vehicle_stops_where_its_scalar_run_stops(draws):
         assert one.diverged and batch.periods[i] == one.periods, i
         assert np.array_equal(batch.final_state[i], one.final_state, equal_nan=True), (i, batch.final_state[i],
                                                                                         one.final_state)
-    assert np.isfinite(batch.final_state).all()     # each stopped before its state became infinite or NaN
+    if model == "paper":
+        assert np.isfinite(batch.final_state).all()     # each stopped before its state became infinite or NaN
 
 
 @pytest.mark.parametrize("angles", ["measured", "measured-bounded"])

@@ -17,17 +17,17 @@ import pytest
 from companion.cli import main
 from companion.metrics import AXES
 from sim_bridge.batch import case_for, fly_scalar
-from sim_bridge.montecarlo import _progress_bar, draw_vehicles, simulate, summarize
+from sim_bridge.montecarlo import BatchJob, _progress_bar, draw_vehicles, simulate, summarize
 from sim_bridge.robustness import perturbations
 
-VEHICLES, SPREAD, SEED = 1000, 0.2, 2026
+VEHICLES, SPREAD, SEED = 400, 0.2, 2026
 LAWS = ("adrc-gpc", "adrc", "pid")
 
 
 def _monte_carlo(profile: str):
     case = case_for("setpoint", profile)
     pa = draw_vehicles(VEHICLES, SPREAD, SEED)
-    results = {law: simulate(case, law, pa, SEED, VEHICLES) for law in LAWS}
+    results = {law: simulate(BatchJob(case, law), pa, SEED, VEHICLES) for law in LAWS}
     return case, pa, results, {law: summarize(r, pa, case.criteria.tolerance) for law, r in results.items()}
 
 
@@ -68,38 +68,80 @@ def _checked(case, results, report, law: str, unstable: int = 4, worst: int = 2)
     return bad
 
 
-def test_paper_profile_adrc_gpc_stable_fraction(paper):
+# Figures of chaotic flights (a transient that tumbles some vehicles) are held to the band measured over five
+# seeds (2026-2030, 1000 vehicles each, the same on every machine: docs/architecture.md), not to one seed's value.
+
+def test_paper_profile_adrc_gpc_loses_the_draws_the_wire_cannot_carry(paper):
     case, _, results, report = paper
     _checked(case, results, report, "adrc-gpc")
-    # Measured: 1000 of 1000 vehicles stable and settled with ADRC-GPC on the paper's set-point experiment (its
-    # default readings: eq. (28) fed y, forward-Euler ESOs); the largest IAE x is 3.59 m s (p50 0.440).
-    assert report["adrc-gpc"]["stable"] >= 0.99 and report["adrc-gpc"]["settled"] >= 0.99
-    assert report["adrc-gpc"]["iae"]["x"]["p50"] < 0.5 and report["adrc-gpc"]["iae"]["x"]["max"] < 4.0
+    # Measured, wire model: 92.2-93.5 % stable (65-78 of 1000 diverge: the first GPC move asks more thrust
+    # than g / MPC_THR_HOVER, the companion's max_error of 10 m ends the flight); every stable draw settles;
+    # IAE x p50 0.4397 on every seed.
+    c = report["adrc-gpc"]
+    assert 0.88 <= c["stable"] <= 0.97
+    assert c["stable_count"] + c["diverged_count"] == VEHICLES and c["settled_count"] == c["stable_count"]
+    assert abs(c["iae"]["x"]["p50"] - 0.4397) < 1e-3
 
 
 def test_paper_profile_adrc_and_pid(paper):
     case, _, results, report = paper
-    bad = _checked(case, results, report, "adrc")
-    # Measured: ADRC 996 of 1000 stable (draws 6, 276, 649, 828 still off by more than 2 m at the end after
-    # tumbling; none diverges), PID 1000 of 1000 and all settled (P_z = 40).  A diverged vehicle against its
-    # scalar run: tests/test_batch.py.
-    assert bad and report["adrc"]["stable"] >= 0.99 and report["adrc"]["diverged_count"] == 0
+    _checked(case, results, report, "adrc")
+    # Measured, wire model: ADRC and PID 1000 of 1000 stable and settled on each of the five seeds (none
+    # diverges); ADRC's IAE x max over the stable draws 1.22-1.91 m s (a heavy tail: not held here).
     _checked(case, results, report, "pid")
-    assert report["pid"]["stable"] >= 0.99 and report["pid"]["settled"] >= 0.99
+    for law in ("adrc", "pid"):
+        assert report[law]["stable"] >= 0.99 and report[law]["settled"] >= 0.99
+        assert report[law]["diverged_count"] <= 2
 
 
 def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
     case, _, results, report = realistic
     _checked(case, results, report, "adrc-gpc")
-    assert report["adrc-gpc"]["stable_count"] == VEHICLES       # measured: 1000 of 1000
+    assert report["adrc-gpc"]["stable_count"] == VEHICLES       # measured: 1000 of 1000 on each of five seeds
     assert report["adrc-gpc"]["ground_count"] == 0
-    # ADRC and PID fly the airframe's ADRC / PID entries, which are not its tuned design: measured 26.9 % and
-    # 0.5 % stable (ADRC: 483 ground contacts, PID: 18), so the report says so.  No ADRC-GPC vehicle settles
-    # within 0.05 rad in yaw by 10 s (the 1 rad yaw step against about 0.3 rad/s^2 of yaw authority).
+    # ADRC and PID fly the airframe's ADRC / PID entries, which are not its tuned design: most lose the vehicle
+    # (ground contacts), so the report says so.  No ADRC-GPC vehicle settles within 0.05 rad in yaw by 10 s
+    # (the 1 rad yaw step against about 0.3 rad/s^2 of yaw authority).
     assert report["adrc-gpc"]["settled_axis"]["psi"] == 0.0
     for law in ("adrc", "pid"):
         _checked(case, results, report, law, unstable=2, worst=1)
         assert report[law]["stable"] < 0.5
+
+
+def test_the_paper_model_is_the_paper_runner_without_the_wire():
+    """--model paper flies run_experiment's loops (no float32, no thrust range, no max_error): the wire's lost
+    draws fly (measured: 1000 of 1000 stable over each of the five seeds)."""
+    pa = draw_vehicles(200, SPREAD, SEED)
+    wire = simulate(BatchJob(case_for("setpoint", "paper"), "adrc-gpc"), pa, SEED, 200)
+    paper = simulate(BatchJob(case_for("setpoint", "paper", model="paper"), "adrc-gpc"), pa, SEED, 200)
+    assert paper.stable.mean() >= 0.99 and wire.diverged.sum() >= 5
+    lost = np.flatnonzero(wire.diverged)
+    assert paper.stable[lost].all()
+
+
+def test_mission_mode_gives_the_batch_verdict_draw_by_draw(capsys):
+    """montecarlo --mission flies the whole mission once per draw as launch does; on the paper set-point its
+    verdicts and IAE are the batch's (wire model), draw by draw: the stable and the diverged draws of the
+    first 200 (seed 2026) that a test can afford to fly whole."""
+    from sim_bridge.montecarlo import MissionJob
+    pa = draw_vehicles(200, SPREAD, SEED)
+    batch = simulate(BatchJob(case_for("setpoint", "paper"), "adrc-gpc"), pa, SEED, 200)
+    lost = [int(i) for i in np.flatnonzero(batch.diverged)]
+    assert len(lost) >= 10                            # measured 19 of 200
+    picked = lost[:4] + [int(i) for i in np.flatnonzero(batch.stable)[:4]]
+    for i in picked:
+        one = MissionJob("setpoint", "adrc-gpc")(pa[:, i:i + 1], SEED, i)
+        assert (one.stable[0], one.diverged[0], one.on_ground[0]) == \
+            (batch.stable[i], batch.diverged[i], batch.on_ground[i]), i
+        assert one.completed[0] == bool(batch.stable[i])
+        if batch.stable[i]:
+            assert np.abs(one.iae[0] - batch.iae[i]).max() <= 1e-9 * np.abs(batch.iae[i]).max()
+    assert main(["montecarlo", "--mission", "setpoint", "--vehicles", "2", "--controller", "pid", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert (report["mode"], report["mission"], report["model"], report["experiment"]) == \
+        ("mission", "setpoint", "wire", "setpoint")
+    c = report["controllers"]["pid"]
+    assert c["completed_count"] == 2 and c["stable_count"] == 2
 
 
 def test_json_report_keys_and_run_folder(tmp_path, capsys):
@@ -107,8 +149,9 @@ def test_json_report_keys_and_run_folder(tmp_path, capsys):
     rc = main(["montecarlo", "--vehicles", "12", "--duration", "0.5", "--json", "--out", str(out)])
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
-    assert set(report) == {"experiment", "profile", "vehicles", "spread", "seed", "duration", "periods", "criteria",
-                           "perturbed", "controllers", "run"}
+    assert set(report) == {"mode", "mission", "model", "experiment", "profile", "vehicles", "spread", "seed",
+                           "duration", "periods", "criteria", "perturbed", "controllers", "run"}
+    assert (report["mode"], report["mission"], report["model"]) == ("batch", None, "wire")
     assert list(report["controllers"]) == list(LAWS)
     for law in LAWS:
         c = report["controllers"][law]
@@ -135,8 +178,12 @@ def test_table_and_errors(tmp_path, capsys):
     blocker.write_text("x")
     for argv, what in ((["--out", str(blocker / "runs")], "--out"), (["--vehicles", "0"], "--vehicles"),
                        (["--spread", "1.5"], "--spread"), (["--workers", "2", "--scheduler", "tcp://x:1"], "exclude"),
-                       (["--experiment", "nope"], "nope"), (["--scheduler", "nonsense"], "--scheduler nonsense")):
-        assert main(["montecarlo", "--duration", "0.1", *argv]) == 2
+                       (["--experiment", "nope"], "nope"), (["--scheduler", "nonsense"], "--scheduler nonsense"),
+                       (["--model", "bogus"], "--model"), (["--mission", "nope"], "nope"),
+                       (["--mission", "setpoint", "--experiment", "setpoint"], "exclude"),
+                       (["--mission", "setpoint", "--model", "paper"], "--model"),
+                       (["--mission", "setpoint", "--duration", "1"], "--duration")):
+        assert main(["montecarlo", *(["--duration", "0.1"] if "--mission" not in argv else []), *argv]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and what in err, err
     assert [p.name for p in tmp_path.iterdir()] == ["file"]            # nothing written

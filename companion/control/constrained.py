@@ -70,6 +70,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import portable
 from .gpc import GPCDesign, prediction_model
 from .schema import ConfigError
 
@@ -78,6 +79,11 @@ __all__ = ["SOLVERS", "ConstrainedGPCDesign", "design_constrained_gpc", "ActiveS
 
 SOLVERS = ("active-set", "osqp")
 _INF = math.inf
+
+
+def _mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x in the machine-independent order (:func:`companion.control.portable.matvec`); empty when A has no column."""
+    return portable.matvec(A, x) if A.shape[1] else np.zeros(A.shape[0])
 
 
 def require_osqp(key: str = "solver") -> None:
@@ -122,23 +128,24 @@ def design_constrained_gpc(gpc: GPCDesign, du_max: float | None = None, A=None, 
     N, Nu, lam, alpha = gpc.N, gpc.Nu, gpc.lam, gpc.alpha
     pm = prediction_model(gpc.T, N, Nu, A, B)
     G = pm.G
-    M = G.T @ G + lam * np.eye(Nu)
-    Minv = np.linalg.solve(M, np.eye(Nu))   # the solve design_gpc uses for h: the same u0 to rounding
+    M = portable.matmul(G.T, G) + lam * np.eye(Nu)
+    Minv = portable.inv(M)   # the solve design_gpc uses for h: the same u0 to rounding
     Minv = (Minv + Minv.T) / 2
-    if np.abs(G @ Minv[:, 0] - gpc.h).max() > 1e-6 * np.abs(gpc.h).max():
+    if np.abs(portable.matvec(G, Minv[:, 0]) - gpc.h).max() > 1e-6 * np.abs(gpc.h).max():
         raise ValueError("the prediction model (A, B) differs from the one the GPC design was made for")
-    a_j = alpha ** np.arange(1, N + 1)
+    a_j = portable.powers(alpha, np.arange(1, N + 1))
     F = pm.F.copy()
     F[:, 0] -= a_j                               # F - F_alpha: the y(k) terms of eq. (28)
-    K = np.linalg.solve(M, G.T @ np.column_stack([1 - a_j, F, pm.H]))
+    K = portable.solve(M, portable.matmul(G.T, np.column_stack([1 - a_j, F, pm.H])))
     K[0] = np.concatenate([[gpc.P], gpc.Q_poly, gpc.T_poly[1:]])
     nf = F.shape[1]
     C = np.eye(Nu)
     if du_max is not None:
         C = np.vstack([C, np.eye(Nu) - np.eye(Nu, k=-1), C[-1:]])
-    W = Minv @ C.T
+    W = portable.matmul(Minv, C.T)
     return ConstrainedGPCDesign(gpc=gpc, du_max=None if du_max is None else float(du_max), M=M,
-                                Minv=Minv, K_r=K[:, 0], K_y=K[:, 1:1 + nf], K_u=K[:, 1 + nf:], C=C, W=W, S=C @ W)
+                                Minv=Minv, K_r=K[:, 0], K_y=K[:, 1:1 + nf], K_u=K[:, 1 + nf:], C=C, W=W,
+                                S=portable.matmul(C, W))
 
 
 class ActiveSetQP:
@@ -193,8 +200,8 @@ class ActiveSetQP:
         """Minimizer with the active constraints held as equalities, and their multipliers."""
         rows, s = self._rows, np.array(self._signs)
         bound = np.where(s > 0, lo[rows], hi[rows])
-        mu = self._Sinv @ (s * (bound - self.C[rows] @ x0))
-        return x0 + self.W[:, rows] @ (s * mu), mu
+        mu = _mv(self._Sinv, s * (bound - _mv(self.C[rows], x0)))
+        return x0 + _mv(self.W[:, rows], s * mu), mu
 
     def solve(self, x0, c, lo, hi):
         C, W, S = self.C, self.W, self.S
@@ -213,7 +220,7 @@ class ActiveSetQP:
         else:
             x, mu = x0, np.zeros(0)
         for _ in range(self.max_iter):
-            v = C @ x
+            v = _mv(C, x)
             low, high = lo - v, v - hi
             viol = np.maximum(low, high)
             p = int(np.argmax(viol))
@@ -225,10 +232,10 @@ class ActiveSetQP:
             while True:   # add constraint p, dropping the blocking ones (Goldfarb & Idnani, step 2)
                 rows, s = self._rows, np.array(self._signs)
                 q = s * sp * S[rows, p]
-                rv = self._Sinv @ q
-                z = sp * W[:, p] - W[:, rows] @ (s * rv)
-                curv = S[p, p] - q @ rv
-                t2 = sp * (bp - C[p] @ x) / curv if curv > 1e-12 * S[p, p] else _INF
+                rv = _mv(self._Sinv, q)
+                z = sp * W[:, p] - _mv(W[:, rows], s * rv)
+                curv = S[p, p] - portable.dot(q, rv)
+                t2 = sp * (bp - portable.dot(C[p], x)) / curv if curv > 1e-12 * S[p, p] else _INF
                 block = np.flatnonzero(rv > 1e-12)
                 ratios = mu[block] / rv[block]
                 t1 = float(ratios.min()) if block.size else _INF
@@ -253,7 +260,7 @@ class ActiveSetQP:
             if self._changed:
                 # Fresh inverse (no drift from the updates) and a polished x: active limits hold to rounding.
                 rows, s = self._rows, np.array(self._signs)
-                self._Sinv = np.linalg.inv(S[np.ix_(rows, rows)] * np.outer(s, s))
+                self._Sinv = portable.inv(S[np.ix_(rows, rows)] * np.outer(s, s))
                 x, mu = self._on_active_set(x0, lo, hi)
             np.add.at(self.multipliers, self._rows, np.array(self._signs) * mu)
         return x
@@ -328,13 +335,13 @@ class ConstrainedGPCLaw:
         qp, yv, uv = self.qp, self._yv, self._uv
         yv[1:] = yv[:-1]
         yv[0] = measurement
-        x = qp.K_r * reference - qp.K_y @ yv - qp.K_u @ uv    # eq. (26): the unconstrained minimizer
+        x = qp.K_r * reference - _mv(qp.K_y, yv) - _mv(qp.K_u, uv)    # eq. (26): the unconstrained minimizer
         u0 = free = float(x[0])
         if lo is not None or hi is not None or self._du is not None:
             first_lo, first_hi = self._set_bounds(lo, hi)
-            v = qp.C @ x
+            v = _mv(qp.C, x)
             if (v < self._lo - self.tol).any() or (v > self._hi + self.tol).any():
-                xs = self.solver.solve(x, qp.M @ x, self._lo, self._hi)
+                xs = self.solver.solve(x, _mv(qp.M, x), self._lo, self._hi)
                 if xs is None:
                     self.failures += 1
                 else:

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import portable
+
 __all__ = ["ESODesign", "design_eso", "ExtendedStateObserver"]
 
 DISCRETIZATIONS = ("zoh-current", "euler")
@@ -74,8 +76,8 @@ def design_eso(omega_o: float, b0: float, T: float, discretization: str = "zoh-c
         beta = math.exp(-omega_o * T)
         L = np.array([1 - beta ** 3, 1.5 / T * (1 - beta) ** 2 * (1 + beta), (1 - beta) ** 3 / (T * T)])
         ILC = np.eye(3) - np.outer(L, [1.0, 0.0, 0.0])
-        Phi = ILC @ Ad
-        Gamma = ILC @ Bd
+        Phi = portable.matmul(ILC, Ad)
+        Gamma = portable.matvec(ILC, Bd)
     elif discretization == "euler":
         if omega_o * T >= 2.0:
             raise ValueError(f"omega_o: value {omega_o!r} gives omega_o T = {omega_o * T:g}; the forward-Euler ESO "

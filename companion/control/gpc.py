@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import portable
+
 __all__ = [
     "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
     "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw",
@@ -53,7 +55,12 @@ class Diophantine:
 
 
 def _poly_mul(a, b):
-    return np.convolve(np.asarray(a, float), np.asarray(b, float))
+    """The product of two polynomials, each coefficient summed in a fixed order (companion.control.portable)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    out = np.zeros(a.size + b.size - 1)
+    for i in range(a.size):
+        out[i:i + b.size] += a[i] * b
+    return out
 
 
 def solve_diophantine(A, B, N: int) -> Diophantine:
@@ -193,18 +200,19 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     N, Nu = int(N), int(Nu)
     pm = prediction_model(T, N, Nu, A, B)
     G, Fm, Hm = pm.G, pm.F, pm.H
-    M = G.T @ G + lam * np.eye(Nu)
+    # Every product and the solve in a fixed order (companion.control.portable): the design is the same
+    # to the last bit on every machine, whatever BLAS kernel or thread count numpy's BLAS would pick.
+    M = portable.matmul(G.T, G) + lam * np.eye(Nu)
     # First row of M^-1 G^T: solve M^T x = e1 (M symmetric), then h = G x.
     e1 = np.zeros(Nu)
     e1[0] = 1.0
-    x = np.linalg.solve(M, e1)
-    h = G @ x
-    j = np.arange(1, N + 1)
-    a_j = alpha ** j
-    P = float(h @ (1 - a_j))
-    Q = h @ Fm
-    Q[0] -= float(h @ a_j)
-    Tp = np.concatenate([[1.0], h @ Hm])
+    x = portable.solve(M, e1)
+    h = portable.matvec(G, x)
+    a_j = portable.powers(alpha, np.arange(1, N + 1))
+    P = portable.dot(h, 1 - a_j)
+    Q = np.array([portable.dot(h, col) for col in Fm.T])
+    Q[0] -= portable.dot(h, a_j)
+    Tp = np.concatenate([[1.0], [portable.dot(h, col) for col in Hm.T]])
     return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
                      T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q))
 

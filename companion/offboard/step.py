@@ -265,7 +265,8 @@ class ControlStep:
         if sat:
             self.saturated_steps += 1
         sp, thrust = self._setpoint(state.time_usec, phi_d, theta_d, psi_d, U1)
-        err = math.sqrt((rx - state.x) ** 2 + (ry - state.y) ** 2 + (rz - state.z) ** 2)
+        dx, dy, dz = rx - state.x, ry - state.y, rz - state.z
+        err = math.sqrt(dx * dx + dy * dy + dz * dz)
         if not math.isfinite(U1 + phi_d + theta_d):
             err = math.inf      # the loop's output is no command: the flight has diverged
         row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,

@@ -32,12 +32,17 @@ from companion.control.cascade import ThrustLimits, cached_gpc_design
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
 from companion.flightplan import control_layers
 from companion.metrics import AXES
-from companion.mission import MISSION_DIR, Takeoff, load_mission
-from companion.reference import reference_series
+from companion.acceptance import DEFAULTS
+from companion.mission import MISSION_DIR, ExperimentSegment, Takeoff, acceptance, load_mission
+from companion.reference import reference_at, reference_series
 from sim_bridge.config import PROFILES, check_profile, load_vehicle_config
-from sim_bridge.experiment import Experiment, load_experiment
+from sim_bridge.experiment import Experiment, Wire, load_experiment, paper_wire
 
-__all__ = ["Criteria", "Case", "case_for", "verdict", "check_controller"]
+__all__ = ["Criteria", "Case", "case_for", "verdict", "check_controller", "MODELS"]
+
+# What a batch run flies between the loops: "wire", what every launch flies (the default of montecarlo);
+# "paper", the paper runner's loops in one process with no wire (reproduce without --wire).
+MODELS = ("wire", "paper")
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,13 @@ class Case:
     # come from a least-squares solve whose last bits depend on the BLAS threads of the process that
     # solves it, and a chaotic transient turns one bit into another flight.
     gpc_designs: tuple = ()
+    # The MAVLink link a launch puts between the loops (model "wire"): float32 ODOMETRY and set-points, the
+    # companion's start at the first state and its clock in whole microseconds, the wire's thrust range;
+    # None: the loops of Fig. 2 in one process (model "paper", run_experiment's own).
+    wire: Wire | None = None
+    # The mission's divergence criterion the companion applies (max_error, m, on the state it decodes): a
+    # vehicle farther than this from its reference is stopped there, as the companion ends the flight.
+    max_error: float | None = None
 
     @property
     def name(self) -> str:
@@ -126,7 +138,11 @@ class Case:
     def reference(self) -> np.ndarray:
         """(periods, 4): x, y, z, psi at t = kT, shifted as a relative experiment segment shifts it."""
         n = self.periods
-        ref = reference_series(self.experiment.spec.reference, np.arange(n) * self.T)
+        if self.wire is None:
+            ref = reference_series(self.experiment.spec.reference, np.arange(n) * self.T)
+        else:      # the companion's mission clock: whole microseconds from its start
+            T_us = int(round(self.T * 1e6))
+            ref = np.asarray([reference_at(self.experiment.spec.reference, k * T_us * 1e-6) for k in range(n)], float)
         if self.offset is not None:
             (x0, y0, z0), psi0 = self.experiment.spec.initial_position, self.experiment.spec.initial_attitude[2]
             ref = ref - np.array([x0, y0, z0, psi0]) + np.array(self.offset)
@@ -145,16 +161,36 @@ def _realistic_mission(name: str):
     return load_mission(str(path)), str(path)
 
 
+def _segment_max_error(mission) -> float | None:
+    """max_error of ``mission``'s experiment segment (the experiment segment's default when it has none)."""
+    for seg in mission.segments:
+        if isinstance(seg, ExperimentSegment):
+            return acceptance(seg).max_error
+    return DEFAULTS["experiment"].max_error
+
+
+def _mission_max_error(name: str) -> float | None:
+    """:func:`_segment_max_error` of the shipped mission flying experiment ``name``."""
+    path = MISSION_DIR / f"{name}.yaml"
+    return _segment_max_error(load_mission(str(path))) if path.exists() else DEFAULTS["experiment"].max_error
+
+
 def case_for(experiment: str, profile: str = "paper", duration: float | None = None,
-             criteria: Criteria = Criteria()) -> Case:
-    """The :class:`Case` of a shipped experiment (by name) or an experiment file on ``profile``."""
+             criteria: Criteria = Criteria(), model: str = "wire") -> Case:
+    """The :class:`Case` of a shipped experiment (by name) or an experiment file on ``profile``, flown with
+    the link ``model`` (:data:`MODELS`)."""
     check_profile(profile)
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}; allowed: {', '.join(MODELS)}")
     exp = load_experiment(experiment)
     dur = float(exp.spec.duration if duration is None else duration)
     cond = exp.conditions
     if profile == "paper":
+        wire = paper_wire(profile) if model == "wire" else None
+        max_error = _mission_max_error(exp.name) if model == "wire" else None
         return Case(exp, profile, exp.control, initial_position=tuple(cond.initial_position),
-                    initial_attitude=tuple(cond.initial_attitude), duration=dur, criteria=criteria).with_designs()
+                    initial_attitude=tuple(cond.initial_attitude), duration=dur, criteria=criteria, wire=wire,
+                    max_error=max_error).with_designs()
     assert profile in PROFILES
     cfg = load_vehicle_config(profile)
     prof = cfg.profile
@@ -179,7 +215,10 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
         exp = replace(exp, spec=replace(exp.spec, inversion=inversion))
     return Case(exp, profile, control, limits=limits, tilt_max=prof.tilt_max, voltage_limits=prof.voltage_limits,
                 ground_z=0.0 if prof.ground else None, initial_position=start, initial_attitude=att0,
-                offset=(*start, att0[2]), duration=dur, criteria=criteria).with_designs()
+                offset=(*start, att0[2]), duration=dur, criteria=criteria,
+                wire=Wire(hover=hover, thrust_range=(-1.0, 1.0) if lim is None else tuple(lim.thrust))
+                if model == "wire" else None,
+                max_error=_segment_max_error(mission) if model == "wire" else None).with_designs()
 
 
 def verdict(criteria: Criteria, diverged, on_ground, window_peak):

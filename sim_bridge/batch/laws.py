@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from companion.control import portable
 from companion.control.cascade import THRUST_ANGLE_FLOORS, ThrustLimits, cached_gpc_design
 from companion.control.eso import design_eso
 from companion.control.params import AttitudeLoopParams, PositionLoopParams
@@ -154,23 +155,17 @@ def make_laws(kind: str, loop: PositionLoopParams | AttitudeLoopParams, gains, n
     raise ValueError(f"unknown controller kind {kind!r}")
 
 
-def _libm(f, *args) -> np.ndarray:
-    """``f`` (math.atan, math.hypot) element by element: the scalar laws' values to the last bit, where
-    numpy's SIMD arctan and hypot may differ from them by one unit in the last place."""
-    return np.fromiter(map(f, *(a.tolist() for a in args)), float, count=args[0].size).reshape(args[0].shape)
-
-
 def invert_virtual_inputs(Ux, Uy, Uz, psi, exact: bool):
     """Eq. (4)-(6) (the paper's form, or the exact inverse of eq. (3)), element by element."""
-    spsi, cpsi = np.sin(psi), np.cos(psi)
+    spsi, cpsi = portable.sin(psi), portable.cos(psi)
     nz = Uz != 0.0
     a = Ux * cpsi + Uy * spsi
-    theta = np.where(nz, _libm(math.atan, a / Uz), np.copysign(math.pi / 2, a))
+    theta = np.where(nz, portable.libm(math.atan, a / Uz), np.copysign(math.pi / 2, a))
     num = Ux * spsi - Uy * cpsi
     if exact:
-        num = num * np.cos(theta)
-    phi = np.where(nz, _libm(math.atan, num / Uz), np.copysign(math.pi / 2, num))
-    U1 = Uz / (np.cos(phi) * np.cos(theta))
+        num = num * portable.cos(theta)
+    phi = np.where(nz, portable.libm(math.atan, num / Uz), np.copysign(math.pi / 2, num))
+    U1 = Uz / (portable.cos(phi) * portable.cos(theta))
     return U1, phi, theta
 
 
@@ -194,7 +189,9 @@ class PositionLoop:
         self._g_row = np.array([[0.0], [0.0], [self.g]])
 
     def reset(self, position) -> None:
-        self.laws.reset(np.reshape(np.asarray(position, float), (3, 1)))
+        """``position``: (3,) for every vehicle, or (3, N) one per vehicle."""
+        p = np.asarray(position, float)
+        self.laws.reset(p if p.ndim == 2 else np.reshape(p, (3, 1)))
         self._tf_a[...] = 0.0
         self._tf_b[...] = 0.0
 
@@ -217,8 +214,8 @@ class PositionLoop:
             b += k * (a - b)
             phi, theta = b[0].copy(), b[1].copy()
         if self._thrust_floor is not None:     # eq. (4) at the measured attitude, as thrust_at_attitude
-            c = np.maximum(np.cos(attitude[0]) * np.cos(attitude[1]), self._thrust_floor)
-            U1 = U1 * np.cos(phi) * np.cos(theta) / c
+            c = np.maximum(portable.cos(attitude[0]) * portable.cos(attitude[1]), self._thrust_floor)
+            U1 = U1 * portable.cos(phi) * portable.cos(theta) / c
         return U1, phi, theta
 
     def _limit(self, ux, uy, uz):
@@ -226,7 +223,7 @@ class PositionLoop:
         lo, hi = self._lo, self._hi
         if self._tan_tilt is not None:
             uz = np.maximum(uz, 1e-3 * self.g)
-            horiz = _libm(math.hypot, ux, uy)
+            horiz = portable.libm(math.hypot, ux, uy)
             cap = uz * self._tan_tilt
             over = horiz > cap
             s = np.where(over, cap / np.where(over, horiz, 1.0), 1.0)
@@ -237,7 +234,7 @@ class PositionLoop:
         if high.any():
             uz_c = np.minimum(uz, hi)
             rem = np.sqrt(np.maximum(hi * hi - uz_c * uz_c, 0.0))
-            horiz = _libm(math.hypot, ux, uy)
+            horiz = portable.libm(math.hypot, ux, uy)
             pos = horiz > 0
             s = np.where(pos, np.minimum(1.0, rem / np.where(pos, horiz, 1.0)), 1.0)
             ux, uy, uz = np.where(high, ux * s, ux), np.where(high, uy * s, uy), np.where(high, uz_c, uz)

@@ -15,18 +15,17 @@ scalar integrator in its order.
 blocks of samples (numpy's standard normal sequence does not depend on how it is split into calls),
 so vehicle i's n-th sample is the scalar run's (held over the same periods, :func:`sim_bridge.dynamics.noise_hold`).
 
-Bit for bit: the matrix-vector products of eq. (2) are formed as the scalar ``M @ u`` forms them (the
-BLAS's order of sums, checked once per process, else stacked matmuls of (4, 4) @ (4, 1) items); sums of
-products are written in the scalar code's order.  A
+Bit for bit: the matrix-vector products of eq. (2) are formed in the fixed order of the scalar code's
+:func:`companion.control.portable.matvec` (no BLAS), the trigonometry is the C library's
+(:func:`companion.control.portable.sin`), and sums of products are written in the scalar code's order.  A
 chaotic transient (an attitude loop that tumbles the vehicle before it recovers) turns a difference
 in the last bit into a different flight, so every elementary operation matters.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
+from companion.control import portable
 from sim_bridge.dynamics import (
     DisturbanceParams,
     MeasurementNoise,
@@ -71,7 +70,7 @@ class BatchDynamics:
         self.voltage_limits = voltage_limits
         self.ground_z = ground_z
         self._M_nom = allocation_matrix(nominal)
-        self._M_nom_inv = np.linalg.inv(self._M_nom)
+        self._M_nom_inv = portable.inv(self._M_nom)
         self._M_true_cols = _true_allocation(true)                                   # (4, 4, N)
         self._M_true = np.ascontiguousarray(self._M_true_cols.transpose(2, 0, 1))      # (N, 4, 4)
         zero = np.all(pa == 0.0, axis=0)
@@ -169,7 +168,7 @@ class BatchDynamics:
         # tr = sin(phi, theta, psi), cos(phi, theta, psi), both from the state's angles in place
         t_sin, t_cos, sph, sth, sps, cph, cth, cps = tr[0:3], tr[3:6], tr[0], tr[1], tr[2], tr[3], tr[4], tr[5]
         D0, D1, C0, C1, Ex, Ey, Ez = D[0], D[1], C[0], C[1], E[0], E[1], E[2]
-        mul, add, sub, sin, cos, isinf = np.multiply, np.add, np.subtract, np.sin, np.cos, np.isinf
+        mul, add, sub, sin, cos, isinf = np.multiply, np.add, np.subtract, portable.sin, portable.cos, np.isinf
         g, standard, coupling, friction = self.g, self.standard, self._coupling, self._friction
         U1r = np.empty((3, n))             # U1 of the period on every row of the translational slopes
 
@@ -285,39 +284,11 @@ class BatchDynamics:
         return np.array([[d1 * g], [d2 * g], [d3 * g]])
 
 
-def _stacked(M: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """M (4, 4) or (N, 4, 4) times each column of U (4, N), as one stacked matmul of (4, 4) @ (4, 1)
-    items: numpy gives each item the matrix-vector product a scalar ``M @ u`` gets, bit for bit."""
-    return np.ascontiguousarray(np.matmul(M, np.ascontiguousarray(U.T)[:, :, None])[:, :, 0].T)
-
-
-def _paired(cols: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """(m_0 u_0 + m_2 u_2) + (m_1 u_1 + m_3 u_3) per column; ``cols`` (4, 4) or (4, 4, N) is [row, col(, vehicle)]."""
-    c = [cols[:, j:j + 1] if cols.ndim == 2 else cols[:, j] for j in range(4)]
-    return (c[0] * U[0] + c[2] * U[2]) + (c[1] * U[1] + c[3] * U[3])
-
-
-@functools.lru_cache(maxsize=None)
-def _blas_sums_in_pairs() -> bool:
-    """Whether this process's BLAS forms a 4 x 4 matrix-vector product as :func:`_paired` does (two
-    accumulators, even and odd columns, as OpenBLAS's x86 kernels do): checked once on random data, on
-    the scalar code's own ``M @ u`` and on stacked items; where it does, the product is a few array
-    operations instead of N BLAS calls, else the stacked matmul."""
-    rng = np.random.default_rng(0)
-    U = rng.normal(0.0, 10.0, (4, 512))
-    M = rng.normal(0.0, 1.0, (4, 4))
-    Ms = rng.normal(0.0, 1.0, (512, 4, 4))
-    scalar = np.array([M @ U[:, i].copy() for i in range(U.shape[1])]).T
-    return bool(np.array_equal(scalar, _paired(M, U)) and np.array_equal(_stacked(M, U), _paired(M, U))
-                and np.array_equal(_stacked(Ms, U), _paired(np.ascontiguousarray(Ms.transpose(1, 2, 0)), U)))
-
-
 def _gemv(M: np.ndarray, U: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
     """M (4, 4), or per vehicle (N, 4, 4) with ``cols`` its (4, 4, N) copy, times each column of U (4, N):
-    the product a scalar ``M @ u`` computes, to the last bit (a sum in another order rounds differently)."""
-    if _blas_sums_in_pairs():
-        return _paired(M if cols is None else cols, U)
-    return _stacked(M, U)
+    the product the scalar code's :func:`companion.control.portable.matvec` computes, to the last bit
+    (the same order of sums, element by element)."""
+    return portable.matvec(M if cols is None else cols, U)
 
 
 class BatchNoise:

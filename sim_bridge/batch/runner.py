@@ -27,6 +27,7 @@ import numpy as np
 
 from sim_bridge.dynamics import held_noise
 
+from . import wire as bwire
 from .case import Case, verdict
 from .laws import AttitudeLoop, PositionLoop
 from .physics import BatchDynamics, BatchNoise, perturbation_array
@@ -47,6 +48,7 @@ class BatchResult:
     window_peak: np.ndarray    # (N, 4) peak |r - y| over the final window (inf when diverged)
     stable: np.ndarray         # (N,)
     settled: np.ndarray        # (N,)
+    completed: np.ndarray | None = None   # (N,) every acceptance criterion passed (whole missions only)
 
     def __len__(self) -> int:
         return len(self.periods)
@@ -56,7 +58,9 @@ class BatchResult:
         if not parts:
             raise ValueError("no batch results to join")
         fields = ("iae", "final_state", "periods", "diverged", "on_ground", "window_peak", "stable", "settled")
-        return BatchResult(parts[0].controller, *(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
+        completed = None if any(p.completed is None for p in parts) else np.concatenate([p.completed for p in parts])
+        return BatchResult(parts[0].controller, *(np.concatenate([getattr(p, f) for p in parts]) for f in fields),
+                           completed=completed)
 
 
 def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) -> BatchResult:
@@ -74,7 +78,9 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     T = ctl.T
     steps = int(round(T / cond.physics_dt))
     g = cond.vehicle.g
-    pos = PositionLoop(ctl.position, T, n_veh, case.limits, case.exact_inversion, g, case.gpc_design(ctl.position))
+    wire = case.wire
+    pos = PositionLoop(ctl.position, T, n_veh, case.limits, case.exact_inversion, g if wire is None else wire.gravity,
+                       case.gpc_design(ctl.position))
     att = AttitudeLoop(ctl.attitude, T, n_veh, case.gpc_design(ctl.attitude))
     dyn = BatchDynamics(cond.vehicle, pa, cond.disturbance, cond.physics_dt, case.voltage_limits, case.ground_z)
     dyn.reset(case.initial_position, case.initial_attitude)
@@ -95,6 +101,7 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
     diverged = np.zeros(n_veh, bool)
     grounded = np.zeros(n_veh, bool)
     out_rows = [0, 1, 2, 5]
+    near = None
     with np.errstate(all="ignore"):
         refs = ref_all[:, :, None]           # r(kT) as columns: (4, 1) per period, views made once
         for k, rpsi in enumerate(ref_all[:, 3].tolist()):
@@ -102,11 +109,33 @@ def fly_batch(case: Case, controller: str, perturbations, seeds, progress=None) 
             nz = noise()
             meas = s[0:6] + (0.0 if nz is None else nz)    # as the scalar run adds its (zero) noise
             r = refs[k]
-            U1, phi_d, theta_d = pos.step(r[0:3], meas[0:3], meas[5], meas[3:5])
+            if wire is None:
+                U1, phi_d, theta_d = pos.step(r[0:3], meas[0:3], meas[5], meas[3:5])
+                psi_d = np.full(n_veh, rpsi)
+            else:
+                # The companion's end: the pose it decodes from ODOMETRY, its loops started at the first one.
+                pose = bwire.odometry_pose(meas, near)
+                near = pose[3:6]
+                if k == 0:
+                    pos.reset(pose[0:3])
+                U1, phi_d, theta_d = pos.step(r[0:3], pose[0:3], pose[5], pose[3:5])
+                d = r[0:3] - pose[0:3]
+                far = ~np.isfinite(U1 + phi_d + theta_d)       # no command: the companion ends the flight
+                if case.max_error is not None:                  # the mission's divergence criterion
+                    far |= ~(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) <= case.max_error)
+                stop = alive & far
+                if stop.any():
+                    final[:, stop] = s[:, stop]
+                    periods[stop] = k + 1
+                    diverged |= stop
+                    alive &= ~stop
+                # The vehicle's end: the set-point as it decodes it.
+                phi_d, theta_d, psi_d, U1 = bwire.setpoint(phi_d, theta_d, rpsi, U1, meas[5], wire.hover_read,
+                                                           wire.hover, wire.gravity, g, wire.thrust_range)
             if tilt is not None:
                 phi_d = np.minimum(np.maximum(phi_d, -tilt), tilt)
                 theta_d = np.minimum(np.maximum(theta_d, -tilt), tilt)
-            att_ref = np.stack([phi_d, theta_d, np.full(n_veh, rpsi)])
+            att_ref = np.stack([phi_d, theta_d, psi_d])
             U234 = att.step(att_ref, meas[3:6])
             e = np.where(alive, np.abs(r - s[out_rows]), 0.0)
             err_sum += e

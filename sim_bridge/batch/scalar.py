@@ -5,7 +5,9 @@ The loop of :func:`sim_bridge.experiment.run_experiment` (Section V), period by 
 1. measure: true outputs plus the seeded noise (:class:`sim_bridge.dynamics.MeasurementNoise`, each sample
    held :func:`sim_bridge.dynamics.noise_hold` periods);
 2. position loop, eq. (3)-(6) (:class:`companion.control.cascade.PositionController`, with the case's
-   limits: the laws get the realized virtual input back);
+   limits: the laws get the realized virtual input back); with the case's ``wire`` (model ``wire``) it runs
+   at the companion's end of the link, :func:`sim_bridge.experiment.wire_link` (float32 ODOMETRY and
+   set-points, the companion's start and clock, the wire's thrust range, the mission's max_error);
 3. the vehicle clamps the roll / pitch set-points to its tilt limit (realistic profile);
 4. attitude loop (:class:`companion.control.cascade.AttitudeController`) -> U2, U3, U4;
 5. eq. (1)-(2) over T by RK4 (:class:`sim_bridge.dynamics.QuadrotorDynamics`, the profile's voltage
@@ -27,6 +29,7 @@ import numpy as np
 from companion.control.cascade import AttitudeController, PositionController
 from companion.metrics import AXES, iae
 from sim_bridge.dynamics import MeasurementNoise, Perturbation, QuadrotorDynamics, held_noise
+from sim_bridge.experiment import wire_link
 
 from .case import Case, verdict
 
@@ -54,8 +57,10 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
     cond = case.experiment.conditions
     T = ctl.T
     pert = cond.perturbation if perturbation is None else perturbation
+    wire = case.wire
     pos = PositionController(ctl.position, T, limits=case.limits, exact_inversion=case.exact_inversion,
-                             gravity=cond.vehicle.g)
+                             gravity=cond.vehicle.g if wire is None else wire.gravity)
+    link = None if wire is None else wire_link(pos, wire, cond.vehicle.g, int(round(T * 1e6)), case.max_error)
     att = AttitudeController(ctl.attitude, T)
     dyn = QuadrotorDynamics(cond.vehicle, pert, cond.disturbance, cond.physics_dt,
                             voltage_limits=case.voltage_limits, ground_z=case.ground_z)
@@ -68,12 +73,21 @@ def fly_scalar(case: Case, controller: str, perturbation: Perturbation | None = 
     feedback = case.voltage_limits is not None
     rows_s, rows_c = [], []
     diverged = on_ground = False
-    for rx, ry, rz, rpsi in ref_all.tolist():
+    for k, (rx, ry, rz, rpsi) in enumerate(ref_all.tolist()):
         s = dyn.s
         nz = noise()
         mx, my, mz = s[0] + nz[0], s[1] + nz[1], s[2] + nz[2]
         mphi, mth, mpsi = s[3] + nz[3], s[4] + nz[4], s[5] + nz[5]
-        U1, phi_d, theta_d = pos.step((rx, ry, rz), (mx, my, mz, mpsi), (mphi, mth))
+        if link is None:
+            U1, phi_d, theta_d = pos.step((rx, ry, rz), (mx, my, mz, mpsi), (mphi, mth))
+        else:
+            cmd = link(k, (rx, ry, rz, rpsi), (mx, my, mz, mphi, mth, mpsi))
+            if cmd is None:          # the companion ended the flight
+                rows_s.append(s)
+                rows_c.append((math.nan,) * 6)
+                diverged = True
+                break
+            phi_d, theta_d, rpsi, U1 = cmd
         if tilt is not None:
             phi_d = min(max(phi_d, -tilt), tilt)
             theta_d = min(max(theta_d, -tilt), tilt)

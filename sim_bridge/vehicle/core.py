@@ -56,7 +56,10 @@ _LEVEL_IDLE = (0.0, 0.0, 0.0, 0.0)
 class Vehicle:
     """State, PX4 rules, attitude loop and physics of one vehicle (sans I/O)."""
 
-    def __init__(self, cfg: VehicleConfig, control: ControllerParams | None = None, sysid: int = 1, compid: int = 1):
+    def __init__(self, cfg: VehicleConfig, control: ControllerParams | None = None, sysid: int = 1, compid: int = 1,
+                 noise_seed=None):
+        """``noise_seed``: the first flight's measurement-noise seed, any seed numpy's default_rng takes (default
+        the conditions' ``seed``; a Monte Carlo draw's is [seed, draw])."""
         control = control or ControllerParams()
         self.cfg = cfg
         self.control = control
@@ -74,7 +77,8 @@ class Vehicle:
                                      ground_z=0.0 if self.prof.ground else None)
         self.dyn.reset(cond.initial_position, cond.initial_attitude)
         self._noise_hold = noise_hold(cond.noise, self.T)        # periods a sample is held (1, or Simulink's Ts / T)
-        self._seed_noise([cond.seed, 0])                         # disarmed periods; a flight re-seeds
+        self._noise_seed = cond.seed if noise_seed is None else noise_seed
+        self._seed_noise(self._sub_seed(0))                       # disarmed periods; a flight re-seeds
         self._flights = 0
         self.att = AttitudeController(self.params.attitude_params(), self.T)
         self.att.reset(*cond.initial_attitude)
@@ -333,7 +337,7 @@ class Vehicle:
         # Each flight draws its noise from its own seeded stream, so a run does not depend on how long the
         # vehicle freewheeled before it: the first flight uses ``seed`` itself (as the in-process runner).
         self._flights += 1
-        self._seed_noise(cond.seed if self._flights == 1 else [cond.seed, self._flights])
+        self._seed_noise(self._noise_seed if self._flights == 1 else self._sub_seed(self._flights))
         if self.prof.freeze_disarmed:
             # The experiment starts here: the configured initial state at rest, disturbance time 0.
             self.dyn.reset(cond.initial_position, cond.initial_attitude, t=0.0)
@@ -342,6 +346,11 @@ class Vehicle:
         else:
             self.att.reset(*self.dyn.s[3:6])
         self.status = replace(self.status, arm_t_us=self.t_us)   # COM_DISARM_PRFLT counts from the first armed period
+
+    def _sub_seed(self, k: int) -> list:
+        """The seed of stream ``k`` below the noise seed: [seed, k] (its entries, then k, for a sequence seed)."""
+        s = self._noise_seed
+        return [*s, k] if isinstance(s, (list, tuple)) else [s, k]
 
     def _seed_noise(self, seed) -> None:
         self.noise = MeasurementNoise(self.cfg.conditions.noise, seed)

@@ -1,0 +1,129 @@
+"""Fingerprints of the designs and flights that must not depend on the machine.
+
+``python tests/fingerprint.py [--parts a,b,...] [--out DIR]`` prints one JSON object, part -> SHA-256 of
+its bytes.  Run it under different ``OPENBLAS_CORETYPE``, ``OPENBLAS_NUM_THREADS`` and
+``NPY_DISABLE_CPU_FEATURES`` settings (they must be set before numpy is imported, so each setting is a
+process of its own): equal fingerprints mean equal bytes.  Parts:
+
+* ``designs``: the GPC (eq. 27-34), ESO (eq. 9-11) and constrained-GPC designs of the paper's and the
+  realistic airframe's loops;
+* ``experiments``: the in-process runs of the paper's set-point and circle experiments (every law,
+  the whole record);
+* ``montecarlo``: ``adrc-sitl montecarlo --experiment setpoint --controller all --vehicles 200
+  --seed 2026 --json`` without its ``run`` key (where and how fast it ran);
+* ``reproduce``: ``adrc-sitl reproduce --table 3 --seed 1 --json`` (the tables);
+* ``launch-setpoint``, ``launch-circle``: ``flight.csv`` of ``adrc-sitl launch --mission NAME`` (two
+  processes over MAVLink, lockstep).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import pathlib
+import sys
+import tempfile
+
+PARTS = ("designs", "experiments", "montecarlo", "reproduce", "launch-setpoint", "launch-circle")
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _cli(argv) -> str:
+    from companion.cli import main
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        rc = main(list(argv))
+    if rc != 0:
+        raise SystemExit(f"fingerprint: {' '.join(argv)} exited {rc}")
+    return out.getvalue()
+
+
+def designs() -> bytes:
+    import numpy as np
+    import yaml
+
+    from companion.control.constrained import design_constrained_gpc
+    from companion.control.eso import design_eso
+    from companion.control.gpc import design_gpc
+    from companion.control.params import ControllerParams
+
+    paper = ControllerParams()
+    loops = [(paper.T, loop.gpc, loop.eso) for loop in (paper.attitude, paper.position)]
+    airframe = yaml.safe_load((pathlib.Path(__file__).parents[1] / "companion/airframes/realistic.yaml").read_text())
+    for name in ("attitude", "position"):
+        g, e = airframe[name]["gpc"], airframe[name]["eso"]
+        loops.append((airframe["T"], argparse.Namespace(**g), argparse.Namespace(**e)))
+    parts = []
+    for T, g, e in loops:
+        d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+        parts.append(d.h.tobytes() + np.array(d.T_poly + (d.P,) + d.Q_poly).tobytes())
+        for disc in ("zoh-current", "euler"):
+            if disc == "zoh-current" or e.omega_o * T < 2:
+                o = design_eso(e.omega_o, e.b0, T, disc)
+                parts.append(np.array([*np.ravel(o.Phi), *o.Gamma, *o.L]).tobytes())
+        if g.Nu <= 60:
+            q = design_constrained_gpc(d, du_max=1.0)
+            parts += [q.M.tobytes(), q.Minv.tobytes(), q.K_y.tobytes(), q.W.tobytes(), q.S.tobytes()]
+    return b"".join(parts)
+
+
+def experiments() -> bytes:
+    from sim_bridge.experiment import run_experiment
+    from sim_bridge.reproduce import load_configs
+
+    parts = []
+    for exp in load_configs(tables=(2, 4)):          # the set-point and the circle experiments
+        for controller in ("adrc-gpc", "adrc", "pid"):
+            rec = run_experiment(exp, controller=controller)
+            parts.append(rec.t.tobytes() + rec.state.tobytes() + rec.measured.tobytes() + rec.command.tobytes())
+    return b"".join(parts)
+
+
+def montecarlo() -> bytes:
+    report = json.loads(_cli(["montecarlo", "--experiment", "setpoint", "--controller", "all", "--vehicles", "200",
+                              "--seed", "2026", "--json"]))
+    report.pop("run")
+    return json.dumps(report, sort_keys=True).encode()
+
+
+def reproduce() -> bytes:
+    with tempfile.TemporaryDirectory() as out:
+        report = json.loads(_cli(["reproduce", "--table", "3", "--seed", "1", "--json", "--jobs", "1",
+                                  "--no-plots", "--out", out]))
+    return json.dumps(report.get("tables"), sort_keys=True).encode()
+
+
+def launch(mission: str) -> bytes:
+    with tempfile.TemporaryDirectory() as out:
+        summary = json.loads(_cli(["launch", "--mission", mission, "--no-plots", "--gcs-url", "none", "--json",
+                                   "--out", out]))
+        return pathlib.Path(summary["run_dir"], "flight.csv").read_bytes()
+
+
+def fingerprint(parts) -> dict:
+    makers = {"designs": designs, "experiments": experiments, "montecarlo": montecarlo, "reproduce": reproduce,
+              "launch-setpoint": lambda: launch("setpoint"), "launch-circle": lambda: launch("circle")}
+    return {p: _digest(makers[p]()) for p in parts}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--parts", default="designs,experiments,montecarlo",
+                    help=f"comma-separated parts of {', '.join(PARTS)} (default designs,experiments,montecarlo)")
+    args = ap.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        print(f"fingerprint: --parts: unknown {', '.join(unknown)}; allowed {', '.join(PARTS)}", file=sys.stderr)
+        return 2
+    print(json.dumps(fingerprint(parts)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
