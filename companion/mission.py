@@ -59,7 +59,7 @@ from companion.control.schema import ConfigError, Overrides, build, field, to_ma
 from companion.experiment import load_experiment_spec
 from companion.reference import ReferenceParams, reference_at
 
-__all__ = [
+__all__ = ["PROFILES", 
     "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8",
     "Yaw", "Takeoff", "Land", "ExperimentSegment", "Pose", "Timeline", "mission_path", "load_mission",
     "build_mission", "mission_experiment", "shipped_missions", "mission_to_mapping", "segment_type", "acceptance",
@@ -68,6 +68,11 @@ __all__ = [
 MISSION_DIR = pathlib.Path(__file__).parent / "missions"
 
 Vec3 = tuple[float, float, float]
+
+
+# The vehicle profiles a mission may name: the bundled simulator's (sim_bridge/profiles) and the airframe
+# designs' (companion/airframes: one per profile with a design; the paper profile flies the paper's values).
+PROFILES = ("paper", "realistic")
 
 
 @dataclass(frozen=True)
@@ -357,7 +362,7 @@ class Mission:
     name: str = field("mission")
     description: str = field("")
     experiment: str | None = field(None, doc="paper experiment whose vehicle conditions this mission flies")
-    profile: str = field("realistic", doc="the vehicle profile launch starts (paper | realistic)")
+    profile: str = field("realistic", choices=PROFILES, doc="the vehicle profile launch starts")
     controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS, doc="position-loop law (--controller overrides)")
     limits: Limits | None = field(default_factory=Limits)
     finish: str = field("disarm", choices=("disarm", "loiter"),

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN"]
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN",
+           "RECEIVE_BUFFER", "size_receive_buffer"]
 
 MODES = ("udpin", "udpout")
 PEER_TIMEOUT = 5.0   # s
@@ -32,7 +33,7 @@ PEER_TIMEOUT = 5.0   # s
 # slept paid a wake-up on each side for several periods (median flight of eight alternating launches 0.50 ->
 # 0.42 s; 10 ms gave nothing more).  Only lockstep polls (a real-time vehicle's next state is a period away).
 LOCKSTEP_SPIN = 0.002
-INSTANCES = range(0, 255)   # PX4 SITL instance N flies as system id N + 1 (<= 255)
+INSTANCES = range(0, 254)   # PX4 SITL instance N flies as system id N + 1 (1..254: 255 is the ground stations')
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -90,6 +91,32 @@ def parse_url(url: str, what: str = "endpoint") -> Endpoint:
     return Endpoint(mode, host, port)
 
 
+RECEIVE_BUFFER = 4 << 20    # bytes asked for every socket's receive buffer: a burst, or a stall's backlog, fits
+
+
+def size_receive_buffer(sock: socket.socket, size: int = RECEIVE_BUFFER) -> int:
+    """Ask for a receive buffer of ``size`` bytes (the kernel caps it at net.core.rmem_max); the size granted."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+    except OSError:
+        pass
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+
+
+def _check_exclusive(ep: Endpoint, url: str, what: str) -> None:
+    """Fail before binding when ``ep``'s port is held, also by a socket bound with SO_REUSEADDR (pymavlink's and
+    MAVProxy's udpin): pymavlink sets the flag before it binds, so its own bind would share the port."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((ep.host, ep.port))
+    except socket.gaierror as exc:
+        raise EndpointError(f"{what} {url}: cannot resolve host: {exc.strerror}") from None
+    except OSError as exc:
+        raise EndpointError(f"{what} {url}: cannot bind: {exc.strerror or exc}") from None
+    finally:
+        probe.close()
+
+
 def connect(url: str, source_system: int = 255, source_component: int = 190, what: str = "endpoint"):
     """A ``mavutil.mavudp`` connection for ``url`` using the adrc_sitl dialect (MAVLink 2).
 
@@ -101,6 +128,8 @@ def connect(url: str, source_system: int = 255, source_component: int = 190, wha
 
     ep = parse_url(url, what)
     mod = dialect.load()
+    if ep.mode == "udpin":
+        _check_exclusive(ep, url, what)
     try:
         # udpin answers every address it hears from; one silent for PEER_TIMEOUT s is dropped (a stray
         # or hostile sender is not written to for ever; the live peer always stays).
@@ -115,6 +144,7 @@ def connect(url: str, source_system: int = 255, source_component: int = 190, wha
         # pymavlink binds udpin sockets with SO_REUSEADDR, which lets a second socket bind the same port and
         # take its datagrams; cleared, a later bind of the port fails (EADDRINUSE) instead.
         conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+    size_receive_buffer(conn.port)
     conn.mav = mod.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     conn.mav.robust_parsing = conn.robust_parsing
     conn.WIRE_PROTOCOL_VERSION = mod.WIRE_PROTOCOL_VERSION

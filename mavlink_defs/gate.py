@@ -13,7 +13,8 @@ reason             what was wrong
 ``bad_flags``      a MAVLink 2 frame with unknown incompatibility flags
 ``bad_crc``        checksum mismatch (with the message's CRC_EXTRA)
 ``unknown_id``     a message id the dialect does not define (CRC not checkable)
-``bad_signature``  a signed frame or an unsigned one refused by the signing policy
+``bad_signature``  a signed frame the signing policy refuses (wrong key, replay, an unknown stream)
+``unsigned``       an unsigned frame the signing policy refuses (signing is required)
 ``malformed``      a payload pymavlink cannot decode
 ``other_target``   addressed to another system or component
 ``non_finite``     a NaN or Inf float field (where NaN has no defined meaning)
@@ -42,7 +43,7 @@ isfinite, isinf = math.isfinite, math.isinf
 
 __all__ = ["InboundGate", "REASONS", "NAN_ALLOWED"]
 
-REASONS = ("garbage", "truncated", "bad_flags", "bad_crc", "unknown_id", "bad_signature", "malformed",
+REASONS = ("garbage", "truncated", "bad_flags", "bad_crc", "unknown_id", "bad_signature", "unsigned", "malformed",
            "other_target", "non_finite", "invalid")
 
 
@@ -184,10 +185,12 @@ class InboundGate:
                 continue
             i += total
             junk = False
-            if self.signing is not None and not self.signing(frame, bool(iflags & IFLAG_SIGNED)):
+            signed = bool(iflags & IFLAG_SIGNED)
+            if self.signing is not None and not self.signing(frame, signed):
                 self.refused_unsigned[cls.msgname] += 1
                 why = getattr(self.signing, "why", "")
-                self._reject("bad_signature", f"{cls.msgname} ({why})" if why else cls.msgname, source)
+                self._reject("bad_signature" if signed else "unsigned",
+                             f"{cls.msgname} ({why})" if why else cls.msgname, source)
                 continue
             try:
                 # The checksum was verified above; a decoder that can skip it is told so.

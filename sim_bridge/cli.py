@@ -55,7 +55,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--gcs-url", metavar="URL", help="GCS link: udpout:HOST:PORT or udpin:HOST:PORT")
     parser.add_argument("--offboard-bind", metavar="HOST:PORT", help="local address of the offboard link")
     parser.add_argument("--gcs-bind", metavar="HOST:PORT", help="local address of the GCS link")
-    parser.add_argument("--tlog", metavar="PATH", help="write the vehicle-side MAVLink log (.tlog)")
+    parser.add_argument("--tlog", metavar="PATH", help="write the vehicle-side MAVLink log (.tlog; both links, or "
+                                                       "the offboard link alone with --gcs-tlog)")
+    parser.add_argument("--gcs-tlog", metavar="PATH",
+                        help="write the GCS link's MAVLink log here (in lockstep its high-rate streams follow the "
+                             "wall clock, the offboard link's simulated time)")
     parser.add_argument("--truth-csv", metavar="PATH",
                         help="write the true paper-frame pose of every armed control period (CSV, no noise)")
     parser.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key file (adrc-sitl keygen): "
@@ -118,7 +122,7 @@ def build_server(args):
                      "(system id N+1 <= 255)")
     from companion.keygen import signing_key
     from companion.runfolder import check_writable
-    for flag, path in (("--tlog", args.tlog), ("--truth-csv", args.truth_csv)):
+    for flag, path in (("--tlog", args.tlog), ("--gcs-tlog", args.gcs_tlog), ("--truth-csv", args.truth_csv)):
         check_writable(flag, path)        # before anything is bound or written
     key = signing_key(args.signing_key)
     if args.unsigned_readonly and key is None:
@@ -153,7 +157,7 @@ def build_server(args):
     try:
         return VehicleServer(vehicle, off_ep, gcs_ep, off_local, gcs_local, lockstep=args.lockstep,
                              tlog_path=args.tlog, truth_path=args.truth_csv, signing_key=key,
-                             unsigned_readonly=args.unsigned_readonly)
+                             unsigned_readonly=args.unsigned_readonly, gcs_tlog_path=args.gcs_tlog)
     except LinkError as exc:
         raise _usage(str(exc)) from None
 

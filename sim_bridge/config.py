@@ -28,13 +28,13 @@ from typing import Any, Mapping
 from companion.config import load_mapping
 from companion.control.params import AttitudeLoopParams
 from companion.control.schema import ConfigError, Overrides, build, field
+from companion.mission import PROFILES
 from sim_bridge.conditions import VehicleConditions
 
 __all__ = ["VehicleProfile", "HomeParams", "VehicleConfig", "PROFILE_DIR", "PROFILES", "load_vehicle_config",
            "load_profile_data", "vehicle_config_from_mapping", "merge", "check_profile"]
 
 PROFILE_DIR = pathlib.Path(__file__).parent / "profiles"
-PROFILES = ("paper", "realistic")
 
 
 @dataclass(frozen=True)

@@ -200,8 +200,9 @@ def _rk4_source(standard: bool, disturbed: bool, ground: bool) -> str:
     if disturbed:
         body.append("e1, e2, e3 = f1, f2, f3")
     if ground:
-        # Resting on the ground: no penetration, sliding or spinning; it stays until thrust lifts it.
-        body.append("if z <= ground:\n    z = ground; vx = vy = wp = wt = wy = 0.0; vz = max(vz, 0.0); on = True\n"
+        # Resting on the ground: no penetration, sliding or spinning, and level on its legs (roll and pitch those
+        # of the ground plane, as a landed airframe sits; the heading stays); it stays until thrust lifts it.
+        body.append("if z <= ground:\n    z = ground; ph = th = 0.0; vx = vy = wp = wt = wy = 0.0; vz = max(vz, 0.0); on = True\n"
                     "else:\n    on = False")
     loop = "\n".join(body).replace("\n", "\n        ")
     head = ("def rk4(n, dt, t, x, y, z, ph, th, ps, vx, vy, vz, wp, wt, wy, U1, U2, U3, U4,\n"

@@ -50,7 +50,7 @@ from collections import Counter, deque
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import dialect
-from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint
+from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint, size_receive_buffer
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
 from mavlink_defs.px4 import decode_custom_mode
@@ -66,6 +66,7 @@ OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
 RESEND_AFTER = 0.005           # s of wall clock before a lockstep vehicle sends the same ODOMETRY again
+RELOCK_WINDOW_MS = 250         # ms of vehicle time: an answer to a state at most this old locks lockstep again
 MAX_PEERS = 8                  # learned peers per link (the default destination is always served besides)
 MAX_DATAGRAMS = 256            # datagrams handled per link and poll
 MAX_STRANGER_DATAGRAMS = 32    # ... of which from senders that are not (yet) peers
@@ -104,6 +105,7 @@ class Link:
             self.sock.close()
             raise LinkError(f"{name} link: cannot bind {local[0]}:{local[1]}: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
+        size_receive_buffer(self.sock)
         self.local = self.sock.getsockname()
         self.dest = None
         if dest is not None:
@@ -209,11 +211,16 @@ class VehicleServer:
 
     def __init__(self, vehicle: Vehicle, offboard: Endpoint, gcs: Endpoint, offboard_local: tuple[str, int] | None,
                  gcs_local: tuple[str, int] | None, lockstep: bool = True, tlog_path: str | None = None,
-                 truth_path: str | None = None, signing_key: bytes | None = None, unsigned_readonly: bool = False):
+                 truth_path: str | None = None, signing_key: bytes | None = None, unsigned_readonly: bool = False,
+                 gcs_tlog_path: str | None = None):
+        """``tlog_path``: the log of both links, or with ``gcs_tlog_path`` of the offboard link alone and the GCS
+        link's in its own file (in lockstep the two run on different clocks: the offboard link's streams on
+        simulated time, the GCS link's high-rate ones on the wall clock)."""
         self.v = vehicle
         self.mod = dialect.load()
         self.lockstep = lockstep
         self.tlog = None
+        self.gcs_tlog = None
         self.links: list[Link] = []
         self._pending_rejects: Counter = Counter()
         self._last_warn = -math.inf
@@ -248,16 +255,20 @@ class VehicleServer:
                 self.tlog = TlogWriter(tlog_path)
                 for link in self.links:
                     link.tlog = self.tlog
+            if gcs_tlog_path:
+                self.gcs_tlog = self.gcs.tlog = TlogWriter(gcs_tlog_path)
             if truth_path:
                 self.truth = open(truth_path, "w", buffering=1 << 16)
                 self.truth.write(",".join(TRUTH_COLUMNS) + "\n")
                 vehicle.truth_sink = self._write_truth
         except OSError as exc:
             self.close()
-            flag = "--truth-csv" if self.tlog is not None or not tlog_path else "--tlog"
+            flag = ("--tlog" if tlog_path and self.tlog is None else
+                    "--gcs-tlog" if gcs_tlog_path and self.gcs_tlog is None else "--truth-csv")
             raise LinkError(f"{flag} {exc.filename}: cannot write: {exc.strerror}") from None
         self.locked = False
         self.lock_timeouts = 0
+        self.stale_answers = 0        # set-points refused: answers to states older than COM_OF_LOSS_T
         self.resends = 0              # ODOMETRY sent again while waiting for its set-point (loss recovery)
         self._unlocked_at_ms = -1     # stamp of the period lockstep timed out at, while free-running
         self._odom_stamps: deque = deque(maxlen=256)   # time_boot_ms of the latest ODOMETRY published (1.3 s at 200 Hz)
@@ -288,7 +299,7 @@ class VehicleServer:
         """What the links went through, for the vehicle's log at exit."""
         rejected = ", ".join(f"{k} {n}" for k, n in self.gate.rejected.most_common()) or "none"
         return (f"vehicle: {self.periods} periods; lockstep timeouts {self.lock_timeouts}, states sent again "
-                f"{self.resends}; strangers' datagrams dropped unread "
+                f"{self.resends}; stale set-points refused {self.stale_answers}; strangers' datagrams dropped unread "
                 f"{sum(link.dropped for link in self.links)}; rejected inbound: {rejected}")
 
     def ready_line(self) -> str:
@@ -300,8 +311,9 @@ class VehicleServer:
 
     def commit(self) -> None:
         """Write what the period logged (tlog records, truth rows): called while the loop waits anyway."""
-        if self.tlog is not None:
-            self.tlog.commit()
+        for log in (self.tlog, self.gcs_tlog):
+            if log is not None:
+                log.commit()
         rows = self._truth_rows
         if rows and self.truth is not None:
             self.truth.write("".join([f"{t},{a!r},{b!r},{c!r},{d!r},{e!r},{f!r}\n" for t, a, b, c, d, e, f in rows]))
@@ -312,9 +324,10 @@ class VehicleServer:
         for link in self.links:
             link.close()
         self.links = []
-        if self.tlog is not None:
-            self.tlog.close()
-            self.tlog = None
+        for log in (self.tlog, self.gcs_tlog):
+            if log is not None:
+                log.close()
+        self.tlog = self.gcs_tlog = None
         if getattr(self, "truth", None) is not None:
             self.commit()
             self.v.truth_sink = None
@@ -346,6 +359,12 @@ class VehicleServer:
         self.v.event(f"{short}: {why}", mavlink.MAV_SEVERITY_WARNING)
 
     def _check_setpoint(self, msg):
+        age_ms = self.v.t_us // 1000 - msg.time_boot_ms
+        if age_ms > self.v.params.get("COM_OF_LOSS_T") * 1e3 and msg.time_boot_ms in self._odom_stamps:
+            # The answer to a state published longer ago than the offboard timeout: a backlog a stalled sender
+            # replays (an offboard script's own clock answers no state and is not judged so).
+            self.stale_answers += 1
+            return f"stale: answers the state of {age_ms} ms ago"
         last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
         if last is not None and msg.time_boot_ms < last[0] and \
                 self.v.t_us - last[1] < self.v.params.get("COM_OF_LOSS_T") * 1e6:
@@ -382,7 +401,7 @@ class VehicleServer:
         feed = self.gate.feed
         recv = link.sock.recvfrom
         handlers = self.handlers
-        tlog = self.tlog
+        tlog = link.tlog
         peers = link.peers
         now = time.monotonic()
         if now - link.expired_at > 1.0:
@@ -725,10 +744,12 @@ class VehicleServer:
                 while True:
                     now = time.monotonic()
                     if lockstep and odom and (v.sp_stamp_ms == t_ms or (
-                            v.sp_stamp_ms > self._unlocked_at_ms and v.sp_stamp_ms in self._odom_stamps)):
-                        # Locked: an answer to this state, or to any state published lately (and, after a lock
-                        # timeout, since it): a link slower than one period must not leave lockstep running as
-                        # real time, at the start nor after a timeout.  (A set-point stamped on another clock,
+                            v.sp_stamp_ms > self._unlocked_at_ms and t_ms - v.sp_stamp_ms <= RELOCK_WINDOW_MS
+                            and v.sp_stamp_ms in self._odom_stamps)):
+                        # Locked: an answer to this state, or to any state published lately (within
+                        # RELOCK_WINDOW_MS, and after a lock timeout since it): a link slower than one period must
+                        # not leave lockstep running as real time, at the start nor after a timeout; a backlog
+                        # of answers to older states (a sender that stalled) does not lock.  (A set-point stamped on another clock,
                         # as an offboard script's, answers no state: it does not lock.)
                         if not self.locked and self._unlocked_at_ms >= 0:
                             self._warn("Lockstep: set-points are back; locked")

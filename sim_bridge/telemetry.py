@@ -101,7 +101,7 @@ def sys_status(v, mod):
     e1 = r["garbage"] + r["truncated"] + r["bad_flags"] + r["bad_crc"]
     e2 = r["other_target"]
     e3 = r["non_finite"] + r["invalid"]
-    e4 = r["unknown_id"] + r["malformed"] + r["bad_signature"]
+    e4 = r["unknown_id"] + r["malformed"] + r["bad_signature"] + r["unsigned"]
     return mod.MAVLink_sys_status_message(present, present, health, 100, 16200, 500 if v.armed else 50, 95,
                                           0, _u16(e1 + e2 + e3 + e4), _u16(e1), _u16(e2), _u16(e3), _u16(e4))
 

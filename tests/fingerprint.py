@@ -13,7 +13,8 @@ process of its own): equal fingerprints mean equal bytes.  Parts:
   --seed 2026 --json`` without its ``run`` key (where and how fast it ran);
 * ``reproduce``: ``adrc-sitl reproduce --table 3 --seed 1 --json`` (the tables);
 * ``launch-setpoint``, ``launch-circle``: ``flight.csv`` of ``adrc-sitl launch --mission NAME`` (two
-  processes over MAVLink, lockstep).
+  processes over MAVLink, lockstep), its ``time_usec`` counted from the mission's first state (the arm
+  time follows the wall-clock pre-arm handshake).
 """
 from __future__ import annotations
 
@@ -99,10 +100,20 @@ def reproduce() -> bytes:
 
 
 def launch(mission: str) -> bytes:
+    """flight.csv, its ``time_usec`` column counted from the first row: the vehicle's clock when the mission
+    starts depends on how long the pre-arm handshake took in wall time, the flight itself does not."""
     with tempfile.TemporaryDirectory() as out:
         summary = json.loads(_cli(["launch", "--mission", mission, "--no-plots", "--gcs-url", "none", "--json",
                                    "--out", out]))
-        return pathlib.Path(summary["run_dir"], "flight.csv").read_bytes()
+        lines = pathlib.Path(summary["run_dir"], "flight.csv").read_text().splitlines()
+    col = lines[0].split(",").index("time_usec")
+    t0 = int(lines[1].split(",")[col])
+    rows = [lines[0]]
+    for line in lines[1:]:
+        cells = line.split(",")
+        cells[col] = str(int(cells[col]) - t0)
+        rows.append(",".join(cells))
+    return "\n".join(rows).encode()
 
 
 def fingerprint(parts) -> dict:

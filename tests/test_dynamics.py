@@ -112,6 +112,23 @@ def test_ground_plane_holds_a_vehicle_without_thrust():
     assert d.position[2] == 0.0 and d.on_ground
 
 
+def test_a_vehicle_that_lands_tilted_rests_level_and_keeps_its_heading():
+    """Ground contact levels a landed vehicle (roll and pitch those of the ground plane, as its legs set it
+    down; the heading stays): landing at 10 and -5 degrees, it rests at 0, 0, and a torque while it rests
+    does not tilt it (the attitude it would integrate from a torque is the ground's)."""
+    d = QuadrotorDynamics(ground_z=0.0)
+    d.reset((0, 0, 0.3), (math.radians(10), math.radians(-5), 0.4))
+    for _ in range(100):
+        d.advance((0.5 * G, 0, 0, 0), 0.005)
+    assert d.on_ground and d.attitude[0] == 0.0 and d.attitude[1] == 0.0 and d.attitude[2] == 0.4
+    for _ in range(200):                                  # motors at idle, a roll and pitch torque commanded
+        d.advance((0.3 * G, 2.0, -2.0, 0.0), 0.005)
+    assert d.on_ground and d.attitude[0] == 0.0 and d.attitude[1] == 0.0
+    for _ in range(100):                                  # and it still climbs level on thrust
+        d.advance((1.5 * G, 0, 0, 0), 0.005)
+    assert d.position[2] > 0.5 and abs(d.attitude[0]) < 1e-12 and abs(d.attitude[1]) < 1e-12
+
+
 def test_paper_disturbance_eq50():
     d1, d2, d3 = paper_disturbance(1.0)
     assert d1 == 1.0

@@ -390,7 +390,7 @@ def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
     binary = tmp_path / "binary.yaml"
     binary.write_bytes(b"\x00\x01\x02\xff")
     cases = [(["--mission", "no-such-mission"], "no such mission"),
-             (["--mission", str(indoor)], "profile: unknown profile 'indoor'"),
+             (["--mission", str(indoor)], "profile: value 'indoor' not allowed"),
              (["--mission", "setpoint", "--params", str(params)], "attitude.gpc.lamda: unknown key"),
              (["--mission", str(binary)], "binary content"),
              (["--mission", "setpoint", "--instance", "255"], "--instance"),

@@ -197,9 +197,12 @@ def test_a_missing_path_is_one_line(tmp_path):
 # --------------------------------------------------------------------------- a real run, and pymavlink
 
 def test_every_eso_state_of_a_launched_run_folder(tmp_path):
-    mission = tmp_path / "short.yaml"
-    mission.write_text(yaml.safe_dump({"name": "short", "profile": "paper", "limits": None,
-                                       "segments": [{"type": "hold", "duration": 1.0, "position": [1.0, 1.0, 1.0]}]}))
+    """A 50 s lockstep flight: every ADRC_ESO_STATE of its tlogs decoded; the offboard link's tlogs (vehicle.tlog,
+    companion.tlog) carry the stream at its configured 10 Hz of simulated time (the GCS link's gcs.tlog follows
+    the wall clock in lockstep)."""
+    mission = tmp_path / "hold.yaml"
+    mission.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
+                                       "segments": [{"type": "hold", "duration": 50.0, "position": [1.0, 1.0, 1.0]}]}))
     code, summary, err = launch_json(["--mission", mission, "--no-plots", "--out", tmp_path / "runs",
                                       "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}"], timeout=60)
     assert code == 0, err[-3000:]
@@ -208,9 +211,14 @@ def test_every_eso_state_of_a_launched_run_folder(tmp_path):
     assert r.returncode == 0, r.stderr
     want = [(f.name, t, m.to_dict()) for f in sorted(run_dir.glob("*.tlog")) for t, m in read_tlog(f)
             if m.get_type() == "ADRC_ESO_STATE"]
-    assert {name for name, _, _ in want} == {"companion.tlog", "vehicle.tlog"}
+    assert {name for name, _, _ in want} == {"companion.tlog", "vehicle.tlog", "gcs.tlog"}
     got = _jsonl(r.stdout)
     assert [(x.pop("source_file"), x.pop("timestamp_us"), x) for x in got] == want
+    for name in ("vehicle.tlog", "companion.tlog"):
+        stamps = [m["time_usec"] for f, _, m in want if f == name]
+        odom = [m.time_usec for _, m in read_tlog(run_dir / name) if m.get_type() == "ODOMETRY"]
+        span = (max(odom) - min(odom)) * 1e-6
+        assert span > 45 and abs(len(stamps) / span - 10.0) <= 0.1, (name, len(stamps), span)
 
 
 def test_pymavlink_reads_the_tlog_with_the_project_binding(tlog):

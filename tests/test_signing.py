@@ -123,7 +123,9 @@ def test_a_forged_far_future_stamp_does_not_lock_the_stream_out():
 def test_unsigned_and_stale_and_foreign_frames_are_refused():
     mod = dialect.load()
     plain = bytes(mod.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mod.MAVLink(None, 1, 1)))
-    assert _gate(SignatureCheck(KEY)).feed(plain) == []
+    g = _gate(SignatureCheck(KEY))
+    assert g.feed(plain) == []
+    assert g.rejected["unsigned"] == 1 and g.rejected["bad_signature"] == 0      # counted as what it is
     assert _gate(SignatureCheck(KEY, READ_ONLY)).feed(plain)             # read-only unsigned, when allowed
     cmd = bytes(mod.MAVLink_command_long_message(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(mod.MAVLink(None, 1, 1)))
     assert _gate(SignatureCheck(KEY, READ_ONLY)).feed(cmd) == []          # a command never

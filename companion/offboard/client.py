@@ -59,6 +59,9 @@ _BATCH_MAX = 256       # datagrams read per turn: the timers (heartbeat, watchdo
 # host (an acknowledgement 50 ms late was seen under a full test run), short of COM_OF_LOSS_T and of the vehicle's
 # lockstep timeout (1 s each); in real time an acknowledgement comes within milliseconds unless it is lost.
 HOLD_FOR_ACK = 0.5
+# s between two turns of the loop (each waits at most 50 ms) beyond which this process was not running: what
+# queued meanwhile is history, drained unanswered (_drain_backlog).
+STALL_GAP = 0.25
 
 
 class _Stop(Exception):
@@ -295,6 +298,7 @@ class OffboardClient:
         port = self.conn.port
         recvfrom = port.recvfrom
         feed = self.gate.feed
+        self._turn_at = time.monotonic()
         while True:
             if self.stop_flag is not None:
                 raise _Stop(*self.stop_flag)
@@ -312,6 +316,12 @@ class OffboardClient:
                     os.sched_yield()          # the core to any other runnable process meanwhile
             if not r:
                 r, _, _ = select.select([port], [], [], 0.05)
+            woke = time.monotonic()
+            gap, self._turn_at = woke - self._turn_at, woke
+            if gap > STALL_GAP:             # this process did not run meanwhile (stopped, starved)
+                self._timers(woke)          # the watchdog first: feedback lost while stopped is lost
+                self._drain_backlog(port, gap)
+                continue
             if not r:
                 self._spin = False     # nothing for 50 ms: not lockstep now (a stalled or dead vehicle)
                 continue
@@ -350,6 +360,33 @@ class OffboardClient:
                 self._handle(msg, t_rx)
             if self.tlog is not None:
                 self.tlog.commit()     # after the answer: the vehicle integrates meanwhile
+
+    def _drain_backlog(self, port, gap: float) -> None:
+        """After a stall: read everything queued meanwhile and answer none of it.  Every state in the socket is
+        older than the stall, so the vehicle gets no set-point for the past (it would be thrown by one);
+        the other messages (modes, acknowledgements) are handled in order, so what the vehicle said last
+        stands.  The next state to arrive is answered as usual."""
+        recvfrom, feed = port.recvfrom, self.gate.feed
+        dropped = 0
+        while True:
+            try:
+                data, addr = recvfrom(_UDP_MAX)
+            except (BlockingIOError, InterruptedError, OSError):
+                break
+            if self.vehicle_addr is not None and addr != self.vehicle_addr:
+                self.foreign += 1
+                continue
+            for msg in feed(data, addr):
+                if self.tlog is not None:
+                    self.tlog.write(msg)
+                if msg.get_msgId() == _ODOMETRY:
+                    dropped += 1
+                else:
+                    self._handle(msg, time.perf_counter_ns())
+        self.stale_states += dropped
+        self._spin = False
+        if dropped:
+            self.log(f"stalled {gap * 1e3:.0f} ms: {dropped} states queued meanwhile left unanswered")
 
     def _timers(self, now: float) -> None:
         opts = self.opts
@@ -499,6 +536,7 @@ class OffboardClient:
         t_off = 0.0
         if self.first_mission_usec is not None and self.last_mission_usec is not None:
             t_off = (self.last_mission_usec - self.first_mission_usec) * 1e-6 + T
+            t_off -= sum(g["vehicle_s"] for g in c.gaps) if c is not None else 0.0     # not in control then
         info = {
             "vehicle": {"system": self.target[0] if self.target else None, "type": self.vehicle_type,
                         "MPC_THR_HOVER": self.hover},
@@ -508,6 +546,7 @@ class OffboardClient:
             "saturated_steps": c.saturated_steps if c else 0, "thrust_clamped": c.clamped if c else 0,
             "rejected_inbound": dict(self.gate.rejected), "signed": self.signing is not None,
             "foreign_datagrams": self.foreign, "stale_states": self.stale_states,
+            "gaps": c.gaps if c else [],
             "latency_us": percentiles(sorted(self.latency_ns)), "modes": self.mode_history[-20:],
             "wall_time": time.monotonic() - self._t_start, "epoch": dict(self.epoch, end=time.time()),
         }

@@ -69,7 +69,6 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlink_defs.adrc_sitl import MAVLINK_MSG_ID_ADRC_ESO_STATE
 from mavlink_defs.px4 import MainMode, mode_from_name
 
 __all__ = [
@@ -106,8 +105,7 @@ TRIMMED_STREAMS = (
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
     mavlink.MAVLINK_MSG_ID_RC_CHANNELS, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_TIMESYNC,
-    MAVLINK_MSG_ID_ADRC_ESO_STATE,
-)
+)   # ADRC_ESO_STATE stays (10 Hz): the observers' estimates are the run's record of the disturbance
 
 SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM

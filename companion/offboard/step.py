@@ -162,6 +162,7 @@ class ControlStep:
         self.outcomes: list[dict] = []       # per finished segment: its acceptance criteria, measured
         self._monitor: tuple[int, SegmentMonitor] | None = None
         self._pending: tuple | None = None   # (row, error) of the answered state, until commit()
+        self.gaps: list[dict] = []           # the mission clock's pauses (resume): where, and how long
 
     # -- helpers -----------------------------------------------------------------------------
     def _continuous(self, state: VehicleState) -> tuple[float, float, float]:
@@ -219,9 +220,19 @@ class ControlStep:
         self.aborted = None
 
     def resume(self, state: VehicleState) -> None:
-        """Restart the laws at rest at this state after a gap in feedback (mission time keeps running)."""
+        """Restart the laws at rest at this state after a gap in feedback or control.  The mission clock was
+        paused meanwhile: the reference continues from where the last answered state left it, and the gap
+        (mission time, vehicle seconds) is kept in :attr:`gaps`."""
+        self.commit()
         self._continuous(state)
         self._reset_laws(state)
+        if self._last_row is not None and self.t0_usec is not None:
+            last_usec = self._last_row[1]
+            paused = state.time_usec - last_usec - int(round(self.T * 1e6))
+            if paused > 0:
+                self.gaps.append({"mission_time": round((last_usec - self.t0_usec) * 1e-6, 6),
+                                  "vehicle_s": round(paused * 1e-6, 6)})
+                self.t0_usec += paused
 
     def _reset_laws(self, state: VehicleState) -> None:
         self.position.reset(state.x, state.y, state.z)

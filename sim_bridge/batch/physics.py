@@ -271,7 +271,7 @@ class BatchDynamics:
                 on = s[2] <= ground
                 if on.any():
                     s[2] = np.where(on, ground, s[2])
-                    for i in (6, 7, 9, 10, 11):
+                    for i in (3, 4, 6, 7, 9, 10, 11):       # level on the ground, at rest (the scalar's order)
                         s[i] = np.where(on, 0.0, s[i])
                     s[8] = np.where(on, np.maximum(s[8], 0.0), s[8])
         self.t = t

@@ -52,7 +52,8 @@ class RunFiles:
 
     plan: str = "plan.yaml"
     mission: str = "mission.yaml"
-    vehicle_tlog: str = "vehicle.tlog"
+    vehicle_tlog: str = "vehicle.tlog"      # the offboard link (simulated time in lockstep)
+    gcs_tlog: str = "gcs.tlog"              # the GCS link (its high-rate streams on the wall clock in lockstep)
     companion_tlog: str = "companion.tlog"
     csv: str = "flight.csv"
     truth: str = "truth.csv"
@@ -310,7 +311,8 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
     out.vehicle_argv = _module("sim_bridge.cli") + [
         "--plan", plan_path, "--instance", str(plan.instance), "--realtime" if plan.realtime else "--lockstep",
         "--offboard-url", f"udpout:127.0.0.1:{port}", *gcs_vehicle_args(plan.gcs_url, plan.instance),
-        "--tlog", str(run_dir / files.vehicle_tlog), "--truth-csv", str(run_dir / files.truth)]
+        "--tlog", str(run_dir / files.vehicle_tlog), "--gcs-tlog", str(run_dir / files.gcs_tlog),
+        "--truth-csv", str(run_dir / files.truth)]
     out.companion_argv = _module("companion.offboard") + [
         "--plan", plan_path, "--connect", f"udpin:127.0.0.1:{port}",
         "--tlog", str(run_dir / files.companion_tlog), "--csv", str(run_dir / files.csv),
