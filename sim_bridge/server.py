@@ -227,7 +227,8 @@ class VehicleServer:
         self._last_reject = ""
         self._wall0 = time.monotonic()
         self._refused_stamp = -1
-        self._sp_sources: dict = {}       # (sysid, compid) -> (last accepted stamp, vehicle time it came)
+        # (sysid, compid) -> (last accepted stamp, vehicle time it came, whether the sender answers our states)
+        self._sp_sources: dict = {}
         self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
         self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
         self.gate.add_validator("SET_POSITION_TARGET_LOCAL_NED", self._validate_setpoint)
@@ -359,13 +360,15 @@ class VehicleServer:
         self.v.event(f"{short}: {why}", mavlink.MAV_SEVERITY_WARNING)
 
     def _check_setpoint(self, msg):
+        last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
         age_ms = self.v.t_us // 1000 - msg.time_boot_ms
-        if age_ms > self.v.params.get("COM_OF_LOSS_T") * 1e3 and msg.time_boot_ms in self._odom_stamps:
-            # The answer to a state published longer ago than the offboard timeout: a backlog a stalled sender
-            # replays (an offboard script's own clock answers no state and is not judged so).
+        if age_ms > self.v.params.get("COM_OF_LOSS_T") * 1e3 and (
+                (last is not None and last[2]) or msg.time_boot_ms in self._odom_stamps):
+            # From a sender that answers our states (its stamps are our clock): the answer to a state published
+            # longer ago than the offboard timeout, a backlog a stalled sender replays.  (An offboard script
+            # stamps with its own clock and is not judged so.)
             self.stale_answers += 1
             return f"stale: answers the state of {age_ms} ms ago"
-        last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
         if last is not None and msg.time_boot_ms < last[0] and \
                 self.v.t_us - last[1] < self.v.params.get("COM_OF_LOSS_T") * 1e6:
             # Older than this sender's last one while its stream is live: queued or replayed history.  (Stamps
@@ -452,7 +455,8 @@ class VehicleServer:
             return False                      # the same set-point again (an answer to a repeated ODOMETRY)
         if src not in self._sp_sources and len(self._sp_sources) >= MAX_PEERS:
             self._sp_sources.clear()          # bounded: many one-off senders cannot grow the table
-        self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us)
+        answers = (last is not None and last[2]) or msg.time_boot_ms in self._odom_stamps
+        self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us, answers)
         return True
 
     def _h_command_long(self, msg, link) -> None:

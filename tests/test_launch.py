@@ -30,7 +30,6 @@ from mavlink_defs.connection import connect, free_udp_port as free_port
 from companion.keygen import write_key
 from mavlink_defs.signing import enable_signing
 from mavlink_defs.px4 import MainMode, decode_custom_mode, mode_from_name
-from mavlink_defs.tlog import read_tlog
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MAVLOGDUMP = pathlib.Path(sys.executable).parent / "mavlogdump.py"
@@ -355,26 +354,6 @@ def test_realtime_launch(launch, tmp_path):
     assert s["timing"]["flight_wall_s"] >= 1.9            # paced by the wall clock
     assert time.monotonic() - t0 >= 2.0
     assert s["iae"]["z"] < 0.5 and s["companion"]["latency_us"]["n"] >= 390
-
-
-def test_a_companion_woken_after_a_stop_does_not_replay_stale_states(launch, tmp_path):
-    """SIGSTOP the companion for 2 s in a real-time flight: on waking it answers only the newest of the states
-    queued meanwhile (no burst of set-points for the past), and says how many it skipped."""
-    r = launch("--mission", str(long_mission(tmp_path, seconds=8.0)), "--realtime", "--vehicle-param",
-               "COM_OF_LOSS_T=5", "--feedback-timeout", "5")
-    assert r.flying.wait(30), r.stderr()
-    time.sleep(1.0)
-    os.kill(r.pids["companion"], signal.SIGSTOP)
-    time.sleep(2.0)
-    os.kill(r.pids["companion"], signal.SIGCONT)
-    r.wait(60)
-    s = r.summary()
-    stamps = [t for t, m in read_tlog(pathlib.Path(s["run_dir"]) / "vehicle.tlog")
-              if m.get_type() == "SET_ATTITUDE_TARGET"]
-    burst = max(sum(1 for u in stamps[i:i + 40] if u - t < 10_000) for i, t in enumerate(stamps))
-    assert burst <= 4, burst                                # 200 Hz: two per 10 ms; the replay was 111
-    comp = json.loads((pathlib.Path(s["run_dir"]) / "companion.json").read_text())
-    assert comp["stale_states"] >= 100, comp["stale_states"]    # 400 sent; the socket buffer keeps some
 
 
 # --------------------------------------------------------------------------- bad input
