@@ -69,3 +69,42 @@ def test_int32_parameter_whose_bytes_read_as_inf_is_answered(paper_vehicle):
     reply = c.param_set("ATT_GPC_N", 2139095040, param_type=INT32)   # the bit pattern of +Inf as float32
     assert reply is not None and reply.param_value == before.param_value   # refused (out of range), not dropped
     assert vp.proc.poll() is None
+
+
+def test_a_failsafe_hold_entered_at_speed_brakes_and_holds(tmp_path):
+    """The companion leaves the vehicle tilted and fast, then stops: the offboard-loss hold brakes the reference
+    from the vehicle's velocity to the braking point (MPC_ACC_HOR) and holds there, within the tilt limit
+    MPC_TILTMAX_AIR on every profile.  (Chasing the point the hold began at, the paper profile's unlimited
+    loop reached 1800 m/s.)"""
+    import math
+    profile = "paper"
+    cfg = tmp_path / "v.yaml"
+    cfg.write_text("lockstep_timeout: 0.2\nfreewheel_speed: 10.0\n")
+    po, pg = free_udp_port(), free_udp_port()
+    off, gcs = Client(po), Client(pg)
+    vp = VehicleProcess(["--profile", profile, "--lockstep", "--config", cfg, "--offboard-url", f"udpout:127.0.0.1:{po}",
+                         "--gcs-url", f"udpout:127.0.0.1:{pg}"])
+    try:
+        assert off.wait("HEARTBEAT", 5) is not None
+        hover = off.param_get("MPC_THR_HOVER").param_value
+        assert off.set_interval(ODOMETRY, 5000).result == ACCEPTED
+        p = Pilot(off)
+        level = lambda m: (0.0, 0.0, 0.0, hover)
+        p.fly(level, periods=30)
+        assert p.set_mode(level, MainMode.OFFBOARD).result == ACCEPTED and p.arm(level).result == ACCEPTED
+        tilt = 0.4
+        p.fly(lambda m: (tilt, tilt, 0.0, 1.1 * hover / math.cos(tilt) ** 2), periods=400)   # 2 s: speed builds up
+        fast = math.dist((0, 0, 0), (p.odom.vx, p.odom.vy, p.odom.vz))
+        assert fast > 5.0, fast
+        t0, speeds = p.odom.time_usec, []
+        while p.odom.time_usec - t0 < 40_000_000:              # stop answering: lockstep timeout, then the hold
+            assert p.fly(lambda m: None, until=lambda m: m.get_type() == "ODOMETRY", wall_timeout=5) is not None
+            speeds.append(math.dist((0, 0, 0), (p.odom.vx, p.odom.vy, p.odom.vz)))
+        texts = [m.text for m in p.msgs if m.get_type() == "STATUSTEXT"]
+        assert any("position hold" in t for t in texts), texts
+        assert not any("termination" in t.lower() for t in texts), texts
+        assert max(speeds) < 40.0 and max(speeds[-200:]) < 0.05, (max(speeds), speeds[-1])
+    finally:
+        vp.stop()
+        off.close()
+        gcs.close()

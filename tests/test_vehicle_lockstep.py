@@ -131,8 +131,9 @@ def test_two_runs_with_one_seed_are_identical_bit_for_bit(tmp_path):
     assert flight(a) != flight(c)                            # the seed matters
 
 
-def test_unlocked_vehicle_freewheels_on_simulation_time(tmp_path):
-    """Nobody answers: after the lockstep timeout the vehicle keeps its clock going, paced by the wall clock."""
+@pytest.fixture
+def freewheeling(tmp_path):
+    """A realistic lockstep vehicle that times out after 0.2 s and then free-runs at 4x, locked by a Pilot."""
     vcfg = tmp_path / "v.yaml"
     vcfg.write_text("lockstep_timeout: 0.2\nfreewheel_speed: 4.0\n")
     po, pg = free_udp_port(), free_udp_port()
@@ -144,46 +145,37 @@ def test_unlocked_vehicle_freewheels_on_simulation_time(tmp_path):
         assert c.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == ACCEPTED
         p = Pilot(c)
         p.fly(lambda m: (0.0, 0.0, 0.0, 0.0), periods=20)    # locks
-        t_locked = p.odom.time_usec
-        t0 = time.monotonic()
-        p.fly(lambda m: None,                                 # stop answering
-              until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec - t_locked >= 1_000_000)
-        wall = time.monotonic() - t0
-        sim = (p.odom.time_usec - t_locked) / 1e6
-        assert sim == pytest.approx(1.0, abs=0.02)
-        assert 0.2 < wall < 0.2 + 1.0 / 4.0 * 2.5             # one timeout, then about 4x real time
-        # While it waited, the unanswered ODOMETRY went out again every few ms (loss recovery).
-        assert p.repeats >= 10
+        yield c, p
     finally:
         vp.stop()
         c.close()
         g.close()
 
 
-def test_an_answer_to_an_old_state_is_refused_and_does_not_lock(tmp_path):
+def test_unlocked_vehicle_freewheels_on_simulation_time(freewheeling):
+    """Nobody answers: after the lockstep timeout the vehicle keeps its clock going, paced by the wall clock."""
+    _, p = freewheeling
+    t_locked = p.odom.time_usec
+    t0 = time.monotonic()
+    p.fly(lambda m: None,                                 # stop answering
+          until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec - t_locked >= 1_000_000)
+    wall = time.monotonic() - t0
+    sim = (p.odom.time_usec - t_locked) / 1e6
+    assert sim == pytest.approx(1.0, abs=0.02)
+    assert 0.2 < wall < 0.2 + 1.0 / 4.0 * 2.5             # one timeout, then about 4x real time
+    # While it waited, the unanswered ODOMETRY went out again every few ms (loss recovery).
+    assert p.repeats >= 10
+
+
+def test_an_answer_to_an_old_state_is_refused_and_does_not_lock(freewheeling):
     """A backlog a stalled sender replays: an answer to a state older than COM_OF_LOSS_T (1 s) is refused
     with a STATUSTEXT and counted, and it does not lock a free-running vehicle again."""
-    vcfg = tmp_path / "v.yaml"
-    vcfg.write_text("lockstep_timeout: 0.2\nfreewheel_speed: 4.0\n")
-    po, pg = free_udp_port(), free_udp_port()
-    c, g = Client(po), Client(pg)
-    vp = VehicleProcess(["--profile", "realistic", "--lockstep", "--config", vcfg,
-                         "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
-    try:
-        assert c.wait("HEARTBEAT", 5) is not None
-        assert c.set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 5000).result == ACCEPTED
-        p = Pilot(c)
-        p.fly(lambda m: (0.0, 0.0, 0.0, 0.0), periods=20)    # locks
-        old = p.odom.time_usec // 1000
-        p.fly(lambda m: None,                                 # stalls: the vehicle times out and free-runs
-              until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec // 1000 - old >= 1500)
-        c.setpoint(old, 0.0, 0.0, 0.0, 0.0)                   # the stalled sender's backlog
-        text = c.wait("STATUSTEXT", 3, lambda m: "stale: answers the state of" in m.text)
-        assert text is not None
-        t0, repeats = p.odom.time_usec, p.repeats
-        p.fly(lambda m: None, until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec - t0 >= 400_000)
-        assert p.repeats == repeats                           # still free-running: no state waits for an answer
-    finally:
-        vp.stop()
-        c.close()
-        g.close()
+    c, p = freewheeling
+    old = p.odom.time_usec // 1000
+    p.fly(lambda m: None,                                 # stalls: the vehicle times out and free-runs
+          until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec // 1000 - old >= 1500)
+    c.setpoint(old, 0.0, 0.0, 0.0, 0.0)                   # the stalled sender's backlog
+    assert c.wait("STATUSTEXT", 3, lambda m: "stale: answers the state of" in m.text) is not None
+    t0, repeats = p.odom.time_usec, p.repeats
+    p.fly(lambda m: None, until=lambda m: m.get_type() == "ODOMETRY" and m.time_usec - t0 >= 400_000)
+    assert p.repeats == repeats                           # still free-running: no state waits for an answer

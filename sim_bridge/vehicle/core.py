@@ -105,6 +105,7 @@ class Vehicle:
         self._sp_kind = None    # what the onboard loops flew last period in offboard ("attitude", "rates", ...)
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
+        self._shape_v0 = (0.0, 0.0, 0.0)             # the velocity the shaped reference starts with
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.setpoints = 0
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
@@ -375,14 +376,22 @@ class Vehicle:
         if self.nav is None:
             return
         if fresh:
-            self._restart_position_loop()
+            # In motion (a failsafe hold after offboard, a mode change in flight): the reference starts with the
+            # vehicle's velocity and brakes at MPC_ACC_HOR to the braking point, so the loop never chases a
+            # point left behind (from 10 m/s the paper profile's loop diverged doing so).
+            v = tuple(float(u) for u in self.dyn.s[6:9])
+            if b == commander.HOLD and any(v):
+                self.nav = navigator.braking_point(self.nav, v, self.params.get("MPC_ACC_HOR"))
+            self._restart_position_loop(v)
         if b == MISSION:
             self._start_mission(resume=True)
 
-    def _restart_position_loop(self) -> None:
-        """The position loop and its reference shaping start afresh at the measured state."""
+    def _restart_position_loop(self, velocity=(0.0, 0.0, 0.0)) -> None:
+        """The position loop and its reference shaping start afresh at the measured state (the reference moving
+        at ``velocity``)."""
         self._position_loop().reset(*self.meas[:3])
         self._shape_xyz = None
+        self._shape_v0 = velocity
 
     def _position_loop(self) -> PositionController:
         """The built-in position loop (the paper's design, eq. (3)-(6)), made at first use.  On a profile with
@@ -390,10 +399,10 @@ class Vehicle:
         realistic missions do for the companion's loop; the paper profile's ideal vehicle flies it unlimited
         but for the thrust range."""
         if self.pos is None:
-            tilt = self.prof.tilt_max
+            tilt = math.radians(self.params.get("MPC_TILTMAX_AIR"))
             u1_max = self.u1_max
-            if tilt is not None:
-                tilt = min(tilt, math.radians(self.params.get("MPC_TILTMAX_AIR")))
+            if self.prof.tilt_max is not None:
+                tilt = min(tilt, self.prof.tilt_max)
                 u1_max *= self.params.get("MPC_THR_MAX")
             lim = ThrustLimits(u1_min=None if self.prof.reverse_thrust else 0.0, u1_max=u1_max, tilt_max=tilt)
             self.pos = PositionController(self.control.position, self.T, limits=lim, gravity=self.g)
@@ -501,7 +510,7 @@ class Vehicle:
         p = self.params.values
         if self._shape_xyz is None:
             self._shape_xyz = ReferenceShaper(100.0, p["MPC_ACC_HOR"], self.T, axes=3)
-            self._shape_xyz.reset(self.meas[:3])
+            self._shape_xyz.reset(self.meas[:3], self._shape_v0)
             self._shape_psi = ReferenceShaper(math.radians(p["MPC_YAWRAUTO_MAX"]),
                                               math.radians(p["MPC_YAWRAUTO_ACC"]), self.T, axes=1)
             self._shape_psi.reset((self.meas[5],))

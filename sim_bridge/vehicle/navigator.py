@@ -71,6 +71,14 @@ def enter(ref: Reference | None, kind: str, meas, takeoff_alt: float | None,
     return replace(ref, kind=kind, alt=alt if alt is not None else ref.alt)
 
 
+def braking_point(ref: Reference, velocity, accel: float) -> Reference:
+    """A hold entered in motion holds where the vehicle stops braking at ``accel`` (m/s^2) on each axis from
+    ``velocity`` (x, y, z; m/s), as PX4's hold sets its position set-point at the braking point."""
+    vx, vy, vz = velocity
+    stop = [v * abs(v) / (2.0 * accel) for v in (vx, vy, vz)]
+    return replace(ref, x=ref.x + stop[0], y=ref.y + stop[1], z=ref.z + stop[2])
+
+
 def advance(ref: Reference, T: float, params: Mapping[str, float], ground: bool) -> Reference:
     """The reference one control period T later."""
     kind = ref.kind
