@@ -227,7 +227,7 @@ class VehicleServer:
         self._last_reject = ""
         self._wall0 = time.monotonic()
         self._refused_stamp = -1
-        # (sysid, compid) -> (last accepted stamp, vehicle time it came, whether the sender answers our states)
+        # (sysid, compid) -> (last accepted stamp, vehicle time it came, whether it answered one of our latest states)
         self._sp_sources: dict = {}
         self.gate = InboundGate(vehicle.sysid, vehicle.compid, self.mod, on_reject=self._on_reject)
         self.gate.add_validator("SET_ATTITUDE_TARGET", self._validate_setpoint)
@@ -362,11 +362,11 @@ class VehicleServer:
     def _check_setpoint(self, msg):
         last = self._sp_sources.get((msg.get_srcSystem(), msg.get_srcComponent()))
         age_ms = self.v.t_us // 1000 - msg.time_boot_ms
-        if age_ms > self.v.params.get("COM_OF_LOSS_T") * 1e3 and (
-                (last is not None and last[2]) or msg.time_boot_ms in self._odom_stamps):
-            # From a sender that answers our states (its stamps are our clock): the answer to a state published
-            # longer ago than the offboard timeout, a backlog a stalled sender replays.  (An offboard script
-            # stamps with its own clock and is not judged so.)
+        if last is not None and last[2] and age_ms > self.v.params.get("COM_OF_LOSS_T") * 1e3:
+            # From a sender whose last set-point answered one of our latest states (its stamps are our clock):
+            # an answer to a state older than the offboard timeout, the backlog a stalled sender replays.  (An
+            # offboard script stamps with its own clock: its set-points answer no recent state of ours, and it
+            # is not judged so.)
             self.stale_answers += 1
             return f"stale: answers the state of {age_ms} ms ago"
         if last is not None and msg.time_boot_ms < last[0] and \
@@ -455,7 +455,8 @@ class VehicleServer:
             return False                      # the same set-point again (an answer to a repeated ODOMETRY)
         if src not in self._sp_sources and len(self._sp_sources) >= MAX_PEERS:
             self._sp_sources.clear()          # bounded: many one-off senders cannot grow the table
-        answers = (last is not None and last[2]) or msg.time_boot_ms in self._odom_stamps
+        answers = (self.v.t_us // 1000 - msg.time_boot_ms <= RELOCK_WINDOW_MS
+                   and msg.time_boot_ms in self._odom_stamps)
         self._sp_sources[src] = (msg.time_boot_ms, self.v.t_us, answers)
         return True
 

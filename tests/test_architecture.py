@@ -124,7 +124,7 @@ def test_one_home_each_for_profiles_instances_and_the_tlog_format():
                     defs[name].append(p.relative_to(ROOT).as_posix())
             if re.search(r"""["']>Q["']""", text):   # the .tlog record's time stamp
                 packs.append(p.relative_to(ROOT).as_posix())
-    assert defs == {"PROFILES": ["sim_bridge/config.py"], "INSTANCES": ["mavlink_defs/connection.py"]}
+    assert defs == {"PROFILES": ["companion/mission.py"], "INSTANCES": ["mavlink_defs/connection.py"]}
     assert packs == ["mavlink_defs/tlog.py"]
 
 

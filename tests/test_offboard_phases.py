@@ -102,7 +102,8 @@ def test_start_heartbeat_params_interval_prearm_offboard():
     # Once the feedback stream is set, the unused streams are stopped (their ACKs not awaited).
     assert [a.message_id for a in interval] == list(TRIMMED_STREAMS)
     assert all(a.interval_us == -1 and not a.await_ack for a in interval)
-    assert MAVLINK_MSG_ID_ADRC_ESO_STATE in TRIMMED_STREAMS and mavlink.MAVLINK_MSG_ID_ODOMETRY not in TRIMMED_STREAMS
+    # The observers' estimates stay (the run's record of the disturbance), and the feedback stream of course.
+    assert MAVLINK_MSG_ID_ADRC_ESO_STATE not in TRIMMED_STREAMS and mavlink.MAVLINK_MSG_ID_ODOMETRY not in TRIMMED_STREAMS
     # Setpoints stream (idle thrust on the ground) before OFFBOARD is asked for, prearm_time later.
     assert first == [SendNeutral(idle=True)]
     assert due == [SendNeutral(idle=True), Log("streaming setpoints; asking for OFFBOARD"), OFFBOARD_CMD]
