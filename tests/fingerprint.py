@@ -9,8 +9,9 @@ process of its own): equal fingerprints mean equal bytes.  Parts:
   realistic airframe's loops;
 * ``experiments``: the in-process runs of the paper's set-point and circle experiments (every law,
   the whole record);
-* ``montecarlo``: ``adrc-sitl montecarlo --experiment setpoint --controller all --vehicles 200
-  --seed 2026 --json`` without its ``run`` key (where and how fast it ran);
+* ``montecarlo``: ``adrc-sitl montecarlo --experiment setpoint --controller adrc-gpc --vehicles 200
+  --seed 2026 --json`` without its ``run`` key (where and how fast it ran): the law whose draws tumble,
+  7 % of them past the mission's bound, so the most sensitive to one bit;
 * ``reproduce``: ``adrc-sitl reproduce --table 3 --seed 1 --json`` (the tables);
 * ``launch-setpoint``, ``launch-circle``: ``flight.csv`` of ``adrc-sitl launch --mission NAME`` (two
   processes over MAVLink, lockstep), its ``time_usec`` counted from the mission's first state (the arm
@@ -86,8 +87,8 @@ def experiments() -> bytes:
 
 
 def montecarlo() -> bytes:
-    report = json.loads(_cli(["montecarlo", "--experiment", "setpoint", "--controller", "all", "--vehicles", "200",
-                              "--seed", "2026", "--json"]))
+    report = json.loads(_cli(["montecarlo", "--experiment", "setpoint", "--controller", "adrc-gpc", "--vehicles",
+                              "200", "--seed", "2026", "--json"]))
     report.pop("run")
     return json.dumps(report, sort_keys=True).encode()
 

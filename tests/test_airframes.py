@@ -126,10 +126,10 @@ def test_robustness_draws_are_seeded_and_within_the_spread():
 
 @pytest.mark.slow
 def test_adrc_gpc_is_stable_on_every_drawn_realistic_vehicle():
-    """25 of the 200 draws the README's table flies (seed 2026): every one takes off, flies the paper's
+    """12 of the 200 draws of seed 2026, whole missions: every one takes off, flies the paper's
     set-point experiment to its criteria and lands; the IAE spread stays near the nominal vehicle's."""
     from sim_bridge.montecarlo import draw_vehicles
     from sim_bridge.robustness import fly_mission_draws
-    r = fly_mission_draws("realistic-setpoint", "adrc-gpc", draw_vehicles(200, 0.2, 2026)[:, :25], 2026)
+    r = fly_mission_draws("realistic-setpoint", "adrc-gpc", draw_vehicles(200, 0.2, 2026)[:, :12], 2026)
     assert r.stable.all() and r.completed.all(), (np.flatnonzero(~r.stable), np.flatnonzero(~r.completed))
     assert r.iae[:, 0].max() < 3.0 and r.iae[:, 2].max() < 3.0

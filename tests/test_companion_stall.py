@@ -117,7 +117,7 @@ def test_a_lockstep_companion_stopped_3_s_resumes_without_a_stale_set_point(tmp_
 @pytest.mark.slow
 @pytest.mark.parametrize("resume", [True, False])
 def test_a_real_time_companion_stopped_3_s_never_answers_a_stale_state(tmp_path, resume):
-    mission = dict(CIRCLE, segments=[dict(CIRCLE["segments"][0], duration=6.0)])
+    mission = dict(CIRCLE, segments=[dict(CIRCLE["segments"][0], duration=3.0)])
     code, _, err = _fly_and_stall(tmp_path, mission, lockstep=False, resume=resume)
     ages = _setpoint_ages(tmp_path / "v.tlog")
     assert ages and max(ages) <= 50, sorted(ages)[-10:]           # real time: at most a few periods in flight

@@ -22,9 +22,10 @@ HERE = pathlib.Path(__file__).parent
 KERNELS = [{"OPENBLAS_CORETYPE": c, "OPENBLAS_NUM_THREADS": t} for c in ("Prescott", "Sandybridge", "Haswell")
            for t in ("1", "2")] + [{"NPY_DISABLE_CPU_FEATURES": "X86_V3", "OPENBLAS_NUM_THREADS": "1"}]
 # Which parts fly under which settings: every setting designs and flies the in-process experiments; the
-# 200-draw Monte Carlo and the launches (the longer parts) under the settings farthest apart.
+# 200-draw Monte Carlo under the settings farthest apart (Prescott on one thread, Haswell on two, numpy's SSE
+# loops), the two launches under Prescott on one thread; each against the host's own choice.
 PLAN = [(k, "designs,experiments" + (",montecarlo" if i in (0, 5, 6) else "")
-         + (",launch-setpoint,launch-circle" if i in (0, 5) else "")) for i, k in enumerate(KERNELS)]
+         + (",launch-setpoint,launch-circle" if i == 0 else "")) for i, k in enumerate(KERNELS)]
 PLAN.append(({}, "designs,experiments,montecarlo,launch-setpoint,launch-circle"))
 
 

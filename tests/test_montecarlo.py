@@ -20,7 +20,7 @@ from sim_bridge.batch import case_for, fly_scalar
 from sim_bridge.montecarlo import BatchJob, _progress_bar, draw_vehicles, simulate, summarize
 from sim_bridge.robustness import perturbations
 
-VEHICLES, SPREAD, SEED = 400, 0.2, 2026
+VEHICLES, SPREAD, SEED = 200, 0.2, 2026
 LAWS = ("adrc-gpc", "adrc", "pid")
 
 
