@@ -414,3 +414,39 @@ def test_steps_after_a_divergence_repeat_the_end_and_judge_nothing_again():
         res = c.step(_state(10_000_000 + k * 5000, 0.0, 0.0, 50.0))
         assert res.event == "diverged"
     assert c.outcomes == judged
+
+
+def test_usage_errors_are_one_line_exit_2_and_write_nothing(tmp_path, capsys):
+    """Every usage error of every command: one line on stderr naming the option and what is allowed (argparse's
+    usage block only with --help), exit 2, nothing written; a mission naming an unknown profile and a udpin port
+    held by another socket (bound with SO_REUSEADDR, as pymavlink's and MAVProxy's udpin are) too."""
+    moon = tmp_path / "moon.yaml"
+    moon.write_text("name: m\nprofile: moon\nsegments: [{type: hold, duration: 1}]\n")
+    key = tmp_path / "k.key"
+    held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    held.bind(("127.0.0.1", 0))
+    out = tmp_path / "runs"
+    cases = [(["launch", "--instance", "abc", "--out", str(out)], "--instance"),
+             (["launch", "--instance", "254", "--out", str(out)], "--instance"),
+             (["launch", "--controller", "bogus", "--out", str(out)], "--controller"),
+             (["launch", "--profile", "bogus", "--out", str(out)], "--profile"),
+             (["launch", "--signing-key", str(key), "--no-signing", "--out", str(out)], "--no-signing"),
+             (["launch", "--mission", str(moon), "--out", str(out)], "profile: value 'moon' not allowed"),
+             (["companion", "--controller", "bogus"], "--controller"),
+             (["companion", "--connect", "udpin:127.0.0.1:0", "--mission", str(moon)], "value 'moon' not allowed"),
+             (["companion", "--connect", f"udpin:127.0.0.1:{held.getsockname()[1]}", "--mission", "setpoint"],
+              "Address already in use"),
+             (["vehicle", "--instance", "254"], "--instance"),
+             (["montecarlo", "--vehicles", "x"], "--vehicles"),
+             (["reproduce", "--table", "7"], "--table"),
+             (["bogus"], "COMMAND")]
+    try:
+        for argv, words in cases:
+            code = cli.main(argv)
+            err = capsys.readouterr().err
+            lines = [ln for ln in err.splitlines() if ln.strip()]
+            assert code == 2 and len(lines) == 1 and words in lines[0] and "Traceback" not in err, (argv, err)
+    finally:
+        held.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["moon.yaml"]          # nothing written
