@@ -59,7 +59,8 @@ class Readings:
 
     def overrides(self) -> Overrides[ControllerParams]:
         """The readings (``pid``, ``feedback``, ``eso``, ``angles``) as an override of the paper's values."""
-        loop = {"gpc": {"feedback": self.feedback}, "eso": {"discretization": self.eso}}
+        # The paper softens a reference held over the horizon (eq. (24)): its experiments fly without preview.
+        loop = {"gpc": {"feedback": self.feedback, "preview": False}, "eso": {"discretization": self.eso}}
         pid = PID_READINGS[self.pid]
         position = {**loop, "thrust_angles": self.angles}
         if pid is not None:

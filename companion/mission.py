@@ -518,6 +518,12 @@ class Timeline:
             return i, seg.reference(self.length[last], self.starts[last], self.ctx)
         return i, self.segments[i].reference(tau - self.t0[i], self.starts[i], self.ctx)
 
+    def within(self, i: int, tau: float) -> tuple[float, float, float, float]:
+        """Segment i's reference at mission time tau, held at its end value past its end (where it is known)."""
+        d = self.length[i]
+        dt = max(tau - self.t0[i], 0.0)
+        return self.segments[i].reference(dt if d is None else min(dt, d), self.starts[i], self.ctx)
+
     def max_total(self) -> float:
         """Mission length with every open segment counted at its maximum duration."""
         total = 0.0

@@ -148,7 +148,9 @@ def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
     assert list(tmp_path.glob(".tune-*")) == []                            # no temporary left behind
     # Over an experiment it changes the position loop only.
     flown = load_experiment("setpoint", tuned).control
-    assert flown.position == params.position and flown.attitude == load_experiment("setpoint").control.attitude
+    assert flown.position.gpc.preview is False                          # the experiment's reading, not the file's
+    same = replace(flown.position, gpc=replace(flown.position.gpc, preview=True))
+    assert same == params.position and flown.attitude == load_experiment("setpoint").control.attitude
 
 
 def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):

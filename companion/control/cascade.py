@@ -19,7 +19,8 @@ import math
 from dataclasses import dataclass
 
 from .eso import design_eso
-from .gpc import GPCDesign, design_gpc
+from . import portable
+from .gpc import GPCDesign, Preview, design_gpc
 from .laws import ADRCController, ADRCGPCController, PIDController
 from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams
 from .shaping import TiltFilter
@@ -142,6 +143,16 @@ class PositionController:
         self._tilt_box = math.tan(limits.tilt_max) / math.sqrt(2.0) if limits.tilt_max is not None else math.inf
         self.tilt_filter = TiltFilter(params.tilt_filter, T) if params.tilt_filter > 0 else None
         self._thrust_floor = THRUST_ANGLE_FLOORS[params.thrust_angles]
+        # With gpc.preview the closed-form GPC law takes the reference over its horizon (Preview); the other laws
+        # and the constrained GPC take r(k).
+        g = params.gpc
+        self.preview_gains = (cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha).preview_gains
+                              if kind == "adrc-gpc" and g.preview and g.constraints == "none" else None)
+
+    @property
+    def horizon(self) -> int | None:
+        """Periods of future reference :meth:`step` takes (``ahead``), or None when the law does not preview."""
+        return None if self.preview_gains is None else len(self.preview_gains)
 
     def reset(self, x: float, y: float, z: float) -> None:
         for ch, v in zip(self.channels, (x, y, z)):
@@ -149,8 +160,13 @@ class PositionController:
         if self.tilt_filter is not None:
             self.tilt_filter.reset()
 
-    def step(self, reference, measurement, attitude=None) -> tuple[float, float, float]:
-        """``attitude``: the measured (phi, theta), used (and needed) only when eq. (4) is evaluated there."""
+    def step(self, reference, measurement, attitude=None, ahead=None) -> tuple[float, float, float]:
+        """``attitude``: the measured (phi, theta), used (and needed) only when eq. (4) is evaluated there.
+        ``ahead``: the reference (x, y, z) at the next :attr:`horizon` periods, shape (3, horizon), when it is known
+        (a mission's); ignored by a law that does not preview."""
+        if ahead is not None and self.preview_gains is not None:
+            terms = portable.matvec(ahead, self.preview_gains)
+            reference = tuple(Preview(float(r), float(t)) for r, t in zip(reference, terms))
         U1, phi_d, theta_d = self._step(reference, measurement)
         if self.tilt_filter is not None:
             phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))

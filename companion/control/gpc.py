@@ -18,7 +18,10 @@ Design (done once, :func:`design_gpc`):
   eq. (34): controller C = Q / T, prefilter F_p = P / Q.
 
 Runtime (:class:`GPCLaw`, O(1) per step): eq. (28) is exactly the difference
-equation T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).
+equation T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).  With the reference known
+ahead (:class:`Preview`, ``gpc.preview``), P y_r(k) becomes sum_i c_i r(k+i)
+(:func:`preview_gains`): the softened reference of eq. (24) built on the future
+reference instead of r(k) held, the rest of the law unchanged.
 
 The prediction matrices G, F, H of eq. (22) are also available on their own
 (:func:`prediction_model`), for the constrained law of
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,7 +39,7 @@ from . import portable
 
 __all__ = [
     "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
-    "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw",
+    "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw", "Preview", "preview_gains",
 ]
 
 
@@ -162,6 +166,7 @@ class GPCDesign:
     T_poly: tuple          # T(z^-1), T_poly[0] == 1
     P: float               # P(z^-1) (a constant)
     Q_poly: tuple          # Q(z^-1)
+    preview_gains: np.ndarray | None = None   # c_i of the previewed reference term sum_i c_i r(k+i) (sum: P)
 
     @property
     def C(self) -> tuple[tuple, tuple]:
@@ -214,7 +219,33 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     Q[0] -= portable.dot(h, a_j)
     Tp = np.concatenate([[1.0], [portable.dot(h, col) for col in Hm.T]])
     return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
-                     T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q))
+                     T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q),
+                     preview_gains=preview_gains(h, float(alpha)))
+
+
+def preview_gains(h, alpha: float) -> np.ndarray:
+    """The gains c of the reference term of eq. (28) with a known future reference (preview).
+
+    Eq. (24) softens the reference from the output, w(k) = y(k), w(k+j) = alpha w(k+j-1) + (1 - alpha) r(k+j);
+    eq. (28) applies h^T to w over the horizon, so its reference part is sum_i c_i r(k+i) with
+    c_i = (1 - alpha) sum_{j >= i} h_j alpha^(j - i) (the y(k) part, h^T alpha^j, is Q's, unchanged).  With
+    r held, sum_i c_i = sum_j h_j (1 - alpha^j) = P: the plain law.  Summed from the horizon's end in a fixed
+    order (companion.control.portable)."""
+    h = [float(v) for v in h]
+    c = [0.0] * len(h)
+    acc = 0.0
+    for i in range(len(h) - 1, -1, -1):
+        acc = h[i] + alpha * acc
+        c[i] = (1.0 - alpha) * acc
+    return np.array(c)
+
+
+class Preview(NamedTuple):
+    """A reference known ahead, as a channel law takes it: r(k) now and sum_i c_i r(k+i) over the horizon
+    (:func:`preview_gains`; made by the loop, which holds the whole window)."""
+
+    now: float
+    term: float
 
 
 class GPCLaw:
@@ -235,15 +266,17 @@ class GPCLaw:
         self._y = [float(y0)] * len(self._y)
         self._u = [float(u0)] * len(self._u)
 
-    def step(self, reference: float, measurement: float) -> float:
+    def step(self, reference, measurement: float) -> float:
+        """``reference``: r(k) (held over the horizon, eq. (24)) or a :class:`Preview` of the future one."""
         q, t, yh, uh = self._q, self._t, self._y, self._u
+        ref = reference.term if type(reference) is Preview else self._P * reference
         if len(yh) == 1 and len(uh) == 1:
             # The double integrator of eq. (17): Q and T are first order.
-            u = self._P * reference - q[0] * measurement - q[1] * yh[0] - t[0] * uh[0]
+            u = ref - q[0] * measurement - q[1] * yh[0] - t[0] * uh[0]
             yh[0] = measurement
             uh[0] = u
             return u
-        u = self._P * reference - q[0] * measurement
+        u = ref - q[0] * measurement
         for i in range(len(yh)):
             u -= q[i + 1] * yh[i]
         for i in range(len(uh)):

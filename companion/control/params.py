@@ -61,6 +61,9 @@ class GPCParams:
                         doc="QP solver with constraints: qp: exact dual active-set (numpy), or OSQP (extra 'qp')")
     du_max: float | None = field(None, gt=0,
                                  doc="rate limit |u0(k) - u0(k-1)| per period with constraints: qp; null = none")
+    preview: bool = field(True, doc="where the reference is known ahead (a mission's): the cost of eq. (23) tracks "
+                                    "the future reference r(k+j), softened by alpha, not r(k) held; the paper's "
+                                    "experiments fly without (their readings)")
 
     def __post_init__(self):
         if self.Nu > self.N:

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
@@ -105,6 +107,43 @@ class StepResult(NamedTuple):
     segment: int = 0
 
 
+class ReferencePreview:
+    """The segment's reference (x, y, z) at the next N periods, r(tau + jT) for j = 1..N (``gpc.preview``).
+
+    The segment flying now, held at its end past its end: a hold holds to its last period (its settle
+    criteria judge it there), and the next segment is previewed once it flies.  Kept as a ring: one new
+    sample a period (the horizon's far end); the whole window again when the segment changes, the mission
+    clock jumps or the timeline moves (a gap, an open segment that ended), so a period costs one reference
+    evaluation and the loop's O(N) product."""
+
+    def __init__(self, n: int, T: float):
+        self.n = int(n)
+        self.T_us = int(round(T * 1e6))
+        self._buf = np.empty((3, self.n))
+        self._head = 0                      # index of r(tau + T) in the ring
+        self._last_us: int | None = None    # mission time of the newest sample (the far end)
+        self._segment: int | None = None
+
+    def invalidate(self) -> None:
+        self._last_us = None
+
+    def window(self, timeline, segment: int, tau_us: int) -> np.ndarray:
+        """(3, N): segment ``segment``'s reference at tau + T .. tau + N T (mission time tau in microseconds)."""
+        n, T_us, buf = self.n, self.T_us, self._buf
+        end = tau_us + n * T_us
+        step = None if self._last_us is None or segment != self._segment else end - self._last_us
+        if step == T_us:                    # the usual period: the oldest sample out, the far end in
+            buf[:, self._head] = timeline.within(segment, end * 1e-6)[:3]
+            self._head = (self._head + 1) % n
+        elif step != 0:                     # a jump (or a new segment): sample the whole horizon
+            for j in range(n):
+                buf[:, j] = timeline.within(segment, (tau_us + (j + 1) * T_us) * 1e-6)[:3]
+            self._head = 0
+        self._last_us, self._segment = end, segment
+        h = self._head
+        return buf if h == 0 else np.concatenate((buf[:, h:], buf[:, :h]), axis=1)
+
+
 class ControlStep:
     """Per-state control step of the companion (pure): position loop, frames, stamps, flight record.
 
@@ -145,6 +184,9 @@ class ControlStep:
                        if lim is not None and lim.speed is not None else None)
         self.yaw_shaper = (ReferenceShaper(lim.yaw_rate, lim.yaw_accel, self.T, axes=1)
                            if lim is not None and lim.yaw_rate is not None else None)
+        # The mission's reference over the GPC horizon (gpc.preview), unless a shaper makes it causal.
+        n = self.position.horizon
+        self.preview = ReferencePreview(n, self.T) if n is not None and self.shaper is None else None
         self.timeline: Timeline | None = None
         self.t0_usec: int | None = None
         self.keep_rows = keep_rows
@@ -214,6 +256,8 @@ class ControlStep:
         self._reset_laws(state)
         self.timeline = Timeline(self.mission, Pose(state.x, state.y, state.z, psi), self.experiment, airborne)
         self.t0_usec = state.time_usec
+        if self.preview is not None:
+            self.preview.invalidate()
         self._landed_since = None
         self.outcomes = []
         self._monitor = None
@@ -233,6 +277,8 @@ class ControlStep:
                 self.gaps.append({"mission_time": round((last_usec - self.t0_usec) * 1e-6, 6),
                                   "vehicle_s": round(paused * 1e-6, 6)})
                 self.t0_usec += paused
+        if self.preview is not None:
+            self.preview.invalidate()
 
     def _reset_laws(self, state: VehicleState) -> None:
         self.position.reset(state.x, state.y, state.z)
@@ -256,6 +302,8 @@ class ControlStep:
         if i < n and isinstance(tl.segments[i], Land):
             if self._is_landed(state, tau, landed):
                 tl.finish_segment(i, tau)
+                if self.preview is not None:
+                    self.preview.invalidate()         # the segments after it moved
                 i = tl.index_at(tau)
                 if i >= n:
                     self._finish_segment()
@@ -271,7 +319,8 @@ class ControlStep:
         _, (rx, ry, rz, rpsi) = tl.at(tau)
         target = (rx, ry, rz) if self.shaper is None else self.shaper.step((rx, ry, rz))
         psi_d = rpsi if self.yaw_shaper is None else self.yaw_shaper.step((rpsi,))[0]
-        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta))
+        ahead = None if self.preview is None else self.preview.window(tl, i, state.time_usec - self.t0_usec)
+        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta), ahead)
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1
