@@ -53,11 +53,16 @@ def _wait_for(path, text: str, timeout: float) -> None:
 def _fly_and_stall(tmp_path, mission: dict, lockstep: bool, resume: bool, stop_s: float = 3.0):
     mfile = tmp_path / "mission.yaml"
     mfile.write_text(yaml.safe_dump(mission))
+    # Until COM_OF_LOSS_T passes the vehicle flies the last set-point (PX4's rule): at the circle's 0.5 m/s it
+    # coasts v COM_OF_LOSS_T off the paused reference, then brakes (v^2 / 2 MPC_ACC_HOR) into its hold.
+    cfg = tmp_path / "vehicle.yaml"
+    cfg.write_text(yaml.safe_dump({"params": {"COM_OF_LOSS_T": 0.5}}))
     port = free_udp_port()
     err_v, err_c = tmp_path / "vehicle.err", tmp_path / "companion.err"
     vehicle = companion = None
     try:
-        vehicle = _start(["vehicle", "--profile", mission["profile"], "--lockstep" if lockstep else "--realtime",
+        vehicle = _start(["vehicle", "--profile", mission["profile"], "--config", str(cfg),
+                          "--lockstep" if lockstep else "--realtime",
                           "--offboard-url", f"udpout:127.0.0.1:{port}",
                           "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}", "--tlog", str(tmp_path / "v.tlog")],
                          stdout=subprocess.PIPE, stderr=open(err_v, "w"))
@@ -111,6 +116,7 @@ def test_a_lockstep_companion_stopped_3_s_resumes_without_a_stale_set_point(tmp_
     tau = [r[0] for r in rows]
     stop = next(i for i in range(1, len(tau)) if rows[i][1] - rows[i - 1][1] > 2 * T_MS * 1000)
     assert tau[stop] - tau[stop - 1] < 0.02                       # the mission clock paused over the gap
+    # At most 0.5 m/s x 0.5 s + (0.5 m/s)^2 / (2 x 1 m/s^2) = 0.375 m off when the companion takes over again.
     assert max(err_at[stop:]) <= err_at[stop - 1] + 0.5, (err_at[stop - 1], max(err_at[stop:]))
 
 

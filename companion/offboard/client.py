@@ -316,7 +316,7 @@ class OffboardClient:
                     os.sched_yield()          # the core to any other runnable process meanwhile
             if not r:
                 r, _, _ = select.select([port], [], [], 0.05)
-            woke = time.monotonic()
+            woke, t_rx = time.monotonic(), time.perf_counter_ns()    # t_rx: when this turn's datagrams were there
             gap, self._turn_at = woke - self._turn_at, woke
             if gap > STALL_GAP:             # this process did not run meanwhile (stopped, starved)
                 self._timers(woke)          # the watchdog first: feedback lost while stopped is lost
@@ -343,7 +343,6 @@ class OffboardClient:
                 batch.extend(feed(data, addr))
             if not batch:
                 continue
-            t_rx = time.perf_counter_ns()
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
@@ -365,10 +364,12 @@ class OffboardClient:
         """After a stall: read everything queued meanwhile and answer none of it.  Every state in the socket is
         older than the stall, so the vehicle gets no set-point for the past (it would be thrown by one);
         the other messages (modes, acknowledgements) are handled in order, so what the vehicle said last
-        stands.  The next state to arrive is answered as usual."""
+        stands.  The next state to arrive is answered as usual (what a flood leaves after STALL_GAP of reading is
+        the loop's: of a batch it answers the newest state only)."""
         recvfrom, feed = port.recvfrom, self.gate.feed
         dropped = 0
-        while True:
+        until = time.monotonic() + STALL_GAP      # a flood faster than it is read must not hold the loop here
+        while time.monotonic() < until:
             try:
                 data, addr = recvfrom(_UDP_MAX)
             except (BlockingIOError, InterruptedError, OSError):
@@ -505,6 +506,13 @@ class OffboardClient:
             self._release()
 
     def _on_state(self, msg, t_rx: int) -> None:
+        if time.perf_counter_ns() - t_rx > STALL_GAP * 1e9:
+            # Read before this process stalled (stopped between reading its batch and answering): history.  The
+            # watchdog judges the gap first, then the loop drains what queued meanwhile (_drain_backlog).
+            self.stale_states += 1
+            self._timers(time.monotonic())
+            self._turn_at = -math.inf
+            return
         try:
             state = decode_odometry(msg)
         except ValueError:
