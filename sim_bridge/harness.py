@@ -25,7 +25,8 @@ from mavlink_defs import frames
 from mavlink_defs.connection import connect, free_udp_port
 from mavlink_defs.px4 import FORCE_MAGIC, TYPE_MASK_ATTITUDE, custom_mode
 
-__all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE", "child_pids", "udp_ports", "launch_json"]
+__all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE", "child_pids", "udp_ports", "launch_json",
+           "default_sigint"]
 
 READY_RE = re.compile(r"^READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)$")
 
@@ -177,6 +178,13 @@ def _pname(raw) -> str:
     if isinstance(raw, (bytes, bytearray)):
         raw = bytes(raw).decode("ascii", "replace")
     return str(raw).split("\x00")[0]
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that must take Ctrl-C (SIGINT) as a process at a terminal does, also when the
+    runner ignores SIGINT and the child would inherit that (a shell without job control starts its background
+    commands so)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def px4_mode(main: int, sub: int = 0) -> int:

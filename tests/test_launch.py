@@ -25,6 +25,7 @@ from companion.control.schema import to_mapping
 from companion.metrics import LABELS
 from companion.offboard import ROW_NAMES, read_flight_csv
 from sim_bridge.experiment import load_experiment, run_experiment
+from sim_bridge.harness import default_sigint
 from sim_bridge.paper import PAPER_IAE
 from mavlink_defs.connection import connect, free_udp_port as free_port
 from companion.keygen import write_key
@@ -55,7 +56,8 @@ class Launch:
         self.gcs_port = gcs_port or free_port()
         argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--out", str(self.out),
                 "--gcs-url", f"udpout:127.0.0.1:{self.gcs_port}", *args]
-        self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  preexec_fn=default_sigint)    # Ctrl-C reaches it however the suite was started
         self.err: list[str] = []
         self.pids: dict[str, int] = {}
         self.flying = threading.Event()

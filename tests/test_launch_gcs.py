@@ -26,7 +26,7 @@ from mavlink_defs import dialect
 from mavlink_defs.connection import connect, free_udp_port
 from mavlink_defs.px4 import MainMode, custom_mode, decode_custom_mode, mode_from_name
 from mavlink_defs.signing import enable_signing
-from sim_bridge.harness import child_pids, udp_ports
+from sim_bridge.harness import child_pids, default_sigint, udp_ports
 from sim_bridge.launch import add_arguments, plan_from_args
 from sim_bridge.launch.plan import after_takeover_policy
 from sim_bridge.launch.processes import gcs_text, gcs_vehicle_args, start_failure_text, takeover_mode
@@ -72,11 +72,12 @@ class Launch:
                 "--out", str(tmp_path / "runs"), "--gcs-url", gcs_url, *map(str, args)]
         if terminal:       # as at a terminal: stdin and stderr a pseudo-terminal
             master, tty = pty.openpty()
-            self.p = subprocess.Popen(argv, stdin=tty, stdout=subprocess.PIPE, stderr=tty, text=True)
+            self.p = subprocess.Popen(argv, stdin=tty, stdout=subprocess.PIPE, stderr=tty, text=True,
+                                      preexec_fn=default_sigint)
             os.close(tty)
             self.err = open(master, errors="replace")
         else:
-            self.p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            self.p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, preexec_fn=default_sigint,
                                       stderr=subprocess.PIPE, text=True)
             self.err = self.p.stderr
         self.lines: list[str] = []
