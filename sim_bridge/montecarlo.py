@@ -365,8 +365,8 @@ def _client(args):
         except (OSError, TimeoutError, ValueError) as exc:
             raise UsageError(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
     # The nanny sets OMP_NUM_THREADS, OPENBLAS_NUM_THREADS, ... = 1 in this process's environment to spawn its
-    # workers, and leaves them set: every later child (a launch's vehicle and companion) would then design its
-    # GPC on one BLAS thread, whose last bits differ.  The workers have their environment; ours is put back.
+    # workers, and leaves them set: every later child (a launch's vehicle and companion) would inherit them.
+    # The workers have their environment; ours is put back.
     saved = dict(os.environ)
     try:
         cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)

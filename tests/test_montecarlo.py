@@ -259,7 +259,7 @@ def test_local_cluster_gives_the_embedded_results(capsys):
     env = dict(os.environ)
     assert main([*args, "--workers", "2", "--chunk", "5"]) == 0
     # Dask's nanny sets the BLAS thread variables in this process to spawn its workers; they are put back (a
-    # later child would design its GPC on one BLAS thread, whose last bits differ).
+    # later child would inherit them).
     assert dict(os.environ) == env
     cluster = json.loads(capsys.readouterr().out)
     assert main(args) == 0

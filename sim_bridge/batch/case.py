@@ -70,9 +70,8 @@ class Case:
     offset: tuple[float, float, float, float] | None = None   # the start (x, y, z, psi) the reference moves to
     duration: float = 10.0
     criteria: Criteria = field(default_factory=Criteria)
-    # The GPC designs of both loops, made where the case is made and carried with it: a design's gains
-    # come from a least-squares solve whose last bits depend on the BLAS threads of the process that
-    # solves it, and a chaotic transient turns one bit into another flight.
+    # The GPC designs of both loops, made where the case is made and carried with it (a worker need not design
+    # them again; the designs are the same to the last bit on every machine, companion.control.portable).
     gpc_designs: tuple = ()
     # The MAVLink link a launch puts between the loops (model "wire"): float32 ODOMETRY and set-points, the
     # companion's start at the first state and its clock in whole microseconds, the wire's thrust range;
