@@ -12,6 +12,7 @@ processes, real UDP sockets on 127.0.0.1, real pymavlink parsing.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -26,7 +27,7 @@ from mavlink_defs.connection import connect, free_udp_port
 from mavlink_defs.px4 import FORCE_MAGIC, TYPE_MASK_ATTITUDE, custom_mode
 
 __all__ = ["free_udp_port", "VehicleProcess", "Client", "READY_RE", "child_pids", "udp_ports", "launch_json",
-           "default_sigint"]
+           "default_sigint", "mavsdk_autopilot"]
 
 READY_RE = re.compile(r"^READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)$")
 
@@ -178,6 +179,22 @@ def _pname(raw) -> str:
     if isinstance(raw, (bytes, bytearray)):
         raw = bytes(raw).decode("ascii", "replace")
     return str(raw).split("\x00")[0]
+
+
+@contextlib.contextmanager
+def mavsdk_autopilot(port: int, timeout: float = 10.0):
+    """A MAVSDK ground-station instance (the ``mavsdk`` wheel, a test extra) listening on udpin 127.0.0.1:``port``,
+    yielding the first autopilot it finds; destroyed on exit."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = sdk.first_autopilot(timeout)
+        if system is None:
+            raise AssertionError(f"MAVSDK found no autopilot on port {port} within {timeout:g} s")
+        yield system
+    finally:
+        sdk.destroy()
 
 
 def default_sigint() -> None:

@@ -47,30 +47,26 @@ def _cli(argv) -> str:
 
 def designs() -> bytes:
     import numpy as np
-    import yaml
 
+    from companion.config import airframe_layers, resolve_control
     from companion.control.constrained import design_constrained_gpc
     from companion.control.eso import design_eso
     from companion.control.gpc import design_gpc
-    from companion.control.params import ControllerParams
 
-    paper = ControllerParams()
-    loops = [(paper.T, loop.gpc, loop.eso) for loop in (paper.attitude, paper.position)]
-    airframe = yaml.safe_load((pathlib.Path(__file__).parents[1] / "companion/airframes/realistic.yaml").read_text())
-    for name in ("attitude", "position"):
-        g, e = airframe[name]["gpc"], airframe[name]["eso"]
-        loops.append((airframe["T"], argparse.Namespace(**g), argparse.Namespace(**e)))
     parts = []
-    for T, g, e in loops:
-        d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
-        parts.append(d.h.tobytes() + np.array(d.T_poly + (d.P,) + d.Q_poly).tobytes())
-        for disc in ("zoh-current", "euler"):
-            if disc == "zoh-current" or e.omega_o * T < 2:
-                o = design_eso(e.omega_o, e.b0, T, disc)
-                parts.append(np.array([*np.ravel(o.Phi), *o.Gamma, *o.L]).tobytes())
-        if g.Nu <= 60:
-            q = design_constrained_gpc(d, du_max=1.0)
-            parts += [q.M.tobytes(), q.Minv.tobytes(), q.K_y.tobytes(), q.W.tobytes(), q.S.tobytes()]
+    for profile in ("paper", "realistic"):              # the paper's values, and the realistic airframe's design
+        control = resolve_control(airframe_layers(profile))
+        for loop in (control.attitude, control.position):
+            T, g, e = control.T, loop.gpc, loop.eso
+            d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+            parts.append(d.h.tobytes() + d.preview_gains.tobytes() + np.array(d.T_poly + (d.P,) + d.Q_poly).tobytes())
+            for disc in ("zoh-current", "euler"):
+                if disc == "zoh-current" or e.omega_o * T < 2:
+                    o = design_eso(e.omega_o, e.b0, T, disc)
+                    parts.append(np.array([*np.ravel(o.Phi), *o.Gamma, *o.L]).tobytes())
+            if g.Nu <= 60:
+                q = design_constrained_gpc(d, du_max=1.0)
+                parts += [q.M.tobytes(), q.Minv.tobytes(), q.K_y.tobytes(), q.W.tobytes(), q.S.tobytes()]
     return b"".join(parts)
 
 

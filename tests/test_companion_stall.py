@@ -74,14 +74,13 @@ def _fly_and_stall(tmp_path, mission: dict, lockstep: bool, resume: bool, stop_s
         _wait_for(err_c, "mission starts", 30)
         time.sleep(0.6)
         companion.send_signal(signal.SIGSTOP)
-        stopped_at = time.time()
         time.sleep(stop_s)
         companion.send_signal(signal.SIGCONT)
         code = companion.wait(120)
     finally:
         _end(companion)
         _end(vehicle)
-    return code, stopped_at, err_c.read_text()
+    return code, err_c.read_text()
 
 
 def _setpoint_ages(tlog) -> list[int]:
@@ -104,7 +103,7 @@ CIRCLE = {"name": "long-circle", "profile": "paper", "limits": None,     # from 
 
 @pytest.mark.slow
 def test_a_lockstep_companion_stopped_3_s_resumes_without_a_stale_set_point(tmp_path):
-    code, _, err = _fly_and_stall(tmp_path, CIRCLE, lockstep=True, resume=True)
+    code, err = _fly_and_stall(tmp_path, CIRCLE, lockstep=True, resume=True)
     ages = _setpoint_ages(tmp_path / "v.tlog")
     assert ages and max(ages) <= T_MS, sorted(ages)[-10:]          # no answer to a state older than one period
     assert "left unanswered" in err and "feedback back" in err, err[-3000:]
@@ -124,7 +123,7 @@ def test_a_lockstep_companion_stopped_3_s_resumes_without_a_stale_set_point(tmp_
 @pytest.mark.parametrize("resume", [True, False])
 def test_a_real_time_companion_stopped_3_s_never_answers_a_stale_state(tmp_path, resume):
     mission = dict(CIRCLE, segments=[dict(CIRCLE["segments"][0], duration=3.0)])
-    code, _, err = _fly_and_stall(tmp_path, mission, lockstep=False, resume=resume)
+    code, err = _fly_and_stall(tmp_path, mission, lockstep=False, resume=resume)
     ages = _setpoint_ages(tmp_path / "v.tlog")
     assert ages and max(ages) <= 50, sorted(ages)[-10:]           # real time: at most a few periods in flight
     result = json.loads((tmp_path / "companion.json").read_text())

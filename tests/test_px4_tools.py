@@ -13,10 +13,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.harness import Client, VehicleProcess, free_udp_port
+from sim_bridge.harness import Client, VehicleProcess, free_udp_port, mavsdk_autopilot
 
 mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.info import Info  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
@@ -36,8 +35,8 @@ def latlon(north: float, east: float) -> tuple[float, float]:
 
 
 class Tools:
-    def __init__(self, vp, system, sdk, gcs):
-        self.vp, self.system, self.sdk, self.gcs = vp, system, sdk, gcs
+    def __init__(self, vp, system, gcs):
+        self.vp, self.system, self.gcs = vp, system, gcs
         self.action, self.tel, self.mission = Action(system), Telemetry(system), Mission(system)
         self.raw, self.offboard, self.info = MissionRaw(system), Offboard(system), Info(system)
 
@@ -69,15 +68,11 @@ def tools(tmp_path_factory):
     gcs.target = 8
     vp = VehicleProcess(["--profile", "realistic", "--instance", "7", "--config", str(cfg),
                          "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{po}")
-        system = sdk.first_autopilot(10.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        assert gcs.wait("HEARTBEAT", 5) is not None
-        yield Tools(vp, system, sdk, gcs)
+        with mavsdk_autopilot(po) as system:
+            assert gcs.wait("HEARTBEAT", 5) is not None
+            yield Tools(vp, system, gcs)
     finally:
-        sdk.destroy()
         vp.stop()
         gcs.close()
 

@@ -13,10 +13,9 @@ import time
 
 import pytest
 
-from sim_bridge.harness import VehicleProcess, free_udp_port
+from sim_bridge.harness import VehicleProcess, free_udp_port, mavsdk_autopilot
 
 mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
@@ -48,14 +47,10 @@ def drone(tmp_path_factory):
     po = free_udp_port()
     vp = VehicleProcess(["--profile", "realistic", "--instance", "11", "--config", str(cfg),
                          "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{free_udp_port()}"])
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{po}")
-        system = sdk.first_autopilot(10.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        yield Action(system), Telemetry(system), Offboard(system)
+        with mavsdk_autopilot(po) as system:
+            yield Action(system), Telemetry(system), Offboard(system)
     finally:
-        sdk.destroy()
         vp.stop()
 
 

@@ -72,7 +72,6 @@ class BatchDynamics:
         self._M_nom = allocation_matrix(nominal)
         self._M_nom_inv = portable.inv(self._M_nom)
         self._M_true_cols = _true_allocation(true)                                   # (4, 4, N)
-        self._M_true = np.ascontiguousarray(self._M_true_cols.transpose(2, 0, 1))      # (N, 4, 4)
         zero = np.all(pa == 0.0, axis=0)
         self._identity = zero if voltage_limits is None else np.zeros(n, bool)
         self._all_identity = bool(self._identity.all())
@@ -123,9 +122,9 @@ class BatchDynamics:
         if self.voltage_limits is not None:
             V = self._mix_with_priority(U)
         else:
-            V = _gemv(Minv, U)
+            V = portable.matvec(Minv, U)
         self.V = V
-        return np.where(self._identity, U, _gemv(self._M_true, V, self._M_true_cols))
+        return np.where(self._identity, U, portable.matvec(self._M_true_cols, V))
 
     def _mix_with_priority(self, U):
         lo, hi = self.voltage_limits
@@ -152,8 +151,8 @@ class BatchDynamics:
 
     def nominal_inputs_from_voltages(self, U_applied):
         """The commanded-frame U the (clipped) voltages correspond to (the vehicle's ESO feedback)."""
-        V = _gemv(self._M_nom_inv, U_applied) if self.V is None else self.V
-        return _gemv(self._M_nom, V)
+        V = portable.matvec(self._M_nom_inv, U_applied) if self.V is None else self.V
+        return portable.matvec(self._M_nom, V)
 
     # ---------------------------------------------------------------- eq. (1) by RK4 over one period
     def _plan(self):
@@ -282,13 +281,6 @@ class BatchDynamics:
         d1, d2, d3 = paper_disturbance(t)
         g = self._dgain
         return np.array([[d1 * g], [d2 * g], [d3 * g]])
-
-
-def _gemv(M: np.ndarray, U: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
-    """M (4, 4), or per vehicle (N, 4, 4) with ``cols`` its (4, 4, N) copy, times each column of U (4, N):
-    the product the scalar code's :func:`companion.control.portable.matvec` computes, to the last bit
-    (the same order of sums, element by element)."""
-    return portable.matvec(M if cols is None else cols, U)
 
 
 class BatchNoise:

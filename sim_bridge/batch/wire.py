@@ -51,19 +51,15 @@ def quaternion_to_euler(q):
     return roll, pitch, yaw
 
 
-def _shift(a, r):
-    return a + _TAU * np.rint((r - a) / _TAU)
-
-
 def wrap_near(angle, ref):
     """:func:`mavlink_defs.frames.wrap_near`: ``angle`` + 2 pi k closest to ``ref``."""
-    return angle + 2 * math.pi * np.rint((ref - angle) / (2 * math.pi))
+    return angle + _TAU * np.rint((ref - angle) / _TAU)
 
 
 def nearest_euler(phi, theta, psi, r1, r2, r3):
     """:func:`mavlink_defs.frames.nearest_euler` element by element."""
-    a1, a2, a3 = _shift(phi, r1), _shift(theta, r2), _shift(psi, r3)
-    b1, b2, b3 = _shift(phi + math.pi, r1), _shift(math.pi - theta, r2), _shift(psi + math.pi, r3)
+    a1, a2, a3 = wrap_near(phi, r1), wrap_near(theta, r2), wrap_near(psi, r3)
+    b1, b2, b3 = wrap_near(phi + math.pi, r1), wrap_near(math.pi - theta, r2), wrap_near(psi + math.pi, r3)
     d1, d2, d3, e1, e2, e3 = b1 - r1, b2 - r2, b3 - r3, a1 - r1, a2 - r2, a3 - r3
     take_b = d1 * d1 + d2 * d2 + d3 * d3 < e1 * e1 + e2 * e2 + e3 * e3
     return np.where(take_b, b1, a1), np.where(take_b, b2, a2), np.where(take_b, b3, a3)
