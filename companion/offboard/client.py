@@ -343,6 +343,12 @@ class OffboardClient:
                 batch.extend(feed(data, addr))
             if not batch:
                 continue
+            if time.monotonic() - woke > STALL_GAP:
+                # Stopped while this turn read: what it read after the stop is the backlog.  The watchdog judges
+                # the gap before any of it is handled (a failsafe mode change in it is the vehicle answering the
+                # lost feedback, not another client); its states are refused by _on_state, the rest of the
+                # backlog is drained next turn (whose gap includes the stop).
+                self._timers(time.monotonic())
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
