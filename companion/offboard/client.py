@@ -62,6 +62,7 @@ HOLD_FOR_ACK = 0.5
 # s between two turns of the loop (each waits at most 50 ms) beyond which this process was not running: what
 # queued meanwhile is history, drained unanswered (_drain_backlog).
 STALL_GAP = 0.25
+_ASK_MAX = 8          # addresses asked for a HEARTBEAT before the vehicle is found (_ask_heartbeat)
 
 
 class _Stop(Exception):
@@ -122,6 +123,7 @@ class OffboardClient:
         self._lockstep_gap = 0.5 * params.T
         self._answered_at = 0.0            # perf_counter of the last answer sent
         self._rx_addr = None
+        self._asked: set = set()          # addresses asked for their HEARTBEAT before the vehicle was found
         self.vehicle_type = None
         self.hover: float | None = None
         self.control: ControlStep | None = None
@@ -340,7 +342,10 @@ class OffboardClient:
                     self.foreign += 1
                     continue
                 self._rx_addr = addr
-                batch.extend(feed(data, addr))
+                got = feed(data, addr)
+                if self.target is None and got:
+                    self._ask_heartbeat(got, addr)
+                batch.extend(got)
             if not batch:
                 continue
             if time.monotonic() - woke > STALL_GAP:
@@ -365,6 +370,28 @@ class OffboardClient:
                 self._handle(msg, t_rx)
             if self.tlog is not None:
                 self.tlog.commit()     # after the answer: the vehicle integrates meanwhile
+
+    def _ask_heartbeat(self, msgs, addr) -> None:
+        """Before the vehicle is found: an autopilot's stream (PX4 streams on an onboard link from boot) is answered
+        with MAV_CMD_REQUEST_MESSAGE for its HEARTBEAT, so the companion does not wait up to a second for the 1 Hz
+        one.  Asked once per address, of at most a few addresses (a flood of strangers gets no answers)."""
+        if addr in self._asked or len(self._asked) >= _ASK_MAX:
+            return
+        m = next((m for m in msgs if m.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+                  and m.get_msgId() != mavlink.MAVLINK_MSG_ID_HEARTBEAT), None)
+        if m is None:
+            return
+        self._asked.add(addr)
+        conn = self.conn
+        if not hasattr(conn, "clients"):
+            return
+        saved = conn.clients, conn.clients_last_alive
+        conn.clients, conn.clients_last_alive = {addr}, {addr: time.time()}    # this one datagram to that address
+        try:
+            self.mav.command_long_send(m.get_srcSystem(), m.get_srcComponent(), mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0)
+        finally:
+            conn.clients, conn.clients_last_alive = saved
 
     def _drain_backlog(self, port, gap: float) -> None:
         """After a stall: read everything queued meanwhile and answer none of it.  Every state in the socket is

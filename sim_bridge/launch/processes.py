@@ -356,11 +356,20 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
         out.vehicle_pid = vehicle.pid
         status.event(f"launch: vehicle pid {vehicle.pid} ({plan.profile}, "
                      f"{'real time' if plan.realtime else 'lockstep'}), {gcs_text(plan.gcs_url, plan.instance)}")
+        # Both start at once (each spends most of its start importing): the companion waits for the vehicle's
+        # first message on its port, whichever is ready first.
+        companion = ChildProcess("companion", out.companion_argv, run_dir / files.companion_log,
+                                 on_companion_out, status.event)
+        out.companion_pid = companion.pid
+        status.event(f"launch: companion pid {companion.pid}")
         ready_deadline = time.monotonic() + min(READY_TIMEOUT, plan.timeout)
         while not ready.wait(0.05):
             if vehicle.poll() is not None or time.monotonic() > ready_deadline:
                 break
         if not ready.is_set():
+            out.companion_exit = companion.stop()
+            companion.close()
+            companion = None
             rc = vehicle.stop()
             last = next((ln for ln in reversed(vehicle_err) if ln.strip()), "")
             why = start_failure_text(last, plan.gcs_url, plan.instance)
@@ -369,10 +378,6 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
         else:
             out.vehicle_ready = time.time()
             status.event(f"launch: {ready_line[0]}")
-            companion = ChildProcess("companion", out.companion_argv, run_dir / files.companion_log,
-                                     on_companion_out, status.event)
-            out.companion_pid = companion.pid
-            status.event(f"launch: companion pid {companion.pid}")
             while companion.poll() is None:
                 vrc = vehicle.poll()
                 if vrc is not None:
