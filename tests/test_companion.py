@@ -271,6 +271,47 @@ def test_vehicle_that_is_not_a_multicopter(capsys):
     _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
 
 
+def test_an_autopilot_that_streams_is_asked_for_its_heartbeat_once(capsys):
+    """PX4 streams on an onboard link from boot; its HEARTBEAT is 1 Hz.  This stand-in never sends one on its own:
+    the companion finds it only by asking (MAV_CMD_REQUEST_MESSAGE), and asks once."""
+    port = _free_port()
+    stop = threading.Event()
+    requests = []
+
+    def autopilot():
+        enc = MOD.MAVLink(None, 1, 1)
+        gate = InboundGate(1, 1, module=MOD)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(0.02)
+        try:
+            while not stop.is_set():
+                s.sendto(bytes(MOD.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(enc)),
+                         ("127.0.0.1", port))
+                try:
+                    data, addr = s.recvfrom(2048)
+                except socket.timeout:
+                    continue
+                for m in gate.feed(data, addr):
+                    if m.get_type() == "COMMAND_LONG" and m.command == MOD.MAV_CMD_REQUEST_MESSAGE:
+                        requests.append((m.target_system, m.target_component, int(m.param1)))
+                        s.sendto(bytes(MOD.MAVLink_heartbeat_message(1, 12, 1, 0, 3, 3).pack(enc)), addr)
+        finally:
+            s.close()
+
+    th = threading.Thread(target=autopilot, daemon=True)
+    th.start()
+    t0 = time.monotonic()
+    try:
+        code = cli.main(["companion", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "setpoint",
+                         "--heartbeat-timeout", "5"])
+    finally:
+        stop.set()
+        th.join(2)
+    assert time.monotonic() - t0 < 4.0
+    _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
+    assert requests == [(1, 1, MOD.MAVLINK_MSG_ID_HEARTBEAT)], requests
+
+
 @pytest.mark.parametrize("flag", ["--tlog", "--csv", "--result"])
 def test_unwritable_output_path_is_bad_input_before_any_socket(tmp_path, flag):
     import subprocess
