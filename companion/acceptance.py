@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 from companion.control.schema import field
 
-__all__ = ["Acceptance", "DEFAULTS", "Outcome", "SegmentMonitor", "evaluate", "CRITERIA", "DIVERGED"]
+__all__ = ["Acceptance", "DEFAULTS", "Outcome", "SegmentMonitor", "evaluate", "failed_criteria", "CRITERIA", "DIVERGED"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,22 @@ class Outcome:
         return f"{self.criterion}: {self.measured:.4g} {'<=' if self.passed else '>'} {self.limit:.4g}" \
             if self.criterion != "clearance" else \
             f"clearance: {self.measured:.4g} {'>=' if self.passed else '<'} {self.limit:.4g} m"
+
+
+def failed_criteria(outcomes, segments: int | None = None) -> list[str]:
+    """Every criterion a flight missed, in order, as ``segment i/n type: name measured > limit`` (clearance:
+    ``<``), from the per-segment outcomes a flight reports (``{"segment", "type", "criteria": {name: {"limit",
+    "measured", "passed"}}}``, as in companion.json and summary.json); ``segments``: n (default: how many are
+    listed)."""
+    n = len(outcomes) if segments is None else segments
+    out = []
+    for o in outcomes:
+        for name, c in (o.get("criteria") or {}).items():
+            if not c.get("passed", True):
+                rel = "<" if name == "clearance" else ">"
+                out.append(f"segment {o.get('segment')}/{n} {o.get('type')}: {name} {c['measured']:.4g} {rel} "
+                           f"{c['limit']:.4g}")
+    return out
 
 
 class SegmentMonitor:

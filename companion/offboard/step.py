@@ -24,7 +24,7 @@ from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
 from companion.control.shaping import ReferenceShaper
 from companion.metrics import AXES
 from companion.flightplan import FlightPlan
-from companion.acceptance import SegmentMonitor, evaluate
+from companion.acceptance import SegmentMonitor, evaluate, failed_criteria
 from companion.mission import Land, Pose, Takeoff, Timeline, acceptance, segment_type
 from companion.offboard.record import flight_metrics
 from mavlink_defs.frames import (wrap_near, ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
@@ -415,13 +415,8 @@ class ControlStep:
     def failure(self) -> str:
         """The first failed criterion of the flight as a sentence; "" when every segment passed."""
         self.commit()
-        for out in self.outcomes:
-            for name, c in out["criteria"].items():
-                if not c["passed"]:
-                    rel = "<" if name == "clearance" else ">"
-                    return (f"segment {out['segment']}/{len(self.mission.segments)} {out['type']}: {name} "
-                            f"{c['measured']:.4g} {rel} {c['limit']:.4g}")
-        return ""
+        failed = failed_criteria(self.outcomes, len(self.mission.segments))
+        return failed[0] if failed else ""
 
     def metrics(self) -> dict:
         """IAE per axis (eq. (49), rectangle rule as the in-process runner), peak |error|, time flown."""

@@ -1,0 +1,127 @@
+"""``adrc-sitl test``: every shipped mission as a test case, two at once, a JUnit report read by a real JUnit
+consumer's parser (junitparser); bad input one line, exit 2, nothing flown; the ``sitl`` pytest fixture of the
+package's plugin, through the example file that ships in examples/."""
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+from junitparser import Failure, JUnitXml
+
+from companion import cli
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MISSIONS = ROOT / "companion" / "missions"
+EXAMPLES = ROOT / "examples"
+# Shipped missions that no law flies (README, "The paper's experiments on the realistic airframe": eq. (50)'s
+# disturbance is beyond the realistic airframe's authority).
+BEYOND_AUTHORITY = {"realistic-circle", "realistic-disturbance"}
+
+
+def _impossible_hover(tmp_path) -> pathlib.Path:
+    """The example hover mission with a hold criterion no flight meets (1 nm)."""
+    m = yaml.safe_load((EXAMPLES / "hover.yaml").read_text())
+    m["name"] = "impossible-hover"
+    m["segments"][1]["accept"]["settle_error"] = 1e-9
+    p = tmp_path / "impossible-hover.yaml"
+    p.write_text(yaml.safe_dump(m))
+    return p
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("missiontest")
+    report = tmp / "report.xml"
+    p = subprocess.run([sys.executable, "-m", "companion.cli", "test", str(MISSIONS), str(_impossible_hover(tmp)),
+                        "--jobs", "2", "--junit", str(report), "--json", "--out", str(tmp / "runs")],
+                       capture_output=True, text=True, timeout=600)
+    return p, json.loads(p.stdout), JUnitXml.fromfile(str(report))
+
+
+@pytest.mark.slow
+def test_every_shipped_mission_is_a_case_with_its_verdict(shipped):
+    p, doc, _ = shipped
+    names = [c["name"] for c in doc["cases"]]
+    shipped_names = sorted(yaml.safe_load(f.read_text())["name"] for f in MISSIONS.glob("*.yaml"))
+    assert sorted(names[:-1]) == shipped_names and names[-1] == "impossible-hover"
+    assert p.returncode == 1, p.stderr[-2000:]                       # a case failed
+    for c in doc["cases"]:
+        expected = c["name"] not in BEYOND_AUTHORITY | {"impossible-hover"}
+        assert c["passed"] == expected, c
+        assert pathlib.Path(c["run_dir"], "summary.json").exists()
+        if not c["passed"]:
+            assert c["failed"] or c["exit_code"] != 0
+    impossible = doc["cases"][-1]
+    assert impossible["exit_code"] == 1 and impossible["failed"][0].startswith("segment 2/3 hold: settle_error ")
+    assert doc["passed"] == len(names) - 3 and doc["jobs"] == 2
+    assert pathlib.Path(doc["run_dir"], "results.json").exists()
+
+
+@pytest.mark.slow
+def test_the_junit_report_lists_each_case_and_why_it_failed(shipped):
+    _, doc, xml = shipped
+    cases = [c for suite in xml for c in suite]
+    assert [c.name for c in cases] == [c["name"] for c in doc["cases"]]
+    for case, c in zip(cases, doc["cases"]):
+        failures = [r for r in case.result if isinstance(r, Failure)]
+        assert bool(failures) == (not c["passed"]), case.name
+        assert case.time == pytest.approx(c["wall_s"], abs=1e-3)
+        if failures:
+            assert failures[0].message == ("; ".join(c["failed"]) or c["outcome"])
+            assert "companion.log" in failures[0].text and "vehicle.log" in failures[0].text
+    assert "settle_error" in [r for r in cases[-1].result if isinstance(r, Failure)][0].message
+    suite = next(iter(xml))
+    assert suite.tests == len(cases) and suite.failures == len(cases) - doc["passed"]
+
+
+def _one_line(capsys, code, *words):
+    out = capsys.readouterr()
+    lines = [ln for ln in out.err.splitlines() if ln.startswith("adrc-sitl test: error:")]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in out.err, out.err
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_bad_input_is_one_line_exit_2_and_flies_nothing(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("segments: [\n")
+    unknown = tmp_path / "unknown.yaml"
+    unknown.write_text(yaml.safe_dump({"name": "u", "profile": "moon", "segments": [{"type": "hold"}]}))
+    cases = [([str(tmp_path / "nowhere.yaml")], "nowhere.yaml"), ([str(empty)], "no *.yaml"),
+             ([str(MISSIONS / "setpoint.yaml"), str(broken)], "broken.yaml"),
+             ([str(unknown)], "moon"),
+             ([str(MISSIONS / "setpoint.yaml"), "--jobs", "0"], "--jobs"),
+             ([str(MISSIONS / "setpoint.yaml"), "--junit", str(tmp_path / "no" / "dir" / "r.xml")], "--junit")]
+    for argv, word in cases:
+        _one_line(capsys, cli.main(["test", *argv, "--out", str(runs)]), word)
+    assert not runs.exists()                  # nothing flown: every case's inputs are checked first
+
+
+def _pytest(path: pathlib.Path, cwd: pathlib.Path) -> subprocess.CompletedProcess:
+    # The user's own suite: none of this project's pytest options (its two workers); the plugin comes from the
+    # installed package's entry point.
+    return subprocess.run([sys.executable, "-m", "pytest", str(path), "-o", "addopts=", "-p", "no:cacheprovider",
+                           "-p", "no:xdist", "--rootdir", str(cwd), "-c", str(cwd / "pytest.ini")],
+                          capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.slow
+def test_the_example_passes_and_an_impossible_criterion_fails_by_name(tmp_path):
+    (tmp_path / "pytest.ini").write_text("[pytest]\n")
+    ok = _pytest(EXAMPLES / "test_hover_mission.py", tmp_path)
+    assert ok.returncode == 0 and "2 passed" in ok.stdout, ok.stdout[-3000:] + ok.stderr[-2000:]
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy(EXAMPLES / "test_hover_mission.py", copy)
+    shutil.copy(_impossible_hover(tmp_path), copy / "hover.yaml")
+    bad = _pytest(copy / "test_hover_mission.py", tmp_path)
+    assert bad.returncode == 1 and "1 failed, 1 passed" in bad.stdout, bad.stdout[-3000:]
+    assert "AssertionError: segment 2/3 hold: settle_error " in bad.stdout, bad.stdout[-3000:]
