@@ -171,6 +171,8 @@ def _raise_stop(signum, frame):
 
 
 def run(args) -> int:
+    from companion.design_cache import enable
+    enable()                            # the attitude loop's design from the per-user store, if there
     server = build_server(args)
     old = {s: signal.signal(s, _raise_stop) for s in (signal.SIGTERM, signal.SIGINT)}
     try:

@@ -15,3 +15,19 @@ def pytest_xdist_auto_num_workers(config):
     except AttributeError:          # not on Linux
         cpus = os.cpu_count() or 1
     return max(1, min(WORKERS, cpus))
+
+
+def pytest_configure(config):
+    """The launches' design store (companion.design_cache) in a folder of this run, not the user's own cache; the
+    workers inherit it from the controller."""
+    import tempfile
+    from companion.design_cache import ENV
+    if ENV not in os.environ and not hasattr(config, "workerinput"):
+        os.environ[ENV] = config._design_cache = tempfile.mkdtemp(prefix="adrc-sitl-designs-")
+
+
+def pytest_unconfigure(config):
+    import shutil
+    folder = getattr(config, "_design_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)

@@ -33,6 +33,7 @@ def _fingerprint(setting: dict, parts: str, cwd) -> dict:
     env = {k: v for k, v in os.environ.items()
            if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "NPY_DISABLE_CPU_FEATURES", "OMP_NUM_THREADS")}
     env.update(setting)
+    env["ADRC_SITL_CACHE"] = "off"        # each setting designs for itself (the launches included)
     out = subprocess.run([sys.executable, str(HERE / "fingerprint.py"), "--parts", parts], env=env, cwd=cwd,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, f"{setting}: {out.stderr[-2000:]}"

@@ -34,9 +34,15 @@ __all__ = [
 GRAVITY = 9.8  # Table 1
 
 
+DESIGN_STORE = None     # a store of designs across processes (companion.design_cache.enable); None: none
+
+
 @functools.lru_cache(maxsize=64)
 def cached_gpc_design(T: float, N: int, Nu: int, lam: float, alpha: float) -> GPCDesign:
-    """:func:`design_gpc` for the double integrator, memoized (designs are immutable)."""
+    """:func:`design_gpc` for the double integrator, memoized (designs are immutable), and read from the
+    process's design store when one is enabled (the vehicle's and the companion's)."""
+    if DESIGN_STORE is not None:
+        return DESIGN_STORE.gpc(T, N, Nu, lam, alpha, design_gpc)
     return design_gpc(T, N, Nu, lam, alpha)
 
 

@@ -72,7 +72,9 @@ def open_link(url: str):
 
 
 def run(args) -> int:
+    from companion.design_cache import enable
     from mavlink_defs.connection import EndpointError, parse_url
+    enable()                            # the position loop's design from the per-user store, if there
     from companion.cli import UsageError
     from companion.cli import positive
     opts = ClientOptions(heartbeat_timeout=positive(args.heartbeat_timeout, "--heartbeat-timeout"),

@@ -21,7 +21,7 @@ import tempfile
 
 from sim_bridge.bench import median_time, percentile
 
-__all__ = ["run", "bench_lockstep", "bench_realtime", "answer_latencies"]
+__all__ = ["run", "bench_lockstep", "bench_command", "bench_realtime", "answer_latencies"]
 
 
 def _args(mission: str, out: str, realtime: bool) -> argparse.Namespace:
@@ -104,6 +104,54 @@ def bench_realtime(repeat: int = 1) -> dict:
             "meets_target": p99 <= 2000.0, "runs": repeat}
 
 
+def _command(root: str, store: str) -> tuple[float, float]:
+    """One ``adrc-sitl launch --mission setpoint --no-plots --gcs-url none`` as a user types it: (wall s from the
+    command to its exit, start-up s: to the first mission step, from the summary)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+    env = dict(os.environ, ADRC_SITL_CACHE=store)
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "companion.cli", "launch", "--mission", "setpoint", "--no-plots",
+                        "--gcs-url", "none", "--json", "--out", root], capture_output=True, text=True, env=env,
+                       timeout=120)
+    wall = time.perf_counter() - t0
+    s = json.loads(p.stdout) if p.returncode == 0 else None
+    if s is None or not s["completed"]:
+        raise RuntimeError(f"set-point launch failed: {p.stderr[-500:]}")
+    # The summary's clock starts once launch has imported itself: add that to the start-up a user waits.
+    start = s["timing"]["startup_s"] + (wall - s["timing"]["total_wall_s"])
+    return wall, start
+
+
+def bench_command(repeat: int = 5) -> dict:
+    """The whole command, median of ``repeat`` runs from a warm design store (every design read back), and of as
+    many from a cold one (each run designs and stores); target 1.0 s, start-up 0.5 s."""
+    import shutil
+    warm, warm_start, cold, cold_start = [], [], [], []
+    with tempfile.TemporaryDirectory() as root:
+        store = str(pathlib.Path(root) / "designs")
+        _command(root, store)                      # fills the store
+        for _ in range(repeat):
+            w, st = _command(root, store)
+            warm.append(w)
+            warm_start.append(st)
+            shutil.rmtree(store, ignore_errors=True)
+            w, st = _command(root, store)
+            cold.append(w)
+            cold_start.append(st)
+    wall = statistics.median(warm)
+    start = statistics.median(warm_start)
+    return {"wall_s": wall, "startup_s": start, "cold_wall_s": statistics.median(cold),
+            "cold_startup_s": statistics.median(cold_start), "target_s": 1.0, "target_startup_s": 0.5,
+            "meets_target": wall <= 1.0 and start <= 0.5, "runs": repeat}
+
+
 def run(repeat: int = 5) -> dict:
-    """The ``launch`` suite of ``adrc-sitl bench``: lockstep runs capped at 5, one 10 s real-time run."""
-    return {"lockstep_setpoint_10s": bench_lockstep(max(1, min(repeat, 5))), "realtime_setpoint": bench_realtime(1)}
+    """The ``launch`` suite of ``adrc-sitl bench``: lockstep runs capped at 5 (in this process, and as the
+    command a user types), one 10 s real-time run."""
+    n = max(1, min(repeat, 5))
+    return {"lockstep_setpoint_10s": bench_lockstep(n), "command_setpoint_10s": bench_command(n),
+            "realtime_setpoint": bench_realtime(1)}
