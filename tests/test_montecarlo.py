@@ -197,10 +197,20 @@ def test_progress_bar_draws_in_place():
     assert s.getvalue().count("\r") == 2 and s.getvalue().endswith("\n") and "1000/1000 vehicles" in s.getvalue()
 
 
-def _start(cmd, pattern: str, procs: list, timeout: float = 30.0) -> str:
-    """Start ``cmd`` (kept in ``procs`` to be ended by PID) and wait for ``pattern`` in its stderr."""
+def _spawn(cmd, procs: list) -> subprocess.Popen:
+    """Start ``cmd``, kept in ``procs`` to be ended by PID."""
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     procs.append(p)
+    return p
+
+
+def _start(cmd, pattern: str, procs: list, timeout: float = 30.0) -> str:
+    """Start ``cmd`` (kept in ``procs`` to be ended by PID) and wait for ``pattern`` in its stderr."""
+    return _wait_for(_spawn(cmd, procs), cmd, pattern, timeout)
+
+
+def _wait_for(p: subprocess.Popen, cmd, pattern: str, timeout: float = 30.0) -> str:
+    """The first group of ``pattern`` in ``p``'s stderr."""
     deadline = time.monotonic() + timeout
     seen = []
     while time.monotonic() < deadline:
@@ -231,10 +241,12 @@ def test_scheduler_with_two_workers_gives_the_embedded_results(tmp_path, capsys)
         address = _start([env_python, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
                           "--no-dashboard"], r"Scheduler at:\s+(tcp://\S+)", procs)
         _drain(procs[0])
-        for _ in range(2):
-            _start([env_python, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
-                    "--no-dashboard", "--host", "127.0.0.1"], r"(Registered to)", procs)
-            _drain(procs[-1])
+        worker = [env_python, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
+                  "--no-dashboard", "--host", "127.0.0.1"]
+        workers = [_spawn(worker, procs) for _ in range(2)]          # both start at once
+        for w in workers:
+            _wait_for(w, worker, r"(Registered to)")
+            _drain(w)
         assert main([*args, "--scheduler", address]) == 0
         remote = json.loads(capsys.readouterr().out)
     finally:
