@@ -31,16 +31,3 @@ def pytest_unconfigure(config):
     folder = getattr(config, "_design_cache", None)
     if folder:
         shutil.rmtree(folder, ignore_errors=True)
-
-
-# The longest files, longest first (seconds of one serial run on a 2-core machine, --durations): each worker takes
-# whole files in collection order, and a long file started last leaves the other worker idle at the end.  Files
-# not listed follow in their usual order.
-LONGEST = ("test_launch.py", "test_montecarlo.py", "test_airframes.py", "test_missiontest.py", "test_signing.py",
-           "test_readme_differences.py", "test_netem.py", "test_px4_tools.py", "test_machine_independence.py",
-           "test_companion_stall.py", "test_fuzz.py", "test_launch_gcs.py")
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(LONGEST)}
-    items.sort(key=lambda it: rank.get(it.path.name, len(LONGEST)))     # stable: each file's own order kept
