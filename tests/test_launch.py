@@ -190,50 +190,10 @@ def test_setpoint_lockstep_equals_in_process_and_run_folder(launch):
         assert str(d / "plan.yaml") in s["processes"][side]["argv"]
 
 
-@pytest.mark.parametrize("name, bounds", [
-    ("disturbance", {"x": 0.55, "y": 0.55, "z": 0.55, "psi": 0.10}),
-    ("circle", {"x": 3.0, "y": 3.0, "z": 0.6, "psi": 0.10}),
-])
-def test_paper_experiments_over_mavlink(launch, name, bounds):
-    r = launch("--mission", name)
-    assert r.wait() == 0, r.stderr()
-    s = r.summary()
-    assert s["completed"] and s["experiment"] == name
-    ref = run_experiment(load_experiment(name), "adrc-gpc").iae
-    for a, b in bounds.items():
-        assert s["iae"][a] < b, (a, s["iae"][a])
-        # Same loop, same vehicle conditions, same noise draw; the IAE is on the vehicle's ground truth, so
-        # it matches the in-process runner up to float32 on the wire.
-        assert s["iae"][a] == pytest.approx(ref[a], rel=1e-2), (a, s["iae"][a], ref[a])
-        # The estimate (ODOMETRY) carries the measurement noise, held 0.1 s as Simulink's block holds it.
-        assert 0 < abs(s["iae_estimate"][a] - s["iae"][a]) < 0.01, (a, s["iae_estimate"][a], s["iae"][a])
-    # Held that long the noise is inside the loops' bandwidth and the yaw loop follows it: its error on the
-    # estimate is the smaller (about 0.015 against 0.022 rad s on the truth).
-    assert s["iae_estimate"]["psi"] < 0.8 * s["iae"]["psi"]
-    assert "ground truth" in s["iae_source"]
-    assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
-    cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]
-    exp = load_experiment(name).conditions
-    assert cond["disturbance"]["kind"] == "paper" and cond["perturbation"]["m"] == exp.perturbation.m
-    assert cond["noise"]["position_power"] == exp.noise.position_power and cond["seed"] == exp.seed == s["seed"]
-
-
-def test_realistic_takeoff_square_land(launch, tmp_path):
-    """The realistic airframe's design flies the square to every criterion over the wire (ADRC-GPC, nothing
-    overridden); the paper's laws (attitude lambda 1e-4) limit-cycle against the airframe's limits and the
-    run says so (exit 1, the criterion named), though it lands and disarms."""
-    r = launch("--mission", "square")
-    assert r.wait() == 0, r.stderr()
-    s = r.summary()
-    assert s["completed"] and s["profile"] == "realistic" and s["controller"] == "adrc-gpc"
-    assert [seg["type"] for seg in s["segments"]] == ["takeoff", "waypoints", "yaw", "land"]
-    assert all(seg["passed"] for seg in s["segments"]), s["segments"]
-    hold = s["segments"][1]["criteria"]
-    assert hold["settle_error"]["limit"] == 0.05 and hold["tilt_pp"]["limit"] == 0.02
-    for a in ("x", "y", "z"):
-        assert s["iae"][a] < 4.0 and s["peak_error"][a] < 0.6, (a, s["iae"][a], s["peak_error"][a])
-    assert s["time_in_offboard"] > 25.0
-    assert "landed at" in r.stderr()
+def test_the_papers_laws_limit_cycle_on_the_realistic_square(launch, tmp_path):
+    """The paper's laws (attitude lambda 1e-4) limit-cycle against the realistic airframe's limits and the run
+    says so (exit 1, the criterion named), though it lands and disarms.  (The airframe's own design flies the
+    square to every criterion: tests/test_missiontest.py, which flies each shipped mission once.)"""
     paper = tmp_path / "paper.yaml"
     paper.write_text(yaml.safe_dump(to_mapping(replace(ControllerParams(), attitude=replace(
         ControllerParams().attitude, gpc=replace(ControllerParams().attitude.gpc, lam=1e-4))))))

@@ -79,6 +79,61 @@ def test_the_junit_report_lists_each_case_and_why_it_failed(shipped):
     assert suite.tests == len(cases) and suite.failures == len(cases) - doc["passed"]
 
 
+# --------------------------------------------------------------------------- the shipped missions' flights
+# Each shipped mission is flown once, by the runner (as launch flies it); what its flight must show is checked
+# here on its run folder.
+
+def _case(shipped, name: str) -> tuple[dict, str]:
+    _, doc, _ = shipped
+    c = next(c for c in doc["cases"] if c["name"] == name)
+    d = pathlib.Path(c["run_dir"])
+    return json.loads((d / "summary.json").read_text()), (d / "companion.log").read_text()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, bounds", [
+    ("disturbance", {"x": 0.55, "y": 0.55, "z": 0.55, "psi": 0.10}),
+    ("circle", {"x": 3.0, "y": 3.0, "z": 0.6, "psi": 0.10}),
+])
+def test_paper_experiments_over_mavlink(shipped, name, bounds):
+    from sim_bridge.experiment import load_experiment, run_experiment
+    s, _ = _case(shipped, name)
+    assert s["completed"] and s["experiment"] == name
+    ref = run_experiment(load_experiment(name), "adrc-gpc").iae
+    for a, b in bounds.items():
+        assert s["iae"][a] < b, (a, s["iae"][a])
+        # Same loop, same vehicle conditions, same noise draw; the IAE is on the vehicle's ground truth, so
+        # it matches the in-process runner up to float32 on the wire.
+        assert s["iae"][a] == pytest.approx(ref[a], rel=1e-2), (a, s["iae"][a], ref[a])
+        # The estimate (ODOMETRY) carries the measurement noise, held 0.1 s as Simulink's block holds it.
+        assert 0 < abs(s["iae_estimate"][a] - s["iae"][a]) < 0.01, (a, s["iae_estimate"][a], s["iae"][a])
+    # Held that long the noise is inside the loops' bandwidth and the yaw loop follows it: its error on the
+    # estimate is the smaller (about 0.015 against 0.022 rad s on the truth).
+    assert s["iae_estimate"]["psi"] < 0.8 * s["iae"]["psi"]
+    assert "ground truth" in s["iae_source"]
+    assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
+    cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]
+    exp = load_experiment(name).conditions
+    assert cond["disturbance"]["kind"] == "paper" and cond["perturbation"]["m"] == exp.perturbation.m
+    assert cond["noise"]["position_power"] == exp.noise.position_power and cond["seed"] == exp.seed == s["seed"]
+
+
+@pytest.mark.slow
+def test_realistic_takeoff_square_land(shipped):
+    """The realistic airframe's design flies the square to every criterion over the wire (ADRC-GPC, nothing
+    overridden)."""
+    s, log = _case(shipped, "square")
+    assert s["completed"] and s["profile"] == "realistic" and s["controller"] == "adrc-gpc"
+    assert [seg["type"] for seg in s["segments"]] == ["takeoff", "waypoints", "yaw", "land"]
+    assert all(seg["passed"] for seg in s["segments"]), s["segments"]
+    hold = s["segments"][1]["criteria"]
+    assert hold["settle_error"]["limit"] == 0.05 and hold["tilt_pp"]["limit"] == 0.02
+    for a in ("x", "y", "z"):
+        assert s["iae"][a] < 4.0 and s["peak_error"][a] < 0.6, (a, s["iae"][a], s["peak_error"][a])
+    assert s["time_in_offboard"] > 25.0
+    assert "landed at" in log
+
+
 def _one_line(capsys, code, *words):
     out = capsys.readouterr()
     lines = [ln for ln in out.err.splitlines() if ln.startswith("adrc-sitl test: error:")]
