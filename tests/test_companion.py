@@ -260,15 +260,20 @@ def test_vehicle_that_is_not_a_multicopter(capsys):
         finally:
             s.close()
 
-    th = threading.Thread(target=fixed_wing, daemon=True)
+    code = _companion_beside(fixed_wing, stop, port)
+    _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
+
+
+def _companion_beside(peer, stop: threading.Event, port: int) -> int:
+    """``adrc-sitl companion`` on ``port`` (the set-point mission) while ``peer`` runs on a thread; its exit code."""
+    th = threading.Thread(target=peer, daemon=True)
     th.start()
     try:
-        code = cli.main(["companion", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "setpoint",
+        return cli.main(["companion", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "setpoint",
                          "--heartbeat-timeout", "5"])
     finally:
         stop.set()
         th.join(2)
-    _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
 
 
 def test_an_autopilot_that_streams_is_asked_for_its_heartbeat_once(capsys):
@@ -298,15 +303,8 @@ def test_an_autopilot_that_streams_is_asked_for_its_heartbeat_once(capsys):
         finally:
             s.close()
 
-    th = threading.Thread(target=autopilot, daemon=True)
-    th.start()
     t0 = time.monotonic()
-    try:
-        code = cli.main(["companion", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "setpoint",
-                         "--heartbeat-timeout", "5"])
-    finally:
-        stop.set()
-        th.join(2)
+    code = _companion_beside(autopilot, stop, port)
     assert time.monotonic() - t0 < 4.0
     _one_line_error(capsys, code, "MAV_TYPE 1", "not a multicopter")
     assert requests == [(1, 1, MOD.MAVLINK_MSG_ID_HEARTBEAT)], requests
