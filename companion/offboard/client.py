@@ -383,13 +383,17 @@ class OffboardClient:
             return
         self._asked.add(addr)
         conn = self.conn
+
+        def ask():
+            self.mav.command_long_send(m.get_srcSystem(), m.get_srcComponent(), mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0)
         if not hasattr(conn, "clients"):
+            ask()                       # a link with one destination (udpout)
             return
         saved = conn.clients, conn.clients_last_alive
         conn.clients, conn.clients_last_alive = {addr}, {addr: time.time()}    # this one datagram to that address
         try:
-            self.mav.command_long_send(m.get_srcSystem(), m.get_srcComponent(), mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                       mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0)
+            ask()
         finally:
             conn.clients, conn.clients_last_alive = saved
 
