@@ -250,9 +250,10 @@ def test_scheduler_with_two_workers_gives_the_embedded_results(tmp_path, capsys)
         assert main([*args, "--scheduler", address]) == 0
         remote = json.loads(capsys.readouterr().out)
     finally:
-        for p in procs:
+        # Workers first, each to its end: a worker whose scheduler went first keeps trying to reach it and
+        # outlives SIGTERM (10 s of this test went to waiting for that).
+        for p in reversed(procs):
             p.terminate()
-        for p in procs:
             try:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
