@@ -33,14 +33,33 @@ def bench_core(repeat: int = 15) -> dict:
             _, p, t = pos.step((0.0, 0.0, 0.0), (1.0, 1.0, 1.0, 0.0))
             att.step((p, t, 1.0), (0.0, 0.0, 0.0))
 
+    # The same with gpc.preview (a mission's default): the position law takes the reference over its horizon,
+    # one fixed-order product of the (3, N) window with the preview gains per period (the window given here; the
+    # companion's ring that fills it is not in this figure).
+    from dataclasses import replace
+    import numpy as np
+    pos_pv = PositionController(replace(cfg.position, gpc=replace(cfg.position.gpc, preview=True)), cfg.T)
+    att_pv = AttitudeController(cfg.attitude, cfg.T)
+    pos_pv.reset(1.0, 1.0, 1.0)
+    att_pv.reset(0.0, 0.0, 0.0)
+    ahead = np.zeros((3, pos_pv.horizon))
+
+    def control_preview():
+        for _ in range(200):
+            _, p, t = pos_pv.step((0.0, 0.0, 0.0), (1.0, 1.0, 1.0, 0.0), ahead=ahead)
+            att_pv.step((p, t, 1.0), (0.0, 0.0, 0.0))
+
     per_phys = median_time(physics, repeat) / 200
     per_ctrl = median_time(control, repeat) / 200
+    per_preview = median_time(control_preview, repeat) / 200
     limited = {kind: median_time(_limited_loops(cfg, kind), max(repeat, 10)) / 200 * 1e6 for kind in ("none", "qp")}
     return {
         "setpoint_adrc_gpc_10s": {"median_s": wall, "realtime_factor": exp.spec.duration / wall,
                                   "target_s": 0.050, "meets_target": wall <= 0.050},
         "physics_per_period_us": per_phys * 1e6,
         "control_both_loops_per_period_us": per_ctrl * 1e6,
+        "control_both_loops_preview_per_period_us": per_preview * 1e6,
+        "preview_horizon": pos_pv.horizon,
         # A 1 m step under a realistic airframe's limits (thrust 0..2 g, tilt 0.2 rad): clamping with the
         # realized input fed back, and the constrained GPC (gpc.constraints: qp); the first 2000 periods.
         "control_both_loops_limited_per_period_us": limited["none"],
