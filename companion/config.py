@@ -26,6 +26,7 @@ stderr (``config: parsed PATH``); :data:`PARSES` counts them in-process.
 """
 from __future__ import annotations
 
+import functools
 import os
 import pathlib
 import sys
@@ -39,7 +40,7 @@ from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, Overrides, build
 
 __all__ = ["load_yaml", "load_mapping", "load_file", "load_overrides", "shipped_file", "PARSES",
-           "resolve_control", "airframe_layers", "AIRFRAME_DIR"]
+           "resolve_control", "airframe_layers", "airframe_limits", "AIRFRAME_DIR"]
 
 PARSES: Counter = Counter()   # resolved path -> times parsed in this process
 _TRACE = bool(os.environ.get("ADRC_SITL_TRACE_CONFIG"))
@@ -110,6 +111,25 @@ def shipped_file(name_or_path: str, folder: pathlib.Path, what: str) -> pathlib.
 
 
 AIRFRAME_DIR = pathlib.Path(__file__).resolve().parent / "airframes"
+
+
+AIRFRAME_LIMITS_FILE = AIRFRAME_DIR / "limits.yaml"
+
+
+def airframe_limits(profile: str | None):
+    """What the airframe of ``profile`` allows the position loop (``companion/airframes/limits.yaml``, validated as
+    a mission's ``limits``), for a mission without its own; None when that airframe lists none."""
+    from companion.mission import Limits
+    from companion.control.schema import build
+    data = _airframe_limits_data()
+    if not profile or data.get(profile) is None:
+        return None
+    return build(Limits, data[profile], str(AIRFRAME_LIMITS_FILE), profile)
+
+
+@functools.lru_cache(maxsize=1)
+def _airframe_limits_data() -> dict:
+    return load_mapping(AIRFRAME_LIMITS_FILE) if AIRFRAME_LIMITS_FILE.exists() else {}
 
 
 def airframe_layers(profile: str | None, vehicle_attitude=None) -> list[Overrides | None]:

@@ -12,14 +12,14 @@ Two sources, one result (:class:`FlightPlan`):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
-from companion.config import airframe_layers, load_mapping, load_overrides, resolve_control
+from companion.config import airframe_layers, airframe_limits, load_mapping, load_overrides, resolve_control
 from companion.control.params import ControllerParams
 from companion.control.schema import ConfigError, Overrides, build, to_mapping
 from companion.experiment import ExperimentSpec, experiment_spec
-from companion.mission import Mission, build_mission, mission_experiment, mission_path, mission_to_mapping
+from companion.mission import AIRFRAME_LIMITS, Mission, build_mission, mission_experiment, mission_path, mission_to_mapping
 
 __all__ = ["FlightPlan", "plan_for", "control_layers", "load_flight_plan", "flight_plan_from_run_plan",
            "read_run_plan", "RUN_PLAN_BLOCKS"]
@@ -69,6 +69,11 @@ def plan_for(mission: Mission, where: str = "", params: Overrides | None = None,
     layered (:func:`companion.config.resolve_control`) over the airframe's design for ``profile`` (default:
     the mission's) and the vehicle's own attitude loop, when given."""
     exp = mission_experiment(mission, where) if experiment is _READ else experiment
+    if mission.limits is AIRFRAME_LIMITS:
+        # No limits block: the airframe's (a mission's own block, or null, stands as given).
+        own = airframe_limits(profile or mission.profile)
+        if own is not None:
+            mission = replace(mission, limits=own)
     layers = [*control_layers(exp, profile or mission.profile, vehicle_attitude), mission.control, params]
     control = resolve_control(layers, controller, mission.controller, both_loops=exp is not None)
     return FlightPlan(mission, exp, control)

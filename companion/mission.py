@@ -357,6 +357,11 @@ class Limits:
                                               "or neither")
 
 
+# A mission without a ``limits`` block: the airframe's (companion/airframes/limits.yaml), resolved with the
+# profile it flies (companion.flightplan.plan_for); until then the default Limits, this very object.
+AIRFRAME_LIMITS = Limits()
+
+
 @dataclass(frozen=True)
 class Mission:
     name: str = field("mission")
@@ -364,7 +369,8 @@ class Mission:
     experiment: str | None = field(None, doc="paper experiment whose vehicle conditions this mission flies")
     profile: str = field("realistic", choices=PROFILES, doc="the vehicle profile launch starts")
     controller: str = field("adrc-gpc", choices=CONTROLLER_KINDS, doc="position-loop law (--controller overrides)")
-    limits: Limits | None = field(default_factory=Limits)
+    limits: Limits | None = field(AIRFRAME_LIMITS, doc="the position loop's saturation; default: the airframe's "
+                                                      "(companion/airframes/limits.yaml); null: none")
     finish: str = field("disarm", choices=("disarm", "loiter"),
                         doc="after the last segment (unless it is a land): disarm (handed over to AUTO_LOITER if the "
                             "vehicle refuses to disarm in the air), or hand over to AUTO_LOITER")

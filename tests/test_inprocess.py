@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -102,3 +103,38 @@ def test_gpc_preview_tracks_a_circle_the_plain_law_lags(tmp_path):
         circle = rows[rows[:, 2] == 2][-int(round(2 * math.pi / c.T)):]          # its last lap
         lap[preview] = float(np.linalg.norm(circle[:, 3:6] - circle[:, 7:10], axis=1).mean())
     assert lap[True] < 0.3 * lap[False], lap
+
+
+def _step_mission(tmp_path, limits=None) -> pathlib.Path:
+    """Take off, then 1 m in x, y, z and 1 rad of yaw at once, a 15 s hold judged over its last 3 s, land."""
+    import yaml
+    m = {"name": "step-no-limits", "profile": "realistic", "segments": [
+        {"type": "takeoff", "altitude": 2.0, "speed": 1.0, "settle": 3.0},
+        {"type": "step", "position": [1.0, 1.0, 3.0], "psi": 1.0, "duration": 15.0,
+         "accept": {"settle_error": 0.05, "settle_yaw": 0.05, "tilt_pp": 0.02}},
+        {"type": "land", "speed": 0.5, "timeout": 10.0}]}
+    if limits is not None:
+        m["limits"] = limits
+    p = tmp_path / f"step-{len(str(limits))}.yaml"
+    p.write_text(yaml.safe_dump(m))
+    return p
+
+
+def test_a_mission_without_limits_flies_with_the_airframes(tmp_path):
+    """No ``limits`` block: the realistic airframe's (companion/airframes/limits.yaml: thrust 0..0.8, tilt 0.2 rad,
+    yaw set-point shaped) and the hold criteria met; the generic limits (``limits: {}``) miss them (measured:
+    yaw 0.276 rad off, tilt peak to peak 0.0225 rad)."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    flights = {}
+    for name, limits in (("airframe", None), ("generic", {})):
+        plan = plan_from_args(parser.parse_args(["--mission", str(_step_mission(tmp_path, limits))]))
+        flights[name] = (plan, fly_mission(plan.flight, plan.vehicle, max_time=120))
+    plan, f = flights["airframe"]
+    lim = plan.mission.limits
+    assert (lim.thrust, lim.tilt_max, lim.yaw_rate, lim.yaw_accel) == ((0.0, 0.8), 0.2, 0.5, 0.1)
+    assert f.event == "landed" and f.completed, f.control.failure()
+    assert plan.blocks()["mission"]["limits"]["tilt_max"] == 0.2      # the run plan carries them to both processes
+    plan, f = flights["generic"]
+    assert plan.mission.limits.tilt_max == 0.6 and plan.mission.limits.yaw_rate is None
+    assert not f.completed and "segment 2/3 step" in f.control.failure()

@@ -1,0 +1,10 @@
+# What each airframe allows the position loop, applied to every mission of its profile that has no ``limits``
+# block (a mission's own ``limits`` replaces it; ``limits: null`` is the paper's unlimited loop).  The keys are a
+# mission's ``limits`` (companion/mission.py, Limits): normalized thrust range, tilt limit, yaw set-point shaping.
+realistic:
+  # Table 1's airframe has little angular authority (about 8 rad/s^2 in pitch, 0.3 rad/s^2 in yaw): thrust
+  # headroom for the attitude loop, a small tilt, and a yaw set-point the rotors can turn.
+  thrust: [0.0, 0.8]
+  tilt_max: 0.2
+  yaw_rate: 0.5
+  yaw_accel: 0.1
