@@ -10,12 +10,16 @@ processes' logs), and ``--junit FILE`` writes a JUnit XML report (one ``testcase
 criterion, or the launch's outcome, and the tail of both processes' logs in its ``failure``) that Jenkins,
 GitLab and GitHub read.
 
-Exit codes: 0 every case passed; 1 a case failed (a criterion, or a flight that did not complete); 2 bad input.
+Exit codes: 0 every case passed; 1 a case failed (a criterion, or a flight that did not complete); 2 bad input;
+130 interrupted (Ctrl-C: no case starts any more, the running ones are ended by PID).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
+import re
+import signal
 import sys
 import threading
 import time
@@ -122,13 +126,34 @@ def case_plan(file: pathlib.Path, args):
     return launch_cmd.plan_from_args(p.parse_args(argv))
 
 
-def _fly(index: int, file: pathlib.Path, plan, root: pathlib.Path) -> CaseResult:
+class _CaseLog:
+    """A case's ``launch.log`` as the launch's status stream, noting the PIDs it starts (to end them on Ctrl-C)."""
+
+    def __init__(self, f, pids: set):
+        self.f, self.pids = f, pids
+
+    def write(self, text: str) -> int:
+        for m in _PID.finditer(text):
+            self.pids.add(int(m.group(1)))
+        return self.f.write(text)
+
+    def flush(self) -> None:
+        self.f.flush()
+
+    def isatty(self) -> bool:
+        return False
+
+
+_PID = re.compile(r"launch: (?:vehicle|companion) pid (\d+)")
+
+
+def _fly(index: int, file: pathlib.Path, plan, root: pathlib.Path, pids: set) -> CaseResult:
     from sim_bridge.launch import launch
     run_dir = root / f"{index + 1:02d}-{plan.mission.name}"
     run_dir.mkdir(parents=True)
     t0 = time.monotonic()
     with open(run_dir / "launch.log", "w", buffering=1) as log:
-        summary = launch(plan, run_dir, err=log)
+        summary = launch(plan, run_dir, err=_CaseLog(log, pids))
     wall = time.monotonic() - t0
     code = int(summary["exit_code"])
     failed = case_failures(summary)
@@ -158,22 +183,38 @@ def run_cases(files, plans, jobs: int, root: pathlib.Path, on_done=None) -> list
     lock = threading.Lock()
     slots = list(range(jobs))          # free instances: a case flies on one no other running case holds
 
+    pids: set = set()                  # every process the cases started (ended on Ctrl-C)
+
     def one(i: int) -> CaseResult:
         with lock:
             slot = slots.pop(0)
         try:
-            return _fly(i, files[i], replace(plans[i], instance=slot), root)
+            return _fly(i, files[i], replace(plans[i], instance=slot), root, pids)
         finally:
             with lock:
                 slots.append(slot)
 
-    with ThreadPoolExecutor(jobs) as pool:
-        futures = {pool.submit(one, i): i for i in range(len(files))}
+    pool = ThreadPoolExecutor(jobs)
+    futures = {pool.submit(one, i): i for i in range(len(files))}
+    try:
         for fut in as_completed(futures):
             r = fut.result()
             results[r.index] = r
             if on_done is not None:
                 on_done(r)
+    except KeyboardInterrupt:
+        # The children run in sessions of their own (a terminal's Ctrl-C does not reach them): no case starts
+        # any more, the running ones are ended by PID (each launch then tears its run down and writes its folder).
+        for fut in futures:
+            fut.cancel()
+        for pid in list(pids):
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        pool.shutdown(wait=True)
+        raise
+    pool.shutdown(wait=True)
     return [r for r in results if r is not None]
 
 
@@ -217,7 +258,11 @@ def run(args) -> int:
         if show:
             print(_row(r), flush=True)
 
-    results = run_cases(files, plans, args.jobs, root, done)
+    try:
+        results = run_cases(files, plans, args.jobs, root, done)
+    except KeyboardInterrupt:
+        print(f"adrc-sitl test: interrupted; the cases that ended are in {root}", file=sys.stderr)
+        return 130
     wall = time.monotonic() - t0
     passed = sum(r.passed for r in results)
     doc = {"cases": [r.as_dict() for r in results], "passed": passed, "failed": len(results) - passed,

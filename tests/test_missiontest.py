@@ -180,3 +180,41 @@ def test_the_example_passes_and_an_impossible_criterion_fails_by_name(tmp_path):
     bad = _pytest(copy / "test_hover_mission.py", tmp_path)
     assert bad.returncode == 1 and "1 failed, 1 passed" in bad.stdout, bad.stdout[-3000:]
     assert "AssertionError: segment 2/3 hold: settle_error " in bad.stdout, bad.stdout[-3000:]
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_the_running_cases_and_starts_no_more(tmp_path):
+    """The launches' children run in sessions of their own, so a terminal's Ctrl-C does not reach them: the
+    runner ends them by PID, starts no further case, and exits 130 with the ended cases' folders kept."""
+    import os
+    import signal
+    import time
+    from sim_bridge.harness import default_sigint
+
+    def child_pids(pid: int) -> list:
+        """Children of any thread of ``pid`` (the runner starts each case's processes from a thread of its own)."""
+        return [int(c) for t in os.listdir(f"/proc/{pid}/task")
+                for c in open(f"/proc/{pid}/task/{t}/children").read().split()]
+    missions = [str(MISSIONS / n) for n in ("square.yaml", "step.yaml", "square.yaml")]
+    p = subprocess.Popen([sys.executable, "-m", "companion.cli", "test", *missions, "--out", str(tmp_path / "runs")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
+    try:
+        deadline = time.monotonic() + 30
+        kids: list = []
+        while time.monotonic() < deadline and len(kids) < 2:
+            time.sleep(0.1)
+            kids = child_pids(p.pid)
+        assert len(kids) == 2, kids                     # one case flying: its vehicle and its companion
+        time.sleep(0.5)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130 and "interrupted" in err, err[-2000:]
+    for pid in kids:
+        assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z", pid
+    cases = sorted((tmp_path / "runs").glob("*-test/*-*"))
+    assert [c.name for c in cases] == ["01-square"], cases           # the others never started
+    assert (cases[0] / "summary.json").exists()
