@@ -119,8 +119,7 @@ AIRFRAME_LIMITS_FILE = AIRFRAME_DIR / "limits.yaml"
 def airframe_limits(profile: str | None):
     """What the airframe of ``profile`` allows the position loop (``companion/airframes/limits.yaml``, validated as
     a mission's ``limits``), for a mission without its own; None when that airframe lists none."""
-    from companion.mission import Limits
-    from companion.control.schema import build
+    from companion.mission import Limits          # companion.mission reads its files through this module
     data = _airframe_limits_data()
     if not profile or data.get(profile) is None:
         return None

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
-import re
 import signal
 import sys
 import threading
@@ -31,8 +30,9 @@ from companion.cli import UsageError
 from companion.control.params import CONTROLLER_KINDS
 from companion.runfolder import check_writable, dumps, make_run_dir, write_json
 from sim_bridge.config import PROFILES
+from sim_bridge.launch.processes import PID_EVENT
 
-__all__ = ["add_arguments", "run", "CaseResult", "mission_files", "case_plan", "case_failures", "junit_xml",
+__all__ = ["add_arguments", "run", "CaseResult", "mission_files", "case_plan", "case_failures", "case_passed", "junit_xml",
            "run_cases"]
 
 LOG_TAIL = 20          # lines of each process's log in a JUnit failure
@@ -75,6 +75,11 @@ def case_failures(summary: dict) -> list[str]:
     segs = summary.get("segments") or []
     return failed_criteria(segs) + [f"segment {s.get('segment')}/{len(segs)} {s.get('type')}: not flown"
                                     for s in segs if s.get("flown") is False]
+
+
+def case_passed(exit_code: int, summary: dict, failures: list) -> bool:
+    """The mission completed (exit 0) and every acceptance criterion held."""
+    return exit_code == 0 and bool(summary.get("completed")) and not failures
 
 
 @dataclass
@@ -133,8 +138,8 @@ class _CaseLog:
         self.f, self.pids = f, pids
 
     def write(self, text: str) -> int:
-        for m in _PID.finditer(text):
-            self.pids.add(int(m.group(1)))
+        for m in PID_EVENT.finditer(text):
+            self.pids.add(int(m.group(2)))
         return self.f.write(text)
 
     def flush(self) -> None:
@@ -142,9 +147,6 @@ class _CaseLog:
 
     def isatty(self) -> bool:
         return False
-
-
-_PID = re.compile(r"launch: (?:vehicle|companion) pid (\d+)")
 
 
 def _fly(index: int, file: pathlib.Path, plan, root: pathlib.Path, pids: set) -> CaseResult:
@@ -157,7 +159,7 @@ def _fly(index: int, file: pathlib.Path, plan, root: pathlib.Path, pids: set) ->
     wall = time.monotonic() - t0
     code = int(summary["exit_code"])
     failed = case_failures(summary)
-    passed = code == 0 and bool(summary.get("completed")) and not failed
+    passed = case_passed(code, summary, failed)
     tail = ""
     if not passed:
         tail = "\n".join(f"--- {name} (last {LOG_TAIL} lines)\n{_tail(run_dir / name)}"

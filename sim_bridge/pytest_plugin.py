@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import re
 import signal
 import subprocess
 import sys
@@ -32,8 +31,7 @@ import pytest
 
 __all__ = ["sitl", "Sitl", "Flight", "RunningFlight", "SitlVehicle"]
 
-_READY = re.compile(r"launch: READY sysid=(\d+) offboard=([\d.]+):(\d+) gcs=([\d.]+):(\d+)")
-_PID = re.compile(r"launch: (vehicle|companion) pid (\d+)")
+_READY_PREFIX = "launch: "     # launch relays the vehicle's READY line (sim_bridge.harness.READY_RE) after it
 
 
 def _end_pid(pid: int, grace: float = 5.0) -> None:
@@ -69,7 +67,8 @@ class Flight:
     @property
     def passed(self) -> bool:
         """The mission completed and every acceptance criterion held."""
-        return self.exit_code == 0 and bool(self.summary.get("completed")) and not self.failures
+        from sim_bridge.missiontest import case_passed
+        return case_passed(self.exit_code, self.summary, self.failures)
 
     @property
     def failure(self) -> str:
@@ -104,12 +103,14 @@ class RunningFlight:
         self._flight: Flight | None = None
 
     def _read_err(self) -> None:
+        from sim_bridge.harness import READY_RE
+        from sim_bridge.launch.processes import PID_EVENT
         for line in self.proc.stderr:
             self._err.append(line)
-            m = _PID.search(line)
+            m = PID_EVENT.search(line)
             if m:
                 setattr(self, f"{m.group(1)}_pid", int(m.group(2)))
-            m = _READY.search(line)
+            m = READY_RE.match(line.strip()[len(_READY_PREFIX):]) if line.startswith(_READY_PREFIX) else None
             if m:
                 self.system_id = int(m.group(1))
                 self.gcs_url = f"udpout:{m.group(4)}:{m.group(5)}"

@@ -91,11 +91,6 @@ def test_a_launch_designs_once_and_flies_the_same_from_the_store(tmp_path):
     import os
     import subprocess
     import sys
-    sys.path.insert(0, os.path.dirname(__file__))
-    try:
-        import fingerprint
-    finally:
-        sys.path.remove(os.path.dirname(__file__))
     flights, files = [], []
     store = tmp_path / "store"
     for setting in ("off", str(store), str(store)):
@@ -108,4 +103,3 @@ def test_a_launch_designs_once_and_flies_the_same_from_the_store(tmp_path):
         files.append({p.name: p.stat().st_mtime_ns for p in store.glob("gpc-*.npz")})
     assert flights[0] == flights[1] == flights[2] and len(flights[0]) > 10000
     assert files[0] == {} and 1 <= len(files[1]) <= 2 and files[2] == files[1]     # attitude and position loops
-    assert fingerprint.launch is not None

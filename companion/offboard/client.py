@@ -62,6 +62,7 @@ HOLD_FOR_ACK = 0.5
 # s between two turns of the loop (each waits at most 50 ms) beyond which this process was not running: what
 # queued meanwhile is history, drained unanswered (_drain_backlog).
 STALL_GAP = 0.25
+_STALL_GAP_NS = int(STALL_GAP * 1e9)
 _ASK_MAX = 8          # addresses asked for a HEARTBEAT before the vehicle is found (_ask_heartbeat)
 
 
@@ -348,12 +349,6 @@ class OffboardClient:
                 batch.extend(got)
             if not batch:
                 continue
-            if time.monotonic() - woke > STALL_GAP:
-                # Stopped while this turn read: what it read after the stop is the backlog.  The watchdog judges
-                # the gap before any of it is handled (a failsafe mode change in it is the vehicle answering the
-                # lost feedback, not another client); its states are refused by _on_state, the rest of the
-                # backlog is drained next turn (whose gap includes the stop).
-                self._timers(time.monotonic())
             # Of the states queued since the last turn only the newest is answered: the others are stale (the
             # companion was stopped, or slow), and a set-point for them would be replayed history.
             newest = max((i for i, m in enumerate(batch) if m.get_msgId() == _ODOMETRY), default=-1)
@@ -361,10 +356,19 @@ class OffboardClient:
                 # Judged on states only: a real-time vehicle's other streams of the period come right after our
                 # answer too, and would make the client poll through every period that carries them.
                 self._spin = t_rx * 1e-9 - self._answered_at < self._lockstep_gap
+            stalled = False
             for i, msg in enumerate(batch):
                 if self.tlog is not None:
                     self.tlog.write(msg)
-                if i < newest and msg.get_msgId() == _ODOMETRY:
+                if not stalled and time.perf_counter_ns() - t_rx > _STALL_GAP_NS:
+                    # Stopped within this turn (while it read, or between its messages): what is left of the batch
+                    # is history.  The watchdog judges the gap before any of it is handled (a failsafe's mode
+                    # change in it answers the lost feedback; it is not another client), its states are not
+                    # answered, and the next turn drains what queued meanwhile (_drain_backlog).
+                    stalled = True
+                    self._timers(time.monotonic())
+                    self._turn_at = -math.inf
+                if msg.get_msgId() == _ODOMETRY and (stalled or i < newest):
                     self.stale_states += 1
                     continue
                 self._handle(msg, t_rx)
@@ -543,13 +547,6 @@ class OffboardClient:
             self._release()
 
     def _on_state(self, msg, t_rx: int) -> None:
-        if time.perf_counter_ns() - t_rx > STALL_GAP * 1e9:
-            # Read before this process stalled (stopped between reading its batch and answering): history.  The
-            # watchdog judges the gap first, then the loop drains what queued meanwhile (_drain_backlog).
-            self.stale_states += 1
-            self._timers(time.monotonic())
-            self._turn_at = -math.inf
-            return
         try:
             state = decode_odometry(msg)
         except ValueError:

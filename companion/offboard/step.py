@@ -114,12 +114,13 @@ class ReferencePreview:
     criteria judge it there), and the next segment is previewed once it flies.  Kept as a ring: one new
     sample a period (the horizon's far end); the whole window again when the segment changes, the mission
     clock jumps or the timeline moves (a gap, an open segment that ended), so a period costs one reference
-    evaluation and the loop's O(N) product."""
+    evaluation and the loop's O(N) product.  Every sample is written twice, at j and j + N, so the window is
+    always one contiguous view (no copy a period)."""
 
     def __init__(self, n: int, T: float):
         self.n = int(n)
         self.T_us = int(round(T * 1e6))
-        self._buf = np.empty((3, self.n))
+        self._buf = np.empty((3, 2 * self.n))
         self._head = 0                      # index of r(tau + T) in the ring
         self._last_us: int | None = None    # mission time of the newest sample (the far end)
         self._segment: int | None = None
@@ -133,15 +134,16 @@ class ReferencePreview:
         end = tau_us + n * T_us
         step = None if self._last_us is None or segment != self._segment else end - self._last_us
         if step == T_us:                    # the usual period: the oldest sample out, the far end in
-            buf[:, self._head] = timeline.within(segment, end * 1e-6)[:3]
-            self._head = (self._head + 1) % n
+            h = self._head
+            buf[:, h] = buf[:, h + n] = timeline.within(segment, end * 1e-6)[:3]
+            self._head = (h + 1) % n
         elif step != 0:                     # a jump (or a new segment): sample the whole horizon
             for j in range(n):
-                buf[:, j] = timeline.within(segment, (tau_us + (j + 1) * T_us) * 1e-6)[:3]
+                buf[:, j] = buf[:, j + n] = timeline.within(segment, (tau_us + (j + 1) * T_us) * 1e-6)[:3]
             self._head = 0
         self._last_us, self._segment = end, segment
         h = self._head
-        return buf if h == 0 else np.concatenate((buf[:, h:], buf[:, :h]), axis=1)
+        return buf[:, h:h + n]
 
 
 class ControlStep:

@@ -23,6 +23,7 @@ import ipaddress
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -37,12 +38,14 @@ from mavlink_defs.connection import free_udp_port, parse_url
 from sim_bridge.launch.plan import GCS_NONE
 from sim_bridge.server import GCS_LOCAL, GCS_REMOTE
 
-__all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT",
+__all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT", "PID_EVENT",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "gcs_vehicle_args", "gcs_text",
            "start_failure_text", "takeover_mode", "takeover_text"]
 
 READY_TIMEOUT = 30.0
 EXIT_VEHICLE_DIED, EXIT_COMPANION_DIED, EXIT_TIMEOUT = 6, 7, 124
+# The status line launch writes as it starts each child (read by adrc-sitl test and the pytest plugin).
+PID_EVENT = re.compile(r"launch: (vehicle|companion) pid (\d+)")
 GCS_LISTEN = "udpin:127.0.0.1:0"     # --gcs-url none: a free loopback port; nothing sent until a peer writes
 
 
