@@ -72,7 +72,7 @@ Vec3 = tuple[float, float, float]
 
 # The vehicle profiles a mission may name: the bundled simulator's (sim_bridge/profiles) and the airframe
 # designs' (companion/airframes: one per profile with a design; the paper profile flies the paper's values).
-PROFILES = ("paper", "realistic")
+PROFILES = ("paper", "realistic", "x500")
 
 
 @dataclass(frozen=True)

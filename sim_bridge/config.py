@@ -46,6 +46,16 @@ class VehicleProfile:
     tilt_max: float | None = field(None, gt=0, le=1.57, doc="largest roll/pitch set-point, rad; null = none")
     ground: bool = field(False, doc="ground plane at z = 0 with landed detection and auto-disarm")
     freeze_disarmed: bool = field(False, doc="hold the physics at the initial state while disarmed")
+    airframe: str | None = field(None, doc="airframe name (companion/frames) or file; null: eq. (1)-(2) with "
+                                 "conditions.vehicle (the paper's)")
+    inner_loop: str = field("own", choices=("own", "px4"),
+                            doc="own: the attitude law of ATT_CTRL (the paper's laws); px4: PX4's attitude P and "
+                                "rate PID with its filters and allocator (needs an airframe of model rotors)")
+    inner_loop_rate: float = field(1000.0, gt=0, le=8000, doc="Hz at which PX4's inner loops run (inner_loop: px4)")
+
+    @property
+    def flies_rotors(self) -> bool:
+        return self.airframe is not None
 
 
 @dataclass(frozen=True)
@@ -73,6 +83,18 @@ class VehicleConfig:
     param_file: str | None = field(None, doc="YAML file that parameter changes persist to (read at start)")
 
     def __post_init__(self):
+        prof = self.profile
+        if prof.airframe is not None:
+            from companion.airframe import load_airframe
+            frame = load_airframe(prof.airframe)
+            if frame.model != "rotors":
+                raise ConfigError("", "profile.airframe", f"{prof.airframe!r} is model {frame.model}: give no airframe "
+                                  "for the paper's eq. (1)-(2) (conditions.vehicle)")
+            if prof.voltage_limits is not None:
+                raise ConfigError("", "profile.voltage_limits", "a rotor airframe has no voltages: give null (its "
+                                  "rotors' speed range limits it)")
+        elif prof.inner_loop == "px4":
+            raise ConfigError("", "profile.inner_loop", "px4 needs a rotor airframe (profile.airframe)")
         vl = self.profile.voltage_limits
         if vl is not None and not vl[0] < vl[1]:
             raise ConfigError("", "profile.voltage_limits", f"value {list(vl)} must be [V_min, V_max] with V_min < V_max")

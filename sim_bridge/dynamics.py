@@ -74,8 +74,9 @@ class Perturbation:
     Jx: float = field(0.0, gt=-1)
     Jy: float = field(0.0, gt=-1)
     Jz: float = field(0.0, gt=-1)
-    ka: float = field(0.0, gt=-1)
+    ka: float = field(0.0, gt=-1, doc="lift per volt; on a rotor airframe the motor constant")
     kc: float = field(0.0, gt=-1)
+    motor_tau: float = field(0.0, gt=-1, doc="rotor time constants (a rotor airframe only)")
 
     def apply(self, p: QuadrotorParams) -> QuadrotorParams:
         return replace(p, m=p.m * (1 + self.m), kf=p.kf * (1 + self.kf), Jx=p.Jx * (1 + self.Jx),
@@ -84,7 +85,7 @@ class Perturbation:
 
     @property
     def is_zero(self) -> bool:
-        return all(getattr(self, k) == 0.0 for k in ("m", "kf", "Jx", "Jy", "Jz", "ka", "kc"))
+        return all(getattr(self, k) == 0.0 for k in ("m", "kf", "Jx", "Jy", "Jz", "ka", "kc", "motor_tau"))
 
 
 @dataclass(frozen=True)

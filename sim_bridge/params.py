@@ -27,11 +27,12 @@ import yaml
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.control.params import CONTROLLER_KINDS, AttitudeLoopParams
+from companion.control.px4 import Px4InnerParams
 from companion.control.eso import DISCRETIZATIONS
 from companion.config import load_yaml
 from companion.control.schema import ConfigError, build
 
-__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
+__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "PX4_INNER_PARAMS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
 
 # N Nu of an attitude GPC designed within one control period (200 x 20: 0.7 ms; 1000 x 200: 10 ms; the
 # vehicle designs larger ones on a worker thread: 5000 x 2000 takes 0.5 s).
@@ -120,10 +121,18 @@ def _specs() -> tuple[ParamSpec, ...]:
         for g in ("kp", "ki", "kd"):
             spec = _att(f"ATT_PID_{axis}_{g[1].upper()}", ("pid", key, g), f"attitude PID {key} {g}")
             s.append(dataclasses.replace(spec, min=-1e6, max=1e6))
+    # PX4's own inner loops (a profile with ``inner_loop: px4``): mc_att_control, mc_rate_control, the gyro filters.
+    for f in dataclasses.fields(Px4InnerParams):
+        meta = f.metadata
+        lo = meta.get("ge") if meta.get("ge") is not None else meta.get("gt")
+        hi = meta.get("le") if meta.get("le") is not None else 1e9
+        s.append(ParamSpec(f.name.upper(), R, float(f.default), float(lo), float(hi),
+                           f"PX4 inner loop (inner_loop: px4): {meta.get('doc') or f.name}"))
     return tuple(s)
 
 
 PARAM_SPECS = _specs()
+PX4_INNER_PARAMS = tuple(f.name.upper() for f in dataclasses.fields(Px4InnerParams))
 
 
 def encode_value(spec: ParamSpec, value: float) -> float:
@@ -263,6 +272,10 @@ class ParamStore:
 
     def attitude_params(self) -> AttitudeLoopParams:
         return self._build(self.values)
+
+    def px4_inner_params(self) -> Px4InnerParams:
+        """PX4's inner-loop parameters (MC_*, IMU_*) as their dataclass."""
+        return Px4InnerParams(**{name.lower(): self.values[name] for name in PX4_INNER_PARAMS})
 
     def changed(self) -> dict:
         return {k: v for k, v in self.values.items() if v != self.defaults[k]}

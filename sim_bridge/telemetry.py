@@ -285,11 +285,12 @@ def estimator_status(v, mod):
 
 
 def servo_output_raw(v, mod):
-    """The rotor voltages of eq. (2) as PWM, 1000 us at 0 V to 2000 us at the profile's highest voltage
-    (twice the hover voltage on a profile without voltage limits)."""
-    full = v.full_voltage
-    pwm = [int(round(1000 + 1000 * min(max(u / full, 0.0), 1.0))) for u in v.dyn.voltages] if v.armed else [900] * 4
-    return mod.MAVLink_servo_output_raw_message(v.t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    """The motor commands as PWM, 1000 us at 0 to 2000 us at full (:meth:`Vehicle.motor_outputs`: on eq. (2) the
+    rotor voltages over the profile's highest voltage, twice the hover voltage on a profile without limits)."""
+    out = v.motor_outputs()
+    pwm = [int(round(1000 + 1000 * u)) for u in out] if v.armed else [900] * len(out)
+    pwm = (pwm + [0] * 16)[:16]
+    return mod.MAVLink_servo_output_raw_message(v.t_us & 0xFFFFFFFF, 0, *pwm)
 
 
 def mission_current(v, mod):

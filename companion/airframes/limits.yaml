@@ -8,3 +8,10 @@ realistic:
   tilt_max: 0.2
   yaw_rate: 0.5
   yaw_accel: 0.1
+x500:
+  # PX4's x500: thrust from MPC_THR_MIN (0.12, no commanded free fall) to 0.9 (headroom for the rate loop's
+  # torques; hover is 0.73), tilt up to 0.5 rad, yaw at 1 rad/s and 2 rad/s^2 (its yaw loop is PX4's, 2.8 1/s).
+  thrust: [0.12, 0.9]
+  tilt_max: 0.5
+  yaw_rate: 1.0
+  yaw_accel: 2.0

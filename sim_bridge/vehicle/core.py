@@ -34,7 +34,9 @@ from dataclasses import replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.airframe import load_airframe
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
+from companion.control.px4 import InnerLoops
 from companion.control.params import ControllerParams
 from companion.control.shaping import ReferenceShaper
 from mavlink_defs import dialect, frames
@@ -42,7 +44,8 @@ from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMo
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
-from sim_bridge.params import ATT_CTRL_KINDS, SYNC_DESIGN_MAX, ParamStore
+from sim_bridge.params import ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
+from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
 from .commander import MISSION, OFFBOARD, Event, Status
@@ -70,11 +73,24 @@ class Vehicle:
         check_control_period(self.T, cond.physics_dt)
         self.prof = cfg.profile
         self.g = cond.vehicle.g
-        self.params = ParamStore(control.attitude, overrides=cfg.params, persist_path=cfg.param_file,
+        ground_z = 0.0 if self.prof.ground else None
+        self.airframe = load_airframe(self.prof.airframe) if self.prof.airframe is not None else None
+        start_params = dict(cfg.params)
+        if self.airframe is not None:
+            # A rotor airframe (sim_bridge.rotorcraft): its hover command is MPC_THR_HOVER unless the config says
+            self.dyn = RotorcraftDynamics(self.airframe, self.g, cond.physics_dt, ground_z, cond.perturbation)
+            start_params.setdefault("MPC_THR_HOVER", round(self.airframe.hover_throttle(self.g), 4))
+        else:
+            self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
+                                         voltage_limits=self.prof.voltage_limits, ground_z=ground_z)
+        self.params = ParamStore(control.attitude, overrides=start_params, persist_path=cfg.param_file,
                                  where="config params", T=float(control.T))
-        self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
-                                     voltage_limits=self.prof.voltage_limits,
-                                     ground_z=0.0 if self.prof.ground else None)
+        self.inner = None       # PX4's inner loops (profile inner_loop: px4), else the attitude law self.att
+        if self.prof.inner_loop == "px4":
+            self.inner = InnerLoops(self.params.px4_inner_params(), self.airframe.allocator_effectiveness,
+                                    self.prof.inner_loop_rate)
+            check_control_period(self.T, self.inner.dt, over_the_wire=False)
+            check_control_period(self.inner.dt, cond.physics_dt, over_the_wire=False)
         self.dyn.reset(cond.initial_position, cond.initial_attitude)
         self._noise_hold = noise_hold(cond.noise, self.T)        # periods a sample is held (1, or Simulink's Ts / T)
         self._noise_seed = cond.seed if noise_seed is None else noise_seed
@@ -252,7 +268,7 @@ class Vehicle:
         self._att_dirty = True          # rebuild the attitude law from scratch before any later flight
         self.commanded = _LEVEL_IDLE
         try:
-            self.dyn.advance(self.commanded, self.T)
+            self._idle()
         except ValueError:
             pass                        # the state itself is no longer finite: leave it where it is
 
@@ -265,6 +281,8 @@ class Vehicle:
         err = self.params.set(name, value)
         if err is None and name.startswith("ATT_"):
             self._att_dirty = True
+        if err is None and name in PX4_INNER_PARAMS and self.inner is not None:
+            self.inner.set_params(self.params.px4_inner_params())     # as PX4's modules on parameter_update
         return err
 
     def _redesign(self) -> None:
@@ -545,23 +563,57 @@ class Vehicle:
             if tilt is not None:
                 phi_d = min(max(phi_d, -tilt), tilt)
                 theta_d = min(max(theta_d, -tilt), tilt)
-            m = self.meas
-            U2, U3, U4 = self.att.step((phi_d, theta_d, psi_d), (m[3], m[4], m[5]))
             self.att_ref = (phi_d, theta_d, psi_d, U1)
-            self.commanded = (U1, U2, U3, U4)
-            try:
-                dyn.advance(self.commanded, self.T)
-            except ValueError:
-                self._diverged()
+            if self.inner is not None:
+                self._fly_px4(phi_d, theta_d, psi_d, U1)
             else:
-                if self.prof.voltage_limits is not None:
-                    _, a2, a3, a4 = dyn.nominal_inputs_from_voltages()
-                    self.att.applied(a2, a3, a4)
+                m = self.meas
+                U2, U3, U4 = self.att.step((phi_d, theta_d, psi_d), (m[3], m[4], m[5]))
+                self.commanded = (U1, U2, U3, U4)
+                try:
+                    if self.airframe is not None:
+                        fly_own_law(dyn, self.commanded, self.T)
+                    else:
+                        dyn.advance(self.commanded, self.T)
+                except ValueError:
+                    self._diverged()
+                else:
+                    if self.prof.voltage_limits is not None:
+                        _, a2, a3, a4 = dyn.nominal_inputs_from_voltages()
+                        self.att.applied(a2, a3, a4)
         elif self._l_armed or not self.prof.freeze_disarmed:
             self.commanded = _LEVEL_IDLE
-            dyn.advance(self.commanded, self.T)
+            self._idle()
         self.t_us += self.T_us
         self._apply_rules()
+
+    def _fly_px4(self, phi_d, theta_d, psi_d, U1) -> None:
+        """One period of PX4's inner loops on the attitude set-point and normalized thrust U1 MPC_THR_HOVER / g."""
+        thrust = min(max(frames.thrust_to_normalized(U1, self.hover, self.g), 0.0), 1.0)
+        self.commanded = (U1, 0.0, 0.0, 0.0)
+        q_sp = frames.paper_euler_to_ned_quaternion(phi_d, theta_d, psi_d)
+        try:
+            fly_inner_loops(self.dyn, self.inner, q_sp, thrust, self.T, landed=self.status.landed)
+            if not all(math.isfinite(v) for v in self.dyn.p + self.dyn.q):
+                raise ValueError("state not finite")
+        except ValueError:
+            self._diverged()
+
+    def _idle(self) -> None:
+        """A period with the rotors idle (armed, terminated) or stopped (disarmed)."""
+        if self.airframe is not None:
+            self.dyn.advance(self.T, None)
+            if self.inner is not None:
+                self.inner.reset(tuple(self.dyn.om))
+        else:
+            self.dyn.advance(self.commanded, self.T)
+
+    def motor_outputs(self) -> tuple[float, ...]:
+        """The motors' commands of the last period, 0..1 (rotor voltages over the full voltage on eq. (2))."""
+        if self.airframe is not None:
+            return tuple(self.dyn.outputs)
+        full = self.full_voltage
+        return tuple(min(max(u / full, 0.0), 1.0) for u in self.dyn.voltages)
 
     def _landing(self) -> bool:
         """The navigator is landing the vehicle: AUTO_LAND, or the mission's land item (the land detector's input)."""

@@ -1,0 +1,242 @@
+"""A rigid-body multirotor with first-order rotors: the physics of an airframe of model ``rotors``.
+
+What PX4's Gazebo simulation flies for its x500 (gz-sim's MulticopterMotorModel on each rotor of
+PX4-gazebo-models ``models/x500_base/model.sdf``), reduced to what a position and attitude loop feel:
+
+* rotor i's speed w_i follows its command u_i w_max (u_i in [0, 1]) with a first-order lag, time
+  constant ``time_constant_up`` when speeding up and ``time_constant_down`` when slowing down (solved
+  exactly over a physics step);
+* its thrust k_f w_i^2 acts along the body's -z, its drag moment k_m k_f w_i^2 about z with the sign
+  of its spin (:attr:`companion.airframe.Airframe.effectiveness`);
+* Newton-Euler in NED/FRD: m v' = R f + m g e_z - D v (linear body drag), J w' = tau - w x J w,
+  q' = q (0, w) / 2, integrated by classical RK4 at the physics step with the rotor forces of the
+  step held;
+* a ground plane at z = 0 (paper frame) as :mod:`sim_bridge.dynamics` has it: no penetration, level on
+  its legs, at rest until thrust lifts it.
+
+Not modelled: rotor inertia and gyroscopic moments, blade flapping, rotor drag proportional to
+airspeed (see ``drag`` for a linear body drag instead), ground effect.
+
+The state the vehicle reads is the paper-frame 12-vector of :mod:`sim_bridge.dynamics`
+(x, y, z, phi, theta, psi, their rates), so telemetry, the land detector and the rules are the same
+for both physics.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from companion.airframe import Airframe
+from companion.control.schema import ConfigError
+from mavlink_defs import frames
+from sim_bridge.dynamics import Perturbation
+
+__all__ = ["RotorcraftDynamics", "perturbed", "fly_inner_loops", "fly_own_law"]
+
+
+def perturbed(a: Airframe, p: Perturbation) -> Airframe:
+    """The true airframe of a drawn vehicle: mass ``m``, inertias ``Jx``..``Jz``, motor constant ``ka`` (the
+    lift per command, as eq. (2)'s k_a) and both rotor time constants ``motor_tau`` changed by their fractions."""
+    J = a.inertia
+    return replace(a, mass=a.mass * (1 + p.m), inertia=(J[0] * (1 + p.Jx), J[1] * (1 + p.Jy), J[2] * (1 + p.Jz)),
+                   motor_constant=a.motor_constant * (1 + p.ka),
+                   time_constant_up=a.time_constant_up * (1 + p.motor_tau),
+                   time_constant_down=a.time_constant_down * (1 + p.motor_tau))
+
+
+class RotorcraftDynamics:
+    """Rigid body and rotors of an airframe; :meth:`advance_motors` holds motor commands for one physics step."""
+
+    def __init__(self, airframe: Airframe, g: float, physics_dt: float = 0.001, ground_z: float | None = None,
+                 perturbation: Perturbation = Perturbation()):
+        if airframe.model != "rotors":
+            raise ConfigError("", "airframe", f"{airframe.name!r} is model {airframe.model}; this physics flies rotors")
+        if not (physics_dt > 0):
+            raise ConfigError("", "physics_dt", f"value {physics_dt!r} out of range; allowed (0, inf)")
+        self.nominal = airframe
+        self.true = a = perturbed(airframe, perturbation)
+        self.g = float(g)
+        self.dt = float(physics_dt)
+        self.ground_z = ground_z
+        self.n = len(a.rotors)
+        B = a.effectiveness
+        self._B = [list(row) for row in B]
+        self.allocation_pinv = np.linalg.pinv(np.asarray(airframe.effectiveness, float))
+        self._kf = a.motor_constant
+        self._wmax = a.max_rotor_speed
+        self._wmin = a.min_rotor_speed
+        self.outputs = (0.0,) * self.n     # the last motor commands, 0..1
+        self._decay_up = math.exp(-self.dt / a.time_constant_up)
+        self._decay_down = math.exp(-self.dt / a.time_constant_down)
+        self._m = a.mass
+        self._J = tuple(a.inertia)
+        self._drag = tuple(a.drag)
+        self.t = 0.0
+        self.w = [0.0] * self.n           # rotor speeds, rad/s
+        self.on_ground = False
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, position=(0.0, 0.0, 0.0), attitude=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
+        """At rest at a paper-frame position and attitude (x, y, z; phi, theta, psi), rotors stopped."""
+        roll, pitch, yaw = frames.paper_euler_to_ned_euler(*attitude)
+        self.p = list(frames.paper_to_ned(position))
+        self.v = [0.0, 0.0, 0.0]
+        self.q = list(frames.euler_to_quaternion(roll, pitch, yaw))
+        self.om = [0.0, 0.0, 0.0]
+        self.w = [0.0] * self.n
+        self._psi = float(attitude[2])
+        self.t = float(t)
+        self.on_ground = self.ground_z is not None and -self.p[2] <= self.ground_z
+
+    @property
+    def s(self) -> list[float]:
+        """The paper-frame state [x, y, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi]."""
+        roll, pitch, yaw = frames.quaternion_to_euler(self.q)
+        phi, theta, psi = frames.ned_euler_to_paper_euler(roll, pitch, yaw)
+        self._psi = psi = frames.wrap_near(psi, self._psi)      # continuous heading, as eq. (1) integrates it
+        rates = frames.frd_body_rates_to_paper_rates(phi, theta, *self.om)
+        p, v = self.p, self.v
+        return [p[0], -p[1], -p[2], phi, theta, psi, v[0], -v[1], -v[2], *rates]
+
+    @property
+    def rotor_thrusts(self) -> list[float]:
+        kf = self._kf
+        return [kf * w * w for w in self.w]
+
+    def wrench(self) -> tuple[float, float, float, float]:
+        """(roll, pitch, yaw moment in FRD, N m; thrust, N) of the rotors now."""
+        f = self.rotor_thrusts
+        return tuple(sum(b * fi for b, fi in zip(row, f)) for row in self._B)
+
+    # ------------------------------------------------------------------ one physics step
+    def advance_motors(self, u) -> None:
+        """Hold motor commands ``u`` (n values, clipped to [0, 1]: rotor speed w_min + (w_max - w_min) u) for one
+        physics step; ``None``: disarmed, the rotors' command is 0 rad/s."""
+        du, dd = self._decay_up, self._decay_down
+        w = self.w
+        if u is None:
+            self.outputs = (0.0,) * self.n
+        else:
+            self.outputs = tuple(u)
+        lo, span = self._wmin, self._wmax - self._wmin
+        for i in range(self.n):
+            if u is None:
+                target = 0.0
+            else:
+                ui = u[i]
+                if not (-1e9 < ui < 1e9):
+                    raise ValueError(f"motor command {ui!r} is not finite")
+                target = lo + (0.0 if ui < 0.0 else 1.0 if ui > 1.0 else ui) * span
+            k = du if target > w[i] else dd
+            w[i] = target + (w[i] - target) * k
+        tx, ty, tz, thrust = self.wrench()
+        self._rk4(tx, ty, tz, thrust)
+        self.t += self.dt
+        if self.ground_z is not None:
+            self._ground()
+
+    def _deriv(self, v, q, om, tx, ty, tz, thrust):
+        qw, qx, qy, qz = q
+        m = self._m
+        dx, dy, dz = self._drag
+        # body z axis in NED (third column of R(q)); thrust acts along -z_body
+        zx = 2 * (qx * qz + qw * qy)
+        zy = 2 * (qy * qz - qw * qx)
+        zz = 1 - 2 * (qx * qx + qy * qy)
+        ax = -thrust * zx / m
+        ay = -thrust * zy / m
+        az = -thrust * zz / m + self.g
+        if dx or dy or dz:
+            # drag in the body frame: v_b = R^T v, F_b = -D v_b, back to NED
+            vb = frames.quaternion_rotate_inverse(q, v)
+            fb = (-dx * vb[0], -dy * vb[1], -dz * vb[2])
+            fn = frames.quaternion_rotate(q, fb)
+            ax += fn[0] / m
+            ay += fn[1] / m
+            az += fn[2] / m
+        p, r_, s = om
+        Jx, Jy, Jz = self._J
+        dp = (tx - (Jz - Jy) * r_ * s) / Jx
+        dq = (ty - (Jx - Jz) * s * p) / Jy
+        ds = (tz - (Jy - Jx) * p * r_) / Jz
+        dqw = 0.5 * (-qx * p - qy * r_ - qz * s)
+        dqx = 0.5 * (qw * p + qy * s - qz * r_)
+        dqy = 0.5 * (qw * r_ - qx * s + qz * p)
+        dqz = 0.5 * (qw * s + qx * r_ - qy * p)
+        return (ax, ay, az), (dqw, dqx, dqy, dqz), (dp, dq, ds)
+
+    def _rk4(self, tx, ty, tz, thrust) -> None:
+        h = self.dt
+        p, v, q, om = self.p, self.v, self.q, self.om
+        a1, dq1, do1 = self._deriv(v, q, om, tx, ty, tz, thrust)
+        v2 = [v[i] + 0.5 * h * a1[i] for i in range(3)]
+        q2 = [q[i] + 0.5 * h * dq1[i] for i in range(4)]
+        o2 = [om[i] + 0.5 * h * do1[i] for i in range(3)]
+        a2, dq2, do2 = self._deriv(v2, q2, o2, tx, ty, tz, thrust)
+        v3 = [v[i] + 0.5 * h * a2[i] for i in range(3)]
+        q3 = [q[i] + 0.5 * h * dq2[i] for i in range(4)]
+        o3 = [om[i] + 0.5 * h * do2[i] for i in range(3)]
+        a3, dq3, do3 = self._deriv(v3, q3, o3, tx, ty, tz, thrust)
+        v4 = [v[i] + h * a3[i] for i in range(3)]
+        q4 = [q[i] + h * dq3[i] for i in range(4)]
+        o4 = [om[i] + h * do3[i] for i in range(3)]
+        a4, dq4, do4 = self._deriv(v4, q4, o4, tx, ty, tz, thrust)
+        h6 = h / 6
+        self.p = [p[i] + h6 * (v[i] + 2 * (v2[i] + v3[i]) + v4[i]) for i in range(3)]
+        self.v = [v[i] + h6 * (a1[i] + 2 * (a2[i] + a3[i]) + a4[i]) for i in range(3)]
+        qn = [q[i] + h6 * (dq1[i] + 2 * (dq2[i] + dq3[i]) + dq4[i]) for i in range(4)]
+        norm = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
+        self.q = [c / norm for c in qn]
+        self.om = [om[i] + h6 * (do1[i] + 2 * (do2[i] + do3[i]) + do4[i]) for i in range(3)]
+
+    def advance(self, duration: float, u=None) -> None:
+        """Hold motor commands ``u`` (None: disarmed) for ``duration`` (a whole number of physics steps)."""
+        for _ in range(_steps(duration, self.dt)):
+            self.advance_motors(u)
+
+    def _ground(self) -> None:
+        """Resting on the ground: level on its legs (the heading kept), no sinking, sliding or spinning."""
+        if -self.p[2] <= self.ground_z:
+            roll, pitch, yaw = frames.quaternion_to_euler(self.q)
+            self.p[2] = -self.ground_z
+            self.q = list(frames.euler_to_quaternion(0.0, 0.0, yaw))
+            self.v = [0.0, 0.0, min(self.v[2], 0.0)]
+            self.om = [0.0, 0.0, 0.0]
+            self.on_ground = True
+        else:
+            self.on_ground = False
+
+
+def _steps(duration: float, dt: float) -> int:
+    n = int(round(duration / dt))
+    if n < 1 or abs(n * dt - duration) > 1e-9:
+        raise ValueError(f"duration {duration} is not a whole number of physics steps of {dt}")
+    return n
+
+
+def fly_inner_loops(dyn: RotorcraftDynamics, loops, q_sp, thrust: float, duration: float, landed: bool = False,
+                    rate_sp=None, yawspeed_ff: float = 0.0) -> None:
+    """``duration`` of flight: PX4's inner loops (:class:`companion.control.px4.InnerLoops`) at their rate on the
+    true attitude and body rates (what EKF2 and the gyro give them, without noise), each tick's motor commands held
+    for the physics steps up to the next tick."""
+    per_tick = _steps(loops.dt, dyn.dt)
+    for _ in range(_steps(duration, loops.dt)):
+        u = loops.step(dyn.q, dyn.om, q_sp, thrust, yawspeed_ff, landed, rate_sp)
+        for _ in range(per_tick):
+            dyn.advance_motors(u)
+
+
+def fly_own_law(dyn: RotorcraftDynamics, U, duration: float) -> None:
+    """``duration`` of flight on the paper's attitude law's inputs U = (U1, U2, U3, U4) (m/s^2, rad/s^2, paper
+    frame): the wrench m U1 and J (U2, -U3, -U4) (FRD) of the *nominal* airframe, as eq. (2) inverted with the
+    nominal parameters, split over the rotors by the pseudo-inverse of their effectiveness, each rotor's thrust
+    turned into its command (w = sqrt(f / k_f)) and held."""
+    a = dyn.nominal
+    J = a.inertia
+    f = dyn.allocation_pinv @ (J[0] * U[1], -J[1] * U[2], -J[2] * U[3], a.mass * U[0])
+    span = a.max_rotor_speed - a.min_rotor_speed
+    u = [(math.sqrt(max(fi, 0.0) / a.motor_constant) - a.min_rotor_speed) / span for fi in f.tolist()]
+    dyn.advance(duration, u)
