@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from companion.cli import UsageError
+from companion.airframe import load_airframe
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
 from companion.config import load_file, load_overrides, shipped_file
@@ -44,6 +45,7 @@ from .autotune import Infeasible, autotune
 from .cascade import attitude_side, cascade_frequencies, design_of, loop_templates
 from .compare import check_loop, compare, design_metrics, limits_on, verdict
 from .eso_select import select_omega_o
+from .inner import inner_loop_model
 from .qft import SPECS, spec_path
 from .spec import LOOPS, OBJECTIVES, PLANT_MODELS, SPEC_DIR, check_range, load_spec
 
@@ -85,6 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--params", metavar="PARAMS.yaml", help="controller parameter file (default: the paper's)")
     q.add_argument("--model", choices=PLANT_MODELS, help="override the spec's plant model")
     _input_gain_argument(q)
+    _inner_loop_arguments(q)
     q.set_defaults(_tune=_run_qft)
 
     q = sub.add_parser("auto", help="search parameters that meet every bound; write a parameter file")
@@ -96,7 +99,38 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the spec's search.objective: margin (largest worst-case margin), speed (smallest "
                         "step IAE), noise (smallest noise gain)")
     _input_gain_argument(q)
+    _inner_loop_arguments(q)
     q.set_defaults(_tune=_run_auto)
+
+
+def _inner_loop_arguments(q) -> None:
+    q.add_argument("--airframe", metavar="NAME|FILE", help="the airframe (companion/frames): its mass (+-20 %%) "
+                   "and drag set the position plant")
+    q.add_argument("--inner-loop", metavar="own|px4|MODEL.yaml", default=None,
+                   help="what the position loop's commands go through: own (an ideal inner loop, the paper's), "
+                        "px4 (PX4's attitude and rate loops on --airframe, linearized at hover), or a model file")
+
+
+def _with_airframe(args, spec):
+    """The position plant of ``--airframe`` and the channels of ``--inner-loop`` in the spec (position loop)."""
+    frame = getattr(args, "airframe", None)
+    which = getattr(args, "inner_loop", None)
+    if frame is None and which is None:
+        return spec
+    plant = spec.position.plant
+    if frame is not None:
+        a = load_airframe(frame)
+        kf = a.air_resistance if a.model == "eq2" else sum(a.drag[:2]) / 2
+        plant = replace(plant, m=(0.8 * a.mass, 1.2 * a.mass), kf=(0.8 * kf, 1.2 * kf))
+    qft = spec.position.qft
+    cascade = spec.cascade
+    if which is not None and which != "own":
+        model = inner_loop_model(which, frame)
+        plant = replace(plant, inner_loop=model.channels)
+        # The inner loop is in the templates: they check the separation the cascade ratio stood for.
+        qft = replace(qft, model="sampled")
+        cascade = replace(cascade, ratio=0.0, noise_command=0.0)
+    return replace(spec, position=replace(spec.position, plant=plant, qft=qft), cascade=cascade)
 
 
 def _input_gain_argument(q) -> None:
@@ -129,6 +163,7 @@ def run(args) -> int:
 
 def _spec(args):
     spec = load_spec(args.spec) if getattr(args, "spec", None) else load_spec()
+    spec = _with_airframe(args, spec)
     if not hasattr(args, "input_gain"):
         return spec
     return replace(spec, **{name: replace(spec.loop(name), qft=replace(spec.loop(name).qft,

@@ -99,7 +99,7 @@ def _bisect(f, lo: float, hi: float, ok_lo: bool, rel: float = 1e-9) -> float:
 def select_omega_o(tuning, loop: str = "position", b0: float = 1.0, scan: int = 400) -> ESOInterval:
     """The admissible ESO bandwidth interval of eq. (36)-(37) for a loop's tuning spec."""
     crit: ESOCriterion = tuning.eso
-    samples = plant_samples(tuning.plant)
+    samples = plant_samples(tuning.plant, channels=False)
     K = samples["a"].size
     grid = np.geomspace(crit.search[0], crit.search[1], scan)
     acc = accuracy_db(grid, samples, crit, b0)

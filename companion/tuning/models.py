@@ -38,6 +38,7 @@ u0 -> y response, :func:`Geq_sampled`, replaces G_eq when
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
 from companion.control.eso import design_eso
@@ -45,7 +46,7 @@ from companion.control.gpc import GPCDesign
 
 __all__ = [
     "plant_G", "Gp", "G0", "Geq", "Gn", "geq_polynomials", "eval_zinv", "C_response", "Fp_response",
-    "zoh_plant", "eso_matrices", "Geq_sampled", "closed_loop", "closed_loop_poles", "step_phi",
+    "zoh_plant", "inner_zoh_plant", "eso_matrices", "Geq_sampled", "closed_loop", "closed_loop_poles", "step_phi",
     "step_closed_loop", "geq_zoh", "sampled_geq_tf", "phi_polynomials", "batched_step", "step_iae",
     "step_iae_predictor",
     "sampled_open_loop", "sampled_response", "Geq_estimate", "FEEDBACKS", "OUTPUTS",
@@ -177,43 +178,77 @@ FEEDBACKS = ("measurement", "estimate")
 OUTPUTS = ("y", "z1", "u")
 
 
-def sampled_open_loop(a, b, omega_o, b0: float, T: float, discretization: str = "zoh-current"):
+def inner_zoh_plant(a, b, inner, T: float):
+    """ZOH samples of G(s) = b H(s) / (s^2 + a s), H(s) = num / den the inner loop's response (one per plant),
+    batched: Ad (K, n, n), Bd (K, n), c (K, n) (y = c x), the plants of lower order padded with states that
+    neither move nor show (eigenvalue 0, unobservable)."""
+    a = np.atleast_1d(np.asarray(a, float))
+    b = np.broadcast_to(np.asarray(b, float), a.shape)
+    sys = []
+    for ak, bk, (num, den) in zip(a, b, inner):
+        A, B, C, _ = scipy.signal.tf2ss(bk * np.asarray(num, float), np.polymul([1.0, ak, 0.0], den))
+        n = A.shape[0]
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = A * T
+        M[:n, n] = B[:, 0] * T
+        E = scipy.linalg.expm(M)
+        sys.append((E[:n, :n], E[:n, n], C[0]))
+    n = max(x[0].shape[0] for x in sys)
+    Ad = np.zeros((a.size, n, n))
+    Bd = np.zeros((a.size, n))
+    c = np.zeros((a.size, n))
+    for k, (Ak, Bk, ck) in enumerate(sys):
+        m = Ak.shape[0]
+        Ad[k, :m, :m] = Ak
+        Bd[k, :m] = Bk
+        c[k, :m] = ck
+    return Ad, Bd, c
+
+
+def sampled_open_loop(a, b, omega_o, b0: float, T: float, discretization: str = "zoh-current", inner=None):
     """The sampled plant + discrete ESO + eq. (12) with the GPC loop open, batched over plants.
 
-    State at step k: X = [x(k) (2), zhat(k-1) (3), u(k-1)]; inputs [u0(k), n(k)] (n: measurement
-    noise, y_m = y + n feeds the ESO); outputs [y(k), z1(k), u(k)]:
+    State at step k: X = [x(k) (n: 2, or more with an inner loop), zhat(k-1) (3), u(k-1)]; inputs
+    [u0(k), n(k)] (n: measurement noise, y_m = y + n feeds the ESO); outputs [y(k), z1(k), u(k)]:
 
         zhat(k) = Phi zhat(k-1) + Gamma u(k-1) + L (y(k) + n(k)),  z1(k) = zhat_1(k),
         u(k) = (u0(k) - zhat_3(k)) / b0,  x(k+1) = Ad x(k) + Bd u(k).
 
-    Returns A (K, 6, 6), B (K, 6, 2), C (K, 3, 6), D (K, 3, 2).
+    ``inner``: per plant, the (num, den) of the inner loop's continuous response H(s) that the plant input goes
+    through (:func:`inner_zoh_plant`); None: the plant of eq. (30) alone.
+    Returns A (K, n+4, n+4), B (K, n+4, 2), C (K, 3, n+4), D (K, 3, 2).
     """
     a = np.atleast_1d(np.asarray(a, float))
     K = a.size
     wo = np.broadcast_to(np.asarray(omega_o, float), (K,))
-    Ad, Bd = zoh_plant(a, b, T)
+    if inner is None:
+        Ad, Bd = zoh_plant(a, b, T)
+        c = np.broadcast_to(np.array([1.0, 0.0]), (K, 2))
+    else:
+        Ad, Bd, c = inner_zoh_plant(a, b, inner, T)
+    n = Ad.shape[1]
+    N = n + 4
     Phi, Gam, L = eso_matrices(wo, b0, T, discretization)
-    c = np.array([1.0, 0.0])
     # zhat(k) = Zs X + L n with Zs = [L c, Phi, Gamma]
-    Zs = np.zeros((K, 3, 6))
-    Zs[:, :, 0:2] = np.einsum("ki,j->kij", L, c)
-    Zs[:, :, 2:5] = Phi
-    Zs[:, :, 5] = Gam
+    Zs = np.zeros((K, 3, N))
+    Zs[:, :, 0:n] = np.einsum("ki,kj->kij", L, c)
+    Zs[:, :, n:n + 3] = Phi
+    Zs[:, :, n + 3] = Gam
     # u(k) = Us X + (u0 - L3 n) / b0 with Us = -Zs[2] / b0
     Us = -Zs[:, 2, :] / b0
     Du = np.stack([np.full(K, 1.0 / b0), -L[:, 2] / b0], axis=1)      # (K, 2)
-    A = np.zeros((K, 6, 6))
-    B = np.zeros((K, 6, 2))
-    A[:, 0:2, 0:2] = Ad
-    A[:, 0:2, :] += np.einsum("ki,kj->kij", Bd, Us)
-    B[:, 0:2, :] = np.einsum("ki,kj->kij", Bd, Du)
-    A[:, 2:5, :] = Zs
-    B[:, 2:5, 1] = L
-    A[:, 5, :] = Us
-    B[:, 5, :] = Du
-    C = np.zeros((K, 3, 6))
+    A = np.zeros((K, N, N))
+    B = np.zeros((K, N, 2))
+    A[:, 0:n, 0:n] = Ad
+    A[:, 0:n, :] += np.einsum("ki,kj->kij", Bd, Us)
+    B[:, 0:n, :] = np.einsum("ki,kj->kij", Bd, Du)
+    A[:, n:n + 3, :] = Zs
+    B[:, n:n + 3, 1] = L
+    A[:, n + 3, :] = Us
+    B[:, n + 3, :] = Du
+    C = np.zeros((K, 3, N))
     D = np.zeros((K, 3, 2))
-    C[:, 0, 0] = 1.0
+    C[:, 0, 0:n] = c
     C[:, 1, :] = Zs[:, 0, :]
     D[:, 1, 1] = L[:, 0]
     C[:, 2, :] = Us
@@ -222,9 +257,9 @@ def sampled_open_loop(a, b, omega_o, b0: float, T: float, discretization: str = 
 
 
 def sampled_response(w, omega_o, a, b=1.0, b0: float = 1.0, T: float = 0.005,
-                     discretization: str = "zoh-current") -> np.ndarray:
+                     discretization: str = "zoh-current", inner=None) -> np.ndarray:
     """H (F, K, 3, 2): outputs (y, z1, u) from inputs (u0, n) of :func:`sampled_open_loop` at z = exp(jwT)."""
-    A, B, C, D = sampled_open_loop(a, b, omega_o, b0, T, discretization)
+    A, B, C, D = sampled_open_loop(a, b, omega_o, b0, T, discretization, inner)
     w = np.atleast_1d(np.asarray(w, float))
     z = np.exp(1j * w * T)
     n = A.shape[-1]
@@ -262,7 +297,7 @@ def _feedback_row(C, D, feedback: str):
 
 
 def closed_loop(design: GPCDesign, omega_o, a, b=1.0, b0: float = 1.0, discretization: str = "zoh-current",
-                feedback: str = "measurement"):
+                feedback: str = "measurement", inner=None):
     """The whole linear loop r -> y the runner flies, batched over plants: A (K, 8, 8), B (K, 8).
 
     State at step k: [X (6, see :func:`sampled_open_loop`), f(k-1), u0(k-1)], with f the signal the GPC
@@ -274,38 +309,38 @@ def closed_loop(design: GPCDesign, omega_o, a, b=1.0, b0: float = 1.0, discretiz
     if q.size != 2 or t.size != 2:
         raise ValueError("closed_loop expects the first-order C of the double-integrator design")
     q0, q1, t1, P = q[0], q[1], t[1], design.P
-    A6, B6, C6, D6 = sampled_open_loop(a, b, omega_o, b0, design.T, discretization)
+    A6, B6, C6, D6 = sampled_open_loop(a, b, omega_o, b0, design.T, discretization, inner)
     Cf, _ = _feedback_row(C6, D6, feedback)
-    K = A6.shape[0]
-    u0x = np.zeros((K, 8))
-    u0x[:, 0:6] = -q0 * Cf
-    u0x[:, 6] = -q1
-    u0x[:, 7] = -t1
-    A = np.zeros((K, 8, 8))
-    B = np.zeros((K, 8))
+    K, n6 = A6.shape[0], A6.shape[1]      # n6 = 6 without an inner loop
+    u0x = np.zeros((K, n6 + 2))
+    u0x[:, 0:n6] = -q0 * Cf
+    u0x[:, n6] = -q1
+    u0x[:, n6 + 1] = -t1
+    A = np.zeros((K, n6 + 2, n6 + 2))
+    B = np.zeros((K, n6 + 2))
     Bu0 = B6[:, :, 0]
-    A[:, 0:6, 0:6] = A6
-    A[:, 0:6, :] += np.einsum("ki,kj->kij", Bu0, u0x)
-    B[:, 0:6] = Bu0 * P
-    A[:, 6, 0:6] = Cf
-    A[:, 7, :] = u0x
-    B[:, 7] = P
+    A[:, 0:n6, 0:n6] = A6
+    A[:, 0:n6, :] += np.einsum("ki,kj->kij", Bu0, u0x)
+    B[:, 0:n6] = Bu0 * P
+    A[:, n6, 0:n6] = Cf
+    A[:, n6 + 1, :] = u0x
+    B[:, n6 + 1] = P
     return A, B
 
 
 def closed_loop_poles(design: GPCDesign, omega_o, a, b=1.0, b0: float = 1.0,
-                      discretization: str = "zoh-current", feedback: str = "measurement") -> np.ndarray:
-    """Eigenvalues (K, 8) of the sampled closed loop; stable iff all |.| < 1."""
-    A, _ = closed_loop(design, omega_o, a, b, b0, discretization, feedback)
+                      discretization: str = "zoh-current", feedback: str = "measurement", inner=None) -> np.ndarray:
+    """Eigenvalues (K, 8 or more) of the sampled closed loop; stable iff all |.| < 1."""
+    A, _ = closed_loop(design, omega_o, a, b, b0, discretization, feedback, inner)
     return np.linalg.eigvals(A)
 
 
 def step_closed_loop(design: GPCDesign, omega_o: float, a: float, n: int, b: float = 1.0, b0: float = 1.0,
-                     discretization: str = "zoh-current", feedback: str = "measurement") -> np.ndarray:
+                     discretization: str = "zoh-current", feedback: str = "measurement", inner=None) -> np.ndarray:
     """Unit reference step response y(0..n-1) of the exact sampled loop (plant at rest, zero states)."""
-    A, B = closed_loop(design, [omega_o], [a], b, b0, discretization, feedback)
+    A, B = closed_loop(design, [omega_o], [a], b, b0, discretization, feedback, inner)
     A, B = A[0], B[0]
-    x = np.zeros(8)
+    x = np.zeros(A.shape[0])
     y = np.empty(n)
     for k in range(n):
         y[k] = x[0]

@@ -115,13 +115,15 @@ class Templates:
         return self.P[i]
 
 
-def _responses(model, w, wo, a, b, b0, T, discretization, feedback, noise=False):
-    """(P_feedback, P_y[, Gu, Nu, Nf]) arrays (F, K)."""
+def _responses(model, w, wo, a, b, b0, T, discretization, feedback, noise=False, inner=None):
+    """(P_feedback, P_y[, Gu, Nu, Nf]) arrays (F, K); ``inner``: per plant the inner loop's (num, den)."""
     if model not in ("continuous", "sampled"):
         raise ValueError(f"unknown plant model {model!r}")
     if feedback not in ("measurement", "estimate"):
         raise ValueError(f"unknown feedback {feedback!r}; allowed: measurement, estimate")
-    H = sampled_response(w, wo, a, b, b0, T, discretization) if (model == "sampled" or noise) else None
+    if inner is not None and model != "sampled":
+        raise ValueError("an inner-loop model needs qft.model: sampled")
+    H = sampled_response(w, wo, a, b, b0, T, discretization, inner) if (model == "sampled" or noise) else None
     if model == "continuous":
         Py = Geq(w, wo, a, b, b0)
         Pf = Py if feedback == "measurement" else Geq_estimate(w, wo, a, b, b0)
@@ -157,15 +159,18 @@ def make_templates(tuning, omega_o: float, interval: tuple[float, float] | None,
     else:
         wos = np.array([float(omega_o)])
     K0 = smp["a"].size
+    inner0 = smp.pop("inner", None)
     samples = {k: np.tile(v, wos.size) for k, v in smp.items()}
     samples["omega_o"] = np.repeat(wos, K0)
+    if inner0 is not None:
+        samples["inner"] = list(inner0) * wos.size
     out = _responses(qft.model, omega, samples["omega_o"], samples["a"], samples["b"], b0, T, discretization,
-                     feedback, noise)
+                     feedback, noise, samples.get("inner"))
     nom = nominal or {}
     a0 = nom.get("a", tuning.plant.nominal_a)
     bn = nom.get("b", b0)
     P0, P0y = _responses(qft.model, omega, np.array([float(omega_o)]), np.array([a0]), np.array([bn]), b0, T,
-                         discretization, feedback)
+                         discretization, feedback, inner=None if inner0 is None else [inner0[0]])
     extra = dict(zip(("Gu", "Nu", "Nf", "Ps"), out[2:])) if noise else {}
     return Templates(omega=omega, P=out[0], nominal=P0[:, 0], samples=samples, model=qft.model, T=T, Py=out[1],
                      nominal_y=P0y[:, 0], feedback=feedback, **extra)
@@ -456,7 +461,7 @@ def check_design(design: GPCDesign, templates: Templates, qft: QFTSpec, b0: floa
     smp = templates.samples
     if stability:
         poles = closed_loop_poles(design, smp["omega_o"], smp["a"], smp["b"], b0, discretization,
-                                  templates.feedback)
+                                  templates.feedback, smp.get("inner"))
         max_pole = float(np.max(np.abs(poles)))
     else:
         max_pole = float("nan")

@@ -77,7 +77,7 @@ from companion.control.schema import ConfigError, build, field
 
 __all__ = [
     "TransferSpec", "PositionPlantSet", "AttitudePlantSet", "ESOCriterion", "QFTSpec", "SearchSpec",
-    "PositionTuning", "AttitudeTuning", "TuningSpec", "LOOPS", "NOISE_MODELS", "PLANT_MODELS",
+    "PositionTuning", "AttitudeTuning", "TuningSpec", "InnerChannel", "LOOPS", "NOISE_MODELS", "PLANT_MODELS",
     "TEMPLATE_OMEGA_O", "OBJECTIVES", "load_spec", "check_range", "plant_samples", "ActuatorSpec", "CascadeSpec",
     "input_gain_range",
 ]
@@ -137,13 +137,52 @@ def _plant_post_init(obj, inertia_key: str, inertias) -> None:
 
 
 @dataclass(frozen=True)
+class InnerChannel:
+    """How a position channel's command reaches its acceleration: H(s) = num / den, then a delay, with gain b.
+
+    The horizontal channels go through the attitude loop (tilt set-point -> tilt), the vertical one through
+    the rotors (thrust set-point -> thrust).  ``num``/``den`` in descending powers of s, H(0) = 1;
+    ``delay`` (s) enters as a first-order Pade factor; ``b`` is the channel's input-gain range.
+    """
+
+    name: str = field("tilt")
+    num: tuple[float, ...] = (1.0,)
+    den: tuple[float, ...] = (1.0,)
+    delay: tuple[float, float] = field((0.0, 0.0), doc="range of the pure delay, s")
+    b: tuple[float, float] = field((1.0, 1.0), doc="range of the channel's input gain")
+
+    def __post_init__(self):
+        check_range("delay", self.delay, nonneg=True)
+        check_range("b", self.b, positive=True)
+        if not any(self.den) or not any(self.num):
+            raise ConfigError("", "den", "empty transfer function")
+
+    def variants(self, grid: int):
+        """[(b, (num, den))] over the b range and the two ends of the delay range (Pade (1, 1))."""
+        import numpy as np
+        out = []
+        delays = sorted({self.delay[0], self.delay[1]})
+        for d in delays:
+            num, den = np.asarray(self.num, float), np.asarray(self.den, float)
+            if d > 0:
+                num = np.polymul(num, [-d / 2, 1.0])
+                den = np.polymul(den, [d / 2, 1.0])
+            for b in _linspace(self.b, grid):
+                out.append((float(b), (num, den)))
+        return out
+
+
+@dataclass(frozen=True)
 class PositionPlantSet:
-    """G(s) = b / (s^2 + (kf / m) s), eq. (30), over the gridded ranges."""
+    """G(s) = b / (s^2 + (kf / m) s), eq. (30), over the gridded ranges; with ``inner_loop`` channels, times each
+    channel's H(s) (the union over the channels: one position design for x, y and z)."""
 
     kf: tuple[float, float] = (0.0096, 0.0144)
     m: tuple[float, float] = (1.6, 2.4)
     b: tuple[float, float] = field((1.0, 1.0), doc="true input gain b (the ESO assumes b0); the paper: b = b0 = 1")
     grid: int = field(5, ge=2, le=41, doc="values per range (linear)")
+    inner_loop: tuple[InnerChannel, ...] = field((), doc="the inner loop's channels (tune auto --inner-loop); "
+                                                 "empty: an ideal inner loop, the paper's")
 
     def __post_init__(self):
         _plant_post_init(self, "m", (self.m,))
@@ -157,7 +196,10 @@ class PositionPlantSet:
 
     @property
     def nominal_a(self) -> float:
-        """The nominal plant's a = k_f / inertia (eq. (30)): the plant of the nominal step and templates."""
+        """The nominal plant's a = k_f / inertia (eq. (30)): the plant of the nominal step and templates (an
+        airframe's plant set, with inner-loop channels: the middle of its ranges)."""
+        if self.inner_loop:
+            return 0.5 * (self.kf[0] + self.kf[1]) / (0.5 * (self.m[0] + self.m[1]))
         return self.nominal_kf / self.nominal_inertia
 
 
@@ -374,16 +416,31 @@ def _linspace(rng, n: int):
     return np.array([lo]) if lo == hi else np.linspace(lo, hi, n)
 
 
-def plant_samples(plant_set, input_gain=None) -> dict:
+def plant_samples(plant_set, input_gain=None, channels: bool = True) -> dict:
     """The gridded plants of a plant set: arrays ``kf``, ``inertia`` (m or J), ``b`` and ``a = kf / inertia``.
 
     Each range contributes ``grid`` linearly spaced values (one when min == max); the attitude set is
     the union over its channels' J ranges (duplicates removed).  ``input_gain`` (a QFTSpec's, see the
     module docstring): None keeps the set's ``b`` range, ``(min, max)`` replaces it, ``"inertia"``
-    multiplies it by I_nom / I, I_nom the middle of the plant's inertia range.
+    multiplies it by I_nom / I, I_nom the middle of the plant's inertia range.  With inner-loop channels
+    (``channels``, the templates' plants) each channel's plants carry its own b range and its H(s) (``inner``);
+    without (the ESO interval of eq. (36)-(37), the ESO's accuracy at its own b0) the plant set's b.
     """
     import numpy as np
     kf = _linspace(plant_set.kf, plant_set.grid)
+    channels = getattr(plant_set, "inner_loop", ()) if channels else ()
+    if channels:
+        # Each channel's plants: kf x m x its own b range x its delays (the channel's H(s) per plant, "inner").
+        rows, inner = [], []
+        for ch in channels:
+            for m in _linspace(plant_set.m, plant_set.grid):
+                for k in kf:
+                    for b, tf in ch.variants(3):
+                        rows.append((k, m, b))
+                        inner.append(tf)
+        table = np.asarray(rows, float)
+        return {"kf": table[:, 0], "inertia": table[:, 1], "b": table[:, 2], "a": table[:, 0] / table[:, 1],
+                "inner": inner}
     b = _linspace(input_gain if isinstance(input_gain, tuple) else plant_set.b, plant_set.grid)
     rows = []
     for rng in plant_set.inertia_ranges:

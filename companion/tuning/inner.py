@@ -1,0 +1,124 @@
+"""What the position loop commands goes through before it moves the vehicle: the inner loop's channels.
+
+The paper designs its position loop for an ideal inner loop (the position plant of eq. (30) alone).  On a
+real flight stack the horizontal command becomes a tilt set-point that the attitude loop follows with its
+own dynamics, and the vertical one a thrust set-point that the rotors follow with theirs.  ``tune auto
+--inner-loop`` puts these channels into the position templates (:class:`companion.tuning.spec.InnerChannel`,
+:func:`companion.tuning.models.inner_zoh_plant`):
+
+* ``own``: the ideal inner loop (no channels), the paper's;
+* ``px4``: PX4's loops on the airframe, linearized at hover (:func:`px4_channels`);
+* ``MODEL.yaml``: channels from a file of the same shape (``channels: [{name, num, den, delay, b}, ...]``).
+
+:func:`px4_channels` linearizes :mod:`companion.control.px4` on the airframe of :mod:`companion.airframe`:
+per tilt axis the rotors' first-order lag M(s) = 1 / (tau s + 1) (tau the mean of up and down), the body
+k / (J s) with k the torque per unit of normalized torque at hover (the allocator's mix times the rotors'
+thrust slope 2 k_f w_h (w_max - w_min)), the gyro's second-order Butterworth, the D term's first-order
+filter, the rate PID with feed-forward, and the attitude P: tilt / tilt set-point =
+K R / (s + K R) with R the closed rate loop.  The vertical channel is M(s) with the thrust's slope at
+hover as its gain (thrust is quadratic in the command, the companion's scaling linear: b_z > 1).  The
+delays span one to two inner-loop ticks.
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.airframe import Airframe, load_airframe
+from companion.config import load_mapping
+from companion.control.px4 import Allocator, Px4InnerParams
+from companion.control.schema import ConfigError, build, field
+
+from .spec import InnerChannel
+
+__all__ = ["InnerLoopModel", "px4_channels", "inner_loop_model", "load_inner_model", "channel_response"]
+
+INNER_LOOPS = ("own", "px4")
+
+
+@dataclass(frozen=True)
+class InnerLoopModel:
+    """The channels a position design is made against (a file written by ``identify``, or given by hand)."""
+
+    name: str = field("inner loop")
+    channels: tuple[InnerChannel, ...] = field((), doc="tilt axes and thrust; empty: an ideal inner loop")
+
+
+def load_inner_model(path: str | pathlib.Path) -> InnerLoopModel:
+    return build(InnerLoopModel, load_mapping(path), str(path))
+
+
+def _pmul(*ps):
+    out = np.array([1.0])
+    for p in ps:
+        out = np.polymul(out, p)
+    return out
+
+
+def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), rate: float = 1000.0,
+                 g: float = 9.8, mass_range: float = 0.2) -> tuple[InnerChannel, ...]:
+    """Roll, pitch and thrust channels of PX4's inner loops on ``airframe`` (see the module docstring)."""
+    if airframe.model != "rotors":
+        raise ConfigError("", "--airframe", f"{airframe.name!r} is model {airframe.model}: PX4's inner loops need a "
+                          "rotor airframe")
+    hover = airframe.hover_throttle(g)
+    w_h = airframe.rotor_speed(hover)
+    span = airframe.max_rotor_speed - airframe.min_rotor_speed
+    slope = 2 * airframe.motor_constant * w_h * span              # N per unit of motor command, per rotor
+    mix = Allocator(airframe.allocator_effectiveness).mix          # n x 4
+    B = np.asarray(airframe.effectiveness, float)                  # moments per rotor thrust
+    tau = 0.5 * (airframe.time_constant_up + airframe.time_constant_down)
+    M = ([1.0], [tau, 1.0])
+    wg = 2 * math.pi * params.imu_gyro_cutoff
+    wd = 2 * math.pi * params.imu_dgyro_cutoff
+    nFg, dFg = ([wg * wg], [1.0, math.sqrt(2) * wg, wg * wg]) if params.imu_gyro_cutoff > 0 else ([1.0], [1.0])
+    dt = 1.0 / rate
+    out = []
+    gains = params.rate_gains()
+    katt = (params.mc_roll_p, params.mc_pitch_p)
+    for axis, name in ((0, "roll"), (1, "pitch")):
+        k = float(B[axis] @ (slope * mix[:, axis]))                  # N m per unit normalized torque
+        kp, ki, kd, kff = gains[axis]
+        nP, dP = [k / airframe.inertia[axis]], _pmul(M[1], [1.0, 0.0])
+        if params.imu_dgyro_cutoff > 0:
+            nCfb = np.polyadd(np.polyadd(_pmul([kp, 0.0], [1.0, wd]), _pmul([ki], [1.0, wd])), [kd * wd, 0.0, 0.0])
+            dCfb_over_s = [1.0, wd]
+        else:
+            nCfb, dCfb_over_s = [kd, kp, ki], [1.0]
+        nCff = [kp + kff, ki]
+        # R = P C_ff / (1 + P F_g C_fb), the s of C_ff's and C_fb's denominators cancelled
+        nR = _pmul(nP, nCff, dFg, dCfb_over_s)
+        dR = np.polyadd(_pmul(dP, dFg, dCfb_over_s, [1.0, 0.0]), _pmul(nP, nFg, nCfb))
+        Ka = katt[axis]
+        num = Ka * nR
+        den = np.polyadd(_pmul([1.0, 0.0], dR), Ka * nR)
+        num, den = num / den[-1], den / den[-1]
+        out.append(InnerChannel(name=name, num=tuple(num.tolist()), den=tuple(den.tolist()), delay=(dt, 2 * dt),
+                                b=(0.9, 1.1)))
+    bz = len(airframe.rotors) * slope * (hover / g) / airframe.mass
+    out.append(InnerChannel(name="thrust", num=tuple(M[0]), den=tuple(M[1]), delay=(dt, 2 * dt),
+                            b=(bz / (1 + mass_range), bz / (1 - mass_range))))
+    return tuple(out)
+
+
+def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
+                     params: Px4InnerParams | None = None) -> InnerLoopModel:
+    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE``."""
+    if which == "own":
+        return InnerLoopModel("own")
+    if which == "px4":
+        if airframe is None:
+            raise ConfigError("", "--inner-loop", "px4 needs --airframe (the airframe PX4's loops fly)")
+        return InnerLoopModel("px4", px4_channels(load_airframe(airframe), params or Px4InnerParams(), rate, g))
+    if pathlib.Path(which).suffix in (".yaml", ".yml") or pathlib.Path(which).exists():
+        return load_inner_model(which)
+    raise ConfigError("", "--inner-loop", f"{which!r}: allowed own, px4 or a model .yaml file")
+
+
+def channel_response(ch: InnerChannel, w) -> np.ndarray:
+    """H(jw) of a channel with its smallest delay (exact, not Pade)."""
+    s = 1j * np.asarray(w, float)
+    return np.polyval(ch.num, s) / np.polyval(ch.den, s) * np.exp(-s * ch.delay[0])
