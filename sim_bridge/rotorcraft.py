@@ -29,6 +29,8 @@ from dataclasses import replace
 import numpy as np
 
 from companion.airframe import Airframe
+from companion.control import portable
+from companion.control.px4 import pseudo_inverse
 from companion.control.schema import ConfigError
 from mavlink_defs import frames
 from sim_bridge.dynamics import Perturbation
@@ -63,7 +65,7 @@ class RotorcraftDynamics:
         self.n = len(a.rotors)
         B = a.effectiveness
         self._B = [list(row) for row in B]
-        self.allocation_pinv = np.linalg.pinv(np.asarray(airframe.effectiveness, float))
+        self.allocation_pinv = pseudo_inverse(airframe.effectiveness)
         self._kf = a.motor_constant
         self._wmax = a.max_rotor_speed
         self._wmin = a.min_rotor_speed
@@ -236,7 +238,7 @@ def fly_own_law(dyn: RotorcraftDynamics, U, duration: float) -> None:
     turned into its command (w = sqrt(f / k_f)) and held."""
     a = dyn.nominal
     J = a.inertia
-    f = dyn.allocation_pinv @ (J[0] * U[1], -J[1] * U[2], -J[2] * U[3], a.mass * U[0])
+    f = portable.matvec(dyn.allocation_pinv, np.array([J[0] * U[1], -J[1] * U[2], -J[2] * U[3], a.mass * U[0]]))
     span = a.max_rotor_speed - a.min_rotor_speed
     u = [(math.sqrt(max(fi, 0.0) / a.motor_constant) - a.min_rotor_speed) / span for fi in f.tolist()]
     dyn.advance(duration, u)

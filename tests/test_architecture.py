@@ -182,6 +182,7 @@ def test_a_launch_parses_each_file_once_per_process(tmp_path, monkeypatch):
 # no BLAS/LAPACK (the @ operator, np.dot, np.linalg, ...) and none of numpy's SIMD transcendental loops.
 FLIGHT_MODULES = [ROOT / "companion" / "reference.py", ROOT / "sim_bridge" / "dynamics.py",
                   ROOT / "sim_bridge" / "experiment.py", ROOT / "sim_bridge" / "inprocess.py",
+                  ROOT / "sim_bridge" / "rotorcraft.py",
                   *(p for p in _modules("companion/control") if p.name not in ("portable.py", "shaping.py")),
                   *_modules("companion/offboard"), *_modules("sim_bridge/batch"), *_modules("sim_bridge/vehicle")]
 MACHINE_DEPENDENT = {"dot", "vdot", "inner", "matmul", "einsum", "tensordot", "linalg", "sin", "cos", "tan", "exp",

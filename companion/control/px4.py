@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.control import portable
 from companion.control.schema import field
 
 __all__ = ["Px4InnerParams", "AttitudeControl", "RateControl", "LowPass2", "Allocator", "PX4_PARAM_FIELDS",
-           "quat_mul", "quat_conj", "AlphaFilter", "InnerLoops"]
+           "quat_mul", "quat_conj", "AlphaFilter", "InnerLoops", "pseudo_inverse"]
 
 
 @dataclass(frozen=True)
@@ -260,6 +261,13 @@ class RateControl:
 
 
 # ---------------------------------------------------------------------------- allocation
+def pseudo_inverse(E) -> np.ndarray:
+    """E^T (E E^T)^-1 of a full-row-rank E (rows <= columns), in the project's portable arithmetic (the same
+    bits on every machine, :mod:`companion.control.portable`)."""
+    E = np.asarray(E, float)
+    return portable.matmul(E.T, portable.inv(portable.matmul(E, E.T)))
+
+
 _YAW_MARGIN = 0.15      # ControlAllocationSequentialDesaturation's MINIMUM_YAW_MARGIN
 
 
@@ -277,10 +285,10 @@ class Allocator:
     def __init__(self, effectiveness):
         E = np.asarray(effectiveness, float)      # rows roll, pitch, yaw, thrust
         self.n = E.shape[1]
-        mix = np.linalg.pinv(E)                   # n x 4
+        mix = pseudo_inverse(E)                   # n x 4
         scale = np.ones(4)
         nnz = lambda c: max(int(np.count_nonzero(np.abs(c) > 1e-3)), 1)  # noqa: E731
-        rp = max(math.sqrt(float(mix[:, j] @ mix[:, j]) / (nnz(mix[:, j]) / 2)) for j in (0, 1))
+        rp = max(math.sqrt(portable.dot(mix[:, j], mix[:, j]) / (nnz(mix[:, j]) / 2)) for j in (0, 1))
         scale[0] = scale[1] = rp
         scale[2] = float(mix[:, 2].max())
         scale[3] = float(np.abs(mix[:, 3]).sum()) / nnz(mix[:, 3])

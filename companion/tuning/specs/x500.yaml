@@ -8,7 +8,7 @@ position:
     # The paper's bounds up to 0.5 rad/s (PX4's attitude loop is about 5 rad/s: the position loop stays well
     # below it), robust stability up to 100 rad/s with the inner loop's lag in every template.
     frequencies: [0.01, 0.05, 0.1, 0.5]
-    stability_frequencies: [1.0, 2.0, 3.5, 7.0, 20.0, 50.0, 100.0]
+    stability_frequencies: [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.5, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0]
     model: sampled
     template_omega_o: design
   search: {lam: [1.0e-4, 100.0], omega_o: 6, objective: speed, noise_gain: 1000.0}

@@ -1,0 +1,174 @@
+"""PX4's x500 with PX4's own inner loops: the airframe file, the inner loops' laws and their linear model, the
+vehicle that flies them, and the position design made against them (tune auto --airframe --inner-loop)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from companion.airframe import load_airframe
+from companion.cli import main
+from companion.control.px4 import Allocator, InnerLoops, Px4InnerParams
+from companion.control.schema import ConfigError
+from companion.flightplan import load_flight_plan
+from companion.offboard.record import ROW_NAMES
+from companion.tuning.inner import channel_response, px4_channels
+from mavlink_defs import frames
+from sim_bridge.config import load_vehicle_config
+from sim_bridge.inprocess import fly_mission
+from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops
+from sim_bridge.vehicle import Vehicle
+
+
+def test_the_x500_airframe_hovers_where_its_rotors_carry_its_weight():
+    a = load_airframe("x500")
+    h = a.hover_throttle(9.8)
+    thrust = len(a.rotors) * a.motor_constant * a.rotor_speed(h) ** 2
+    assert thrust == pytest.approx(a.mass * 9.8, rel=1e-12)
+    assert 0.70 < h < 0.75            # 769 rad/s of 150..1000 (PX4's SIM_GZ_EC_MIN..MAX)
+    assert load_vehicle_config("x500").profile.inner_loop == "px4"
+    assert Vehicle(load_vehicle_config("x500")).hover == pytest.approx(h, abs=1e-4)
+
+
+def test_the_allocators_mix_is_px4s_for_the_x500_parameters():
+    # PX4's normalized mix for 4001_gz_x500's CA_ROTORn_PX/PY/KM (roll +-0.43773, pitch +-0.70711, yaw 0.909/1).
+    mix = Allocator(load_airframe("x500").allocator_effectiveness).mix
+    np.testing.assert_allclose(np.abs(mix[:, 0]), 0.43773, atol=5e-6)
+    np.testing.assert_allclose(np.abs(mix[:, 1]), 0.70711, atol=5e-6)
+    np.testing.assert_allclose(mix[:, 2], [0.90909, 1.0, -0.90909, -1.0], atol=5e-6)
+    np.testing.assert_allclose(mix[:, 3], 1.0)
+
+
+def test_allocation_gives_up_yaw_before_roll_at_full_thrust():
+    al = Allocator(load_airframe("x500").allocator_effectiveness)
+    u = al.allocate((0.2, 0.0, 0.5), 0.95)
+    assert max(u) <= 1.0 and min(u) >= 0.0
+    got = al.scale[:3] * (np.asarray(al._E)[:3] @ np.asarray(u))
+    assert got[0] == pytest.approx(0.2, abs=1e-6)          # roll kept
+    assert got[2] < 0.5 and al.sat_pos[2] and not al.sat_pos[0]
+
+
+@pytest.mark.parametrize("change, key", [
+    ({"rotors": [{"x": 0.1, "y": 0.1}] * 3}, "rotors"),
+    ({"rotors": [{"x": 0.1, "y": 0.1, "direction": "ccw"}, {"x": -0.1, "y": -0.1, "direction": "ccw"},
+                 {"x": 0.1, "y": -0.1, "direction": "ccw"}, {"x": -0.1, "y": 0.1, "direction": "ccw"}]}, "rotors"),
+    ({"allocation": [{"px": 0.1, "py": 0.1, "km": 0.05}]}, "allocation"),
+    ({"min_rotor_speed": 2000.0}, "min_rotor_speed"),
+    ({"inertia": [0.02, 0.0, 0.04]}, "inertia"),
+])
+def test_a_broken_airframe_file_is_one_line_naming_the_key(tmp_path, change, key):
+    data = yaml.safe_load(open(load_airframe.__globals__["FRAME_DIR"] / "x500.yaml"))
+    data.update(change)
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as e:
+        load_airframe(str(p))
+    assert key in str(e.value) and "\n" not in str(e.value) and str(p) in str(e.value)
+
+
+def _sweep(w: float, params=Px4InnerParams(), amp: float = 0.05):
+    """Measured tilt / tilt set-point (roll, pitch) of the nonlinear vehicle at w rad/s, hovering."""
+    a = load_airframe("x500")
+    dyn = RotorcraftDynamics(a, 9.8, 0.001)
+    dyn.reset((0.0, 0.0, 10.0))
+    dyn.w = [a.rotor_speed(a.hover_throttle(9.8))] * 4
+    loops = InnerLoops(params, a.allocator_effectiveness, 1000.0)
+    loops.reset()
+    T, h = 0.005, a.hover_throttle(9.8)
+    n = int(round((4 * 2 * math.pi / w + 2.0) / T))
+    ref, out = np.empty(n), np.empty((n, 2))
+    for k in range(n):
+        r = amp * math.sin(w * k * T)
+        fly_inner_loops(dyn, loops, frames.euler_to_quaternion(r, r, 0.0), h, T)
+        ref[k] = r
+        out[k] = frames.quaternion_to_euler(dyn.q)[:2]
+    t = np.arange(n) * T
+    sel = t >= t[-1] - 4 * 2 * math.pi / w
+    E = np.exp(-1j * w * t[sel])
+    return (out[sel] * E[:, None]).sum(axis=0) / (ref[sel] * E).sum()
+
+
+@pytest.mark.parametrize("w", [1.0, 4.0, 10.0])
+def test_the_linear_model_of_px4s_loops_is_the_vehicles_own_response(w):
+    """The model tune auto --inner-loop px4 designs against, within 0.1 dB and 3 deg of a sine sweep of the
+    vehicle (nonlinear rotors, quaternion attitude law, filters at 1 kHz) up to 10 rad/s."""
+    measured = _sweep(w)
+    for H, ch in zip(measured, px4_channels(load_airframe("x500"))[:2]):
+        Hm = channel_response(ch, [w])[0]
+        assert abs(20 * math.log10(abs(H) / abs(Hm))) < 0.1
+        assert abs(math.degrees(np.angle(H / Hm))) < 3.0
+
+
+def test_halved_rate_gains_slow_the_vehicles_tilt_as_the_model_says():
+    slow = Px4InnerParams(mc_rollrate_k=0.5, mc_pitchrate_k=0.5)
+    fast, half = _sweep(4.0), _sweep(4.0, slow)
+    # Halved rate gains: more lag at 4 rad/s and a resonance (|H| 0.95 against 0.83), as the model predicts.
+    assert np.angle(half[0]) < np.angle(fast[0]) - math.radians(3)
+    assert abs(half[0]) > abs(fast[0]) + 0.05
+    Hm = channel_response(px4_channels(load_airframe("x500"), slow)[0], [4.0])[0]
+    assert abs(math.degrees(np.angle(half[0] / Hm))) < 3.0
+
+
+def test_rate_gains_set_over_the_parameter_protocol_reach_the_rate_loop():
+    v = Vehicle(load_vehicle_config("x500"))
+    assert v.set_param("MC_ROLLRATE_P", 0.075) is None
+    assert v.inner.ctl.gains[0][0] == pytest.approx(0.075)
+    assert v.set_param("MC_ROLLRATE_P", 5.0) is not None                 # out of range: refused, unchanged
+    assert v.inner.ctl.gains[0][0] == pytest.approx(0.075)
+
+
+@pytest.fixture(scope="module")
+def step_flights():
+    out = {}
+    for law in ("adrc-gpc", "adrc"):
+        fp = load_flight_plan("x500-step", controller=law)
+        out[law] = fly_mission(fp, load_vehicle_config("x500"), max_time=120)
+    return out
+
+
+@pytest.mark.parametrize("law", ["adrc-gpc", "adrc"])
+def test_the_x500_flies_the_step_mission_to_its_hold_criteria(step_flights, law):
+    f = step_flights[law]
+    assert f.event == "landed" and not f.control.failure(), f.control.failure()
+    assert all(o["passed"] for o in f.control.outcomes)
+
+
+def test_the_x500s_descent_never_commands_free_fall(step_flights):
+    """The airframe's limits (MPC_THR_MIN 0.12) floor the thrust: on the 1 m descent the companion's thrust
+    set-point never goes below it."""
+    f = step_flights["adrc-gpc"]
+    seg, thr = ROW_NAMES.index("segment"), ROW_NAMES.index("thrust")
+    thrust = np.array([r[thr] for r in f.control.rows if r[seg] == 2])      # the third segment, 0-based
+    assert thrust.size > 100
+    assert thrust.min() >= 0.12 - 1e-6
+
+
+def test_tune_auto_against_px4s_inner_loops_writes_the_shipped_x500_design(tmp_path, capsys):
+    out = tmp_path / "x500.yaml"
+    assert main(["tune", "auto", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop", "px4",
+                 "--params", "companion/airframes/realistic.yaml", "--out", str(out)]) == 0
+    got = yaml.safe_load(out.read_text())["position"]
+    shipped = yaml.safe_load(open("companion/airframes/x500.yaml"))["position"]
+    assert got["eso"] == shipped["eso"] and got["gpc"] == shipped["gpc"]
+
+
+def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):
+    """The design of the paper's airframe with its own attitude loop, checked against PX4's loops on the x500:
+    it misses robust stability (the flight limit-cycles); the shipped x500 design meets every bound."""
+    def check(params):
+        assert main(["tune", "qft", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
+                     "px4", "--params", params, "--json"]) == 0
+        return json.loads(capsys.readouterr().out)
+    assert check("companion/airframes/realistic.yaml")["met"] is False
+    assert check("companion/airframes/x500.yaml")["met"] is True
+
+
+def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
+    assert main(["tune", "auto", "--loop", "position", "--inner-loop", "px4", "--out", "/tmp/never.yaml"]) == 2
+    assert "--airframe" in capsys.readouterr().err
+    assert main(["tune", "auto", "--loop", "position", "--airframe", "x500", "--inner-loop", "ardupilot",
+                 "--out", "/tmp/never.yaml"]) == 2
+    assert "allowed own, px4" in capsys.readouterr().err
