@@ -159,11 +159,11 @@ def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):
     """The design of the paper's airframe with its own attitude loop, checked against PX4's loops on the x500:
     it misses robust stability (the flight limit-cycles); the shipped x500 design meets every bound."""
     def check(params):
-        assert main(["tune", "qft", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
-                     "px4", "--params", params, "--json"]) == 0
-        return json.loads(capsys.readouterr().out)
-    assert check("companion/airframes/realistic.yaml")["met"] is False
-    assert check("companion/airframes/x500.yaml")["met"] is True
+        rc = main(["tune", "qft", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
+                   "px4", "--params", params, "--json"])
+        return rc, json.loads(capsys.readouterr().out)["met"]
+    assert check("companion/airframes/realistic.yaml") == (1, False)
+    assert check("companion/airframes/x500.yaml") == (0, True)
 
 
 def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
