@@ -68,6 +68,8 @@ DEFAULTS = {
     # The paper's experiments pitch past 90 degrees in their first 35 ms (Section V): divergence only, and no
     # ground contact when one is flown after a take-off (the paper's own runs have no ground).
     "experiment": Acceptance(max_error=10.0, clearance=0.05),
+    # An identification flight shakes the vehicle on purpose: it must stay near its hold and in the air.
+    "excite": Acceptance(max_error=1.0, max_tilt=0.5, clearance=0.05),
 }
 
 

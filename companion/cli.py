@@ -26,8 +26,9 @@ __all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PAREN
 
 GROUP = "adrc_sitl.commands"
 # The companion's own subcommands (also registered; listed here so they start without an entry-point scan).
-OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli", "keygen": "companion.keygen"}
-ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "bench", "keygen", "netem")
+OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli", "identify": "companion.identify",
+       "keygen": "companion.keygen"}
+ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "identify", "bench", "keygen", "netem")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 

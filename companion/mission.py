@@ -47,6 +47,7 @@ says (the wire range is then only guarded, never expected to bind).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import pathlib
 from dataclasses import dataclass, replace
@@ -60,7 +61,8 @@ from companion.experiment import load_experiment_spec
 from companion.reference import ReferenceParams, reference_at
 
 __all__ = ["PROFILES", 
-    "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8",
+    "MISSION_DIR", "Limits", "Mission", "SEGMENT_TYPES", "Hold", "Step", "Waypoints", "Circle", "Figure8", "Excite",
+    "EXCITE_AXES",
     "Yaw", "Takeoff", "Land", "ExperimentSegment", "Pose", "Timeline", "mission_path", "load_mission",
     "build_mission", "mission_experiment", "shipped_missions", "mission_to_mapping", "segment_type", "acceptance",
 ]
@@ -315,9 +317,90 @@ class ExperimentSegment(_Timed):
         return x - x0 + start.x, y - y0 + start.y, z - z0 + start.z, psi - psi0 + start.psi
 
 
+EXCITE_AXES = ("roll", "pitch", "yaw", "thrust")
+
+
+@dataclass(frozen=True)
+class Excite(_Timed):
+    """A hold that excites the inner loop for identification (``adrc-sitl identify``): after ``settle`` s, a
+    multisine is added to the attitude set-point (``amplitude`` rad per axis) and to the thrust command
+    (``thrust_amplitude`` m/s^2 of U1) while the position loop holds the vehicle.
+
+    The signal repeats with period ``duration - settle`` (a whole number of control periods): every line is a
+    harmonic of 2 pi / period, log-spaced over ``band`` (rad/s), ``lines`` of them; the axes take the lines in
+    turn (each its own frequencies, so one flight identifies them all), each line of an axis with the same
+    amplitude and a Schroeder phase; the sum on an axis never exceeds its amplitude."""
+
+    duration: float = field(30.0, gt=0, le=600, doc="s")
+    settle: float = field(3.0, ge=0, le=60, doc="s of hold before the excitation starts")
+    axes: tuple[str, ...] = field(("roll", "pitch", "thrust"), doc=f"of {', '.join(EXCITE_AXES)}")
+    amplitude: float = field(0.05, gt=0, le=0.3, doc="rad: largest attitude set-point deviation per axis")
+    thrust_amplitude: float = field(0.5, gt=0, le=5.0, doc="m/s^2: largest U1 deviation")
+    band: tuple[float, float] = field((0.5, 15.0), doc="rad/s")
+    lines: int = field(36, ge=2, le=400, doc="excited frequencies, all axes together")
+
+    def __post_init__(self):
+        for a in self.axes:
+            if a not in EXCITE_AXES:
+                raise ConfigError("", "axes", f"unknown axis {a!r}; allowed {', '.join(EXCITE_AXES)}")
+        if not self.axes or len(set(self.axes)) != len(self.axes):
+            raise ConfigError("", "axes", f"value {list(self.axes)}: give distinct axes")
+        lo, hi = self.band
+        if not 0 < lo < hi:
+            raise ConfigError("", "band", f"value {list(self.band)} must be [low, high] with 0 < low < high")
+        if self.duration - self.settle <= 0:
+            raise ConfigError("", "settle", f"value {self.settle} leaves no excitation in duration {self.duration}")
+        if 2 * math.pi / self.period > lo:
+            raise ConfigError("", "band", f"low end {lo} rad/s is below 2 pi / {self.period:g} s, the excitation's "
+                              "lowest frequency: lengthen the segment or raise the band")
+
+    @property
+    def period(self) -> float:
+        return self.duration - self.settle
+
+    @functools.cached_property
+    def harmonics(self) -> dict[str, tuple[int, ...]]:
+        """Harmonic numbers k (frequency 2 pi k / period) of each axis."""
+        w0 = 2 * math.pi / self.period
+        lo, hi = self.band
+        ks = []
+        n = self.lines
+        for i in range(n):
+            k = max(1, int(round(lo / w0 * (hi / lo) ** (i / (n - 1)))))
+            while k in ks:
+                k += 1
+            ks.append(k)
+        na = len(self.axes)
+        return {a: tuple(ks[j] for j in range(i, n, na)) for i, a in enumerate(self.axes)}
+
+    def frequencies(self, axis: str) -> tuple[float, ...]:
+        w0 = 2 * math.pi / self.period
+        return tuple(k * w0 for k in self.harmonics.get(axis, ()))
+
+    def excitation(self, t: float) -> tuple[float, float, float, float]:
+        """(d_phi, d_theta, d_psi, d_U1) at segment time t (paper frame)."""
+        out = [0.0, 0.0, 0.0, 0.0]
+        if t < self.settle:
+            return tuple(out)
+        tt = t - self.settle
+        w0 = 2 * math.pi / self.period
+        for a, ks in self.harmonics.items():
+            amp = (self.thrust_amplitude if a == "thrust" else self.amplitude) / len(ks)
+            m = len(ks)
+            out[EXCITE_AXES.index(a)] = amp * sum(math.cos(k * w0 * tt - math.pi * j * (j + 1) / m)
+                                                 for j, k in enumerate(ks))
+        return tuple(out)
+
+    def reference(self, tau: float, start: Pose, ctx):
+        return start.x, start.y, start.z, start.psi
+
+    def settle_time(self, start: Pose, ctx) -> float:
+        return self.duration
+
+
 SEGMENT_TYPES: dict[str, type] = {
     "hold": Hold, "step": Step, "waypoints": Waypoints, "circle": Circle, "figure8": Figure8,
-    "yaw": Yaw, "takeoff": Takeoff, "land": Land, "experiment": ExperimentSegment,
+    "yaw": Yaw, "takeoff": Takeoff, "land": Land, "experiment": ExperimentSegment, "excite": Excite,
 }
 _TYPE_NAMES = {cls: name for name, cls in SEGMENT_TYPES.items()}
 

@@ -36,7 +36,7 @@ def _main(capsys, *args):
 def test_bad_value_in_a_child_process():
     r = _run("--profile", "fast")
     assert r.returncode == 2 and r.stderr.strip() == (
-        "adrc-sitl vehicle: error: --profile 'fast': allowed one of paper, realistic")
+        "adrc-sitl vehicle: error: --profile 'fast': allowed one of paper, realistic, x500")
 
 
 @pytest.mark.parametrize("args, words", [
@@ -120,7 +120,7 @@ def test_ready_line_then_clean_exit_on_signal(tmp_path, sig):
 
 def test_profiles_load_and_differ():
     paper, real = load_vehicle_config("paper"), load_vehicle_config("realistic")
-    assert set(PROFILES) == {"paper", "realistic"}
+    assert set(PROFILES) == {"paper", "realistic", "x500"}
     assert paper.profile.reverse_thrust and paper.profile.freeze_disarmed and not paper.profile.ground
     assert paper.profile.voltage_limits is None and paper.params["MPC_THR_HOVER"] == 0.05
     assert paper.conditions.initial_position == (1.0, 1.0, 1.0)

@@ -25,7 +25,7 @@ from companion.control.shaping import ReferenceShaper
 from companion.metrics import AXES
 from companion.flightplan import FlightPlan
 from companion.acceptance import SegmentMonitor, evaluate, failed_criteria
-from companion.mission import Land, Pose, Takeoff, Timeline, acceptance, segment_type
+from companion.mission import Excite, Land, Pose, Takeoff, Timeline, acceptance, segment_type
 from companion.offboard.record import flight_metrics
 from mavlink_defs.frames import (wrap_near, ned_quaternion_to_paper_euler, ned_to_paper, nearest_euler,
                                  paper_euler_to_ned_quaternion, quaternion_norm, quaternion_rotate,
@@ -323,6 +323,11 @@ class ControlStep:
         psi_d = rpsi if self.yaw_shaper is None else self.yaw_shaper.step((rpsi,))[0]
         ahead = None if self.preview is None else self.preview.window(tl, i, state.time_usec - self.t0_usec)
         U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta), ahead)
+        seg = tl.segments[i]
+        if isinstance(seg, Excite):
+            # The identification signal on top of the hold (after the position loop: it is not its output).
+            e_phi, e_theta, e_psi, e_u1 = seg.excitation(tau - tl.t0[i])
+            phi_d, theta_d, psi_d, U1 = phi_d + e_phi, theta_d + e_theta, psi_d + e_psi, U1 + e_u1
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1

@@ -386,7 +386,9 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
         return design, check_design(design, tp, qft, b0, disc, noise_templates=tn)
 
     chosen = None
-    for r in ranked[:10]:
+    # In rank order, the first whose sampled closed loop is stable for every template (the QFT bounds are checked
+    # on a frequency grid; an inner loop's resonance can fall between its points).
+    for r in ranked[:500]:
         design, chk = verify(r)
         if chk.stable:
             chosen = (r, design, chk)
