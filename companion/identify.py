@@ -161,41 +161,59 @@ def read_run_dir(path: pathlib.Path):
     return cols, found, fp.control.T
 
 
-def read_tlog(path: pathlib.Path, window):
-    """(cols) from a telemetry log: ATTITUDE_TARGET (set-point, thrust) and ATTITUDE (attitude), matched by
-    time_boot_ms; LOCAL_POSITION_NED's vz.  Paper frame (roll, -pitch, -yaw; up)."""
+def read_tlog(path: pathlib.Path, window, hover: float | None = None, g: float = 9.8):
+    """The columns of a telemetry log, paper frame, in the window (s of time_boot).  What a ground station logs
+    from any PX4 (ATTITUDE_TARGET and ATTITUDE, LOCAL_POSITION_NED's vz), or what an offboard link logs
+    (SET_ATTITUDE_TARGET and ODOMETRY), whichever pair has more samples, matched by the millisecond.  The
+    normalized thrust becomes U1 = thrust g / MPC_THR_HOVER (``hover``, else the log's PARAM_VALUE)."""
     from pymavlink import mavutil
     from mavlink_defs import frames
     try:
         log = mavutil.mavlink_connection(str(path), dialect="common")
     except OSError as exc:
         raise ConfigError(str(path), "", f"cannot read: {exc.strerror}") from None
-    target, att, vz = {}, {}, {}
+    gcs = {"sp": {}, "att": {}, "vz": {}}
+    link = {"sp": {}, "att": {}, "vz": {}}
     while True:
-        m = log.recv_match(type=["ATTITUDE_TARGET", "ATTITUDE", "LOCAL_POSITION_NED"])
+        try:
+            m = log.recv_match(type=["ATTITUDE_TARGET", "ATTITUDE", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET",
+                                     "ODOMETRY", "PARAM_VALUE"])
+        except Exception as exc:       # a log cut short or not MAVLink at all
+            raise ConfigError(str(path), "", f"not a readable telemetry log: {exc}") from None
         if m is None:
             break
-        k = m.time_boot_ms
-        if m.get_type() == "ATTITUDE_TARGET":
-            r, p, y = frames.quaternion_to_euler(m.q)
-            target[k] = (r, -p, -y, m.thrust)
-        elif m.get_type() == "ATTITUDE":
-            att[k] = (m.roll, -m.pitch, -m.yaw)
+        kind = m.get_type()
+        if kind == "PARAM_VALUE":
+            if m.param_id == "MPC_THR_HOVER" and hover is None:
+                hover = float(m.param_value)
+        elif kind in ("ATTITUDE_TARGET", "SET_ATTITUDE_TARGET"):
+            r, p_, y = frames.quaternion_to_euler(m.q)
+            (gcs if kind == "ATTITUDE_TARGET" else link)["sp"][m.time_boot_ms] = (r, -p_, -y, m.thrust)
+        elif kind == "ATTITUDE":
+            gcs["att"][m.time_boot_ms] = (m.roll, -m.pitch, -m.yaw)
+        elif kind == "LOCAL_POSITION_NED":
+            gcs["vz"][m.time_boot_ms] = -m.vz
         else:
-            vz[k] = -m.vz
-    keys = sorted(set(target) & set(att))
-    if window is not None:
-        keys = [k for k in keys if window[0] <= k * 1e-3 < window[1]]
+            k = m.time_usec // 1000
+            r, p_, y = frames.quaternion_to_euler(m.q)
+            link["att"][k] = (r, -p_, -y)
+            link["vz"][k] = -m.vz
+    src = max((gcs, link), key=lambda d: len(set(d["sp"]) & set(d["att"])))
+    keys = sorted(set(src["sp"]) & set(src["att"]))
+    keys = [k for k in keys if window[0] <= k * 1e-3 < window[1]]
     if len(keys) < 10:
-        raise ConfigError(str(path), "", "fewer than 10 matched ATTITUDE_TARGET / ATTITUDE samples (give --window?)")
+        raise ConfigError(str(path), "--window", f"fewer than 10 attitude set-point / attitude pairs in "
+                          f"[{window[0]:g}, {window[1]:g}) s of time_boot")
+    if hover is None or not hover > 0:
+        raise ConfigError(str(path), "--hover", "the log has no MPC_THR_HOVER: give --hover")
     t = np.array(keys, float) * 1e-3
-    a = np.array([att[k] for k in keys])
-    sp = np.array([target[k] for k in keys])
+    a = np.array([src["att"][k] for k in keys])
+    sp = np.array([src["sp"][k] for k in keys])
     a[:, 2] = np.unwrap(a[:, 2])
     sp[:, 2] = np.unwrap(sp[:, 2])
-    vzs = np.array([vz.get(k, np.nan) for k in keys])
+    vzs = np.array([src["vz"].get(k, np.nan) for k in keys])
     return {"t": t, "phi": a[:, 0], "theta": a[:, 1], "psi": a[:, 2], "phi_d": sp[:, 0], "theta_d": sp[:, 1],
-            "psi_d": sp[:, 2], "U1": sp[:, 3], "vz": vzs}
+            "psi_d": sp[:, 2], "U1": sp[:, 3] * g / hover, "vz": vzs}
 
 
 # --------------------------------------------------------------------------------------------------- CLI
@@ -209,6 +227,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "period of the signal)")
     p.add_argument("--band", metavar="LO,HI", help="TLOG: the excited band, rad/s")
     p.add_argument("--lines", type=int, default=36, help="TLOG: lines of the excite segment flown (default 36)")
+    p.add_argument("--axes", default="roll,pitch,thrust", help="TLOG: the excite segment's axes (default "
+                   "roll,pitch,thrust)")
+    p.add_argument("--hover", type=float, help="TLOG: MPC_THR_HOVER (default: the log's PARAM_VALUE)")
 
 
 def _pair(text: str | None, flag: str):
@@ -245,8 +266,12 @@ def run(args) -> int:
         if window is None or band is None:
             raise ConfigError(str(src), "--window", "a telemetry log needs --window T0,T1 and --band LO,HI (the "
                               "excite segment's period and band)")
-        cols = read_tlog(src, window)
-        seg = Excite(duration=window[1] - window[0], settle=0.0, band=band, lines=args.lines)
+        cols = read_tlog(src, window, args.hover)
+        try:
+            seg = Excite(duration=window[1] - window[0], settle=0.0, band=band, lines=args.lines,
+                         axes=tuple(a.strip() for a in args.axes.split(",")))
+        except ConfigError as exc:
+            raise ConfigError(str(src), exc.key, exc.problem) from None
         t0, T = window[0], 0.0
         source = f"telemetry log {src}"
     else:
