@@ -62,7 +62,7 @@ from sim_bridge.batch.case import MODELS
 from sim_bridge.config import PROFILES
 from sim_bridge.robustness import PERTURBED, fly_mission_draws, mission_plan, perturbations
 
-__all__ = ["add_arguments", "run", "draw_vehicles", "noise_seeds", "fly_chunk", "simulate", "summarize",
+__all__ = ["add_arguments", "run", "draw_vehicles", "draw_motor_tau", "noise_seeds", "fly_chunk", "simulate", "summarize",
            "format_table", "WORST"]
 
 WORST = 5
@@ -85,6 +85,9 @@ def add_arguments(p) -> None:
                    help="vehicle profile (default paper; with --mission, the mission's)")
     p.add_argument("--vehicles", type=int, default=1000, metavar="N", help="vehicles drawn (default 1000)")
     p.add_argument("--spread", type=float, default=0.2, help="relative range of m, kf, J: +-spread (default 0.2)")
+    p.add_argument("--tau-spread", type=float, default=0.0, metavar="S",
+                   help="with --mission on a rotor airframe (profile x500): the rotors' time constants drawn too, "
+                        "+-S relative (default 0)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the draws and of the noise (default 2026)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds flown (default: the experiment's)")
@@ -102,6 +105,12 @@ def add_arguments(p) -> None:
 def draw_vehicles(n: int, spread: float, seed: int) -> np.ndarray:
     """(7, n) perturbations: m, kf, J_x, J_y, J_z drawn as :func:`sim_bridge.robustness.perturbations` draws."""
     return perturbation_array(perturbations(n, spread, seed))
+
+
+def draw_motor_tau(n: int, spread: float, seed: int) -> tuple[float, ...]:
+    """``n`` rotor time-constant changes, uniform in [-spread, spread], from their own stream [seed, 7] (the
+    other draws stay what they are without them)."""
+    return tuple(float(v) for v in np.random.default_rng([int(seed), 7]).uniform(-spread, spread, n))
 
 
 def noise_seeds(seed: int, start: int, stop: int) -> list:
@@ -127,9 +136,12 @@ class MissionJob:
     mission: str
     controller: str
     profile: str | None = None
+    motor_tau: tuple[float, ...] | None = None    # every vehicle's rotor time-constant change (rotor airframes)
 
     def __call__(self, pa: np.ndarray, seed: int, start: int, progress=None) -> BatchResult:
-        return fly_mission_draws(self.mission, self.controller, pa, seed, start, self.profile, progress=progress)
+        tau = None if self.motor_tau is None else self.motor_tau[start:start + pa.shape[1]]
+        return fly_mission_draws(self.mission, self.controller, pa, seed, start, self.profile, progress=progress,
+                                 motor_tau=tau)
 
 
 def fly_chunk(case: Case, controller: str, pa: np.ndarray, seed: int, start: int) -> BatchResult:
@@ -382,6 +394,10 @@ def run(args) -> int:
         raise UsageError(f"--vehicles: value {args.vehicles} out of range; allowed >= 1")
     if not 0 <= args.spread < 1:
         raise UsageError(f"--spread: value {args.spread} out of range; allowed [0, 1)")
+    if not 0 <= args.tau_spread < 1:
+        raise UsageError(f"--tau-spread: value {args.tau_spread} out of range; allowed [0, 1)")
+    if args.tau_spread and args.mission is None:
+        raise UsageError("--tau-spread: the batch simulator flies eq. (1)-(2); give --mission on a rotor airframe")
     if args.seed < 0:
         raise UsageError(f"--seed: value {args.seed} out of range; allowed >= 0")
     if args.workers is not None and args.workers < 1:
@@ -401,7 +417,13 @@ def run(args) -> int:
         if args.duration is not None:
             raise UsageError("--duration: a mission's segments give its duration; --duration is for --experiment")
         plan = mission_plan(args.mission, None, args.profile)
-        jobs = {law: MissionJob(args.mission, law, args.profile) for law in laws}
+        taus = None
+        if args.tau_spread:
+            if plan.vehicle.profile.airframe is None:
+                raise UsageError(f"--tau-spread: profile {plan.profile} flies eq. (1)-(2), which has no rotor time "
+                                 "constants; give a mission on a rotor airframe (profile x500)")
+            taus = draw_motor_tau(args.vehicles, args.tau_spread, args.seed)
+        jobs = {law: MissionJob(args.mission, law, args.profile, taus) for law in laws}
         criteria = Criteria()
         exp = plan.flight.experiment
         info = {"mode": "mission", "mission": plan.flight.mission.name, "model": "wire",
@@ -444,7 +466,7 @@ def run(args) -> int:
     report = {
         **info, "vehicles": args.vehicles, "spread": args.spread, "seed": args.seed,
         "criteria": {"window": criteria.window, "bound": criteria.bound, "tolerance": criteria.tolerance},
-        "perturbed": list(PERTURBED),
+        "perturbed": list(PERTURBED) + (["motor_tau"] if args.tau_spread else []), "tau_spread": args.tau_spread,
         "controllers": {law: summarize(r, pa, criteria.tolerance) for law, r in results.items()},
         "run": {"backend": "scheduler" if args.scheduler else "local-cluster" if args.workers else "embedded",
                 "workers": n_workers if distributed else None, "chunk": chunk, "timing": timing},

@@ -79,10 +79,11 @@ def _judge(flight, segment: int | None, T: float, window_periods: int, ground: b
 
 
 def fly_mission_draws(mission: str, controller: str, pa: np.ndarray, seed: int, start: int = 0,
-                      profile: str | None = None, criteria=None, progress=None):
+                      profile: str | None = None, criteria=None, progress=None, motor_tau=None):
     """Fly ``mission`` once per vehicle of ``pa`` (7, N) (:func:`sim_bridge.batch.perturbation_array`; vehicle j is
     draw ``start + j``, noise seed ``[seed, start + j]``); a :class:`sim_bridge.batch.BatchResult` with
-    ``completed`` set.  ``progress(k, n)`` after each flight."""
+    ``completed`` set.  ``progress(k, n)`` after each flight; ``motor_tau`` (N,): each vehicle's rotor time-constant
+    change (a rotor airframe's, :func:`sim_bridge.rotorcraft.perturbed`)."""
     from sim_bridge.batch import PERTURBATION_FIELDS, BatchResult, Criteria, verdict
     from sim_bridge.inprocess import fly_mission
     criteria = criteria or Criteria()
@@ -94,7 +95,8 @@ def fly_mission_draws(mission: str, controller: str, pa: np.ndarray, seed: int, 
     n = pa.shape[1]
     out = {k: [] for k in ("iae", "peak", "periods", "diverged", "on_ground", "final", "completed")}
     for j in range(n):
-        p = Perturbation(**{f: float(pa[i, j]) for i, f in enumerate(PERTURBATION_FIELDS)})
+        p = Perturbation(**{f: float(pa[i, j]) for i, f in enumerate(PERTURBATION_FIELDS)},
+                         motor_tau=0.0 if motor_tau is None else float(motor_tau[j]))
         vehicle = dataclasses.replace(plan.vehicle, conditions=dataclasses.replace(plan.vehicle.conditions,
                                                                                    perturbation=p))
         f = fly_mission(plan.flight, vehicle, max_time=plan.flight_time + 30.0, hover_as_read=True,

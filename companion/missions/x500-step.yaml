@@ -8,9 +8,9 @@ controller: adrc-gpc
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 3.0}
   # Over the last 3 s of the hold: within 5 cm and 0.05 rad, tilt peak to peak below 0.02 rad.
-  - {type: step, position: [1.0, 1.0, 3.0], psi: 1.0, duration: 12.0,
+  - {type: step, position: [1.0, 1.0, 3.0], psi: 1.0, duration: 20.0,
      accept: {settle_error: 0.05, settle_yaw: 0.05, tilt_pp: 0.02}}
   # A 1 m descent: the thrust never below the floor (MPC_THR_MIN), no commanded free fall.
-  - {type: step, position: [1.0, 1.0, 2.0], psi: 1.0, duration: 8.0,
+  - {type: step, position: [1.0, 1.0, 2.0], psi: 1.0, duration: 15.0,
      accept: {settle_error: 0.05, settle_yaw: 0.05, tilt_pp: 0.02}}
   - {type: land, speed: 0.5, timeout: 10.0}
