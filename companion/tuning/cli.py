@@ -98,6 +98,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("--objective", choices=OBJECTIVES,
                    help="override the spec's search.objective: margin (largest worst-case margin), speed (smallest "
                         "step IAE), noise (smallest noise gain)")
+    q.add_argument("--law", choices=("adrc-gpc", "adrc", "pid"), default="adrc-gpc",
+                   help="the law designed (default adrc-gpc: its GPC and ESO; adrc: omega_c for the loop's ESO; pid: "
+                        "kp, ki, kd per axis), position loop; adrc and pid by robust stability (38) and the output "
+                        "disturbance bound (40) on the same templates")
     _input_gain_argument(q)
     _inner_loop_arguments(q)
     q.set_defaults(_tune=_run_auto)
@@ -484,8 +488,52 @@ def _print_comparison(cmp: dict) -> None:
     print(f"  verdict: the tuned design is {cmp['verdict']}")
 
 
+def _run_law(args, spec, base: ControllerParams) -> int:
+    """tune auto --law adrc|pid (:mod:`companion.tuning.lawdesign`): the design meeting the bounds, else the one
+    closest to them, written either way and reported (exit 1 when it misses them)."""
+    from .lawdesign import design_adrc, design_pid
+    if args.loop != "position":
+        raise UsageError(f"--law {args.law}: designs the position loop; give --loop position")
+    inner = bool(spec.position.plant.inner_loop)
+    try:
+        if args.law == "adrc":
+            d = design_adrc(spec.position, base.position, base.T, inner)
+            pos = replace(base.position, adrc=replace(base.position.adrc, omega_c=d.params["omega_c"]))
+        else:
+            d = design_pid(spec.position, base.T, inner)
+            from companion.control.params import PIDGains
+            pid = replace(base.position.pid, **{ax: PIDGains(**g) for ax, g in d.params.items()})
+            pos = replace(base.position, pid=pid)
+    except ValueError as exc:
+        raise ConfigError(_where(args), "", f"infeasible tuning: {exc}") from None
+    out = replace(base, position=pos)
+    verdict_ = "meets robust stability (38) and the output disturbance bound (40)" if d.met else \
+        "MISSES the bounds: the closest candidate"
+    header = (f"# adrc-sitl tune auto --loop position --law {args.law}: {verdict_} on every template "
+              f"({d.candidates} candidates)\n" +
+              "".join(f"#   {g}: |T|/W_s {m['T/W_s']:.3f}, |S|/delta2 {m['S/delta2']:.3f}, max |pole| "
+                      f"{m['max_pole']:.5f}, IAE {d.step_iae[g]:.4f}\n" for g, m in d.margins.items()))
+    _write_params(pathlib.Path(args.out), out, "position", header)
+    if args.json:
+        _print_json({"loop": "position", "law": args.law, "out": str(args.out), "met": d.met, "params": d.params,
+                     "margins": d.margins, "step_iae": d.step_iae, "candidates": d.candidates})
+    else:
+        print(f"tuned {args.law} ({d.candidates} candidates): " + ", ".join(
+            f"{k} {v}" if not isinstance(v, dict) else f"{k}: " + " ".join(f"{a}={b:.4g}" for a, b in v.items())
+            for k, v in d.params.items()))
+        print(f"  {'axes':6s} {'|T|/W_s':>8s} {'|S|/d2':>8s} {'max|pole|':>10s} {'IAE':>8s}")
+        for g, m in d.margins.items():
+            print(f"  {g:6s} {m['T/W_s']:8.3f} {m['S/delta2']:8.3f} {m['max_pole']:10.5f} {d.step_iae[g]:8.4f}")
+        print(("  meets every bound" if d.met else "  MISSES the bounds (ratios above 1): the closest design") +
+              f"\nwrote {args.out}")
+    return 0 if d.met else 1
+
+
 def _run_auto(args) -> int:
     spec = _spec(args)
+    if getattr(args, "law", "adrc-gpc") != "adrc-gpc":
+        _check_nyquist(args, spec.loop(args.loop), args.loop, _params(args.params).T)
+        return _run_law(args, spec, _params(args.params))
     tuning = spec.loop(args.loop)
     if getattr(args, "objective", None):
         tuning = replace(tuning, search=replace(tuning.search, objective=args.objective))
