@@ -18,6 +18,8 @@ experiment starts from it at rest when the vehicle arms.
 ``realistic``: thrust 0..1 with hover at 0.5, rotor voltages of eq. (2)
 clipped to 0..V_max (V_max = full thrust), tilt limit, a ground plane with
 landed state, takeoff, landing and auto-disarm.
+``x500``: PX4's x500 (``companion/frames/x500.yaml``, ``profile.airframe``) on the rigid-body physics of
+:mod:`sim_bridge.rotorcraft`, with PX4's own inner loops (``profile.inner_loop: px4``) at 1 kHz.
 """
 from __future__ import annotations
 
@@ -52,10 +54,6 @@ class VehicleProfile:
                             doc="own: the attitude law of ATT_CTRL (the paper's laws); px4: PX4's attitude P and "
                                 "rate PID with its filters and allocator (needs an airframe of model rotors)")
     inner_loop_rate: float = field(1000.0, gt=0, le=8000, doc="Hz at which PX4's inner loops run (inner_loop: px4)")
-
-    @property
-    def flies_rotors(self) -> bool:
-        return self.airframe is not None
 
 
 @dataclass(frozen=True)

@@ -430,6 +430,10 @@ def run(args) -> int:
                 "experiment": exp.name if exp is not None else None, "profile": plan.profile,
                 "duration": plan.flight_time, "periods": int(round(plan.flight_time / plan.flight.control.T))}
     else:
+        from sim_bridge.config import load_vehicle_config
+        if args.profile and load_vehicle_config(args.profile).profile.airframe is not None:
+            raise UsageError(f"--profile {args.profile}: the batch simulator flies eq. (1)-(2); a rotor airframe "
+                             "flies whole missions (--mission)")
         model = args.model or "wire"
         case = case_for(args.experiment or "setpoint", args.profile or "paper", args.duration, model=model)
         for law in laws:

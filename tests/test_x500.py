@@ -320,3 +320,19 @@ def test_identify_refuses_bad_input_in_one_line(capsys, argv, words):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err and "Traceback" not in err
+
+
+def test_montecarlo_draws_x500s_with_their_rotors_time_constants(capsys):
+    """montecarlo --mission on the x500 draws mass, inertia and the rotors' time constants (--tau-spread), each
+    draw flown as launch flies it; the batch simulator (eq. (1)-(2)) refuses a rotor airframe."""
+    from sim_bridge.montecarlo import draw_motor_tau
+    taus = draw_motor_tau(200, 0.5, 2026)
+    assert min(taus) < -0.45 and max(taus) > 0.45 and draw_motor_tau(3, 0.5, 2026) == taus[:3]
+    assert main(["montecarlo", "--mission", "x500-step", "--controller", "adrc-gpc", "--vehicles", "1",
+                 "--tau-spread", "0.5", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["perturbed"][-1] == "motor_tau" and rep["controllers"]["adrc-gpc"]["completed"] == 1.0
+    for argv in (["montecarlo", "--profile", "x500", "--vehicles", "1"],
+                 ["montecarlo", "--mission", "step", "--tau-spread", "0.5", "--vehicles", "1"]):
+        assert main(argv) == 2
+        assert "eq. (1)-(2)" in capsys.readouterr().err
