@@ -422,6 +422,9 @@ class Limits:
     """Saturation of the position loop (docs/architecture.md, "Limits"), in the vehicle's normalized thrust."""
 
     thrust: tuple[float, float] = field((0.0, 1.0), doc="normalized collective thrust range [min, max]")
+    thrust_accel: tuple[float, float] | None = field(
+        None, doc="the same range as collective thrust per unit mass, m/s^2 (U1): converted once, when the vehicle's "
+                  "MPC_THR_HOVER is known (normalized = U1 MPC_THR_HOVER / g); instead of thrust")
     tilt_max: float | None = field(0.6, gt=0, lt=math.pi / 2, doc="rad; null = no tilt limit")
     speed: float | None = field(None, gt=0, le=50, doc="m/s per axis the position loop's reference may move at; "
                                                        "null = the mission's reference as it is")
@@ -433,11 +436,35 @@ class Limits:
         lo, hi = self.thrust
         if not (-1.0 <= lo < hi <= 1.0):
             raise ConfigError("", "thrust", f"value {list(self.thrust)} out of range; allowed -1 <= min < max <= 1")
+        if self.thrust_accel is not None:
+            a_lo, a_hi = self.thrust_accel
+            if not (math.isfinite(a_lo) and math.isfinite(a_hi) and a_lo < a_hi):
+                raise ConfigError("", "thrust_accel", f"value {list(self.thrust_accel)}: give [min, max], min < max")
+            if self.thrust != (0.0, 1.0):
+                raise ConfigError("", "thrust_accel", "thrust and thrust_accel give the same range: give one")
         if (self.speed is None) != (self.accel is None):
             raise ConfigError("", "speed", "speed and accel go together (reference shaping); give both or neither")
         if (self.yaw_rate is None) != (self.yaw_accel is None):
             raise ConfigError("", "yaw_rate", "yaw_rate and yaw_accel go together (yaw set-point shaping); give both "
                                               "or neither")
+
+
+    def normalized_thrust(self, hover: float, g: float) -> tuple[float, float]:
+        """The thrust range in the vehicle's normalized thrust, for its MPC_THR_HOVER ``hover``."""
+        if self.thrust_accel is None:
+            return tuple(self.thrust)
+        lo, hi = (a * hover / g for a in self.thrust_accel)
+        if not (-1.0 <= lo < hi <= 1.0):
+            raise ConfigError("", "thrust_accel", f"value {list(self.thrust_accel)} m/s^2 is {lo:.3g}..{hi:.3g} of "
+                              f"this vehicle's thrust (MPC_THR_HOVER {hover:g}); allowed within -1..1")
+        return lo, hi
+
+    def thrust_limits(self, hover: float, g: float):
+        """The position loop's :class:`companion.control.cascade.ThrustLimits` (U1 in m/s^2, tilt)."""
+        from companion.control.cascade import ThrustLimits
+        lo, hi = self.normalized_thrust(hover, g)
+        scale = g / hover                             # U1 (m/s^2) per unit of normalized thrust
+        return ThrustLimits(u1_min=lo * scale, u1_max=hi * scale, tilt_max=self.tilt_max)
 
 
 # A mission without a ``limits`` block: the airframe's (companion/airframes/limits.yaml), resolved with the

@@ -336,3 +336,20 @@ def test_montecarlo_draws_x500s_with_their_rotors_time_constants(capsys):
                  ["montecarlo", "--mission", "step", "--tau-spread", "0.5", "--vehicles", "1"]):
         assert main(argv) == 2
         assert "eq. (1)-(2)" in capsys.readouterr().err
+
+
+def test_a_thrust_range_in_m_per_s2_is_converted_once_with_the_vehicles_hover(tmp_path):
+    from companion.flightplan import load_flight_plan as load
+    from companion.offboard.step import ControlStep
+    m = tmp_path / "m.yaml"
+    m.write_text(yaml.safe_dump({"name": "m", "profile": "x500", "limits": {"thrust_accel": [1.6, 12.0], "tilt_max": 0.5},
+                                 "segments": [{"type": "hold", "duration": 1.0}]}))
+    step = ControlStep(load(str(m)), 0.7284)
+    assert step.wire_range == pytest.approx((1.6 * 0.7284 / 9.8, 12.0 * 0.7284 / 9.8))
+    assert step.limits.u1_min == pytest.approx(1.6) and step.limits.u1_max == pytest.approx(12.0)
+    with pytest.raises(ConfigError, match="thrust_accel"):
+        ControlStep(load(str(m)), 0.9)                 # 12 m/s^2 is more than this vehicle's full thrust
+    m.write_text(yaml.safe_dump({"name": "m", "limits": {"thrust": [0.1, 0.9], "thrust_accel": [1.0, 12.0]},
+                                 "segments": [{"type": "hold", "duration": 1.0}]}))
+    with pytest.raises(ConfigError, match="give one"):
+        load(str(m))

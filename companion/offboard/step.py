@@ -169,14 +169,12 @@ class ControlStep:
         self.g = float(GRAVITY if gravity is None else gravity)
         self.T = params.T
         lim = mission.limits
-        scale = self.g / self.hover                     # U1 (m/s^2) per unit of normalized thrust
         if lim is None:
             self.limits = ThrustLimits()
             self.wire_range = (-1.0, 1.0)
         else:
-            self.limits = ThrustLimits(u1_min=lim.thrust[0] * scale, u1_max=lim.thrust[1] * scale,
-                                       tilt_max=lim.tilt_max)
-            self.wire_range = tuple(lim.thrust)
+            self.limits = lim.thrust_limits(self.hover, self.g)
+            self.wire_range = lim.normalized_thrust(self.hover, self.g)
         inversion = mission.inversion or (self.experiment.inversion if self.experiment is not None else "exact")
         exact = inversion == "exact"
         self.position = PositionController(params.position, self.T, limits=self.limits, exact_inversion=exact,

@@ -201,9 +201,7 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
                               both_loops=True)
     hover = float(cfg.params.get("MPC_THR_HOVER", 0.5))
     g = cond.vehicle.g
-    scale = g / hover
-    limits = ThrustLimits() if lim is None else ThrustLimits(u1_min=lim.thrust[0] * scale, u1_max=lim.thrust[1] * scale,
-                                                             tilt_max=lim.tilt_max)
+    limits = ThrustLimits() if lim is None else lim.thrust_limits(hover, g)
     first = mission.segments[0] if mission.segments else None
     climb = first.altitude if isinstance(first, Takeoff) else 0.0
     x0, y0, z0 = cfg.conditions.initial_position
@@ -215,7 +213,7 @@ def case_for(experiment: str, profile: str = "paper", duration: float | None = N
     return Case(exp, profile, control, limits=limits, tilt_max=prof.tilt_max, voltage_limits=prof.voltage_limits,
                 ground_z=0.0 if prof.ground else None, initial_position=start, initial_attitude=att0,
                 offset=(*start, att0[2]), duration=dur, criteria=criteria,
-                wire=Wire(hover=hover, thrust_range=(-1.0, 1.0) if lim is None else tuple(lim.thrust))
+                wire=Wire(hover=hover, thrust_range=(-1.0, 1.0) if lim is None else lim.normalized_thrust(hover, g))
                 if model == "wire" else None,
                 max_error=_segment_max_error(mission) if model == "wire" else None).with_designs()
 
