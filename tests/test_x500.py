@@ -353,3 +353,14 @@ def test_a_thrust_range_in_m_per_s2_is_converted_once_with_the_vehicles_hover(tm
                                  "segments": [{"type": "hold", "duration": 1.0}]}))
     with pytest.raises(ConfigError, match="give one"):
         load(str(m))
+
+
+def test_the_papers_attitude_law_flies_a_rotor_airframe_too():
+    """inner_loop: own on the x500: the attitude law of ATT_CTRL (the paper's laws) commands angular accelerations,
+    turned into the nominal airframe's torques and split over its rotors.  With the realistic airframe's cascade
+    (an attitude design that stays within the rotors' authority) the step mission completes."""
+    cfg = load_vehicle_config("x500")
+    cfg = dataclasses.replace(cfg, profile=dataclasses.replace(cfg.profile, inner_loop="own"))
+    f = fly_mission(load_flight_plan("x500-step", params="companion/airframes/realistic.yaml"), cfg, max_time=120)
+    assert f.event == "landed" and not f.control.failure(), f.control.failure()
+    assert Vehicle(cfg).inner is None
