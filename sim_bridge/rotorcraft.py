@@ -111,7 +111,13 @@ class RotorcraftDynamics:
     def wrench(self) -> tuple[float, float, float, float]:
         """(roll, pitch, yaw moment in FRD, N m; thrust, N) of the rotors now."""
         f = self.rotor_thrusts
-        return tuple(sum(b * fi for b, fi in zip(row, f)) for row in self._B)
+        out = []
+        for row in self._B:
+            acc = 0.0
+            for b, fi in zip(row, f):
+                acc += b * fi
+            out.append(acc)
+        return tuple(out)
 
     # ------------------------------------------------------------------ one physics step
     def advance_motors(self, u) -> None:

@@ -297,6 +297,8 @@ class Allocator:
         self.mix = mix
         self.scale = scale
         self._E = E
+        self._rows = [E[j].tolist() for j in range(3)]
+        self._scale = scale[:3].tolist()
         self._cols = [mix[:, j].tolist() for j in range(4)]
         self._neg_thrust = [-c for c in self._cols[3]]
         self.sat_pos = [False] * 3
@@ -317,6 +319,8 @@ class Allocator:
         return k_min + k_max
 
     def _desaturate(self, u, v, increase_only: bool = False, hi: float = 1.0):
+        if min(u) >= 0.0 and max(u) <= hi:
+            return u                    # nothing saturated: the gain would be 0
         k = self._gain(v, u, hi)
         if increase_only and k < 0:
             return u
@@ -338,9 +342,12 @@ class Allocator:
         u = self._desaturate(u, cy, hi=1.0 + _YAW_MARGIN)
         u = self._desaturate(u, self._neg_thrust, increase_only=True)
         u = [0.0 if v < 0.0 else 1.0 if v > 1.0 else v for v in u]
-        E, sc = self._E, self.scale
         for j, want in enumerate(torque):
-            got = sc[j] * sum(E[j, i] * u[i] for i in range(self.n))
+            row = self._rows[j]
+            got = 0.0
+            for i in range(self.n):
+                got += row[i] * u[i]
+            got *= self._scale[j]
             self.sat_pos[j] = want - got > 1e-4
             self.sat_neg[j] = want - got < -1e-4
         return u
