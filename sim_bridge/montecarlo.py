@@ -1,7 +1,7 @@
 """Monte Carlo robustness over drawn vehicles, flown as one batch (embedded) or on a Dask cluster.
 
 ``adrc-sitl montecarlo [--experiment NAME|FILE] [--controller adrc-gpc|adrc|pid|all] [--profile paper|realistic]
-[--vehicles N] [--spread 0.2] [--seed S] [--workers K | --scheduler tcp://HOST:PORT] [--json] [--out DIR]``
+[--vehicles N] [--spread 0.2] [--tau-spread S] [--seed S] [--workers K | --scheduler tcp://HOST:PORT] [--json] [--out DIR]``
 
 Each vehicle perturbs the true m, kf, J_x, J_y, J_z of Table 1, each uniform within +-``spread``
 (relative), drawn for all vehicles from one generator seeded ``S``
@@ -21,9 +21,11 @@ results.
 
 ``--json`` prints one object with these keys (stable names):
 
-* ``experiment``, ``profile``, ``vehicles``, ``spread``, ``seed``, ``duration`` (s), ``periods``;
+* ``experiment``, ``profile``, ``vehicles``, ``spread``, ``tau_spread`` (the rotors' time constants, a rotor
+  airframe's missions; 0 otherwise), ``seed``, ``duration`` (s), ``periods``;
 * ``criteria``: ``window`` (s), ``bound``, ``tolerance`` (m for x, y, z; rad for psi);
-* ``perturbed``: the relative parameters drawn (``m``, ``kf``, ``Jx``, ``Jy``, ``Jz``);
+* ``perturbed``: the relative parameters drawn (``m``, ``kf``, ``Jx``, ``Jy``, ``Jz``, and ``motor_tau`` with
+  ``--tau-spread``);
 * ``controllers``: per law (``adrc-gpc``, ``adrc``, ``pid``): ``stable``, ``settled`` (fractions),
   ``settled_axis`` (per axis, the fraction stable and within ``tolerance`` on that axis),
   ``stable_count``, ``settled_count``, ``diverged_count``, ``ground_count``; ``iae``: per axis (``x``,

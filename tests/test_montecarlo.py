@@ -149,8 +149,8 @@ def test_json_report_keys_and_run_folder(tmp_path, capsys):
     rc = main(["montecarlo", "--vehicles", "12", "--duration", "0.5", "--json", "--out", str(out)])
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
-    assert set(report) == {"mode", "mission", "model", "experiment", "profile", "vehicles", "spread", "seed",
-                           "duration", "periods", "criteria", "perturbed", "controllers", "run"}
+    assert set(report) == {"mode", "mission", "model", "experiment", "profile", "vehicles", "spread", "tau_spread",
+                           "seed", "duration", "periods", "criteria", "perturbed", "controllers", "run"}
     assert (report["mode"], report["mission"], report["model"]) == ("batch", None, "wire")
     assert list(report["controllers"]) == list(LAWS)
     for law in LAWS:

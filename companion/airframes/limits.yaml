@@ -11,7 +11,11 @@ realistic:
 x500:
   # PX4's x500: thrust from MPC_THR_MIN (0.12, no commanded free fall) to 0.9 (headroom for the rate loop's
   # torques; hover is 0.73), tilt up to 0.5 rad, yaw at 1 rad/s and 2 rad/s^2 (its yaw loop is PX4's, 2.8 1/s).
+  # The reference moves at most 2 m/s and 2 m/s^2 per axis (as PX4 smooths its own set-points): a raw 1 m
+  # step asks for the whole tilt range at once, and a light vehicle (-20 % mass) then orbits its target.
   thrust: [0.12, 0.9]
   tilt_max: 0.5
+  speed: 2.0
+  accel: 2.0
   yaw_rate: 1.0
   yaw_accel: 2.0

@@ -16,8 +16,9 @@ k / (J s) with k the torque per unit of normalized torque at hover (the allocato
 thrust slope 2 k_f w_h (w_max - w_min)), the gyro's second-order Butterworth, the D term's first-order
 filter, the rate PID with feed-forward, and the attitude P: tilt / tilt set-point =
 K R / (s + K R) with R the closed rate loop.  The vertical channel is M(s) with the thrust's slope at
-hover as its gain (thrust is quadratic in the command, the companion's scaling linear: b_z > 1).  The
-delays span one to two inner-loop ticks.
+hover as its gain (thrust is quadratic in the command, the companion's scaling linear: b_z > 1).  Each
+channel's gain range spans the mass +-20 % flown with the nominal MPC_THR_HOVER (a lighter vehicle tilts
+more per commanded acceleration: b 0.89..1.15 on the x500).  The delays span one to two inner-loop ticks.
 """
 from __future__ import annotations
 
@@ -76,6 +77,7 @@ def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), 
     wd = 2 * math.pi * params.imu_dgyro_cutoff
     nFg, dFg = ([wg * wg], [1.0, math.sqrt(2) * wg, wg * wg]) if params.imu_gyro_cutoff > 0 else ([1.0], [1.0])
     dt = 1.0 / rate
+    tilt_b, thrust_b = _gains_over_mass(airframe, g, mass_range)
     out = []
     gains = params.rate_gains()
     katt = (params.mc_roll_p, params.mc_pitch_p)
@@ -97,11 +99,26 @@ def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), 
         den = np.polyadd(_pmul([1.0, 0.0], dR), Ka * nR)
         num, den = num / den[-1], den / den[-1]
         out.append(InnerChannel(name=name, num=tuple(num.tolist()), den=tuple(den.tolist()), delay=(dt, 2 * dt),
-                                b=(0.9, 1.1)))
-    bz = len(airframe.rotors) * slope * (hover / g) / airframe.mass
-    out.append(InnerChannel(name="thrust", num=tuple(M[0]), den=tuple(M[1]), delay=(dt, 2 * dt),
-                            b=(bz / (1 + mass_range), bz / (1 - mass_range))))
+                                b=tilt_b))
+    out.append(InnerChannel(name="thrust", num=tuple(M[0]), den=tuple(M[1]), delay=(dt, 2 * dt), b=thrust_b))
     return tuple(out)
+
+
+def _gains_over_mass(airframe: Airframe, g: float, mass_range: float):
+    """(tilt b range, thrust b range) over a true mass within +-mass_range of the airframe's, flown with its
+    nominal hover command as MPC_THR_HOVER: the companion scales thrust by the nominal hover, so a lighter
+    vehicle hovers at a smaller U1 (its tilt gains g / U1 > 1) and has a steeper thrust slope per U1."""
+    hover = airframe.hover_throttle(g)
+    span = airframe.max_rotor_speed - airframe.min_rotor_speed
+    n, kf = len(airframe.rotors), airframe.motor_constant
+    tilt, thrust = [], []
+    for f in (1 - mass_range, 1.0, 1 + mass_range):
+        m = airframe.mass * f
+        w_h = math.sqrt(m * g / (n * kf))
+        u_h = (w_h - airframe.min_rotor_speed) / span
+        tilt.append(hover / u_h)                                  # g / U1 at hover, U1 = u_h g / hover
+        thrust.append(n * 2 * kf * w_h * span * (hover / g) / m)  # d(accel) / d(U1) at hover
+    return (min(tilt), max(tilt)), (min(thrust), max(thrust))
 
 
 def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
