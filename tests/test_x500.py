@@ -364,3 +364,36 @@ def test_the_papers_attitude_law_flies_a_rotor_airframe_too():
     f = fly_mission(load_flight_plan("x500-step", params="companion/airframes/realistic.yaml"), cfg, max_time=120)
     assert f.event == "landed" and not f.control.failure(), f.control.failure()
     assert Vehicle(cfg).inner is None
+
+
+def test_any_rotor_geometry_flies_a_plus_quad_and_a_hexa(tmp_path):
+    """An airframe file gives any multirotor: a + quad and an X hexa hover at their derived command, and the
+    allocator's mix moves the rotors of each axis the right way."""
+    base = yaml.safe_load(open(load_airframe.__globals__["FRAME_DIR"] / "x500.yaml"))
+    base.pop("allocation")
+    plus = [{"x": 0.25, "y": 0.0, "direction": "ccw"}, {"x": -0.25, "y": 0.0, "direction": "ccw"},
+            {"x": 0.0, "y": 0.25, "direction": "cw"}, {"x": 0.0, "y": -0.25, "direction": "cw"}]
+    hexa = [{"x": 0.3 * math.cos(math.radians(30 + 60 * i)), "y": 0.3 * math.sin(math.radians(30 + 60 * i)),
+             "direction": "ccw" if i % 2 else "cw"} for i in range(6)]
+    for name, rotors in (("plus", plus), ("hexa", hexa)):
+        p = tmp_path / f"{name}.yaml"
+        p.write_text(yaml.safe_dump(dict(base, name=name, rotors=rotors)))
+        a = load_airframe(str(p))
+        al = Allocator(a.allocator_effectiveness)
+        u = np.asarray(al.allocate((0.1, 0.0, 0.0), 0.5))
+        ys = np.array([r.y for r in a.rotors])
+        assert np.all(u[ys > 0.01] < 0.5) and np.all(u[ys < -0.01] > 0.5)    # roll right: right rotors slow
+        dyn = RotorcraftDynamics(a, 9.8, 0.001)
+        dyn.reset((0.0, 0.0, 5.0))
+        h = a.hover_throttle(9.8)
+        dyn.w = [a.rotor_speed(h)] * len(a.rotors)
+        dyn.advance(1.0, [h] * len(a.rotors))
+        assert abs(dyn.s[2] - 5.0) < 1e-6 and max(abs(v) for v in dyn.s[3:6]) < 1e-9
+
+
+def test_body_drag_slows_the_rigid_body():
+    a = dataclasses.replace(load_airframe("x500"), drag=(0.4, 0.4, 0.2))
+    dyn = RotorcraftDynamics(a, 9.8, 0.001)
+    (ax, ay, az), _, _ = dyn._deriv([2.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                    a.mass * 9.8)
+    assert ax == pytest.approx(-0.4 * 2.0 / a.mass) and ay == 0.0 and az == pytest.approx(0.0, abs=1e-12)
