@@ -1,12 +1,11 @@
 """PX4's x500 with PX4's own inner loops: the airframe file, the inner loops' laws and their linear model, the
-vehicle that flies them, and the position design made against them (tune auto --airframe --inner-loop)."""
+vehicle that flies them, and the position design made against them (tune auto --airframe --inner-loop);
+identification is tests/test_identify.py."""
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
-import pathlib
 
 import numpy as np
 import pytest
@@ -14,18 +13,16 @@ import yaml
 
 from companion.airframe import load_airframe
 from companion.cli import main
-from companion.control.px4 import Allocator, InnerLoops, Px4InnerParams
+from companion.control.px4 import Allocator, Px4InnerParams
 from companion.control.schema import ConfigError
 from companion.flightplan import load_flight_plan
 from companion.offboard.record import ROW_NAMES
 from companion.tuning.inner import channel_response, px4_channels
-import subprocess
-import sys
-from mavlink_defs import frames
 from sim_bridge.config import load_vehicle_config
 from sim_bridge.inprocess import fly_mission
-from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops
+from sim_bridge.rotorcraft import RotorcraftDynamics
 from sim_bridge.vehicle import Vehicle
+from x500_sweep import sweep
 
 
 def test_the_x500_airframe_hovers_where_its_rotors_carry_its_weight():
@@ -74,34 +71,11 @@ def test_a_broken_airframe_file_is_one_line_naming_the_key(tmp_path, change, key
     assert key in str(e.value) and "\n" not in str(e.value) and str(p) in str(e.value)
 
 
-@functools.lru_cache(maxsize=None)
-def _sweep(w: float, params=Px4InnerParams(), amp: float = 0.05):
-    """Measured tilt / tilt set-point (roll, pitch) of the nonlinear vehicle at w rad/s, hovering."""
-    a = load_airframe("x500")
-    dyn = RotorcraftDynamics(a, 9.8, 0.001)
-    dyn.reset((0.0, 0.0, 10.0))
-    dyn.w = [a.rotor_speed(a.hover_throttle(9.8))] * 4
-    loops = InnerLoops(params, a.allocator_effectiveness, 1000.0)
-    loops.reset()
-    T, h = 0.005, a.hover_throttle(9.8)
-    n = int(round((4 * 2 * math.pi / w + 2.0) / T))
-    ref, out = np.empty(n), np.empty((n, 2))
-    for k in range(n):
-        r = amp * math.sin(w * k * T)
-        fly_inner_loops(dyn, loops, frames.euler_to_quaternion(r, r, 0.0), h, T)
-        ref[k] = r
-        out[k] = frames.quaternion_to_euler(dyn.q)[:2]
-    t = np.arange(n) * T
-    sel = t >= t[-1] - 4 * 2 * math.pi / w
-    E = np.exp(-1j * w * t[sel])
-    return (out[sel] * E[:, None]).sum(axis=0) / (ref[sel] * E).sum()
-
-
 @pytest.mark.parametrize("w", [1.0, 4.0, 10.0])
 def test_the_linear_model_of_px4s_loops_is_the_vehicles_own_response(w):
     """The model tune auto --inner-loop px4 designs against, within 0.1 dB and 3 deg of a sine sweep of the
     vehicle (nonlinear rotors, quaternion attitude law, filters at 1 kHz) up to 10 rad/s."""
-    measured = _sweep(w)
+    measured = sweep(w)
     for H, ch in zip(measured, px4_channels(load_airframe("x500"))[:2]):
         Hm = channel_response(ch, [w])[0]
         assert abs(20 * math.log10(abs(H) / abs(Hm))) < 0.1
@@ -110,7 +84,7 @@ def test_the_linear_model_of_px4s_loops_is_the_vehicles_own_response(w):
 
 def test_halved_rate_gains_slow_the_vehicles_tilt_as_the_model_says():
     slow = Px4InnerParams(mc_rollrate_k=0.5, mc_pitchrate_k=0.5)
-    fast, half = _sweep(4.0), _sweep(4.0, slow)
+    fast, half = sweep(4.0), sweep(4.0, slow)
     # Halved rate gains: more lag at 4 rad/s and a resonance (|H| 0.95 against 0.83), as the model predicts.
     assert np.angle(half[0]) < np.angle(fast[0]) - math.radians(3)
     assert abs(half[0]) > abs(fast[0]) + 0.05
@@ -178,148 +152,6 @@ def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
     assert main(["tune", "auto", "--loop", "position", "--airframe", "x500", "--inner-loop", "ardupilot",
                  "--out", "/tmp/never.yaml"]) == 2
     assert "allowed own, px4" in capsys.readouterr().err
-
-
-# ----------------------------------------------------------------------------------------- identification
-@pytest.mark.parametrize("change, key", [
-    ({"axes": ["roll", "heave"]}, "axes"),
-    ({"axes": []}, "axes"),
-    ({"band": [5.0, 1.0]}, "band"),
-    ({"band": [0.05, 10.0]}, "band"),          # below 2 pi / period
-    ({"settle": 50.0}, "settle"),
-    ({"amplitude": 0.5}, "amplitude"),
-])
-def test_a_bad_excite_segment_is_one_line_naming_the_key(change, key):
-    from companion.mission import build_mission
-    seg = dict({"type": "excite", "duration": 40.0, "settle": 3.0}, **change)
-    with pytest.raises(ConfigError) as e:
-        build_mission({"name": "m", "profile": "x500", "segments": [seg]}, "m.yaml")
-    assert key in str(e.value) and "\n" not in str(e.value)
-
-
-def test_the_excitation_is_bounded_and_each_axis_has_its_own_lines():
-    from companion.mission import Excite
-    seg = Excite(duration=43.0, settle=3.0, axes=("roll", "pitch", "thrust"), amplitude=0.05, thrust_amplitude=0.5)
-    lines = [set(seg.harmonics[a]) for a in seg.axes]
-    assert all(len(x) == 12 for x in lines) and not (lines[0] & lines[1] or lines[0] & lines[2] or lines[1] & lines[2])
-    assert seg.excitation(1.0) == (0.0, 0.0, 0.0, 0.0)                  # still settling
-    e = np.array([seg.excitation(t) for t in np.arange(3.0, 43.0, 0.005)])
-    assert np.abs(e[:, :2]).max() <= 0.05 + 1e-12 and np.abs(e[:, 3]).max() <= 0.5 + 1e-12
-    assert np.abs(e[:, :2]).max() > 0.02 and not e[:, 2].any()
-
-
-def _slow_x500(k: float = 0.5):
-    """The x500 with every rate gain (P, I, D) times k."""
-    cfg = load_vehicle_config("x500")
-    p = dict(cfg.params)
-    for ax in ("ROLL", "PITCH", "YAW"):
-        for g in ("P", "I", "D"):
-            p[f"MC_{ax}RATE_{g}"] = getattr(Px4InnerParams(), f"mc_{ax.lower()}rate_{g.lower()}") * k
-    return dataclasses.replace(cfg, params=p)
-
-
-def _identify(cfg, mission="x500-identify"):
-    from companion.identify import identify_rows
-    from companion.mission import Excite
-    fp = load_flight_plan(mission)
-    f = fly_mission(fp, cfg, max_time=120)
-    assert f.event == "landed" and not f.control.failure(), f.control.failure()
-    rows = np.asarray(f.control.rows, float)
-    cols = {n: rows[:, ROW_NAMES.index(n)] for n in ROW_NAMES}
-    i = next(j for j, seg in enumerate(fp.mission.segments) if isinstance(seg, Excite))
-    seg = fp.mission.segments[i]
-    t0 = cols["t"][np.flatnonzero(cols["segment"] == i)[0]] + seg.settle
-    return identify_rows(cols, t0, seg.period, {a: seg.frequencies(a) for a in seg.axes}, 0.005)
-
-
-@pytest.fixture(scope="module")
-def identified():
-    return {"nominal": _identify(load_vehicle_config("x500")), "slow": _identify(_slow_x500())}
-
-
-@pytest.mark.parametrize("case", ["nominal", "slow"])
-def test_the_identified_model_is_the_vehicles_inner_loop_within_1_db_and_10_deg(identified, case):
-    """The model fitted to an excitation flight against a sine sweep of the vehicle itself, up to 10 rad/s."""
-    from companion.identify import _model
-    params = Px4InnerParams() if case == "nominal" else Px4InnerParams(mc_rollrate_k=0.5, mc_pitchrate_k=0.5)
-    res = identified[case]
-    for w in (1.0, 4.0, 10.0):
-        swept = _sweep(w, params)
-        for j, axis in enumerate(("roll", "pitch")):
-            Hm = _model(res[axis]["params"], np.array([w]), 2)[0]
-            assert abs(20 * math.log10(abs(Hm / swept[j]))) < 1.0, (axis, w)
-            assert abs(math.degrees(np.angle(Hm / swept[j]))) < 10.0, (axis, w)
-    k_thrust = res["thrust"]["params"][0]
-    assert k_thrust == pytest.approx(px4_channels(load_airframe("x500"))[2].b[0] * 1.2, rel=0.03)
-
-
-def test_the_identified_slow_stack_gets_a_design_that_settles_where_todays_limit_cycles(identified, tmp_path):
-    """Rate gains halved: identify -> tune auto --inner-loop MODEL.yaml -> the step mission completes to its hold
-    criteria; the realistic airframe's design (made for an ideal inner loop) limit-cycles on the same vehicle."""
-    from companion.identify import channels_of
-    model = tmp_path / "model.yaml"
-    model.write_text(yaml.safe_dump({"name": "slow x500", "channels": channels_of(identified["slow"])}))
-    design = tmp_path / "design.yaml"
-    assert main(["tune", "auto", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
-                 str(model), "--params", "companion/airframes/realistic.yaml", "--out", str(design)]) == 0
-    cfg = _slow_x500()
-    ok = fly_mission(load_flight_plan("x500-step", params=str(design)), cfg, max_time=150)
-    assert ok.event == "landed" and not ok.control.failure(), ok.control.failure()
-    steps = [o for o in ok.control.outcomes if o["type"] == "step"]
-    assert all(o["criteria"]["tilt_pp"]["measured"] < 0.02 for o in steps)
-    bad = fly_mission(load_flight_plan("x500-step", params="companion/airframes/realistic.yaml"), cfg, max_time=150)
-    first = next(o for o in bad.control.outcomes if o["type"] == "step")
-    assert first["criteria"]["settle_error"]["measured"] > 0.3 and first["criteria"]["tilt_pp"]["measured"] > 0.02
-
-
-def test_identify_works_on_the_papers_vehicle_too(tmp_path):
-    """The same segment on the realistic profile (Table 1's airframe, its own ADRC-GPC attitude loop): the thrust
-    channel is eq. (2) inverted exactly (gain 1), the tilt channels are identified with their fit error."""
-    m = tmp_path / "real-identify.yaml"
-    m.write_text(yaml.safe_dump({"name": "real-identify", "profile": "realistic", "controller": "adrc-gpc",
-                                 "segments": [{"type": "takeoff", "altitude": 2.0, "speed": 1.0, "settle": 2.0},
-                                              {"type": "excite", "duration": 43.0, "settle": 3.0, "amplitude": 0.01,
-                                               "thrust_amplitude": 0.2, "band": [0.8, 10.0]},
-                                              {"type": "land", "speed": 0.5, "timeout": 10.0}]}))
-    res = _identify(load_vehicle_config("realistic"), str(m))
-    assert res["thrust"]["params"][0] == pytest.approx(1.0, rel=0.03)
-    for axis in ("roll", "pitch"):
-        K, wn = res[axis]["params"][:2]
-        assert 0.8 < K < 1.2 and wn > 5.0
-
-
-def test_identify_reads_a_launch_run_folder_and_its_offboard_log(tmp_path, capsys):
-    """Over MAVLink (vehicle and companion processes, lockstep): the run folder and the offboard link's
-    telemetry log give the same model."""
-    from companion.offboard.record import read_flight_csv
-    r = subprocess.run([sys.executable, "-m", "companion.cli", "launch", "--mission", "x500-identify", "--out",
-                        str(tmp_path / "runs"), "--instance", "61"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    (run,) = list((tmp_path / "runs").iterdir())
-    assert main(["identify", str(run), "--json", "--out", str(tmp_path / "m.yaml")]) == 0
-    folder = json.loads(capsys.readouterr().out)
-    rows = np.asarray(read_flight_csv(run / "flight.csv"), float)
-    t0 = rows[np.flatnonzero(rows[:, ROW_NAMES.index("segment")] == 1)[0], ROW_NAMES.index("time_usec")] * 1e-6 + 3.0
-    assert main(["identify", str(run / "companion.tlog"), "--window", f"{t0:.3f},{t0 + 40.0:.3f}", "--band",
-                 "0.8,15", "--json"]) == 0
-    tlog = json.loads(capsys.readouterr().out)
-    for axis in ("roll", "pitch", "thrust"):
-        a, b = folder["axes"][axis]["params"], tlog["axes"][axis]["params"]
-        assert a["K"] == pytest.approx(b["K"], rel=0.02)
-        assert folder["axes"][axis]["max_gain_error_db"] < 1.0
-    from companion.tuning.inner import load_inner_model
-    assert [c.name for c in load_inner_model(tmp_path / "m.yaml").channels] == ["roll", "pitch", "thrust"]
-
-
-@pytest.mark.parametrize("argv, words", [
-    (["identify", "/nonexistent/run"], "no such run folder"),
-    (["identify", "companion/missions/step.yaml"], "--window"),
-    (["identify", "companion/missions/step.yaml", "--window", "5,1", "--band", "1,2"], "LO < HI"),
-])
-def test_identify_refuses_bad_input_in_one_line(capsys, argv, words):
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert words in err and "\n" not in err and "Traceback" not in err
 
 
 def test_montecarlo_draws_x500s_with_their_rotors_time_constants(capsys):

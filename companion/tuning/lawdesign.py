@@ -21,7 +21,7 @@ breaks at the measurement: S is the response of the measured output to an output
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
