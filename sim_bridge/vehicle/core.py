@@ -12,7 +12,9 @@ One control period T (docs/architecture.md), in the order of the in-process runn
 3. :meth:`Vehicle.step` runs the attitude loop (ADRC-GPC, ADRC or PID, parameter ATT_CTRL) on the
    set-point, or on the reference of the navigator, the mission (:mod:`.mission`) or a position
    set-point through the built-in position loop (the paper's, eq. (3)-(6)), and the measured
-   attitude, integrates eq. (1)-(2) to t + T, then runs the land detector, the navigator's
+   attitude, integrates eq. (1)-(2) to t + T (on a rotor airframe, :mod:`sim_bridge.rotorcraft`; with
+   ``inner_loop: px4`` PX4's own attitude and rate loops run inside the period instead of ATT_CTRL's law),
+   then runs the land detector, the navigator's
    completions, auto-disarm and the offboard-loss failsafe on the state at t + T.
 
 Commands change the reported :class:`.commander.Status` at once (the ACK says so) but take effect
@@ -77,7 +79,7 @@ class Vehicle:
         self.airframe = load_airframe(self.prof.airframe) if self.prof.airframe is not None else None
         start_params = dict(cfg.params)
         if self.airframe is not None:
-            # A rotor airframe (sim_bridge.rotorcraft): its hover command is MPC_THR_HOVER unless the config says
+            # A rotor airframe (sim_bridge.rotorcraft): its hover command is MPC_THR_HOVER unless the config gives one
             self.dyn = RotorcraftDynamics(self.airframe, self.g, cond.physics_dt, ground_z, cond.perturbation)
             start_params.setdefault("MPC_THR_HOVER", round(self.airframe.hover_throttle(self.g), 4))
         else:
@@ -600,7 +602,7 @@ class Vehicle:
             self._diverged()
 
     def _idle(self) -> None:
-        """A period with the rotors idle (armed, terminated) or stopped (disarmed)."""
+        """A period with no attitude loop: disarmed, or armed and terminated (a rotor airframe's rotors stop)."""
         if self.airframe is not None:
             self.dyn.advance(self.T, None)
             if self.inner is not None:
