@@ -82,8 +82,8 @@ def fit_channel(w, H, order: int):
     return sol.x, _model(sol.x, w, order)
 
 
-def identify_rows(cols: dict, t0: float, period: float, lines: dict, T: float) -> dict:
-    """The identification over the last whole period before t0 + period ends: ``cols`` arrays (t, phi, ...),
+def identify_rows(cols: dict, t0: float, period: float, lines: dict) -> dict:
+    """The identification over one whole period of the signal, [t0, t0 + period): ``cols`` arrays (t, phi, ...),
     ``lines`` {axis: frequencies}.  Returns {axis: {w, H, params, model, gain_err_db, phase_err_deg}}."""
     t = cols["t"]
     sel = (t >= t0 - 1e-9) & (t < t0 + period - 1e-9)
@@ -96,6 +96,9 @@ def identify_rows(cols: dict, t0: float, period: float, lines: dict, T: float) -
              "thrust": ("U1", "az")}
     if "thrust" in lines:
         vz = cols["vz"]
+        if not np.all(np.isfinite(vz[sel])):
+            raise ConfigError("", "thrust", "the record has no vertical velocity at every sample of the window "
+                              "(a telemetry log without LOCAL_POSITION_NED or ODOMETRY there); leave thrust out")
         cols = dict(cols, az=np.gradient(vz, t))
     for axis, w in lines.items():
         w = np.asarray(w, float)
@@ -138,7 +141,7 @@ def channels_of(result: dict, dt_margin: float = 0.0) -> list[dict]:
 
 
 def read_run_dir(path: pathlib.Path):
-    """(cols, excite segments [(t0, segment)], T) from a run folder: plan.yaml's mission and flight.csv."""
+    """(cols, excite segments [(t0, segment)]) from a run folder: plan.yaml's mission and flight.csv."""
     from companion.flightplan import flight_plan_from_run_plan, read_run_plan
     from companion.mission import Excite
     from companion.offboard.record import ROW_NAMES, read_flight_csv
@@ -158,7 +161,7 @@ def read_run_dir(path: pathlib.Path):
             idx = np.flatnonzero(seg_col == i)
             if idx.size:
                 found.append((float(cols["t"][idx[0]]), seg))
-    return cols, found, fp.control.T
+    return cols, found
 
 
 def read_tlog(path: pathlib.Path, window, hover: float | None = None, g: float = 9.8):
@@ -248,7 +251,7 @@ def run(args) -> int:
     from companion.mission import Excite
     src = pathlib.Path(args.source)
     if src.is_dir():
-        cols, found, T = read_run_dir(src)
+        cols, found = read_run_dir(src)
         if not found:
             raise ConfigError(str(src), "", "the flight has no excite segment that flew")
         if args.segment is not None:
@@ -272,12 +275,12 @@ def run(args) -> int:
                          axes=tuple(a.strip() for a in args.axes.split(",")))
         except ConfigError as exc:
             raise ConfigError(str(src), exc.key, exc.problem) from None
-        t0, T = window[0], 0.0
+        t0 = window[0]
         source = f"telemetry log {src}"
     else:
         raise ConfigError(str(src), "", "no such run folder or file")
     lines = {a: seg.frequencies(a) for a in seg.axes}
-    res = identify_rows(cols, t0, seg.period, lines, T)
+    res = identify_rows(cols, t0, seg.period, lines)
     channels = channels_of(res)
     report = {"source": source, "window": [t0, t0 + seg.period], "axes": {}}
     for axis, r in res.items():

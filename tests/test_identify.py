@@ -73,7 +73,7 @@ def _identify(cfg, mission="x500-identify"):
     i = next(j for j, seg in enumerate(fp.mission.segments) if isinstance(seg, Excite))
     seg = fp.mission.segments[i]
     t0 = cols["t"][np.flatnonzero(cols["segment"] == i)[0]] + seg.settle
-    return identify_rows(cols, t0, seg.period, {a: seg.frequencies(a) for a in seg.axes}, 0.005)
+    return identify_rows(cols, t0, seg.period, {a: seg.frequencies(a) for a in seg.axes})
 
 
 @pytest.fixture(scope="module")
