@@ -53,6 +53,7 @@ def bench_core(repeat: int = 15) -> dict:
     per_ctrl = median_time(control, repeat) / 200
     per_preview = median_time(control_preview, repeat) / 200
     limited = {kind: median_time(_limited_loops(cfg, kind), max(repeat, 10)) / 200 * 1e6 for kind in ("none", "qp")}
+    per_x500 = median_time(_x500_periods(cfg.T), repeat) / 200
     return {
         "setpoint_adrc_gpc_10s": {"median_s": wall, "realtime_factor": exp.spec.duration / wall,
                                   "target_s": 0.050, "meets_target": wall <= 0.050},
@@ -64,9 +65,31 @@ def bench_core(repeat: int = 15) -> dict:
         # realized input fed back, and the constrained GPC (gpc.constraints: qp); the first 2000 periods.
         "control_both_loops_limited_per_period_us": limited["none"],
         "control_both_loops_limited_qp_per_period_us": limited["qp"],
+        # The x500 profile's period: PX4's attitude and rate loops and the allocator at 1 kHz on the rigid body
+        # with first-order rotors (sim_bridge.rotorcraft), hovering with a small tilt set-point.
+        "x500_inner_loops_and_physics_per_period_us": per_x500 * 1e6,
         "periods": periods,
         "repeat": repeat,
     }
+
+
+def _x500_periods(T: float, periods: int = 200):
+    from companion.airframe import load_airframe
+    from companion.control.px4 import InnerLoops, Px4InnerParams
+    from mavlink_defs import frames
+    from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops
+    a = load_airframe("x500")
+    dyn = RotorcraftDynamics(a, 9.8, 0.001)
+    dyn.reset((0.0, 0.0, 10.0))
+    loops = InnerLoops(Px4InnerParams(), a.allocator_effectiveness, 1000.0)
+    loops.reset()
+    q = frames.euler_to_quaternion(0.05, -0.03, 0.2)
+    h = a.hover_throttle(9.8)
+
+    def run():
+        for _ in range(periods):
+            fly_inner_loops(dyn, loops, q, h, T)
+    return run
 
 
 def _limited_loops(cfg, constraints: str, periods: int = 200):
