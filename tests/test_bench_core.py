@@ -13,3 +13,4 @@ def test_bench_command_core_suite_runs():
     from sim_bridge.bench.core import bench_core
     r = bench_core(repeat=1)
     assert r["setpoint_adrc_gpc_10s"]["median_s"] > 0 and r["periods"] == 2000
+    assert r["x500_inner_loops_and_physics_per_period_us"] > 0
