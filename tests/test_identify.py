@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import pathlib
 import subprocess
 import sys
 
@@ -18,10 +19,11 @@ from companion.control.px4 import Px4InnerParams
 from companion.control.schema import ConfigError
 from companion.flightplan import load_flight_plan
 from companion.offboard.record import ROW_NAMES
-from companion.tuning.inner import px4_channels
 from sim_bridge.config import load_vehicle_config
 from sim_bridge.inprocess import fly_mission
 from x500_sweep import sweep
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 # ----------------------------------------------------------------------------------------- identification
@@ -93,8 +95,11 @@ def test_the_identified_model_is_the_vehicles_inner_loop_within_1_db_and_10_deg(
             Hm = _model(res[axis]["params"], np.array([w]), 2)[0]
             assert abs(20 * math.log10(abs(Hm / swept[j]))) < 1.0, (axis, w)
             assert abs(math.degrees(np.angle(Hm / swept[j]))) < 10.0, (axis, w)
-    k_thrust = res["thrust"]["params"][0]
-    assert k_thrust == pytest.approx(px4_channels(load_airframe("x500"))[2].b[0] * 1.2, rel=0.03)
+    # the thrust's slope per U1 at hover, d(accel) / d(U1) = n 2 k_f w_h (w_max - w_min) (MPC_THR_HOVER / g) / m
+    a = load_airframe("x500")
+    h = a.hover_throttle(9.8)
+    slope = len(a.rotors) * 2 * a.motor_constant * a.rotor_speed(h) * (a.max_rotor_speed - a.min_rotor_speed)
+    assert res["thrust"]["params"][0] == pytest.approx(slope * (h / 9.8) / a.mass, rel=0.03)
 
 
 def test_the_identified_slow_stack_gets_a_design_that_settles_where_todays_limit_cycles(identified, tmp_path):
@@ -105,13 +110,13 @@ def test_the_identified_slow_stack_gets_a_design_that_settles_where_todays_limit
     model.write_text(yaml.safe_dump({"name": "slow x500", "channels": channels_of(identified["slow"])}))
     design = tmp_path / "design.yaml"
     assert main(["tune", "auto", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
-                 str(model), "--params", "companion/airframes/realistic.yaml", "--out", str(design)]) == 0
+                 str(model), "--params", str(ROOT / "companion/airframes/realistic.yaml"), "--out", str(design)]) == 0
     cfg = _slow_x500()
     ok = fly_mission(load_flight_plan("x500-step", params=str(design)), cfg, max_time=150)
     assert ok.event == "landed" and not ok.control.failure(), ok.control.failure()
     steps = [o for o in ok.control.outcomes if o["type"] == "step"]
     assert all(o["criteria"]["tilt_pp"]["measured"] < 0.02 for o in steps)
-    bad = fly_mission(load_flight_plan("x500-step", params="companion/airframes/realistic.yaml"), cfg, max_time=150)
+    bad = fly_mission(load_flight_plan("x500-step", params=str(ROOT / "companion/airframes/realistic.yaml")), cfg, max_time=150)
     first = next(o for o in bad.control.outcomes if o["type"] == "step")
     assert first["criteria"]["settle_error"]["measured"] > 0.3 and first["criteria"]["tilt_pp"]["measured"] > 0.02
 
@@ -157,8 +162,8 @@ def test_identify_reads_a_launch_run_folder_and_its_offboard_log(tmp_path, capsy
 
 @pytest.mark.parametrize("argv, words", [
     (["identify", "/nonexistent/run"], "no such run folder"),
-    (["identify", "companion/missions/step.yaml"], "--window"),
-    (["identify", "companion/missions/step.yaml", "--window", "5,1", "--band", "1,2"], "LO < HI"),
+    (["identify", str(ROOT / "companion/missions/step.yaml")], "--window"),
+    (["identify", str(ROOT / "companion/missions/step.yaml"), "--window", "5,1", "--band", "1,2"], "LO < HI"),
 ])
 def test_identify_refuses_bad_input_in_one_line(capsys, argv, words):
     assert main(argv) == 2

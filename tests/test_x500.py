@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -23,6 +24,8 @@ from sim_bridge.inprocess import fly_mission
 from sim_bridge.rotorcraft import RotorcraftDynamics
 from sim_bridge.vehicle import Vehicle
 from x500_sweep import sweep
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def test_the_x500_airframe_hovers_where_its_rotors_carry_its_weight():
@@ -129,9 +132,9 @@ def test_the_x500s_descent_never_commands_free_fall(step_flights):
 def test_tune_auto_against_px4s_inner_loops_writes_the_shipped_x500_design(tmp_path, capsys):
     out = tmp_path / "x500.yaml"
     assert main(["tune", "auto", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop", "px4",
-                 "--params", "companion/airframes/realistic.yaml", "--out", str(out)]) == 0
+                 "--params", str(ROOT / "companion/airframes/realistic.yaml"), "--out", str(out)]) == 0
     got = yaml.safe_load(out.read_text())["position"]
-    shipped = yaml.safe_load(open("companion/airframes/x500.yaml"))["position"]
+    shipped = yaml.safe_load(open(ROOT / "companion/airframes/x500.yaml"))["position"]
     assert got["eso"] == shipped["eso"] and got["gpc"] == shipped["gpc"]
 
 
@@ -142,8 +145,8 @@ def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):
         rc = main(["tune", "qft", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop",
                    "px4", "--params", params, "--json"])
         return rc, json.loads(capsys.readouterr().out)["met"]
-    assert check("companion/airframes/realistic.yaml") == (1, False)
-    assert check("companion/airframes/x500.yaml") == (0, True)
+    assert check(str(ROOT / "companion/airframes/realistic.yaml")) == (1, False)
+    assert check(str(ROOT / "companion/airframes/x500.yaml")) == (0, True)
 
 
 def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
@@ -193,7 +196,8 @@ def test_the_papers_attitude_law_flies_a_rotor_airframe_too():
     (an attitude design that stays within the rotors' authority) the step mission completes."""
     cfg = load_vehicle_config("x500")
     cfg = dataclasses.replace(cfg, profile=dataclasses.replace(cfg.profile, inner_loop="own"))
-    f = fly_mission(load_flight_plan("x500-step", params="companion/airframes/realistic.yaml"), cfg, max_time=120)
+    plan = load_flight_plan("x500-step", params=str(ROOT / "companion/airframes/realistic.yaml"))
+    f = fly_mission(plan, cfg, max_time=120)
     assert f.event == "landed" and not f.control.failure(), f.control.failure()
     assert Vehicle(cfg).inner is None
 
