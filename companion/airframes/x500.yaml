@@ -5,8 +5,8 @@
 # (its position loop here, unchanged; tests/test_x500.py re-runs it and compares).  The attitude loop is PX4's
 # (profile inner_loop: px4), so the file has none.  ADRC's omega_c and PID's gains are not designed here
 # (tune auto --law adrc|pid finds none that both meets the bounds and settles the step; README, "PX4's x500").
-# adrc-sitl tune auto --loop position: objective speed, every QFT bound met (worst margin 0.137 dB, stability at 3.5 rad/s),
-# predicted step IAE 0.3079 (base 0.4829), noise gain 130.3 (base 47.21).
+# adrc-sitl tune auto --loop position: objective speed, every QFT bound met (worst margin 0.136 dB, stability at 3.5 rad/s),
+# predicted step IAE 0.3083 (base 0.4829), noise gain 130.3 (base 47.21).
 T: 0.005
 position:
   eso:
@@ -19,7 +19,7 @@ position:
     N: 100
     Nu: 5
     lam: 0.0001
-    alpha: 0.02
+    alpha: 0.44
     feedback: estimate
     constraints: none
     solver: active-set

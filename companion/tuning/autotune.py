@@ -176,7 +176,7 @@ class _Row:
         return {"omega_o": self.omega_o, "N": self.N, "Nu": self.Nu, "lam": 10.0 ** self.log_lam, "alpha": self.alpha}
 
 
-def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> list:
+def _rank(rows: list, objective: str, min_margin: float, resolution: float, iae_digits: int = 9) -> list:
     """Rows from best to worst.  margin: lexicographic max-min.  speed (noise): feasible (every margin >=
     min_margin) first, by step IAE (by noise gain); the infeasible ones after, by lexicographic max-min."""
     if not rows:
@@ -189,7 +189,7 @@ def _rank(rows: list, objective: str, min_margin: float, resolution: float) -> l
     rank = np.empty(len(rows), int)
     rank[order] = np.arange(len(rows))
     feas = [i for i in range(len(rows)) if worst[i] >= min_margin]
-    key = (lambda i: round(rows[i].iae, 9)) if objective == "speed" else (lambda i: rows[i].noise)
+    key = (lambda i: round(rows[i].iae, iae_digits)) if objective == "speed" else (lambda i: rows[i].noise)
     feas.sort(key=lambda i: (key(i), rank[i]))
     infeas = [i for i in order if worst[i] < min_margin]
     return [rows[i] for i in feas] + [rows[i] for i in infeas]
@@ -331,7 +331,7 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
         return out
 
     def top(rows, n):
-        return _rank(rows, objective, srch.min_margin_db, srch.resolution_db)[:n]
+        return _rank(rows, objective, srch.min_margin_db, srch.resolution_db, srch.iae_digits)[:n]
 
     pool = []
     # The base design competes too (first, so that it wins ties): auto never returns a worse one.

@@ -336,6 +336,9 @@ class SearchSpec:
     alpha_points: int = field(50, ge=2, le=400)
     refine: int = field(3, ge=0, le=10, doc="local refinement rounds")
     resolution_db: float = field(0.01, gt=0, doc="margins closer than this are ties (lexicographic max-min)")
+    iae_digits: int = field(9, ge=3, le=15, doc="objective speed: step IAEs equal to this many decimals are ties "
+                                                "(then the margins rank them); fewer where the IAE is flat across "
+                                                "candidates, so that the last bits of a machine's BLAS do not pick")
     noise_gain: float = field(0.0, ge=0, doc="cap on the noise gain max |C / (1 + L)| over the template and the "
                                              "noise band of eq. (37) up to pi/T; 0: the base parameters' value")
     step_iae: float = field(0.0, ge=0, doc="cap on the predicted IAE (eq. (49)) of the nominal unit step of Phi, "

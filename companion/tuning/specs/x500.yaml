@@ -11,4 +11,6 @@ position:
     stability_frequencies: [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.5, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0]
     model: sampled
     template_omega_o: design
-  search: {lam: [1.0e-4, 100.0], omega_o: 6, objective: speed, noise_gain: 1000.0}
+  # The step IAE is flat in alpha at this lambda (alpha 0.02 and 0.04 agree to 1e-9): IAEs equal to 6 decimals are
+  # ties, ranked by their margins, so that the last bits of a machine's BLAS do not choose the design.
+  search: {lam: [1.0e-4, 100.0], omega_o: 6, objective: speed, noise_gain: 1000.0, iae_digits: 3}
