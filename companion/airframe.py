@@ -120,6 +120,10 @@ class Airframe:
         w = math.sqrt(self.mass * g / (len(self.rotors) * self.motor_constant))
         return (w - self.min_rotor_speed) / (self.max_rotor_speed - self.min_rotor_speed)
 
+    def thrust_slope(self, u: float) -> float:
+        """d(thrust) / d(command) of one rotor at command u, N: 2 k_f w(u) (w_max - w_min)."""
+        return 2 * self.motor_constant * self.rotor_speed(u) * (self.max_rotor_speed - self.min_rotor_speed)
+
     @property
     def thrust_range(self) -> tuple[float, float]:
         """Total thrust (N) at zero and at full command."""

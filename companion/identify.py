@@ -118,7 +118,7 @@ def identify_rows(cols: dict, t0: float, period: float, lines: dict) -> dict:
     return out
 
 
-def channels_of(result: dict, dt_margin: float = 0.0) -> list[dict]:
+def channels_of(result: dict) -> list[dict]:
     """InnerChannel mappings of an identification: the model normalized to H(0) = 1 with its gain as the b
     range, widened by the fit's largest gain error; the delay range widened by the largest phase error at the
     highest line (as a delay)."""
@@ -136,7 +136,7 @@ def channels_of(result: dict, dt_margin: float = 0.0) -> list[dict]:
             num, den = [1.0], [Tc, 1.0]
         k = 10 ** (g_err / 20)
         out.append({"name": axis, "num": num, "den": den,
-                    "delay": [max(tau - d_extra, 0.0), tau + d_extra + dt_margin], "b": [K / k, K * k]})
+                    "delay": [max(tau - d_extra, 0.0), tau + d_extra], "b": [K / k, K * k]})
     return out
 
 

@@ -90,12 +90,19 @@ class RotorcraftDynamics:
         self.om = [0.0, 0.0, 0.0]
         self.w = [0.0] * self.n
         self._psi = float(attitude[2])
+        self._s = None
         self.t = float(t)
         self.on_ground = self.ground_z is not None and -self.p[2] <= self.ground_z
 
     @property
     def s(self) -> list[float]:
-        """The paper-frame state [x, y, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi]."""
+        """The paper-frame state [x, y, z, phi, theta, psi, vx, vy, vz, dphi, dtheta, dpsi], formed once per
+        physics step (the vehicle reads it several times a period)."""
+        if self._s is None:
+            self._s = self._paper_state()
+        return self._s
+
+    def _paper_state(self) -> list[float]:
         roll, pitch, yaw = frames.quaternion_to_euler(self.q)
         phi, theta, psi = frames.ned_euler_to_paper_euler(roll, pitch, yaw)
         self._psi = psi = frames.wrap_near(psi, self._psi)      # continuous heading, as eq. (1) integrates it
@@ -142,6 +149,7 @@ class RotorcraftDynamics:
             w[i] = target + (w[i] - target) * k
         tx, ty, tz, thrust = self.wrench()
         self._rk4(tx, ty, tz, thrust)
+        self._s = None
         self.t += self.dt
         if self.ground_z is not None:
             self._ground()

@@ -98,8 +98,7 @@ def test_the_identified_model_is_the_vehicles_inner_loop_within_1_db_and_10_deg(
     # the thrust's slope per U1 at hover, d(accel) / d(U1) = n 2 k_f w_h (w_max - w_min) (MPC_THR_HOVER / g) / m
     a = load_airframe("x500")
     h = a.hover_throttle(9.8)
-    slope = len(a.rotors) * 2 * a.motor_constant * a.rotor_speed(h) * (a.max_rotor_speed - a.min_rotor_speed)
-    assert res["thrust"]["params"][0] == pytest.approx(slope * (h / 9.8) / a.mass, rel=0.03)
+    assert res["thrust"]["params"][0] == pytest.approx(len(a.rotors) * a.thrust_slope(h) * (h / 9.8) / a.mass, rel=0.03)
 
 
 def test_the_identified_slow_stack_gets_a_design_that_settles_where_todays_limit_cycles(identified, tmp_path):

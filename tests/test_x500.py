@@ -51,7 +51,7 @@ def test_allocation_gives_up_yaw_before_roll_at_full_thrust():
     al = Allocator(load_airframe("x500").allocator_effectiveness)
     u = al.allocate((0.2, 0.0, 0.5), 0.95)
     assert max(u) <= 1.0 and min(u) >= 0.0
-    got = al.scale[:3] * (np.asarray(al._E)[:3] @ np.asarray(u))
+    got = al.achieved(u)
     assert got[0] == pytest.approx(0.2, abs=1e-6)          # roll kept
     assert got[2] < 0.5 and al.sat_pos[2] and not al.sat_pos[0]
 

@@ -4,7 +4,8 @@
 #       --params companion/airframes/realistic.yaml --out x500.yaml
 # (its position loop here, unchanged; tests/test_x500.py re-runs it and compares).  The attitude loop is PX4's
 # (profile inner_loop: px4), so the file has none.  ADRC's omega_c and PID's gains are not designed here
-# (tune auto --law adrc|pid finds none that both meets the bounds and settles the step; README, "PX4's x500").
+# (tune auto --law adrc|pid designs them on the same templates; this file keeps omega_c 2.8 and the paper's PID,
+# with which the missions and the drawn vehicles were measured: README, "PX4's x500").
 # adrc-sitl tune auto --loop position: objective speed, every QFT bound met (worst margin 0.136 dB, stability at 3.5 rad/s),
 # predicted step IAE 0.3083 (base 0.4829), noise gain 130.3 (base 47.21).
 T: 0.005

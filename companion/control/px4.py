@@ -296,7 +296,6 @@ class Allocator:
         mix[np.abs(mix) < 1e-3] = 0.0
         self.mix = mix
         self.scale = scale
-        self._E = E
         self._rows = [E[j].tolist() for j in range(3)]
         self._scale = scale[:3].tolist()
         self._cols = [mix[:, j].tolist() for j in range(4)]
@@ -342,15 +341,20 @@ class Allocator:
         u = self._desaturate(u, cy, hi=1.0 + _YAW_MARGIN)
         u = self._desaturate(u, self._neg_thrust, increase_only=True)
         u = [0.0 if v < 0.0 else 1.0 if v > 1.0 else v for v in u]
-        for j, want in enumerate(torque):
-            row = self._rows[j]
+        for j, got in enumerate(self.achieved(u)):
+            self.sat_pos[j] = torque[j] - got > 1e-4
+            self.sat_neg[j] = torque[j] - got < -1e-4
+        return u
+
+    def achieved(self, u) -> list[float]:
+        """The normalized (roll, pitch, yaw) torque motor commands ``u`` give (PX4's allocated control)."""
+        out = []
+        for row, sc in zip(self._rows, self._scale):
             got = 0.0
             for i in range(self.n):
                 got += row[i] * u[i]
-            got *= self._scale[j]
-            self.sat_pos[j] = want - got > 1e-4
-            self.sat_neg[j] = want - got < -1e-4
-        return u
+            out.append(got * sc)
+        return out
 
 
 # ---------------------------------------------------------------------------- the inner loops together

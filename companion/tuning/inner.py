@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -65,10 +65,7 @@ def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), 
     if airframe.model != "rotors":
         raise ConfigError("", "--airframe", f"{airframe.name!r} is model {airframe.model}: PX4's inner loops need a "
                           "rotor airframe")
-    hover = airframe.hover_throttle(g)
-    w_h = airframe.rotor_speed(hover)
-    span = airframe.max_rotor_speed - airframe.min_rotor_speed
-    slope = 2 * airframe.motor_constant * w_h * span              # N per unit of motor command, per rotor
+    slope = airframe.thrust_slope(airframe.hover_throttle(g))    # N per unit of motor command, per rotor
     mix = Allocator(airframe.allocator_effectiveness).mix          # n x 4
     B = np.asarray(airframe.effectiveness, float)                  # moments per rotor thrust
     tau = 0.5 * (airframe.time_constant_up + airframe.time_constant_down)
@@ -109,15 +106,12 @@ def _gains_over_mass(airframe: Airframe, g: float, mass_range: float):
     nominal hover command as MPC_THR_HOVER: the companion scales thrust by the nominal hover, so a lighter
     vehicle hovers at a smaller U1 (its tilt gains g / U1 > 1) and has a steeper thrust slope per U1."""
     hover = airframe.hover_throttle(g)
-    span = airframe.max_rotor_speed - airframe.min_rotor_speed
-    n, kf = len(airframe.rotors), airframe.motor_constant
     tilt, thrust = [], []
     for f in (1 - mass_range, 1.0, 1 + mass_range):
-        m = airframe.mass * f
-        w_h = math.sqrt(m * g / (n * kf))
-        u_h = (w_h - airframe.min_rotor_speed) / span
+        heavier = replace(airframe, mass=airframe.mass * f)
+        u_h = heavier.hover_throttle(g)
         tilt.append(hover / u_h)                                  # g / U1 at hover, U1 = u_h g / hover
-        thrust.append(n * 2 * kf * w_h * span * (hover / g) / m)  # d(accel) / d(U1) at hover
+        thrust.append(len(airframe.rotors) * heavier.thrust_slope(u_h) * (hover / g) / heavier.mass)  # d(accel)/d(U1)
     return (min(tilt), max(tilt)), (min(thrust), max(thrust))
 
 

@@ -86,26 +86,13 @@ def _groups(tuning, inner: bool):
     smp = plant_samples(tuning.plant, tuning.qft.input_gain)
     if not inner or "inner" not in smp:
         return {"xyz": smp}
-    names = []
-    for ch in tuning.plant.inner_loop:
-        m = len(_linspace_count(tuning.plant)) * len(ch.variants(3))
-        names += [ch.name] * m
-    names = np.array(names)
-    tilt = np.isin(names, ["roll", "pitch", "tilt"])
+    names = smp["channel"]
     out = {}
-    for group, mask in (("xy", tilt), ("z", names == "thrust")):
+    for group, mask in (("xy", np.isin(names, ["roll", "pitch", "tilt"])), ("z", names == "thrust")):
         if mask.any():
-            out[group] = {k: (np.asarray(v)[mask] if k != "inner" else [v[i] for i in np.flatnonzero(mask)])
+            out[group] = {k: (v[mask] if k != "inner" else [v[i] for i in np.flatnonzero(mask)])
                           for k, v in smp.items()}
     return out
-
-
-def _linspace_count(plant):
-    lo, hi = plant.m
-    kf = plant.kf
-    n_m = 1 if lo == hi else plant.grid
-    n_k = 1 if kf[0] == kf[1] else plant.grid
-    return range(n_m * n_k)
 
 
 def _plant(smp, T):

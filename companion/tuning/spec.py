@@ -426,7 +426,8 @@ def plant_samples(plant_set, input_gain=None, channels: bool = True) -> dict:
     the union over its channels' J ranges (duplicates removed).  ``input_gain`` (a QFTSpec's, see the
     module docstring): None keeps the set's ``b`` range, ``(min, max)`` replaces it, ``"inertia"``
     multiplies it by I_nom / I, I_nom the middle of the plant's inertia range.  With inner-loop channels
-    (``channels``, the templates' plants) each channel's plants carry its own b range and its H(s) (``inner``);
+    (``channels``, the templates' plants) each channel's plants carry its own b range, its H(s) (``inner``) and
+    its name (``channel``);
     without (the ESO interval of eq. (36)-(37), the ESO's accuracy at its own b0) the plant set's b.
     """
     import numpy as np
@@ -434,16 +435,17 @@ def plant_samples(plant_set, input_gain=None, channels: bool = True) -> dict:
     channels = getattr(plant_set, "inner_loop", ()) if channels else ()
     if channels:
         # Each channel's plants: kf x m x its own b range x its delays (the channel's H(s) per plant, "inner").
-        rows, inner = [], []
+        rows, inner, names = [], [], []
         for ch in channels:
             for m in _linspace(plant_set.m, plant_set.grid):
                 for k in kf:
                     for b, tf in ch.variants(3):
                         rows.append((k, m, b))
                         inner.append(tf)
+                        names.append(ch.name)
         table = np.asarray(rows, float)
         return {"kf": table[:, 0], "inertia": table[:, 1], "b": table[:, 2], "a": table[:, 0] / table[:, 1],
-                "inner": inner}
+                "inner": inner, "channel": np.array(names)}
     b = _linspace(input_gain if isinstance(input_gain, tuple) else plant_set.b, plant_set.grid)
     rows = []
     for rng in plant_set.inertia_ranges:
