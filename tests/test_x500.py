@@ -130,12 +130,17 @@ def test_the_x500s_descent_never_commands_free_fall(step_flights):
 
 
 def test_tune_auto_against_px4s_inner_loops_writes_the_shipped_x500_design(tmp_path, capsys):
+    """The three steps of the shipped file's header: ADRC-GPC, then ADRC (closest to the bounds, exit 1: none
+    meets them) and PID (meets them) on the same templates, each over the previous step's file."""
     out = tmp_path / "x500.yaml"
-    assert main(["tune", "auto", "--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop", "px4",
-                 "--params", str(ROOT / "companion/airframes/realistic.yaml"), "--out", str(out)]) == 0
+    common = ["--spec", "x500", "--airframe", "x500", "--inner-loop", "px4", "--out", str(out)]
+    assert main(["tune", "auto", "--loop", "position", *common,
+                 "--params", str(ROOT / "companion/airframes/realistic.yaml")]) == 0
+    assert main(["tune", "auto", "--loop", "position", "--law", "adrc", *common, "--params", str(out)]) == 1
+    assert main(["tune", "auto", "--loop", "position", "--law", "pid", *common, "--params", str(out)]) == 0
     got = yaml.safe_load(out.read_text())["position"]
     shipped = yaml.safe_load(open(ROOT / "companion/airframes/x500.yaml"))["position"]
-    assert got["eso"] == shipped["eso"] and got["gpc"] == shipped["gpc"]
+    assert got == shipped
 
 
 def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):

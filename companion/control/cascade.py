@@ -22,7 +22,7 @@ from .eso import design_eso
 from . import portable
 from .gpc import GPCDesign, Preview, design_gpc
 from .laws import ADRCController, ADRCGPCController, PIDController
-from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams
+from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams, law_eso
 from .shaping import TiltFilter
 
 __all__ = [
@@ -50,7 +50,8 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
     """One channel law of ``kind`` built from a loop's parameters."""
     if kind == "pid":
         return PIDController(pid.kp, pid.ki, pid.kd, T)
-    eso = design_eso(loop.eso.omega_o, loop.eso.b0, T, loop.eso.discretization)
+    e = law_eso(loop, kind)
+    eso = design_eso(e.omega_o, e.b0, T, e.discretization)
     if kind == "adrc":
         return ADRCController(eso, loop.adrc.omega_c)
     if kind == "adrc-gpc":

@@ -7,7 +7,7 @@ all three laws, so the kind can be switched without losing the others:
     position:                       # x, y, z
       controller: adrc-gpc          # adrc-gpc | adrc | pid
       eso: {omega_o: 23.4, b0: 1.0}
-      adrc: {omega_c: 2.8}
+      adrc: {omega_c: 2.8}           # + omega_o: ADRC's own ESO bandwidth (default: the loop's eso)
       gpc: {N: 200, Nu: 20, lam: 0.001, alpha: 0.9}   # + constraints: qp, solver, du_max
       pid: {x: {kp: 6, ki: 0, kd: 4}, y: {...}, z: {...}}
 
@@ -17,7 +17,7 @@ optional ``T``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .constrained import SOLVERS, require_osqp
 from .eso import DISCRETIZATIONS
@@ -26,7 +26,7 @@ from .schema import ConfigError, field
 
 __all__ = [
     "CONTROLLER_KINDS", "ESOParams", "ADRCParams", "GPCParams", "PIDGains", "PositionPID", "AttitudePID",
-    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams", "FEEDBACKS", "THRUST_ANGLES",
+    "PositionLoopParams", "AttitudeLoopParams", "ControllerParams", "FEEDBACKS", "THRUST_ANGLES", "law_eso",
 ]
 
 CONTROLLER_KINDS = ("adrc-gpc", "adrc", "pid")
@@ -44,6 +44,8 @@ class ESOParams:
 @dataclass(frozen=True)
 class ADRCParams:
     omega_c: float = field(2.8, gt=0, doc="controller bandwidth, rad/s")
+    omega_o: float | None = field(None, gt=0, doc="ADRC's own ESO bandwidth, rad/s (b0 and the discretization "
+                                                  "are the loop's eso's); null: the loop's eso (ADRC-GPC's)")
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,13 @@ class AttitudeLoopParams:
     adrc: ADRCParams = field(default_factory=lambda: ADRCParams(omega_c=80.0))
     gpc: GPCParams = field(default_factory=lambda: GPCParams(N=1000, Nu=200, lam=1e-9, alpha=0.4))
     pid: AttitudePID = field(default_factory=AttitudePID)
+
+
+def law_eso(loop: "PositionLoopParams | AttitudeLoopParams", kind: str) -> ESOParams:
+    """The ESO a loop's law of ``kind`` runs on: the loop's ``eso``, with ADRC's own bandwidth where it has one."""
+    if kind == "adrc" and loop.adrc.omega_o is not None:
+        return replace(loop.eso, omega_o=loop.adrc.omega_o)
+    return loop.eso
 
 
 @dataclass(frozen=True)

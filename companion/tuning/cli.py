@@ -99,7 +99,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the spec's search.objective: margin (largest worst-case margin), speed (smallest "
                         "step IAE), noise (smallest noise gain)")
     q.add_argument("--law", choices=("adrc-gpc", "adrc", "pid"), default="adrc-gpc",
-                   help="the law designed (default adrc-gpc: its GPC and ESO; adrc: omega_c for the loop's ESO; pid: "
+                   help="the law designed (default adrc-gpc: its GPC and ESO; adrc: omega_c and its own ESO omega_o; pid: "
                         "kp, ki, kd per axis), position loop; adrc and pid by robust stability (38) and the output "
                         "disturbance bound (40) on the same templates")
     _input_gain_argument(q)
@@ -498,7 +498,7 @@ def _run_law(args, spec, base: ControllerParams) -> int:
     try:
         if args.law == "adrc":
             d = design_adrc(spec.position, base.position, base.T, inner)
-            pos = replace(base.position, adrc=replace(base.position.adrc, omega_c=d.params["omega_c"]))
+            pos = replace(base.position, adrc=replace(base.position.adrc, **d.params))
         else:
             d = design_pid(spec.position, base.T, inner)
             from companion.control.params import PIDGains
@@ -519,7 +519,7 @@ def _run_law(args, spec, base: ControllerParams) -> int:
                      "margins": d.margins, "step_iae": d.step_iae, "candidates": d.candidates})
     else:
         print(f"tuned {args.law} ({d.candidates} candidates): " + ", ".join(
-            f"{k} {v}" if not isinstance(v, dict) else f"{k}: " + " ".join(f"{a}={b:.4g}" for a, b in v.items())
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" if not isinstance(v, dict) else f"{k}: " + " ".join(f"{a}={b:.4g}" for a, b in v.items())
             for k, v in d.params.items()))
         print(f"  {'axes':6s} {'|T|/W_s':>8s} {'|S|/d2':>8s} {'max|pole|':>10s} {'IAE':>8s}")
         for g, m in d.margins.items():

@@ -14,7 +14,7 @@ two-degree-of-freedom structure, checked exactly on the sampled closed loop of e
 Among the candidates that meet all three, the fastest: the smallest IAE (eq. (49), ``search.horizon`` s) of
 the nominal plant's unit reference step plus that of its answer to a unit step disturbance at the plant's input
 (how a hold recovers: a loop can follow a reference quickly through a zero and still settle slowly).  ADRC shares the loop's ESO (one ``eso`` block per loop: ADRC-GPC's
-design) and gets its own w_c; the PID gets kp, ki, kd per axis, x and y on the tilt channels' templates and
+design) or gets its own (w_o a multiple of w_c), and gets its own w_c; the PID gets kp, ki, kd per axis, x and y on the tilt channels' templates and
 z on the thrust channel's (with an ideal inner loop, every axis on the plant set's templates).  The loop here
 breaks at the measurement: S is the response of the measured output to an output disturbance.
 """
@@ -34,20 +34,26 @@ __all__ = ["LawDesign", "design_adrc", "design_pid"]
 @dataclass
 class LawDesign:
     law: str
-    params: dict             # {"omega_c": ...} or {"x": {kp, ki, kd}, ...}
+    params: dict             # {"omega_c", "omega_o" (None: the loop's ESO)} or {"x": {kp, ki, kd}, ...}
     margins: dict            # per axis group: worst |T| / W_s and |S| / delta2 (<= 1 meets), max |pole|
     step_iae: dict
     candidates: int
     met: bool = True         # every group meets the bounds (else: the candidate closest to them, reported)
 
 
+CLOSEST_TIE = 1.1     # candidates missing the bounds by at most 10 % (0.8 dB) more than the closest are its ties
+
+
 def _choose(rows):
     """rows (ratio, iae, params, margins): the fastest of those meeting every bound (ratio <= 1, stable), else
-    the one closest to the bounds; (row, met)."""
+    the fastest of those closest to the bounds (within ``CLOSEST_TIE`` of the smallest ratio: a design that
+    misses by 2.1 or by 2.0 times is as far from the bound, and the closest alone can be one too slow to fly);
+    (row, met)."""
     ok = [r for r in rows if r[0] <= 1.0]
     if ok:
         return min(ok, key=lambda r: r[1]), True
-    return min(rows, key=lambda r: r[0]), False
+    closest = min(r[0] for r in rows)
+    return min((r for r in rows if r[0] <= closest * CLOSEST_TIE), key=lambda r: r[1]), False
 
 
 def _spec_frequencies(qft):
@@ -144,25 +150,33 @@ def _adrc_loop(smp, omega_o, b0, T, disc, wc):
     return A, Br, Bn, C6[:, 0, :], np.zeros(A.shape[0]), Bdist
 
 
-def design_adrc(tuning, base, T: float, inner: bool, omega_c=None) -> LawDesign:
-    """ADRC's w_c for the loop's ESO (``base.eso``) on the templates (all axes together)."""
+OBSERVER_RATIOS = (None, 2.0, 3.0, 5.0, 8.0)     # ADRC's omega_o / omega_c tried; None: the loop's ESO (shared)
+
+
+def design_adrc(tuning, base, T: float, inner: bool, omega_c=None, ratios=OBSERVER_RATIOS) -> LawDesign:
+    """ADRC's own design on the templates (all axes together): w_c, and its ESO's w_o as a multiple of w_c
+    (the usual w_o = 2..10 w_c of linear ADRC) or the loop's ESO (``base.eso``, ADRC-GPC's) as it is."""
     qft = tuning.qft
     smp = plant_samples(tuning.plant, qft.input_gain)
-    wcs = np.geomspace(0.1, 20.0, 60) if omega_c is None else np.atleast_1d(omega_c)
+    wcs = np.geomspace(0.1, 20.0, 30) if omega_c is None else np.atleast_1d(omega_c)
     k0 = _nominal_index(smp)
     n_iae = int(round(tuning.search.horizon / T))
+    e = base.eso
     rows = []
     for wc in wcs:
-        A, Br, Bn, C, Dn, Bdist = _adrc_loop(smp, base.eso.omega_o, base.eso.b0, T, base.eso.discretization,
-                                             float(wc))
-        t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T)
-        ratio = max(t_r, s_r) if pole < 1.0 else math.inf
-        iae = _step_iae(A[k0], Br[k0], C[k0], n_iae, T, Bdist[k0]) if pole < 1.0 else math.inf
-        rows.append((ratio, iae, {"omega_c": float(wc)}, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
+        for ratio_o in ratios:
+            wo = e.omega_o if ratio_o is None else float(ratio_o * wc)
+            A, Br, Bn, C, Dn, Bdist = _adrc_loop(smp, wo, e.b0, T, e.discretization, float(wc))
+            t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T)
+            ratio = max(t_r, s_r) if pole < 1.0 else math.inf
+            iae = _step_iae(A[k0], Br[k0], C[k0], n_iae, T, Bdist[k0]) if pole < 1.0 else math.inf
+            params = {"omega_c": float(wc), "omega_o": None if ratio_o is None else wo}
+            rows.append((ratio, iae, params, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
     (ratio, iae, params, m), met = _choose(rows)
     if not math.isfinite(ratio):
-        raise ValueError("no ADRC omega_c in 0.1..20 rad/s keeps every template's closed loop stable with this ESO")
-    return LawDesign("adrc", params, {"xyz": m}, {"xyz": iae}, len(wcs), met)
+        raise ValueError("no ADRC omega_c in 0.1..20 rad/s with any observer tried keeps every template's "
+                         "closed loop stable")
+    return LawDesign("adrc", params, {"xyz": m}, {"xyz": iae}, len(rows), met)
 
 
 # ----------------------------------------------------------------------------------------------------- PID

@@ -28,7 +28,7 @@ import numpy as np
 from companion.control import portable
 from companion.control.cascade import THRUST_ANGLE_FLOORS, ThrustLimits, cached_gpc_design
 from companion.control.eso import design_eso
-from companion.control.params import AttitudeLoopParams, PositionLoopParams
+from companion.control.params import AttitudeLoopParams, PositionLoopParams, law_eso
 
 __all__ = ["BatchESO", "BatchADRC", "BatchADRCGPC", "BatchPID", "make_laws", "PositionLoop", "AttitudeLoop"]
 
@@ -63,7 +63,7 @@ class BatchESO:
 
 class BatchADRC:
     def __init__(self, loop, n: int, T: float):
-        e = loop.eso
+        e = law_eso(loop, "adrc")
         self.eso = BatchESO(design_eso(e.omega_o, e.b0, T, e.discretization), n)
         wc = loop.adrc.omega_c
         self._kp, self._kd = wc * wc, 2.0 * wc
