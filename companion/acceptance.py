@@ -16,6 +16,8 @@ settle_error   the position error exceeds it in the last ``window`` s of the seg
                half the time its reference holds still at its end; a segment whose
                reference never holds still, a circle, has no end criteria)
 settle_yaw     the yaw error exceeds it in the last ``window`` s
+track_error    the position error exceeds it in the last ``window`` s of any segment, a path's
+               included (a circle's last lap: how closely it tracks once started)
 tilt_pp        the tilt's peak-to-peak range in the last ``window`` s exceeds it (a
                sustained oscillation, a limit cycle)
 max_tilt       the tilt acos(cos phi cos theta) exceeds it at any time
@@ -44,6 +46,8 @@ class Acceptance:
     max_error: float | None = field(None, gt=0, doc="m: position error never above this (divergence)")
     settle_error: float | None = field(None, gt=0, doc="m: position error at the end (last window)")
     settle_yaw: float | None = field(None, gt=0, doc="rad: yaw error at the end (last window)")
+    track_error: float | None = field(None, gt=0, doc="m: position error in the last window of any segment, a "
+                                                      "path's included (a circle's last lap)")
     tilt_pp: float | None = field(None, gt=0, doc="rad: tilt peak to peak at the end (last window)")
     max_tilt: float | None = field(None, gt=0, le=math.pi, doc="rad: tilt never above this")
     clearance: float | None = field(None, ge=0, doc="m above the ground in the air (no ground contact)")
@@ -51,7 +55,7 @@ class Acceptance:
     window: float = field(3.0, gt=0, le=600, doc="s at the end of the segment the end criteria look at")
 
 
-CRITERIA = ("max_error", "settle_error", "settle_yaw", "tilt_pp", "max_tilt", "clearance", "reach")
+CRITERIA = ("max_error", "settle_error", "settle_yaw", "track_error", "tilt_pp", "max_tilt", "clearance", "reach")
 DIVERGED = "max_error"
 
 _HOLD = Acceptance(max_error=2.0, settle_error=0.1, settle_yaw=0.1, tilt_pp=0.05, max_tilt=1.0, clearance=0.05,
@@ -119,7 +123,10 @@ class SegmentMonitor:
         self.min_clearance = math.inf
         self.samples = 0
         self._recent: deque = deque()     # (tau, error, yaw error, tilt, z) over the last window
-        self._window = min(accept.window, 0.5 * settle_time) if self.settles else 0.0
+        # The end criteria's window: at most half the time the reference holds still at the end; a path's whole
+        # window when it is tracked (track_error), else none.
+        self._window = (min(accept.window, 0.5 * settle_time) if self.settles
+                        else accept.window if accept.track_error is not None else 0.0)
 
     def add(self, tau: float, error: float, yaw_error: float, phi: float, theta: float, z: float) -> bool:
         """One state; returns False when the flight has diverged (max_error exceeded)."""
@@ -160,6 +167,9 @@ def evaluate(mon: SegmentMonitor, clearance_applies: bool) -> list[Outcome]:
     if a.settle_yaw is not None and mon.settles:
         m = max(r[2] for r in recent)
         out.append(Outcome("settle_yaw", a.settle_yaw, m, m <= a.settle_yaw))
+    if a.track_error is not None:
+        m = max(r[1] for r in recent)
+        out.append(Outcome("track_error", a.track_error, m, m <= a.track_error))
     if a.tilt_pp is not None and mon.settles:
         tilts = [r[3] for r in recent]
         m = max(tilts) - min(tilts)

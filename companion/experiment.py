@@ -59,10 +59,11 @@ class Readings:
 
     def overrides(self) -> Overrides[ControllerParams]:
         """The readings (``pid``, ``feedback``, ``eso``, ``angles``) as an override of the paper's values."""
-        # The paper softens a reference held over the horizon (eq. (24)): its experiments fly without preview.
+        # The paper softens a reference held over the horizon (eq. (24)): its experiments fly without preview,
+        # and its ADRC and PID without feed-forward (eq. (12) as printed).
         loop = {"gpc": {"feedback": self.feedback, "preview": False}, "eso": {"discretization": self.eso}}
         pid = PID_READINGS[self.pid]
-        position = {**loop, "thrust_angles": self.angles}
+        position = {**loop, "thrust_angles": self.angles, "feedforward": False}
         if pid is not None:
             position["pid"] = pid
         return Overrides(ControllerParams, {"position": position, "attitude": loop}, "readings")

@@ -72,39 +72,6 @@ def test_the_realistic_setpoint_experiment_in_process_with_pid():
     assert [o["type"] for o in f.control.outcomes] == ["takeoff", "experiment", "land"]
 
 
-def test_gpc_preview_tracks_a_circle_the_plain_law_lags(tmp_path):
-    """A 1 m circle at 1 rad/s through the take-off point on the realistic airframe (gpc.preview, the default for
-    missions, against preview off): measured, the last lap's mean error 0.070 m against 0.444 m; the law sees
-    the mission's reference over its horizon, the segment flying now held at its end."""
-    import dataclasses
-    import math
-
-    import numpy as np
-    import yaml
-
-    from sim_bridge.robustness import mission_plan
-    mission = tmp_path / "circle-track.yaml"
-    mission.write_text(yaml.safe_dump({
-        "name": "circle-track", "profile": "realistic", "limits": {"thrust": [0.0, 0.8], "tilt_max": 0.2},
-        "segments": [{"type": "takeoff", "altitude": 2.0}, {"type": "hold", "duration": 3.0},
-                     {"type": "circle", "center": [-1.0, 0.0, 2.0], "radius": 1.0, "omega": 1.0, "duration": 14.0},
-                     {"type": "land"}]}))
-    plan = mission_plan(str(mission), "adrc-gpc", None)
-    assert plan.flight.control.position.gpc.preview is True
-    lap = {}
-    for preview in (True, False):
-        c = plan.flight.control
-        c = dataclasses.replace(c, position=dataclasses.replace(c.position, gpc=dataclasses.replace(
-            c.position.gpc, preview=preview)))
-        f = fly_mission(dataclasses.replace(plan.flight, control=c), plan.vehicle, max_time=plan.flight_time + 30,
-                        hover_as_read=True)
-        assert f.completed, f.control.failure()
-        rows = np.array(f.control.rows)
-        circle = rows[rows[:, 2] == 2][-int(round(2 * math.pi / c.T)):]          # its last lap
-        lap[preview] = float(np.linalg.norm(circle[:, 3:6] - circle[:, 7:10], axis=1).mean())
-    assert lap[True] < 0.3 * lap[False], lap
-
-
 def _step_mission(tmp_path, limits=None) -> pathlib.Path:
     """Take off, then 1 m in x, y, z and 1 rad of yaw at once, a 15 s hold judged over its last 3 s, land."""
     import yaml

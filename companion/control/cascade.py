@@ -21,14 +21,14 @@ from dataclasses import dataclass
 from .eso import design_eso
 from . import portable
 from .gpc import GPCDesign, Preview, design_gpc
-from .laws import ADRCController, ADRCGPCController, PIDController
+from .laws import ADRCController, ADRCGPCController, PIDController, Tracking
 from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams, law_eso
 from .shaping import TiltFilter
 
 __all__ = [
     "GRAVITY", "ThrustLimits", "virtual_inputs", "invert_virtual_inputs", "thrust_at_attitude",
     "TILT_COMPENSATION_FLOOR", "THRUST_ANGLE_FLOORS", "make_channel",
-    "PositionController", "AttitudeController", "cached_gpc_design",
+    "PositionController", "AttitudeController", "cached_gpc_design", "feedforward_rates",
 ]
 
 GRAVITY = 9.8  # Table 1
@@ -63,6 +63,17 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
             design = ConstrainedGPCLaw(design_constrained_gpc(design, g.du_max), g.solver)
         return ADRCGPCController(eso, design, g.feedback)
     raise ValueError(f"unknown controller kind {kind!r}")
+
+
+def feedforward_rates(reference, ahead, T: float):
+    """((vx, vy, vz), (ax, ay, az)) of a reference known ahead, from r(k) and the next two periods r(k+1), r(k+2)
+    (``ahead[:, :2]``): the second-order one-sided differences, exact on a parabola."""
+    v, a = [], []
+    for i, r0 in enumerate(reference):
+        r1, r2 = float(ahead[i][0]), float(ahead[i][1])
+        v.append((-3.0 * r0 + 4.0 * r1 - r2) / (2.0 * T))
+        a.append((r0 - 2.0 * r1 + r2) / (T * T))
+    return tuple(v), tuple(a)
 
 
 def virtual_inputs(U1: float, phi: float, theta: float, psi: float) -> tuple[float, float, float]:
@@ -155,11 +166,17 @@ class PositionController:
         g = params.gpc
         self.preview_gains = (cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha).preview_gains
                               if kind == "adrc-gpc" and g.preview and g.constraints == "none" else None)
+        # With feedforward, ADRC and PID take the reference's rate and acceleration (laws.Tracking): given
+        # (``rates``, a shaped reference's) or from the next two periods of a reference known ahead.
+        self.feedforward = params.feedforward and kind in ("adrc", "pid")
 
     @property
     def horizon(self) -> int | None:
-        """Periods of future reference :meth:`step` takes (``ahead``), or None when the law does not preview."""
-        return None if self.preview_gains is None else len(self.preview_gains)
+        """Periods of future reference :meth:`step` takes (``ahead``), or None when the law takes none: the GPC's
+        horizon with preview, two for ADRC's and PID's feed-forward."""
+        if self.preview_gains is not None:
+            return len(self.preview_gains)
+        return 2 if self.feedforward else None
 
     def reset(self, x: float, y: float, z: float) -> None:
         for ch, v in zip(self.channels, (x, y, z)):
@@ -167,11 +184,17 @@ class PositionController:
         if self.tilt_filter is not None:
             self.tilt_filter.reset()
 
-    def step(self, reference, measurement, attitude=None, ahead=None) -> tuple[float, float, float]:
+    def step(self, reference, measurement, attitude=None, ahead=None, rates=None) -> tuple[float, float, float]:
         """``attitude``: the measured (phi, theta), used (and needed) only when eq. (4) is evaluated there.
         ``ahead``: the reference (x, y, z) at the next :attr:`horizon` periods, shape (3, horizon), when it is known
-        (a mission's); ignored by a law that does not preview."""
-        if ahead is not None and self.preview_gains is not None:
+        (a mission's); ignored by a law that does not preview.  ``rates``: the reference's ((vx, vy, vz),
+        (ax, ay, az)) when they are known (a shaped reference's), fed forward in place of ``ahead``'s."""
+        if self.feedforward:
+            if rates is None and ahead is not None:
+                rates = feedforward_rates(reference, ahead, self.T)
+            if rates is not None:
+                reference = tuple(Tracking(float(r), float(v), float(a)) for r, v, a in zip(reference, *rates))
+        elif ahead is not None and self.preview_gains is not None:
             terms = portable.matvec(ahead, self.preview_gains)
             reference = tuple(Preview(float(r), float(t)) for r, t in zip(reference, terms))
         U1, phi_d, theta_d = self._step(reference, measurement)

@@ -12,6 +12,10 @@ Every law has the same interface:
   (NaN where a law has none).
 
 ADRC (eq. (9)-(12)):  u0 = wc^2 (r - z1) - 2 wc z2,  u = (u0 - z3) / b0.
+With a reference known with its rate and acceleration (:class:`Tracking`: a mission's path, a shaped
+set-point), ADRC tracks it as linear ADRC does (Gao 2003): u0 = wc^2 (r - z1) + 2 wc (r' - z2) + r'', and
+the PID adds r'' to its output (its derivative on the error already carries r').  A plain float is a
+reference with no known rate: eq. (12) as printed.
 ADRC-GPC (eq. (12), (28)):  u0 from the GPC law, u = (u0 - z3) / b0.  The
 ESO update uses y(k) and u(k-1) before u(k) is computed (the "current"
 observer, see :mod:`companion.control.eso`).
@@ -32,14 +36,23 @@ noise of Section V-B the two give Table 3 within 2 %.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from .constrained import ConstrainedGPCLaw
 from .eso import ESODesign, ExtendedStateObserver
 from .gpc import GPCDesign, GPCLaw
 
-__all__ = ["ADRCController", "ADRCGPCController", "PIDController"]
+__all__ = ["ADRCController", "ADRCGPCController", "PIDController", "Tracking"]
 
 _NAN = float("nan")
+
+
+class Tracking(NamedTuple):
+    """A reference with its known rate and acceleration (feed-forward), as ADRC and PID take it."""
+
+    now: float
+    rate: float
+    accel: float
 
 
 class _ObserverBased:
@@ -77,9 +90,13 @@ class ADRCController(_ObserverBased):
         self._kp = omega_c * omega_c
         self._kd = 2.0 * omega_c
 
-    def step(self, reference: float, measurement: float) -> float:
+    def step(self, reference: float | Tracking, measurement: float) -> float:
         z1, z2, z3 = self.eso.update(measurement, self._u_prev)
-        u0 = self._kp * (reference - z1) - self._kd * z2
+        if type(reference) is Tracking:
+            r, rate, accel = reference
+            u0 = self._kp * (r - z1) + self._kd * (rate - z2) + accel
+        else:
+            u0 = self._kp * (reference - z1) - self._kd * z2
         u = (u0 - z3) / self.b0
         self._u0 = u0
         self._u_prev = u
@@ -204,11 +221,14 @@ class PIDController:
         self._e_prev = None
         self._u = 0.0
 
-    def step(self, reference: float, measurement: float) -> float:
+    def step(self, reference: float | Tracking, measurement: float) -> float:
+        ff = 0.0
+        if type(reference) is Tracking:
+            reference, ff = reference.now, reference.accel
         e = reference - measurement
         ep = e if self._e_prev is None else self._e_prev
         self._i += e * self.T
-        u = self.kp * e + self.ki * self._i + self.kd * (e - ep) / self.T
+        u = self.kp * e + self.ki * self._i + self.kd * (e - ep) / self.T + ff
         self._e_prev = e
         self._u = u
         return u

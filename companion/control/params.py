@@ -102,6 +102,9 @@ class PositionLoopParams:
     adrc: ADRCParams = field(default_factory=lambda: ADRCParams(omega_c=2.8))
     gpc: GPCParams = field(default_factory=lambda: GPCParams(N=200, Nu=20, lam=0.001, alpha=0.9))
     pid: PositionPID = field(default_factory=PositionPID)
+    feedforward: bool = field(True, doc="ADRC and PID: the reference's rate and acceleration where they are known "
+                                        "(a mission's path, the shaped reference) fed forward (companion.control."
+                                        "laws.Tracking); the paper's experiments fly without (their readings)")
     tilt_filter: float = field(0.0, ge=0, le=1000,
                                doc="cutoff, rad/s, of a second-order low-pass on the roll/pitch set-points the loop "
                                    "sends (reference shaping for the attitude loop); 0: none (the paper)")

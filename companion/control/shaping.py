@@ -32,7 +32,7 @@ __all__ = ["ReferenceShaper", "TiltFilter", "tilt_filter_response"]
 class ReferenceShaper:
     """Shape a reference of ``axes`` components: |velocity| <= v_max and |acceleration| <= a_max on each."""
 
-    __slots__ = ("v_max", "a_max", "T", "r", "v", "axes")
+    __slots__ = ("v_max", "a_max", "T", "r", "v", "a", "axes")
 
     def __init__(self, v_max: float, a_max: float, T: float, axes: int = 3):
         for name, val in (("v_max", v_max), ("a_max", a_max), ("T", T)):
@@ -42,12 +42,14 @@ class ReferenceShaper:
         self.axes = int(axes)
         self.r = [0.0] * self.axes
         self.v = [0.0] * self.axes
+        self.a = [0.0] * self.axes        # the last period's acceleration (the reference's, fed forward)
 
     def reset(self, position, velocity=None) -> None:
         """Start at ``position`` (the vehicle's, typically) with ``velocity`` (default at rest), clipped to v_max."""
         self.r = [float(p) for p in position]
         vel = velocity if velocity is not None else (0.0,) * self.axes
         self.v = [max(-self.v_max, min(self.v_max, float(u))) for u in vel]
+        self.a = [0.0] * self.axes
 
     def step(self, target) -> tuple[float, ...]:
         """The shaped reference one period on, towards ``target``."""
@@ -62,6 +64,7 @@ class ReferenceShaper:
                 self.r[i], v = float(target[i]), 0.0          # arrived: land exactly on the target
             else:
                 self.r[i] += v * T
+            self.a[i] = (v - self.v[i]) / T
             self.v[i] = v
         return tuple(self.r)
 

@@ -184,7 +184,8 @@ class ControlStep:
                        if lim is not None and lim.speed is not None else None)
         self.yaw_shaper = (ReferenceShaper(lim.yaw_rate, lim.yaw_accel, self.T, axes=1)
                            if lim is not None and lim.yaw_rate is not None else None)
-        # The mission's reference over the GPC horizon (gpc.preview), unless a shaper makes it causal.
+        # The mission's reference over the GPC horizon (gpc.preview) or the two periods ADRC's and PID's
+        # feed-forward differentiates, unless a shaper makes it causal (the shaper's rates are fed forward then).
         n = self.position.horizon
         self.preview = ReferencePreview(n, self.T) if n is not None and self.shaper is None else None
         self.timeline: Timeline | None = None
@@ -320,7 +321,9 @@ class ControlStep:
         target = (rx, ry, rz) if self.shaper is None else self.shaper.step((rx, ry, rz))
         psi_d = rpsi if self.yaw_shaper is None else self.yaw_shaper.step((rpsi,))[0]
         ahead = None if self.preview is None else self.preview.window(tl, i, state.time_usec - self.t0_usec)
-        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta), ahead)
+        rates = None if self.shaper is None else (self.shaper.v, self.shaper.a)
+        U1, phi_d, theta_d = self.position.step(target, (state.x, state.y, state.z, psi), (phi, theta), ahead,
+                                                rates)
         seg = tl.segments[i]
         if isinstance(seg, Excite):
             # The identification signal on top of the hold (after the position loop: it is not its output).

@@ -440,11 +440,13 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     that it applies over ``params`` without changing them (so it gives exactly the tuned loop over any base).
 
     Not written, since they are not the design's: the law (``controller``: the mission or ``--controller``
-    chooses it), the angles of eq. (4) (``thrust_angles``: an experiment's ``readings.angles``) and the GPC's
-    ``preview`` (whether the reference is known ahead: the mission's, or an experiment's reading)."""
+    chooses it), the angles of eq. (4) (``thrust_angles``: an experiment's ``readings.angles``), the GPC's
+    ``preview`` and ADRC's and PID's ``feedforward`` (whether the reference is known ahead and used: the
+    mission's, or an experiment's reading)."""
     from companion.runfolder import atomic_write_text, check_writable
     check_writable("--out", path)
-    block = {k: v for k, v in to_mapping(getattr(params, loop)).items() if k not in ("controller", "thrust_angles")}
+    block = {k: v for k, v in to_mapping(getattr(params, loop)).items()
+             if k not in ("controller", "thrust_angles", "feedforward")}
     block["gpc"] = {k: v for k, v in block["gpc"].items() if k != "preview"}
     text = header + yaml.safe_dump({"T": params.T, loop: block}, sort_keys=False)
 

@@ -544,7 +544,9 @@ class Vehicle:
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``."""
         m = self.meas
         x, y, z, psi = self._shaped(ref)
-        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]))
+        sh = self._shape_xyz
+        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]),
+                                                        rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
     @functools.cached_property

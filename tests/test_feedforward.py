@@ -1,0 +1,131 @@
+"""Tracking a reference known ahead: ADRC's and PID's feed-forward (position.feedforward, companion.control.laws.
+Tracking), the rates the position loop derives or takes from the shaper, and the shipped circle-track mission
+flown with and without it (and with and without the GPC's preview)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.control.cascade import PositionController, feedforward_rates
+from companion.control.eso import design_eso
+from companion.control.laws import ADRCController, PIDController, Tracking
+from companion.control.params import ControllerParams, PositionLoopParams
+from companion.control.shaping import ReferenceShaper
+from companion.experiment import load_experiment_spec
+from sim_bridge.inprocess import fly_mission
+from sim_bridge.robustness import mission_plan
+
+T = 0.005
+
+
+def _follow(law, ref, n: int = 2000):
+    """The law on a ZOH double integrator following ref(k) (a function of the period), given as a plain float or
+    as Tracking with its exact rate and acceleration; the last second's mean error."""
+    out = {}
+    for tracked in (False, True):
+        law.reset(0.0)
+        x = v = 0.0
+        err = []
+        for k in range(n):
+            r, rd, rdd = ref(k * T)
+            u = law.step(Tracking(r, rd, rdd) if tracked else r, x)
+            law.applied(u)
+            x, v = x + v * T + 0.5 * u * T * T, v + u * T
+            err.append(abs(ref((k + 1) * T)[0] - x))
+        out[tracked] = float(np.mean(err[-200:]))
+    return out
+
+
+def _sine(t):
+    return math.sin(t), math.cos(t), -math.sin(t)
+
+
+def test_adrc_with_the_reference_rate_and_acceleration_follows_a_sine_that_eq12_lags():
+    law = ADRCController(design_eso(10.0, 1.0, T, "zoh-current"), 2.8)
+    err = _follow(law, _sine)
+    assert err[False] > 0.1 and err[True] < 0.01 * err[False], err
+
+
+def test_pid_with_the_reference_acceleration_follows_a_sine_better():
+    err = _follow(PIDController(6.0, 0.0, 4.0, T), _sine)
+    assert err[True] < 0.2 * err[False], err
+
+
+def test_a_plain_float_reference_is_eq12_as_printed():
+    a, b = (ADRCController(design_eso(10.0, 1.0, T, "zoh-current"), 2.8) for _ in range(2))
+    for k in range(50):
+        assert a.step(1.0, 0.01 * k) == b.step(Tracking(1.0, 0.0, 0.0), 0.01 * k)
+
+
+def test_feedforward_rates_are_exact_on_a_parabola():
+    p = lambda t: 0.3 + 1.5 * t - 2.0 * t * t
+    t0 = 0.7
+    (v,), (a,) = feedforward_rates((p(t0),), [[p(t0 + T), p(t0 + 2 * T)]], T)
+    assert v == pytest.approx(1.5 - 4.0 * t0, abs=1e-9) and a == pytest.approx(-4.0, abs=1e-6)
+
+
+def test_the_shaper_reports_the_acceleration_it_applied():
+    s = ReferenceShaper(2.0, 1.5, T, axes=1)
+    s.reset((0.0,))
+    v_prev = 0.0
+    for _ in range(400):
+        s.step((3.0,))
+        assert s.a[0] == pytest.approx((s.v[0] - v_prev) / T) and abs(s.a[0]) <= 1.5 + 1e-9
+        v_prev = s.v[0]
+
+
+@pytest.mark.parametrize("kind,horizon", [("adrc", 2), ("pid", 2), ("adrc-gpc", 200)])
+def test_the_position_loop_asks_for_what_its_law_uses(kind, horizon):
+    loop = PositionLoopParams(controller=kind)
+    assert PositionController(loop, T).horizon == horizon
+    off = dataclasses.replace(loop, feedforward=False, gpc=dataclasses.replace(loop.gpc, preview=False))
+    assert PositionController(off, T).horizon is None
+
+
+def test_the_papers_experiments_fly_without_feedforward():
+    spec = load_experiment_spec("circle")
+    params = spec.readings.overrides().apply(ControllerParams())
+    assert params.position.feedforward is False and params.position.gpc.preview is False
+
+
+# ---------------------------------------------------------------------------------------------- the mission
+LAWS = ("adrc-gpc", "adrc", "pid")
+
+
+@pytest.fixture(scope="module")
+def circle_track():
+    """circle-track (shipped) in process, each law with its tracking (preview / feed-forward) and without:
+    {(law, tracking): (completed, {segment type: track_error measured}, failed criteria)}."""
+    out = {}
+    for law in LAWS:
+        plan = mission_plan("circle-track", law, None)
+        for tracking in (True, False):
+            c = plan.flight.control
+            pos = dataclasses.replace(c.position, feedforward=tracking,
+                                      gpc=dataclasses.replace(c.position.gpc, preview=tracking))
+            f = fly_mission(dataclasses.replace(plan.flight, control=dataclasses.replace(c, position=pos)),
+                            plan.vehicle, max_time=plan.flight_time + 30, hover_as_read=True)
+            errors = {o["type"]: o["criteria"]["track_error"]["measured"] for o in f.control.outcomes
+                      if "track_error" in o["criteria"]}
+            out[law, tracking] = (f.completed, errors, f.control.failure())
+    return out
+
+
+def test_every_law_tracking_the_known_path_passes_circle_track(circle_track):
+    for law in LAWS:
+        completed, errors, failure = circle_track[law, True]
+        assert completed, (law, failure)
+        assert set(errors) == {"circle", "figure8"}
+
+
+def test_without_preview_adrc_gpc_fails_circle_track_and_feedforward_cuts_adrc_and_pid_lag_3x(circle_track):
+    completed, errors, failure = circle_track["adrc-gpc", False]
+    assert not completed and "track_error" in failure, failure
+    assert circle_track["adrc-gpc", True][1]["circle"] < 0.35 * errors["circle"]
+    for law in ("adrc", "pid"):
+        with_ff, without = circle_track[law, True][1], circle_track[law, False][1]
+        for seg in ("circle", "figure8"):
+            assert with_ff[seg] < without[seg] / 3.0, (law, seg, with_ff, without)
