@@ -18,6 +18,8 @@ settle_error   the position error exceeds it in the last ``window`` s of the seg
 settle_yaw     the yaw error exceeds it in the last ``window`` s
 track_error    the position error exceeds it in the last ``window`` s of any segment, a path's
                included (a circle's last lap: how closely it tracks once started)
+track_p95      the 95th percentile of the position error over that window exceeds it (a hold in
+               turbulence: the error's usual size, not its rarest peak)
 tilt_pp        the tilt's peak-to-peak range in the last ``window`` s exceeds it (a
                sustained oscillation, a limit cycle)
 max_tilt       the tilt acos(cos phi cos theta) exceeds it at any time
@@ -48,6 +50,7 @@ class Acceptance:
     settle_yaw: float | None = field(None, gt=0, doc="rad: yaw error at the end (last window)")
     track_error: float | None = field(None, gt=0, doc="m: position error in the last window of any segment, a "
                                                       "path's included (a circle's last lap)")
+    track_p95: float | None = field(None, gt=0, doc="m: 95th percentile of the position error in that window")
     tilt_pp: float | None = field(None, gt=0, doc="rad: tilt peak to peak at the end (last window)")
     max_tilt: float | None = field(None, gt=0, le=math.pi, doc="rad: tilt never above this")
     clearance: float | None = field(None, ge=0, doc="m above the ground in the air (no ground contact)")
@@ -55,7 +58,8 @@ class Acceptance:
     window: float = field(3.0, gt=0, le=600, doc="s at the end of the segment the end criteria look at")
 
 
-CRITERIA = ("max_error", "settle_error", "settle_yaw", "track_error", "tilt_pp", "max_tilt", "clearance", "reach")
+CRITERIA = ("max_error", "settle_error", "settle_yaw", "track_error", "track_p95", "tilt_pp", "max_tilt", "clearance",
+            "reach")
 DIVERGED = "max_error"
 
 _HOLD = Acceptance(max_error=2.0, settle_error=0.1, settle_yaw=0.1, tilt_pp=0.05, max_tilt=1.0, clearance=0.05,
@@ -126,7 +130,8 @@ class SegmentMonitor:
         # The end criteria's window: at most half the time the reference holds still at the end; a path's whole
         # window when it is tracked (track_error), else none.
         self._window = (min(accept.window, 0.5 * settle_time) if self.settles
-                        else accept.window if accept.track_error is not None else 0.0)
+                        else accept.window if accept.track_error is not None or accept.track_p95 is not None
+                        else 0.0)
 
     def add(self, tau: float, error: float, yaw_error: float, phi: float, theta: float, z: float) -> bool:
         """One state; returns False when the flight has diverged (max_error exceeded)."""
@@ -170,6 +175,10 @@ def evaluate(mon: SegmentMonitor, clearance_applies: bool) -> list[Outcome]:
     if a.track_error is not None:
         m = max(r[1] for r in recent)
         out.append(Outcome("track_error", a.track_error, m, m <= a.track_error))
+    if a.track_p95 is not None:
+        errors = sorted(r[1] for r in recent)
+        m = errors[min(len(errors) - 1, math.ceil(0.95 * len(errors)) - 1)]      # nearest rank
+        out.append(Outcome("track_p95", a.track_p95, m, m <= a.track_p95))
     if a.tilt_pp is not None and mon.settles:
         tilts = [r[3] for r in recent]
         m = max(tilts) - min(tilts)

@@ -77,6 +77,11 @@ class Airframe:
     time_constant_down: float = field(0.025, gt=0, le=1.0, doc="rotor speed lag when slowing down, s")
     thrust_min: float = field(0.0, ge=0, lt=1, doc="lowest collective thrust in flight, normalized (PX4's MPC_THR_MIN)")
     drag: tuple[float, float, float] = field((0.0, 0.0, 0.0), doc="linear body drag per axis (FRD), N / (m/s)")
+    quadratic_drag: tuple[float, float, float] = field((0.0, 0.0, 0.0), doc="quadratic body drag per axis (FRD), "
+                                                                           "N / (m/s)^2: -c v |v| on the airspeed")
+    rotor_drag: float = field(0.0, ge=0, doc="rotor (induced) drag per rotor, N / (m/s) / (rad/s): the force "
+                                             "-|w_i| c v_perp on the airspeed across the rotor's axis (gz-sim "
+                                             "MulticopterMotorModel's rotorDragCoefficient)")
     allocation: tuple[AllocationRotor, ...] = field((), doc="the allocator's rotor geometry (PX4's CA_ROTORn_*); "
                                                     "empty: the rotors' own")
     # eq2: the paper's Table 1 (rotor voltages; see the module docstring)

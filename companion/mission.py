@@ -486,6 +486,9 @@ class Mission:
                             "vehicle refuses to disarm in the air), or hand over to AUTO_LOITER")
     control: Overrides[ControllerParams] | None = field(None, doc="controller parameters (both loops) over the "
                                                               "experiment's and the paper's; partial")
+    conditions: dict[str, Any] | None = field(None, doc="the vehicle's conditions over its profile's and the "
+                                                       "experiment's (wind, noise, seed...; partial), read by the "
+                                                       "vehicle (sim_bridge.conditions), not by the companion")
     inversion: str | None = field(None, choices=(None, "paper", "exact"),
                                   doc="eq. (6) as printed or the exact inverse of eq. (3); default: the "
                                       "experiment's, else exact")

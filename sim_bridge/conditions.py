@@ -4,8 +4,8 @@
 (``companion/experiments/*.yaml``, Section V of the paper) and of a vehicle
 profile or ``--config`` file (``sim_bridge/profiles/*.yaml``): the initial
 state, the true vehicle (Table 1), its perturbation from the nominal one
-(Section V-B), the disturbances of eq. (50), the measurement noise, the RK4
-step and the noise seed.  ``launch`` hands an experiment's block to the
+(Section V-B), the disturbances of eq. (50), the measurement noise, the wind
+(:mod:`sim_bridge.wind`), the RK4 step and the noise seed.  ``launch`` hands an experiment's block to the
 vehicle unchanged.
 """
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from companion.control.schema import field
 from sim_bridge.dynamics import DisturbanceParams, NoiseParams, Perturbation, QuadrotorParams
+from sim_bridge.wind import WindParams
 
 __all__ = ["VehicleConditions", "check_control_period"]
 
@@ -26,6 +27,8 @@ class VehicleConditions:
     perturbation: Perturbation = field(default_factory=Perturbation)
     disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    wind: WindParams = field(default_factory=WindParams, doc="mean wind, 1-cosine gust, Dryden turbulence "
+                                                             "(sim_bridge.wind); acts through a rotor airframe's drag")
     physics_dt: float = field(0.001, gt=0, le=0.05, doc="RK4 step, s; the control period must be a whole multiple")
     seed: int = field(0, ge=0, doc="measurement-noise seed")
 

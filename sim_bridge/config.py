@@ -93,6 +93,9 @@ class VehicleConfig:
                                   "rotors' speed range limits it)")
         elif prof.inner_loop == "px4":
             raise ConfigError("", "profile.inner_loop", "px4 needs a rotor airframe (profile.airframe)")
+        elif not self.conditions.wind.calm:
+            raise ConfigError("", "conditions.wind", "the paper's eq. (1) has no airspeed for a wind to act "
+                              "through: wind needs a rotor airframe (profile.airframe, e.g. profile x500)")
         vl = self.profile.voltage_limits
         if vl is not None and not vl[0] < vl[1]:
             raise ConfigError("", "profile.voltage_limits", f"value {list(vl)} must be [V_min, V_max] with V_min < V_max")

@@ -55,10 +55,11 @@ class InProcessFlight:
 
 
 def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float | None = None,
-                hover_as_read: bool = False, noise_seed=None) -> InProcessFlight:
+                hover_as_read: bool = False, noise_seed=None, on_period=None) -> InProcessFlight:
     """Fly ``flight`` on a vehicle configured by ``vehicle_cfg``, in this process; ``hover_as_read``: the
     companion's MPC_THR_HOVER as read over the wire (float32), as in a launch; ``noise_seed``: the flight's
-    measurement-noise seed (default the vehicle conditions')."""
+    measurement-noise seed (default the vehicle conditions'); ``on_period(vehicle, control_step)``: called after
+    each period of the mission (to record what neither side sends, e.g. the vehicle's drag beside the ESOs)."""
     mod = dialect.load()
     v = Vehicle(vehicle_cfg, flight.control, noise_seed=noise_seed)
     hover = v.params.get("MPC_THR_HOVER")
@@ -101,6 +102,8 @@ def fly_mission(flight: FlightPlan, vehicle_cfg: VehicleConfig, max_time: float 
         answer(res.setpoint)
         v.step()
         k += 1
+        if on_period is not None:
+            on_period(v, c)
         if res.event is not None:
             event = res.event
             break

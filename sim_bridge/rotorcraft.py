@@ -8,14 +8,17 @@ PX4-gazebo-models ``models/x500_base/model.sdf``), reduced to what a position an
   exactly over a physics step);
 * its thrust k_f w_i^2 acts along the body's -z, its drag moment k_m k_f w_i^2 about z with the sign
   of its spin (:attr:`companion.airframe.Airframe.effectiveness`);
-* Newton-Euler in NED/FRD: m v' = R f + m g e_z - D v (linear body drag), J w' = tau - w x J w,
-  q' = q (0, w) / 2, integrated by classical RK4 at the physics step with the rotor forces of the
-  step held;
+* Newton-Euler in NED/FRD: m v' = R f + m g e_z + f_drag, J w' = tau - w x J w, q' = q (0, w) / 2,
+  integrated by classical RK4 at the physics step with the rotor forces of the step held;
+* drag on the airspeed v_a = R^T (v - v_air) (body frame; v_air the wind of :mod:`sim_bridge.wind`, held
+  over the step): body drag -D v_a - C v_a |v_a| per axis, and rotor drag -c sum_i |w_i| (v_a,x, v_a,y, 0),
+  the force gz-sim's MulticopterMotorModel applies on each rotor (rotorDragCoefficient), across the rotor
+  axis (body z) and proportional to the rotor's speed;
 * a ground plane at z = 0 (paper frame) as :mod:`sim_bridge.dynamics` has it: no penetration, level on
   its legs, at rest until thrust lifts it.
 
-Not modelled: rotor inertia and gyroscopic moments, blade flapping, rotor drag proportional to
-airspeed (see ``drag`` for a linear body drag instead), ground effect.
+Not modelled: rotor inertia and gyroscopic moments, blade flapping and the rolling moment of rotor drag,
+ground effect.
 
 The state the vehicle reads is the paper-frame 12-vector of :mod:`sim_bridge.dynamics`
 (x, y, z, phi, theta, psi, their rates), so telemetry, the land detector and the rules are the same
@@ -75,6 +78,10 @@ class RotorcraftDynamics:
         self._m = a.mass
         self._J = tuple(a.inertia)
         self._drag = tuple(a.drag)
+        self._drag2 = tuple(a.quadratic_drag)
+        self._rotor_drag = a.rotor_drag
+        self._has_drag = any(self._drag) or any(self._drag2) or a.rotor_drag > 0
+        self.air = (0.0, 0.0, 0.0)        # the wind's velocity, NED m/s (sim_bridge.wind), held over each step
         self.t = 0.0
         self.w = [0.0] * self.n           # rotor speeds, rad/s
         self.on_ground = False
@@ -148,16 +155,33 @@ class RotorcraftDynamics:
             k = du if target > w[i] else dd
             w[i] = target + (w[i] - target) * k
         tx, ty, tz, thrust = self.wrench()
+        self._rotor_speed_sum = sum(abs(wi) for wi in w)
         self._rk4(tx, ty, tz, thrust)
         self._s = None
         self.t += self.dt
         if self.ground_z is not None:
             self._ground()
 
+    def _drag_force(self, v, q) -> tuple[float, float, float]:
+        """The drag force (NED, N) at velocity v and attitude q in the step's wind (see the module docstring)."""
+        air = self.air
+        vb = frames.quaternion_rotate_inverse(q, (v[0] - air[0], v[1] - air[1], v[2] - air[2]))
+        (dx, dy, dz), (cx, cy, cz) = self._drag, self._drag2
+        rd = self._rotor_drag * self._rotor_speed_sum
+        fb = (-(dx + cx * abs(vb[0]) + rd) * vb[0], -(dy + cy * abs(vb[1]) + rd) * vb[1],
+              -(dz + cz * abs(vb[2])) * vb[2])
+        return frames.quaternion_rotate(q, fb)
+
+    def drag_force(self) -> tuple[float, float, float]:
+        """The drag force now (NED, N): what the wind does to the vehicle, for the record."""
+        if not self._has_drag:
+            return (0.0, 0.0, 0.0)
+        self._rotor_speed_sum = sum(abs(w) for w in self.w)
+        return self._drag_force(self.v, self.q)
+
     def _deriv(self, v, q, om, tx, ty, tz, thrust):
         qw, qx, qy, qz = q
         m = self._m
-        dx, dy, dz = self._drag
         # body z axis in NED (third column of R(q)); thrust acts along -z_body
         zx = 2 * (qx * qz + qw * qy)
         zy = 2 * (qy * qz - qw * qx)
@@ -165,11 +189,8 @@ class RotorcraftDynamics:
         ax = -thrust * zx / m
         ay = -thrust * zy / m
         az = -thrust * zz / m + self.g
-        if dx or dy or dz:
-            # drag in the body frame: v_b = R^T v, F_b = -D v_b, back to NED
-            vb = frames.quaternion_rotate_inverse(q, v)
-            fb = (-dx * vb[0], -dy * vb[1], -dz * vb[2])
-            fn = frames.quaternion_rotate(q, fb)
+        if self._has_drag:
+            fn = self._drag_force(v, q)
             ax += fn[0] / m
             ay += fn[1] / m
             az += fn[2] / m

@@ -202,8 +202,9 @@ def _interval(hz: float) -> int:
     return 0 if hz <= 0 else int(round(1e6 / hz))
 
 
-# Ground truth (``--truth-csv``): simulation time and the true paper-frame pose, one row per armed period.
-TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi")
+# Ground truth (``--truth-csv``): simulation time, the true paper-frame pose and the drag force the air puts on
+# the vehicle (N, paper frame; Vehicle.drag_force), one row per armed period.
+TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi", "drag_x", "drag_y", "drag_z")
 
 
 class VehicleServer:
@@ -308,7 +309,7 @@ class VehicleServer:
         return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
 
     def _write_truth(self, t_us: int, s) -> None:
-        self._truth_rows.append((t_us, s[0], s[1], s[2], s[3], s[4], s[5]))
+        self._truth_rows.append((t_us, s[0], s[1], s[2], s[3], s[4], s[5], *self.v.drag_force()))
 
     def commit(self) -> None:
         """Write what the period logged (tlog records, truth rows): called while the loop waits anyway."""
@@ -317,7 +318,7 @@ class VehicleServer:
                 log.commit()
         rows = self._truth_rows
         if rows and self.truth is not None:
-            self.truth.write("".join([f"{t},{a!r},{b!r},{c!r},{d!r},{e!r},{f!r}\n" for t, a, b, c, d, e, f in rows]))
+            self.truth.write("".join([f"{r[0]}," + ",".join(map(repr, r[1:])) + "\n" for r in rows]))
         rows.clear()
 
     def close(self) -> None:

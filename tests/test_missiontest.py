@@ -21,6 +21,9 @@ EXAMPLES = ROOT / "examples"
 # Shipped missions that no law flies (README, "The paper's experiments on the realistic airframe": eq. (50)'s
 # disturbance is beyond the realistic airframe's authority).
 BEYOND_AUTHORITY = {"realistic-circle", "realistic-disturbance"}
+# And one whose criterion the shipped design misses (README, "Wind, drag and the disturbance estimate"):
+# wind-hold asks for 0.10 m at the 95th percentile in moderate turbulence.
+EXPECTED_FAILURES = BEYOND_AUTHORITY | {"wind-hold"}
 
 
 def _impossible_hover(tmp_path) -> pathlib.Path:
@@ -51,14 +54,14 @@ def test_every_shipped_mission_is_a_case_with_its_verdict(shipped):
     assert sorted(names[:-1]) == shipped_names and names[-1] == "impossible-hover"
     assert p.returncode == 1, p.stderr[-2000:]                       # a case failed
     for c in doc["cases"]:
-        expected = c["name"] not in BEYOND_AUTHORITY | {"impossible-hover"}
+        expected = c["name"] not in EXPECTED_FAILURES | {"impossible-hover"}
         assert c["passed"] == expected, c
         assert pathlib.Path(c["run_dir"], "summary.json").exists()
         if not c["passed"]:
             assert c["failed"] or c["exit_code"] != 0
     impossible = doc["cases"][-1]
     assert impossible["exit_code"] == 1 and impossible["failed"][0].startswith("segment 2/3 hold: settle_error ")
-    assert doc["passed"] == len(names) - 3 and doc["jobs"] == 2
+    assert doc["passed"] == len(names) - len(EXPECTED_FAILURES) - 1 and doc["jobs"] == 2
     assert pathlib.Path(doc["run_dir"], "results.json").exists()
 
 
@@ -111,7 +114,8 @@ def test_paper_experiments_over_mavlink(shipped, name, bounds):
     # estimate is the smaller (about 0.015 against 0.022 rad s on the truth).
     assert s["iae_estimate"]["psi"] < 0.8 * s["iae"]["psi"]
     assert "ground truth" in s["iae_source"]
-    assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith("time_usec,x,y,z,phi,theta,psi\n")
+    assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith(
+        "time_usec,x,y,z,phi,theta,psi,drag_x,drag_y,drag_z\n")
     cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]
     exp = load_experiment(name).conditions
     assert cond["disturbance"]["kind"] == "paper" and cond["perturbation"]["m"] == exp.perturbation.m

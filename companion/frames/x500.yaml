@@ -21,6 +21,7 @@ time_constant_up: 0.0125      # timeConstantUp, s
 time_constant_down: 0.025     # timeConstantDown, s
 thrust_min: 0.12              # MPC_THR_MIN
 drag: [0.0, 0.0, 0.0]         # the model has no body drag
+rotor_drag: 8.06428e-05       # rotorDragCoefficient: -|w| c v_perp per rotor (0.25 N per m/s at hover, all four)
 # What PX4's allocator is told (4001_gz_x500's CA_ROTORn_PX, _PY, _KM): not the model's geometry; the allocator
 # normalizes its mix, so the effect is the roll/pitch balance (roll 0.438 and pitch 0.707 per unit torque).
 allocation:

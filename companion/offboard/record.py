@@ -1,7 +1,7 @@
 """The flight record: one CSV row per control period, its metrics, and the flight's result.
 
 ``flight.csv`` has the columns :data:`ROW_NAMES` (reference, state, commands
-per control period, in the paper frame); :class:`FlightCsv` writes it as the
+and the position ESOs' disturbance estimates per control period, in the paper frame); :class:`FlightCsv` writes it as the
 companion flies and :func:`read_flight_csv` reads it back (dropping a last
 line cut short by a killed process).  :func:`flight_metrics` gives the IAE of
 eq. (49) and the peak error of a record; :class:`FlightResult` is what a
@@ -21,7 +21,8 @@ __all__ = ["ROW_NAMES", "ROW_FORMAT", "FlightCsv", "read_flight_csv", "flight_me
            "percentiles", "FlightResult"]
 
 ROW_NAMES = ("t", "time_usec", "segment", "ref_x", "ref_y", "ref_z", "ref_psi", "x", "y", "z", "phi", "theta",
-             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated")
+             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated",
+             "z3_x", "z3_y", "z3_z")    # the position ESOs' total disturbance, m/s^2 (eq. (9)-(11); NaN for PID)
 ROW_FORMAT = ",".join("%d" if n in ("time_usec", "segment", "saturated") else "%.9g" for n in ROW_NAMES) + "\n"
 _REF = [ROW_NAMES.index(n) for n in ("ref_x", "ref_y", "ref_z", "ref_psi")]
 _OUT = [ROW_NAMES.index(n) for n in ("x", "y", "z", "psi")]

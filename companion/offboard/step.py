@@ -338,7 +338,8 @@ class ControlStep:
         if not math.isfinite(U1 + phi_d + theta_d):
             err = math.inf      # the loop's output is no command: the flight has diverged
         row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
-               state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0)
+               state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0,
+               *(ch[2] for ch in self.position.telemetry()))
         self._pending = (row, err)
         if not self._monitor_for(i).within(err):
             self.commit()

@@ -180,10 +180,12 @@ def plan_from_args(args, interactive: bool = False) -> RunPlan:
     else:
         profile = check_profile(mission.profile, where, "profile")
 
-    # The vehicle: its profile, the experiment's conditions, the seed and the given parameters.
+    # The vehicle: its profile, the experiment's conditions, the mission's, the seed and the given parameters.
     data = merge(load_profile_data(profile), {"name": mission.name})
     if conditions:
         data = merge(data, {"conditions": conditions})
+    if mission.conditions:
+        data = merge(data, {"conditions": mission.conditions})
     if args.seed is not None:
         data = merge(data, {"conditions": {"seed": args.seed}})
     if vehicle_params:

@@ -24,6 +24,7 @@ from sim_bridge.launch.processes import (
     EXIT_COMPANION_DIED,
     EXIT_TIMEOUT,
     EXIT_VEHICLE_DIED,
+    RunFiles,
 )
 from sim_bridge.paper import PAPER_IAE
 from sim_bridge.server import TRUTH_COLUMNS
@@ -50,24 +51,26 @@ def _read_json(path: pathlib.Path):
         return None
 
 
-def read_truth_csv(path) -> dict:
-    """time_usec -> true (x, y, z, psi) from the vehicle's ``--truth-csv``; {} when absent or unreadable."""
+def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
+    """time_usec -> the true ``columns`` (default the pose x, y, z, psi) from the vehicle's ``--truth-csv``; {}
+    when absent or unreadable."""
     try:
         lines = pathlib.Path(path).read_text().split("\n")
     except OSError:
         return {}
     if not lines or lines[0].split(",") != list(TRUTH_COLUMNS):
         return {}
+    idx = [TRUTH_COLUMNS.index(c) for c in columns]
     out = {}
     for line in lines[1:]:
         vals = line.split(",")
         if len(vals) != len(TRUTH_COLUMNS):
             continue          # a last line cut short
         try:
-            t, x, y, z, _, _, psi = (float(v) for v in vals)
+            row = [float(v) for v in vals]
         except ValueError:
             continue
-        out[int(t)] = (x, y, z, psi)
+        out[int(row[0])] = tuple(row[i] for i in idx)
     return out
 
 
@@ -476,11 +479,64 @@ def _track_arrows(ax, y, x, n: int = 5) -> None:
                     arrowprops={"arrowstyle": "-|>", "color": "C0", "lw": 1.2, "mutation_scale": 14})
 
 
+def vehicle_mass(vehicle_cfg) -> float:
+    """The nominal mass, kg, of a vehicle configuration: its airframe's, else eq. (1)'s (conditions.vehicle)."""
+    from companion.airframe import load_airframe
+    prof = vehicle_cfg.profile
+    return load_airframe(prof.airframe).mass if prof.airframe is not None else vehicle_cfg.conditions.vehicle.m
+
+
+def disturbance_series(rows, drag: dict, mass: float):
+    """(t, applied drag (K, 3) N, the ESOs' estimate m z3 (K, 3) N) of the records matched by time stamp, paper
+    frame; None when nothing matches or the law has no observer (PID)."""
+    import numpy as np
+    if not rows or not drag:
+        return None
+    c = {n: i for i, n in enumerate(ROW_NAMES)}
+    matched = [(r, drag[int(r[c["time_usec"]])]) for r in rows if int(r[c["time_usec"]]) in drag]
+    if not matched:
+        return None
+    t = np.array([r[c["t"]] for r, _ in matched])
+    est = mass * np.array([[r[c[f"z3_{a}"]] for a in "xyz"] for r, _ in matched])
+    if not np.isfinite(est).any():
+        return None
+    return t, np.array([d for _, d in matched]), est
+
+
+def disturbance_figure(series, plan):
+    """disturbance.png: the drag force the air put on the vehicle against the position ESOs' estimate m z3 (N),
+    per horizontal axis, with their correlation."""
+    import numpy as np
+
+    from companion.plots import pyplot
+    plt = pyplot()
+    t, applied, est = series
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for k, (ax, axis) in enumerate(zip(axes, "xy")):
+        ax.plot(t, applied[:, k], lw=1.0, color="k", label="applied drag force (vehicle)")
+        ax.plot(t, est[:, k], lw=1.0, color="C0", label="ESO estimate m z3 (companion)")
+        ok = np.isfinite(est[:, k])
+        rho = float(np.corrcoef(applied[ok, k], est[ok, k])[0, 1]) if ok.sum() > 2 and applied[ok, k].std() > 0 \
+            else float("nan")
+        _panel(ax, f"F_{axis} (N)")
+        ax.text(1.01, 0.0, f"Pearson rho {rho:.3f}", transform=ax.transAxes, gid="rho-note", **_NOTE)
+    axes[0].legend(**_LEGEND)
+    axes[-1].set_xlabel("mission time (s)")
+    fig.suptitle(f"{plan.mission.name}: the wind's force and the position loop's estimate of it (paper frame)")
+    return fig
+
+
 def plots(rows, run_dir: pathlib.Path, plan, err) -> list[str]:
-    """position.png, commands.png and track.png of a flight record; [] (and a note) without matplotlib."""
+    """position.png, commands.png and track.png of a flight record, and disturbance.png where the air put a
+    force on the vehicle (truth.csv) and the law observes it; [] (and a note) without matplotlib."""
     from companion.plots import PlotsUnavailable, save_figure
     try:
         figs = build_figures(rows, plan)
+        drag = read_truth_csv(run_dir / RunFiles().truth, ("drag_x", "drag_y", "drag_z"))
+        if any(any(v) for v in drag.values()):
+            series = disturbance_series(rows, drag, vehicle_mass(plan.vehicle))
+            if series is not None:
+                figs["disturbance.png"] = disturbance_figure(series, plan)
     except PlotsUnavailable as exc:
         print(f"launch: {exc}", file=err)
         return []

@@ -48,6 +48,7 @@ from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
 from sim_bridge.params import ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
 from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
+from sim_bridge.wind import Wind
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
 from .commander import MISSION, OFFBOARD, Event, Status
@@ -94,6 +95,9 @@ class Vehicle:
             check_control_period(self.T, self.inner.dt, over_the_wire=False)
             check_control_period(self.inner.dt, cond.physics_dt, over_the_wire=False)
         self.dyn.reset(cond.initial_position, cond.initial_attitude)
+        # The wind (sim_bridge.wind), sampled once a period from the vehicle's start and held over its physics
+        # steps (its fastest content, the gust's and the turbulence's, is far below 200 Hz).
+        self.wind = Wind(cond.wind, self.T) if not cond.wind.calm else None
         self._noise_hold = noise_hold(cond.noise, self.T)        # periods a sample is held (1, or Simulink's Ts / T)
         self._noise_seed = cond.seed if noise_seed is None else noise_seed
         self._seed_noise(self._sub_seed(0))                       # disarmed periods; a flight re-seeds
@@ -341,6 +345,8 @@ class Vehicle:
                 self.att = law
                 self._att_values = values
                 self.att.reset(*dyn.s[3:6])
+        if self.wind is not None:
+            dyn.air = self.wind.step()
         x = dyn.s
         nz = self._noise_sample()
         self.meas = (x[0] + nz[0], x[1] + nz[1], x[2] + nz[2], x[3] + nz[3], x[4] + nz[4], x[5] + nz[5])
@@ -611,6 +617,14 @@ class Vehicle:
                 self.inner.reset(tuple(self.dyn.om))
         else:
             self.dyn.advance(self.commanded, self.T)
+
+    def drag_force(self) -> tuple[float, float, float]:
+        """The drag force the air puts on the vehicle now, N, paper frame (x North, y West, z Up): a rotor airframe's
+        body and rotor drag in the wind (sim_bridge.rotorcraft); zero on the paper's eq. (1)."""
+        if self.airframe is None:
+            return (0.0, 0.0, 0.0)
+        n, e, d = self.dyn.drag_force()
+        return (n, -e, -d)
 
     def motor_outputs(self) -> tuple[float, ...]:
         """The motors' commands of the last period, 0..1 (rotor voltages over the full voltage on eq. (2))."""

@@ -1,0 +1,159 @@
+"""Wind and drag (sim_bridge/wind.py, sim_bridge/rotorcraft.py), the wind-hold mission and the position ESOs'
+estimate of the wind's force beside the force the vehicle applied."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.airframe import load_airframe
+from companion.control.schema import ConfigError
+from companion.offboard.record import ROW_NAMES
+from sim_bridge.config import load_profile_data, load_vehicle_config, merge, vehicle_config_from_mapping
+from sim_bridge.inprocess import fly_mission
+from sim_bridge.launch.report import disturbance_figure, disturbance_series, vehicle_mass
+from sim_bridge.robustness import mission_plan
+from sim_bridge.rotorcraft import RotorcraftDynamics
+from sim_bridge.wind import GustParams, Wind, WindParams, dryden_scales
+
+T = 0.005
+
+
+def test_the_dryden_scales_are_mil_f_8785cs_at_6_m():
+    """Moderate: W20 30 kt; at h = 6 m (19.7 ft) sigma_w = 0.1 W20, L_w = h, and the horizontal ones from the
+    low-altitude forms (computed here by hand from the standard's formulas)."""
+    (su, sv, sw), (lu, lv, lw) = dryden_scales("moderate", 6.0)
+    h = 6.0 / 0.3048
+    assert sw == pytest.approx(0.1 * 30 * 0.514444, rel=1e-9) and lw == pytest.approx(6.0, rel=1e-9)
+    assert su == sv == pytest.approx(sw / (0.177 + 0.000823 * h) ** 0.4, rel=1e-9)
+    assert lu == lv == pytest.approx(h / (0.177 + 0.000823 * h) ** 1.2 * 0.3048, rel=1e-9)
+    assert su == pytest.approx(2.98, abs=0.01) and lu == pytest.approx(43.1, abs=0.1)
+    light, severe = dryden_scales("light", 6.0)[0][2], dryden_scales("severe", 6.0)[0][2]
+    assert light == pytest.approx(sw / 2) and severe == pytest.approx(1.5 * sw)
+
+
+def test_turbulence_has_the_models_spread_and_the_mean_wind_its_direction():
+    """10 minutes of moderate turbulence over a 5 m/s wind from the west (blowing east): the mean is the wind's,
+    the spread of each component the model's (within the sampling error of 65 correlation times), and w's
+    correlation time L_w / V."""
+    w = Wind(WindParams(speed=5.0, direction=270.0, turbulence="moderate", seed=3), T)
+    v = np.array([w.step() for _ in range(int(600 / T))])
+    (su, sv, sw), (_, _, lw) = dryden_scales("moderate", 6.0)
+    assert abs(v[:, 0].mean()) < 0.6 and v[:, 1].mean() == pytest.approx(5.0, abs=0.6) and abs(v[:, 2].mean()) < 0.2
+    assert v[:, 1].std() == pytest.approx(su, rel=0.2) and v[:, 0].std() == pytest.approx(sv, rel=0.2)
+    assert v[:, 2].std() == pytest.approx(sw, rel=0.1)
+    wz = v[:, 2] - v[:, 2].mean()
+    lag = int(round(lw / 5.0 / T))                       # one correlation time: the second-order form's 0.3-0.5
+    rho = float(np.dot(wz[:-lag], wz[lag:]) / np.dot(wz, wz))
+    assert 0.2 < rho < 0.6, rho
+    again = Wind(WindParams(speed=5.0, direction=270.0, turbulence="moderate", seed=3), T)
+    assert [again.step() for _ in range(100)] == [tuple(x) for x in v[:100].tolist()]     # seeded
+    other = Wind(WindParams(speed=5.0, direction=270.0, turbulence="moderate", seed=4), T)
+    assert other.step() != tuple(v[0])
+
+
+def test_a_one_cosine_gust_rises_and_decays_over_its_duration():
+    g = Wind(WindParams(gust=GustParams(amplitude=3.0, direction=0.0, start=1.0, duration=2.0)), T)
+    v = np.array([g.step() for _ in range(int(4.0 / T))])
+    t = np.arange(len(v)) * T
+    assert np.all(v[(t < 1.0) | (t > 3.0)] == 0.0)
+    assert v[int(round(2.0 / T)), 0] == pytest.approx(-3.0)              # from the north: blowing south
+    assert v[int(round(1.5 / T)), 0] == pytest.approx(-1.5, abs=1e-9)
+    assert np.all(v[:, 1:] == 0.0)
+
+
+def test_rotor_drag_is_gz_sims_on_the_airspeed():
+    """A level x500 with its rotors at hover speed in a 5 m/s wind from the south: each rotor pushes it north with
+    |w| c v_perp (rotorDragCoefficient), the vehicle at rest; none in still air at rest."""
+    a = load_airframe("x500")
+    dyn = RotorcraftDynamics(a, 9.8, 0.001)
+    dyn.reset((0.0, 0.0, 10.0))
+    w_hover = a.rotor_speed(a.hover_throttle(9.8))
+    dyn.w = [w_hover] * 4
+    assert dyn.drag_force() == (0.0, 0.0, 0.0)
+    dyn.air = (5.0, 0.0, 0.0)
+    fx, fy, fz = dyn.drag_force()
+    assert fx == pytest.approx(4 * w_hover * 8.06428e-05 * 5.0, rel=1e-9) and abs(fy) < 1e-12 and abs(fz) < 1e-12
+    assert 0.2 < fx / 5.0 < 0.3                                    # about 0.25 N per m/s at hover
+
+
+def test_wind_needs_an_airframe_with_airspeed_and_bad_wind_keys_are_named():
+    with pytest.raises(ConfigError, match="conditions.wind") as exc:
+        vehicle_config_from_mapping(merge(load_profile_data("realistic"), {"conditions": {"wind": {"speed": 3.0}}}),
+                                    "test")
+    assert "\n" not in str(exc.value)
+    with pytest.raises(ConfigError, match="turbulence"):
+        vehicle_config_from_mapping(merge(load_profile_data("x500"), {"conditions": {"wind": {"turbulence": "gale"}}}),
+                                    "test")
+    assert load_vehicle_config("x500").conditions.wind.calm
+
+
+# ------------------------------------------------------------------------------------------- wind-hold
+@pytest.fixture(scope="module")
+def wind_hold():
+    """wind-hold (shipped) in process with ADRC-GPC and PID: (flight, per-period (t_us, z3 x y z, drag x y z))."""
+    out = {}
+    for law in ("adrc-gpc", "pid"):
+        plan = mission_plan("wind-hold", law, None)
+        rec = []
+        f = fly_mission(plan.flight, plan.vehicle, max_time=plan.flight_time + 30, hover_as_read=True,
+                        on_period=lambda v, c: rec.append(v.drag_force()))
+        out[law] = (plan, f, rec)
+    return out
+
+
+def _p95(f) -> float:
+    return next(o for o in f.control.outcomes if o["type"] == "hold")["criteria"]["track_p95"]["measured"]
+
+
+def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(wind_hold):
+    """The paper's claim in the wind: measured 0.122 m against 0.708 m (95th percentile over the last 25 s).
+    Both miss the mission's 0.10 m; ADRC-GPC by 22 %."""
+    gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
+    assert gpc < 0.2 and pid > 4 * gpc, (gpc, pid)
+    for law in ("adrc-gpc", "pid"):
+        f = wind_hold[law][1]
+        assert f.event in ("landed", "complete") or not f.completed
+        assert [o["type"] for o in f.control.outcomes] == ["takeoff", "hold", "land"]
+
+
+def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwidth(wind_hold):
+    """The ESOs' z3 (the companion's record) times the mass against the drag force the vehicle applied: over the
+    hold z3 is the force through the observer's own bandwidth (omega_o^3 / (s + omega_o)^3,
+    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.6 and 0.03 measured):
+    Dryden's first-order along-wind form keeps 7 % of its variance above 1 rad/s, which an observer designed at
+    1 rad/s (for noise) does not follow."""
+    from scipy.signal import lfilter
+    plan, f, drag = wind_hold["adrc-gpc"]
+    rows = np.array(f.control.rows)
+    n = min(len(rows), len(drag))
+    hold = rows[:n, 2] == 1
+    m = vehicle_mass(plan.vehicle)
+    wo = plan.flight.control.position.eso.omega_o
+    a = math.exp(-wo * T)
+    for k, axis in enumerate("xy"):
+        est = m * rows[:n, ROW_NAMES.index(f"z3_{axis}")]
+        F = np.array(drag[:n])[:, k]
+        seen = F
+        for _ in range(3):
+            seen = lfilter([1 - a], [1, -a], seen, zi=[seen[0] * a])[0]
+        assert est[hold].mean() == pytest.approx(seen[hold].mean(), abs=0.05), axis        # N
+        rho = float(np.corrcoef(est[hold], seen[hold])[0, 1])
+        assert rho >= 0.95, (axis, rho)
+
+
+def test_disturbance_figure_draws_both_forces(wind_hold, tmp_path):
+    pytest.importorskip("matplotlib")
+    plan, f, drag = wind_hold["adrc-gpc"]
+    from companion.plots import save_figure
+    stamps = {int(r[ROW_NAMES.index("time_usec")]): d for r, d in zip(f.control.rows, drag)}
+    series = disturbance_series(f.control.rows, stamps, vehicle_mass(plan.vehicle))
+    assert series is not None and series[1].shape == series[2].shape
+    fig = disturbance_figure(series, plan)
+    notes = [t.get_text() for ax in fig.axes for t in ax.texts if t.get_gid() == "rho-note"]
+    assert len(notes) == 2 and all(n.startswith("Pearson rho ") for n in notes)
+    assert save_figure(fig, tmp_path / "disturbance.png").stat().st_size > 1000
+    pid_plan, pid_f, pid_drag = wind_hold["pid"]
+    stamps = {int(r[ROW_NAMES.index("time_usec")]): d for r, d in zip(pid_f.control.rows, pid_drag)}
+    assert disturbance_series(pid_f.control.rows, stamps, 2.0) is None            # PID observes nothing
