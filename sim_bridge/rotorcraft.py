@@ -82,6 +82,7 @@ class RotorcraftDynamics:
         self._rotor_drag = a.rotor_drag
         self._has_drag = any(self._drag) or any(self._drag2) or a.rotor_drag > 0
         self.air = (0.0, 0.0, 0.0)        # the wind's velocity, NED m/s (sim_bridge.wind), held over each step
+        self._rotor_speed_sum = 0.0       # sum |w_i| of the step (rotor drag)
         self.t = 0.0
         self.w = [0.0] * self.n           # rotor speeds, rad/s
         self.on_ground = False

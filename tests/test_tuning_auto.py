@@ -148,8 +148,8 @@ def test_cli_auto_writes_a_loadable_parameter_file(tmp_path, capsys):
     assert list(tmp_path.glob(".tune-*")) == []                            # no temporary left behind
     # Over an experiment it changes the position loop only.
     flown = load_experiment("setpoint", tuned).control
-    assert flown.position.gpc.preview is False                          # the experiment's reading, not the file's
-    same = replace(flown.position, gpc=replace(flown.position.gpc, preview=True))
+    assert flown.position.gpc.preview is False and flown.position.feedforward is False    # the experiment's readings
+    same = replace(flown.position, feedforward=True, gpc=replace(flown.position.gpc, preview=True))
     assert same == params.position and flown.attitude == load_experiment("setpoint").control.attitude
 
 

@@ -23,7 +23,6 @@ position:
     discretization: zoh-current
   adrc:
     omega_c: 20.0
-    omega_o: null
   gpc:
     N: 100
     Nu: 5
