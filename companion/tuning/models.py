@@ -178,12 +178,27 @@ FEEDBACKS = ("measurement", "estimate")
 OUTPUTS = ("y", "z1", "u")
 
 
+_INNER_PLANTS: dict = {}      # the last designs' sampled plants (a design tries many laws on one plant set)
+
+
 def inner_zoh_plant(a, b, inner, T: float):
     """ZOH samples of G(s) = b H(s) / (s^2 + a s), H(s) = num / den the inner loop's response (one per plant),
     batched: Ad (K, n, n), Bd (K, n), c (K, n) (y = c x), the plants of lower order padded with states that
-    neither move nor show (eigenvalue 0, unobservable)."""
+    neither move nor show (eigenvalue 0, unobservable).  Memoized on every input (read-only arrays): the
+    sampling (an expm per plant) is the same for every law and observer a design tries on the set."""
     a = np.atleast_1d(np.asarray(a, float))
     b = np.broadcast_to(np.asarray(b, float), a.shape)
+    key = (a.tobytes(), np.ascontiguousarray(b).tobytes(), float(T),
+           tuple((tuple(np.asarray(num, float).ravel()), tuple(np.asarray(den, float).ravel())) for num, den in inner))
+    hit = _INNER_PLANTS.get(key)
+    if hit is None:
+        if len(_INNER_PLANTS) >= 16:
+            _INNER_PLANTS.clear()
+        hit = _INNER_PLANTS[key] = _inner_zoh_plant(a, b, inner, T)
+    return hit
+
+
+def _inner_zoh_plant(a, b, inner, T: float):
     sys = []
     for ak, bk, (num, den) in zip(a, b, inner):
         A, B, C, _ = scipy.signal.tf2ss(bk * np.asarray(num, float), np.polymul([1.0, ak, 0.0], den))
@@ -202,6 +217,8 @@ def inner_zoh_plant(a, b, inner, T: float):
         Ad[k, :m, :m] = Ak
         Bd[k, :m] = Bk
         c[k, :m] = ck
+    for arr in (Ad, Bd, c):
+        arr.setflags(write=False)
     return Ad, Bd, c
 
 
