@@ -196,7 +196,8 @@ def plan_from_args(args, interactive: bool = False) -> RunPlan:
     params = load_overrides(ControllerParams, args.params) if args.params else None
     flight = plan_for(mission, where, params, args.controller, profile, vehicle.attitude, experiment=experiment)
     try:
-        check_control_period(flight.control.T, vehicle.conditions.physics_dt)
+        check_control_period(flight.control.T, vehicle.conditions.physics_dt,
+                             latency=vehicle.conditions.estimator.latency)
     except ConfigError as exc:
         sources = " + ".join([where] + ([str(args.params)] if args.params else []))
         raise ConfigError(sources, exc.key, exc.problem) from None

@@ -48,6 +48,7 @@ from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
 from sim_bridge.params import ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
 from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
+from sim_bridge.estimator import EstimatorModel
 from sim_bridge.wind import Wind
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
@@ -73,7 +74,7 @@ class Vehicle:
         self.T = float(control.T)
         self.T_us = int(round(self.T * 1e6))
         cond = cfg.conditions
-        check_control_period(self.T, cond.physics_dt)
+        check_control_period(self.T, cond.physics_dt, latency=cond.estimator.latency)
         self.prof = cfg.profile
         self.g = cond.vehicle.g
         ground_z = 0.0 if self.prof.ground else None
@@ -98,6 +99,9 @@ class Vehicle:
         # The wind (sim_bridge.wind), sampled once a period from the vehicle's start and held over its physics
         # steps (its fastest content, the gust's and the turbulence's, is far below 200 Hz).
         self.wind = Wind(cond.wind, self.T) if not cond.wind.calm else None
+        # What the estimator publishes (sim_bridge.estimator): late, noisy; None: the measurement as it is.
+        self.estimator = EstimatorModel(cond.estimator, self.T) if not cond.estimator.ideal else None
+        self._estimate = None
         self._noise_hold = noise_hold(cond.noise, self.T)        # periods a sample is held (1, or Simulink's Ts / T)
         self._noise_seed = cond.seed if noise_seed is None else noise_seed
         self._seed_noise(self._sub_seed(0))                       # disarmed periods; a flight re-seeds
@@ -350,6 +354,8 @@ class Vehicle:
         x = dyn.s
         nz = self._noise_sample()
         self.meas = (x[0] + nz[0], x[1] + nz[1], x[2] + nz[2], x[3] + nz[3], x[4] + nz[4], x[5] + nz[5])
+        if self.estimator is not None:
+            self._estimate = self.estimator.step(self.meas, x[6:9], x[9:12])
         if self.truth_sink is not None and self._l_armed:
             self.truth_sink(self.t_us, x)
         self._period += 1
@@ -668,7 +674,11 @@ class Vehicle:
         """Measured (estimate) state in NED/FRD: position, quaternion, NED velocity, FRD rates, NED Euler angles."""
         if self._pub[0] == self._period:
             return self._pub[1]
-        out = self._ned_state(self.meas)
+        if self._estimate is not None:
+            pose, vel, rates = self._estimate
+            out = self._ned_state(pose, vel, rates)
+        else:
+            out = self._ned_state(self.meas)
         self._pub = (self._period, out)
         return out
 
@@ -676,13 +686,17 @@ class Vehicle:
         """The same for the true pose (ground truth, no noise)."""
         return self._ned_state(self.dyn.s)
 
-    def _ned_state(self, pose):
+    def _ned_state(self, pose, vel=None, rates=None):
         """(pos, q, vel, rates, euler) in NED/FRD for paper-frame ``pose`` (x, y, z, phi, theta, psi);
-        velocity and rates are the true ones (the estimate's noise is on the pose only)."""
+        velocity and Euler rates (paper frame) the true ones unless given (the estimator's)."""
         s = self.dyn.s
+        if rates is None:
+            vel, (phi, theta), rates = s[6:9], s[3:5], s[9:12]
+        else:
+            phi, theta = pose[3], pose[4]
         roll, pitch, yaw = frames.paper_euler_to_ned_euler(pose[3], pose[4], pose[5])
         return (frames.paper_to_ned(pose[0:3]), frames.euler_to_quaternion(roll, pitch, yaw),
-                frames.paper_to_ned(s[6:9]), frames.paper_rates_to_frd_body_rates(s[3], s[4], s[9], s[10], s[11]),
+                frames.paper_to_ned(vel), frames.paper_rates_to_frd_body_rates(phi, theta, *rates),
                 (roll, pitch, yaw))
 
     def attitude_target_ned(self):

@@ -1,0 +1,83 @@
+"""The state a flight stack's estimator publishes: late, noisy, its position at a GPS's rate.
+
+What the vehicle sends (ODOMETRY and the ground station's streams: :meth:`sim_bridge.vehicle.core.Vehicle.
+published_state`) is not the truth but an estimator's output.  :class:`EstimatorModel` makes it so from the
+vehicle's state (pure but for its own seeded noise):
+
+* ``latency``: the published state is the state this long ago (whole control periods), as an EKF's output lags
+  its fused sensors (PX4's EKF2 predicts over its fusion-time horizon, ``EKF2_*_DELAY`` 10-200 ms; its
+  output predictor brings the estimate back to the present, but the companion reads it over a link);
+* ``position_rate``: the position changes only at this rate (a GPS's 5-10 Hz), held in between; 0: every period;
+* ``position_noise``, ``velocity_noise``, ``attitude_noise``: white errors (std, per axis) on each new position,
+  and on the velocity and attitude every period;
+* ``position_drift`` with ``drift_time``: a position bias that wanders as a first-order Gauss-Markov process
+  (std ``position_drift``, correlation time ``drift_time``), the slow error of a GNSS-aided estimate.
+
+Off by default (every value 0): the paper's profiles, and the figures measured on the others, see the state
+as it is (plus the paper's measurement noise, :class:`sim_bridge.dynamics.NoiseParams`).  The vehicle's own
+loops fly on the undelayed measurement, as PX4's controllers read the estimator's output predictor.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.schema import field
+
+__all__ = ["EstimatorParams", "EstimatorModel"]
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    latency: float = field(0.0, ge=0, le=1.0, doc="s the published state lags the vehicle's (whole control periods)")
+    position_rate: float = field(0.0, ge=0, le=1000, doc="Hz of new positions (a GPS's 5-10); 0: every period")
+    position_noise: float = field(0.0, ge=0, le=10, doc="m, std of each new position's error per axis")
+    velocity_noise: float = field(0.0, ge=0, le=10, doc="m/s, std per axis, every period")
+    attitude_noise: float = field(0.0, ge=0, le=0.5, doc="rad, std per angle, every period")
+    position_drift: float = field(0.0, ge=0, le=10, doc="m, std of a wandering position bias per axis")
+    drift_time: float = field(30.0, gt=0, le=3600, doc="s, the bias's correlation time")
+    seed: int = field(0, ge=0, doc="the estimator errors' own seed")
+
+    @property
+    def ideal(self) -> bool:
+        return (self.latency == 0 and self.position_rate == 0 and self.position_noise == 0 and self.velocity_noise == 0
+                and self.attitude_noise == 0 and self.position_drift == 0)
+
+
+class EstimatorModel:
+    """One period at a time: :meth:`step` takes the vehicle's (pose, velocity, rates) and returns the published
+    ones (paper frame: pose x, y, z, phi, theta, psi; velocity; Euler rates)."""
+
+    def __init__(self, params: EstimatorParams, T: float):
+        self.params = p = params
+        self.T = float(T)
+        self.delay = int(round(p.latency / self.T))
+        if abs(self.delay * self.T - p.latency) > 1e-9:
+            raise ValueError(f"estimator.latency {p.latency} is not a whole number of control periods of {self.T} s")
+        self._past: deque = deque(maxlen=self.delay + 1)
+        self._every = 1 if p.position_rate == 0 else max(1, int(round(1.0 / (p.position_rate * self.T))))
+        self._rng = np.random.Generator(np.random.PCG64(p.seed))
+        self._k = 0
+        self._held = None
+        self._a = math.exp(-self.T / p.drift_time)
+        self._bias = [p.position_drift * float(z) for z in self._rng.standard_normal(3)] if p.position_drift else \
+            [0.0, 0.0, 0.0]
+
+    def step(self, pose, velocity, rates):
+        p = self.params
+        self._past.append((tuple(pose), tuple(velocity), tuple(rates)))
+        pose, velocity, rates = self._past[0]        # the state `delay` periods ago (the oldest until it fills)
+        z = self._rng.standard_normal(9).tolist()
+        if p.position_drift:
+            g = p.position_drift * math.sqrt(1.0 - self._a * self._a)
+            self._bias = [self._a * b + g * zi for b, zi in zip(self._bias, z[6:9])]
+        if self._held is None or self._k % self._every == 0:
+            self._held = tuple(pose[i] + p.position_noise * z[i] + self._bias[i] for i in range(3))
+        self._k += 1
+        att = tuple(pose[3 + i] + p.attitude_noise * z[3 + i] for i in range(3))
+        vel = tuple(v + p.velocity_noise * zi for v, zi in zip(velocity, self._rng.standard_normal(3).tolist())) \
+            if p.velocity_noise else tuple(velocity)
+        return (*self._held, *att), vel, tuple(rates)
