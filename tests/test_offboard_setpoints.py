@@ -60,21 +60,22 @@ def names_mask(reason: str, mask: int) -> bool:
 
 
 # ------------------------------------------------------------------------------- position: accepted
-@pytest.mark.parametrize("mask, kind", [
-    (VEL | ACC | YAW_RATE, "pos"),                  # position and yaw
-    (POS | ACC | YAW | YAW_RATE, "vel"),            # velocity
-    (POS | VEL | YAW | YAW_RATE, "acc"),            # acceleration
-    (ACC | YAW | YAW_RATE, "pos"),                  # position + velocity: the position is flown
-    (0, "pos"),                                     # everything given
-    (POS | ACC | YAW, "vel"),                       # velocity and yaw rate
+@pytest.mark.parametrize("mask, kinds", [
+    (VEL | ACC | YAW_RATE, ["pos"]),                  # position and yaw
+    (POS | ACC | YAW | YAW_RATE, ["vel"]),            # velocity
+    (POS | VEL | YAW | YAW_RATE, ["acc"]),            # acceleration
+    (ACC | YAW | YAW_RATE, ["pos", "vel"]),           # position + velocity: the position flown, its velocity fed forward
+    (0, ["pos", "vel"]),                              # everything given: the acceleration ignored
+    (POS | ACC | YAW, ["vel"]),                       # velocity and yaw rate
 ])
-def test_supported_type_masks_are_accepted(mask, kind):
+def test_supported_type_masks_are_accepted(mask, kinds):
     msg = pt(mask)
     assert check_position_target(msg) is None
     tgt = position_target(msg, 0.0)
     assert isinstance(tgt, PositionTarget)
     given = {k: getattr(tgt, k) for k in ("pos", "vel", "acc") if getattr(tgt, k) is not None}
-    assert list(given) == [kind]                    # exactly one is flown
+    assert list(given) == kinds
+    assert tgt.kind == {"pos": "position", "vel": "velocity", "acc": "acceleration"}[kinds[0]]
 
 
 def test_ned_is_turned_to_the_paper_frame():

@@ -193,6 +193,46 @@ def test_offboard_position_velocity_and_rates(tools):
     tools.on_ground_disarmed()
 
 
+def test_a_velocity_ramp_is_tracked_without_lag(tools):
+    """MAVSDK's set_velocity_ned: the reference the vehicle flies moves at that velocity, known ahead (the shaper
+    matches it, the GPC previews it carried on), so once it has accelerated the vehicle is within 0.05 m of the
+    reference it reports (POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED of the same period, GCS link)."""
+    tools.on_ground_disarmed()
+    tools.action.arm()
+    tools.action.takeoff()
+    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    off = tools.offboard
+    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    off.start()
+    off.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
+    gcs = tools.gcs
+    gcs.drain()
+    start = gcs.wait("LOCAL_POSITION_NED", 5).time_boot_ms
+    # Past the acceleration (0.5 m/s at MPC_ACC_HOR and the loop's settling): 6 s of simulated time on, then 2 s.
+    gcs.wait("LOCAL_POSITION_NED", 60, lambda m: m.time_boot_ms > start + 6000)
+    targets, positions = {}, {}
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and max(positions, default=0) < start + 8000:
+        m = gcs.recv(0.05)
+        if m is None:
+            continue
+        if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+            targets[m.time_boot_ms] = (m.x, m.y, m.z)
+        elif m.get_type() == "LOCAL_POSITION_NED":
+            positions[m.time_boot_ms] = ((m.x, m.y, m.z), m.vx)
+    both = sorted(set(targets) & set(positions))
+    assert len(both) >= 10, (len(targets), len(positions))
+    lags = [math.dist(targets[t], positions[t][0]) for t in both]
+    seen = [(t, round(positions[t][1], 3), round(lag, 4)) for t, lag in zip(both, lags)]
+    assert abs(sum(positions[t][1] for t in both) / len(both) - 0.5) < 0.03, seen     # at the commanded speed
+    assert max(lags) <= 0.05, seen
+    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    tools.until(lambda: math.hypot(*tools.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
+    off.stop()
+    tools.action.land()
+    tools.on_ground_disarmed()
+
+
 def test_qgc_style_sequence(tools):
     """What QGroundControl's initial connection does, on the GCS link, and a mission upload as it sends one."""
     gcs = tools.gcs

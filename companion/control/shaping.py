@@ -51,16 +51,21 @@ class ReferenceShaper:
         self.v = [max(-self.v_max, min(self.v_max, float(u))) for u in vel]
         self.a = [0.0] * self.axes
 
-    def step(self, target) -> tuple[float, ...]:
-        """The shaped reference one period on, towards ``target``."""
+    def step(self, target, target_velocity=None) -> tuple[float, ...]:
+        """The shaped reference one period on, towards ``target``; ``target_velocity``: the target's own velocity
+        when it moves (a trajectory, a velocity set-point), which the shaper then matches rather than lagging
+        it by v^2 / (2 a_max)."""
         T, a_max, v_max = self.T, self.a_max, self.v_max
         dv_max = a_max * T
         for i in range(self.axes):
             e = target[i] - self.r[i]
-            # Brake in time: the speed from which a_max stops within |e| (one period of margin).
-            v_des = math.copysign(min(v_max, math.sqrt(2.0 * a_max * max(abs(e) - abs(self.v[i]) * T, 0.0))), e)
+            vt = 0.0 if target_velocity is None else target_velocity[i]
+            # Brake in time: the speed (relative to the target's) from which a_max closes |e| (one period of
+            # margin), on top of the target's own.
+            dv = math.sqrt(2.0 * a_max * max(abs(e) - abs(self.v[i] - vt) * T, 0.0))
+            v_des = max(-v_max, min(v_max, vt + math.copysign(dv, e)))
             v = self.v[i] + max(-dv_max, min(dv_max, v_des - self.v[i]))
-            if abs(e) <= abs(v) * T and abs(v) <= dv_max:
+            if vt == 0.0 and abs(e) <= abs(v) * T and abs(v) <= dv_max:
                 self.r[i], v = float(target[i]), 0.0          # arrived: land exactly on the target
             else:
                 self.r[i] += v * T

@@ -34,6 +34,7 @@ import threading
 from collections import Counter
 from dataclasses import replace
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.airframe import load_airframe
@@ -525,7 +526,10 @@ class Vehicle:
             self._off_ref = replace(ref, x=m[0], y=m[1], z=m[2])
             U1, phi_d, theta_d = self._position_loop().accelerate(*tgt.acc, m[5])
             return phi_d, theta_d, self._shaped(self._off_ref)[3], U1
-        if kind == "position":
+        if kind == "position" and tgt.vel is not None:
+            # A trajectory set-point: the position moves at the given velocity, fed forward (PX4 adds it).
+            ref = replace(ref, x=tgt.pos[0], y=tgt.pos[1], z=tgt.pos[2])
+        elif kind == "position":
             # Approached as the auto modes fly (a bounded velocity): a raw step would ask the loop for more
             # tilt and thrust than the vehicle has.
             ref, _ = navigator.move_toward(ref, *tgt.pos, None, params["MPC_XY_CRUISE"], params, self.T)
@@ -533,12 +537,13 @@ class Vehicle:
             x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), tgt.vel, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
         self._off_ref = ref
-        return self._track(ref)
+        return self._track(ref, tgt.vel)
 
-    def _shaped(self, ref) -> tuple[float, float, float, float]:
+    def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
         and acceleration at most MPC_YAWRAUTO_MAX / _ACC (the shapers of companion.control.shaping, as PX4
-        smooths its set-points before the position controller)."""
+        smooths its set-points before the position controller); ``velocity``: the reference's own, when it
+        moves at a known velocity (matched, not lagged)."""
         p = self.params.values
         if self._shape_xyz is None:
             self._shape_xyz = ReferenceShaper(100.0, p["MPC_ACC_HOR"], self.T, axes=3)
@@ -546,19 +551,28 @@ class Vehicle:
             self._shape_psi = ReferenceShaper(math.radians(p["MPC_YAWRAUTO_MAX"]),
                                               math.radians(p["MPC_YAWRAUTO_ACC"]), self.T, axes=1)
             self._shape_psi.reset((self.meas[5],))
-        x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z))
+        x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z), velocity)
         psi_now = self._shape_psi.r[0]
         (psi,) = self._shape_psi.step((frames.wrap_near(ref.psi, psi_now),))
         self.position_reference = (x, y, z, psi)
         return x, y, z, psi
 
-    def _track(self, ref):
-        """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``."""
+    def _track(self, ref, velocity=None):
+        """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
+        forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
+        trajectory set-point), the future the GPC previews then (the shaped reference carried on at it)."""
         m = self.meas
-        x, y, z, psi = self._shaped(ref)
+        x, y, z, psi = self._shaped(ref, velocity)
         sh = self._shape_xyz
-        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]),
-                                                        rates=(sh.v, sh.a))
+        loop = self._position_loop()
+        ahead = None
+        if velocity is not None and loop.preview_gains is not None:
+            # The shaped reference ahead: its velocity reaching the set-point's at the shaper's acceleration.
+            reach = sh.a_max * self.T * np.arange(1, loop.horizon + 1)
+            v0 = np.array(sh.v)[:, None]
+            v = v0 + np.clip(np.array(velocity)[:, None] - v0, -reach, reach)
+            ahead = np.array((x, y, z))[:, None] + np.cumsum(v, axis=1) * self.T
+        U1, phi_d, theta_d = loop.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead, (sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
     @functools.cached_property

@@ -84,9 +84,9 @@ def check_position_target(msg) -> str | None:
     used = []
     if not groups[0]:
         used += ["x", "y", "z"]
-    elif not groups[1]:
-        used += ["vx", "vy", "vz"]
-    elif not groups[2]:
+    if not groups[1]:
+        used += ["vx", "vy", "vz"]          # alone, or beside a position: its feed-forward
+    elif groups[0] and not groups[2]:
         used += ["afx", "afy", "afz"]
     if not mask & _YAW:
         used.append("yaw")
@@ -102,7 +102,8 @@ def check_position_target(msg) -> str | None:
 class PositionTarget:
     """A checked SET_POSITION_TARGET_LOCAL_NED in the paper frame (x North, y West, z Up; psi about z up).
 
-    Exactly one of pos, vel, acc is set (what the loop flies); psi or dpsi when given.
+    One of pos, vel, acc is set (what the loop flies), or pos and vel together: a trajectory set-point, the
+    velocity the position's feed-forward (PX4's position controller adds it); psi or dpsi when given.
     """
 
     pos: tuple[float, float, float] | None = None
@@ -131,9 +132,9 @@ def position_target(msg, yaw_ned: float) -> PositionTarget:
     pos = vel = acc = None
     if not mask & _POS:
         pos = paper(msg.x, msg.y, msg.z)
-    elif not mask & _VEL:
+    if not mask & _VEL:
         vel = paper(msg.vx, msg.vy, msg.vz)
-    else:
+    if pos is None and vel is None:
         acc = paper(msg.afx, msg.afy, msg.afz)
     psi = -float(msg.yaw) if not mask & _YAW else None
     dpsi = -float(msg.yaw_rate) if psi is None and not mask & _YAW_RATE else None
