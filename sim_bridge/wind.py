@@ -1,6 +1,7 @@
 """Wind as a multirotor flies in it: a mean wind, a discrete 1-cosine gust and Dryden turbulence.
 
-The three add up to the air's velocity (NED, m/s), sampled once a physics step (:meth:`Wind.step`); the
+The three add up to the air's velocity (NED, m/s), sampled once a step (:meth:`Wind.step`; the vehicle steps it
+once a control period and holds it over the physics steps); the
 rigid body's drag acts through it (:mod:`sim_bridge.rotorcraft`: body drag and rotor drag on the velocity
 relative to the air), as gz-sim's wind reaches PX4's x500 through MulticopterMotorModel's rotor drag.
 
@@ -81,7 +82,8 @@ def _from(direction_deg: float) -> tuple[float, float]:
 
 
 class Wind:
-    """The air's velocity over a flight, one physics step ``dt`` at a time (pure but for its seeded noise)."""
+    """The air's velocity over a flight, one step ``dt`` at a time (the vehicle's control period; pure but for its
+    seeded noise)."""
 
     def __init__(self, params: WindParams, dt: float):
         self.params = p = params
@@ -91,6 +93,7 @@ class Wind:
         self._gust_dir = _from(p.gust.direction) if p.gust is not None else (0.0, 0.0)
         self._turbulent = p.turbulence != "none"
         self.velocity = self._deterministic(0.0)
+        self.turbulence = (0.0, 0.0, 0.0)        # the turbulent part of the last step's velocity
         if self._turbulent:
             (su, sv, sw), (lu, lv, lw) = dryden_scales(p.turbulence, p.altitude)
             V = max(p.speed, 1.0)
@@ -111,9 +114,6 @@ class Wind:
                 self._x.append([x0, 0.5 * x0 + sigma / math.sqrt(8.0) * n1])
             self._u = su * float(self._rng.standard_normal())
             self._z, self._k = [], 0
-            self.turbulence = (0.0, 0.0, 0.0)
-        else:
-            self.turbulence = (0.0, 0.0, 0.0)
 
     def _deterministic(self, t: float) -> tuple[float, float, float]:
         p = self.params
@@ -126,11 +126,11 @@ class Wind:
         return n, e, 0.0
 
     def step(self) -> tuple[float, float, float]:
-        """The air's velocity (north, east, down) over the next physics step; advances the clock by dt."""
+        """The air's velocity (north, east, down) over the next step; advances the clock by dt."""
         n, e, d = self._deterministic(self.t)
         if self._turbulent:
             if self._k == len(self._z):
-                self._z = self._rng.standard_normal((1024, 3)).tolist()   # drawn in blocks: one call per second
+                self._z = self._rng.standard_normal((1024, 3)).tolist()   # drawn in blocks of 1024 steps
                 self._k = 0
             z = self._z[self._k]
             self._k += 1
