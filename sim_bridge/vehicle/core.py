@@ -34,7 +34,6 @@ import threading
 from collections import Counter
 from dataclasses import replace
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.airframe import load_airframe
@@ -133,6 +132,7 @@ class Vehicle:
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
         self._shape_v0 = (0.0, 0.0, 0.0)             # the velocity the shaped reference starts with
+        self._off_vel = (0.0, 0.0, 0.0)              # a velocity set-point's reference velocity, ramped
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.setpoints = 0
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
@@ -504,6 +504,7 @@ class Vehicle:
                 self._off_ref = (m[3], m[4], m[5])
             elif kind in ("position", "velocity", "acceleration"):
                 self._off_ref = navigator.Reference(OFFBOARD, m[0], m[1], m[2], m[5])
+                self._off_vel = (0.0, 0.0, 0.0)
                 self._restart_position_loop()
         if kind is None:
             return (0.0, 0.0, m[5], 0.0)
@@ -534,10 +535,14 @@ class Vehicle:
             # tilt and thrust than the vehicle has.
             ref, _ = navigator.move_toward(ref, *tgt.pos, None, params["MPC_XY_CRUISE"], params, self.T)
         else:
-            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), tgt.vel, m[:3], self.T)
+            # The reference moves at the set-point's velocity reached at MPC_ACC_HOR (from rest when the velocity
+            # control began), so the shaper follows it without a lag to make up.
+            dv = params["MPC_ACC_HOR"] * self.T
+            self._off_vel = tuple(c + max(-dv, min(dv, t - c)) for c, t in zip(self._off_vel, tgt.vel))
+            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), self._off_vel, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
         self._off_ref = ref
-        return self._track(ref, tgt.vel)
+        return self._track(ref, tgt.vel if kind == "position" else self._off_vel)
 
     def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
@@ -560,19 +565,13 @@ class Vehicle:
     def _track(self, ref, velocity=None):
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
         forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
-        trajectory set-point), the future the GPC previews then (the shaped reference carried on at it)."""
+        trajectory set-point), which the shaper matches.  The GPC does not preview here: on the realistic
+        airframe its preview of a ramp's start rings (README, "Tracking a known reference")."""
         m = self.meas
         x, y, z, psi = self._shaped(ref, velocity)
         sh = self._shape_xyz
-        loop = self._position_loop()
-        ahead = None
-        if velocity is not None and loop.preview_gains is not None:
-            # The shaped reference ahead: its velocity reaching the set-point's at the shaper's acceleration.
-            reach = sh.a_max * self.T * np.arange(1, loop.horizon + 1)
-            v0 = np.array(sh.v)[:, None]
-            v = v0 + np.clip(np.array(velocity)[:, None] - v0, -reach, reach)
-            ahead = np.array((x, y, z))[:, None] + np.cumsum(v, axis=1) * self.T
-        U1, phi_d, theta_d = loop.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead, (sh.v, sh.a))
+        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]),
+                                                        rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
     @functools.cached_property
