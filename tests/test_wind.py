@@ -2,6 +2,7 @@
 estimate of the wind's force beside the force the vehicle applied."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -76,6 +77,10 @@ def test_rotor_drag_is_gz_sims_on_the_airspeed():
     fx, fy, fz = dyn.drag_force()
     assert fx == pytest.approx(4 * w_hover * 8.06428e-05 * 5.0, rel=1e-9) and abs(fy) < 1e-12 and abs(fz) < 1e-12
     assert 0.2 < fx / 5.0 < 0.3                                    # about 0.25 N per m/s at hover
+    body = RotorcraftDynamics(dataclasses.replace(a, rotor_drag=0.0, quadratic_drag=(0.1, 0.2, 0.3)), 9.8, 0.001)
+    body.reset((0.0, 0.0, 10.0))
+    body.air = (2.0, -1.0, 0.5)                                   # at rest in that wind: airspeed -air
+    assert body.drag_force() == pytest.approx((0.1 * 2.0 * 2.0, -0.2 * 1.0 * 1.0, 0.3 * 0.5 * 0.5))
 
 
 def test_wind_needs_an_airframe_with_airspeed_and_bad_wind_keys_are_named():
