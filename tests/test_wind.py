@@ -162,3 +162,18 @@ def test_disturbance_figure_draws_both_forces(wind_hold, tmp_path):
     pid_plan, pid_f, pid_drag = wind_hold["pid"]
     stamps = {int(r[ROW_NAMES.index("time_usec")]): d for r, d in zip(pid_f.control.rows, pid_drag)}
     assert disturbance_series(pid_f.control.rows, stamps, 2.0) is None            # PID observes nothing
+
+
+def test_flight_records_carry_the_eso_estimate_and_older_records_still_read(tmp_path):
+    """flight.csv's last columns are the position ESOs' z3; a record written before them reads with NaN there."""
+    from companion.offboard.record import FlightCsv, read_flight_csv
+    row = tuple(float(i) for i in range(len(ROW_NAMES)))
+    f = FlightCsv(tmp_path / "new.csv")
+    f.write(row)
+    f.close()
+    assert read_flight_csv(tmp_path / "new.csv") == [row]
+    assert ROW_NAMES[-3:] == ("z3_x", "z3_y", "z3_z")
+    old = ROW_NAMES[:-3]
+    (tmp_path / "old.csv").write_text(",".join(old) + "\n" + ",".join("1" for _ in old) + "\n")
+    (back,) = read_flight_csv(tmp_path / "old.csv")
+    assert back[:-3] == (1.0,) * len(old) and all(math.isnan(v) for v in back[-3:])

@@ -20,9 +20,9 @@ from companion.metrics import AXES, error_metrics
 __all__ = ["ROW_NAMES", "ROW_FORMAT", "FlightCsv", "read_flight_csv", "flight_metrics", "error_metrics",
            "percentiles", "FlightResult"]
 
+_ESO_COLUMNS = ("z3_x", "z3_y", "z3_z")      # the position ESOs' total disturbance, m/s^2 (eq. (9)-(11); NaN: PID)
 ROW_NAMES = ("t", "time_usec", "segment", "ref_x", "ref_y", "ref_z", "ref_psi", "x", "y", "z", "phi", "theta",
-             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated",
-             "z3_x", "z3_y", "z3_z")    # the position ESOs' total disturbance, m/s^2 (eq. (9)-(11); NaN for PID)
+             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated", *_ESO_COLUMNS)
 ROW_FORMAT = ",".join("%d" if n in ("time_usec", "segment", "saturated") else "%.9g" for n in ROW_NAMES) + "\n"
 _REF = [ROW_NAMES.index(n) for n in ("ref_x", "ref_y", "ref_z", "ref_psi")]
 _OUT = [ROW_NAMES.index(n) for n in ("x", "y", "z", "psi")]
@@ -47,22 +47,28 @@ class FlightCsv:
 
 
 def read_flight_csv(path) -> list[tuple]:
-    """Rows of a flight CSV; a last line cut short (a killed process) is dropped."""
+    """Rows of a flight CSV; a last line cut short (a killed process) is dropped.  A record written before the
+    ESO columns (its header ROW_NAMES without them) reads with NaN in their place."""
     try:
         text = pathlib.Path(path).read_text()
     except OSError:
         return []
     lines = text.split("\n")
-    if not lines or lines[0].split(",") != list(ROW_NAMES):
+    header = lines[0].split(",") if lines else []
+    if header == list(ROW_NAMES):
+        pad = ()
+    elif header == list(ROW_NAMES[:-len(_ESO_COLUMNS)]):
+        pad = (math.nan,) * len(_ESO_COLUMNS)
+    else:
         return []
     out = []
-    n = len(ROW_NAMES)
+    n = len(header)
     for line in lines[1:]:
         vals = line.split(",")
         if len(vals) != n:
             continue
         try:
-            out.append(tuple(float(v) for v in vals))
+            out.append(tuple(float(v) for v in vals) + pad)
         except ValueError:
             continue
     return out
