@@ -58,13 +58,17 @@ def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
         lines = pathlib.Path(path).read_text().split("\n")
     except OSError:
         return {}
-    if not lines or lines[0].split(",") != list(TRUTH_COLUMNS):
+    header = lines[0].split(",") if lines else []
+    # A file from before the drag columns has the pose alone.
+    if header != list(TRUTH_COLUMNS) and header != list(TRUTH_COLUMNS[:7]):
         return {}
-    idx = [TRUTH_COLUMNS.index(c) for c in columns]
+    if any(c not in header for c in columns):
+        return {}
+    idx = [header.index(c) for c in columns]
     out = {}
     for line in lines[1:]:
         vals = line.split(",")
-        if len(vals) != len(TRUTH_COLUMNS):
+        if len(vals) != len(header):
             continue          # a last line cut short
         try:
             row = [float(v) for v in vals]
