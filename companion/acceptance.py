@@ -17,7 +17,8 @@ settle_error   the position error exceeds it in the last ``window`` s of the seg
                reference never holds still, a circle, has no end criteria)
 settle_yaw     the yaw error exceeds it in the last ``window`` s
 track_error    the position error exceeds it in the last ``window`` s of any segment, a path's
-               included (a circle's last lap: how closely it tracks once started)
+               included (a circle's last lap: how closely it tracks once started; a segment
+               that holds still at its end has the settle criteria's window)
 track_p95      the 95th percentile of the position error over that window exceeds it (a hold in
                turbulence: the error's usual size, not its rarest peak)
 tilt_pp        the tilt's peak-to-peak range in the last ``window`` s exceeds it (a

@@ -114,7 +114,7 @@ def _p95(f) -> float:
 
 def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(wind_hold):
     """The paper's claim in the wind (and a late, noisy estimate): measured 0.123 m against 0.99 m (95th percentile
-    over the last 25 s; the PID's hold ends 1 m off).  Both miss the mission's 0.10 m; ADRC-GPC by 23 %."""
+    over the last 15 s; the PID's hold ends 1 m off).  Both miss the mission's 0.10 m; ADRC-GPC by 23 %."""
     gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
     assert gpc < 0.2 and pid > 4 * gpc, (gpc, pid)
     for law in ("adrc-gpc", "pid"):
