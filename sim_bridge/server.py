@@ -127,6 +127,7 @@ class Link:
         self.dropped = 0         # datagrams of strangers beyond the per-poll budget, not parsed
         self.expired_at = 0.0
         self.sent_by_name: Counter = Counter()
+        self.forwarded: Counter = Counter()       # frames of other components passed on (forward)
         self._out: list = []
         self._out_len = 0
         self.next_any = 0   # earliest due time of any stream (skip the table until then)
@@ -166,6 +167,16 @@ class Link:
         self._out_len += len(buf)
         self.sent += 1
         self.sent_by_name[name] += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+        if self._out_len >= _DATAGRAM_MAX:
+            self.flush()
+
+    def forward(self, buf: bytes, name: str) -> None:
+        """Queue a frame another component packed (its sequence number is its own)."""
+        self._out.append(buf)
+        self._out_len += len(buf)
+        self.forwarded[name] += 1
         if self.tlog is not None:
             self.tlog.write(buf)
         if self._out_len >= _DATAGRAM_MAX:
@@ -280,7 +291,7 @@ class VehicleServer:
             "COMMAND_INT": self._h_command_int, "PARAM_REQUEST_LIST": self._h_param_list,
             "PARAM_REQUEST_READ": self._h_param_read, "PARAM_SET": self._h_param_set,
             "SET_MODE": self._h_set_mode, "TIMESYNC": self._h_timesync, "PING": self._h_ping,
-            "SET_POSITION_TARGET_LOCAL_NED": self._h_position_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self._h_position_target, "ADRC_ESO_STATE": self._h_forward,
         }
         for name in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
                      "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK"):
@@ -439,6 +450,15 @@ class VehicleServer:
     def _ack(self, link: Link, msg, command: int, result: int) -> None:
         link.send(self.mod.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                        msg.get_srcComponent()))
+
+    def _h_forward(self, msg, link) -> None:
+        """A companion's message for the ground stations (its position loop's ADRC_ESO_STATE): passed on as it
+        came, its own system, component, sequence and signature kept (PX4's MAVLink forwarding)."""
+        if link.name != "offboard" or (msg.get_srcSystem(), msg.get_srcComponent()) == (self.v.sysid, self.v.compid):
+            return              # only from the offboard side, and never a frame posing as the vehicle's own
+        for other in self.links:
+            if other.name == "gcs":
+                other.forward(bytes(msg.get_msgbuf()), msg.msgname)
 
     def _h_setpoint(self, msg, link) -> None:
         if self._new_setpoint(msg):

@@ -222,3 +222,26 @@ def test_ctrl_c_ends_the_running_cases_and_starts_no_more(tmp_path):
     cases = sorted((tmp_path / "runs").glob("*-test/*-*"))
     assert [c.name for c in cases] == ["01-square"], cases           # the others never started
     assert (cases[0] / "summary.json").exists()
+
+
+@pytest.mark.slow
+def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
+    """wind-hold, flown by the runner over MAVLink: the companion sends its position loop's ADRC_ESO_STATE (its own
+    system and component) and the vehicle forwards it to the ground-station link (gcs.tlog); its z3 is the
+    flight record's at the same time stamp, float32 on the wire."""
+    from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID
+    from companion.offboard.record import ROW_NAMES, read_flight_csv
+    from mavlink_defs.tlog import read_tlog
+    s, _ = _case(shipped, "wind-hold")
+    run = pathlib.Path(s["run_dir"])
+    eso = [m for _, m in read_tlog(run / "gcs.tlog") if m.get_type() == "ADRC_ESO_STATE"
+           and (m.get_srcSystem(), m.get_srcComponent()) == (COMPANION_SYSID, COMPANION_COMPID)]
+    assert len(eso) > 100 and all(m.controller == 0 for m in eso)          # 10 Hz over the flight, ADRC-GPC
+    rows = {int(r[ROW_NAMES.index("time_usec")]): r for r in read_flight_csv(run / "flight.csv")}
+    z3 = [ROW_NAMES.index(f"z3_{a}") for a in "xyz"]
+    matched = [(m, rows[m.time_usec]) for m in eso if m.time_usec in rows]
+    assert len(matched) > 100
+    for m, r in matched:
+        assert list(m.z3) == pytest.approx([r[i] for i in z3], rel=1e-6, abs=1e-6)
+    # In the wind the disturbance estimate is not small: the mean wind's drag is about 0.3 m/s^2 on y.
+    assert max(abs(m.z3[1]) for m, _ in matched) > 0.1

@@ -34,6 +34,7 @@ from array import array
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.flightplan import FlightPlan
+from companion.control.params import CONTROLLER_KINDS
 from companion.offboard import phases as ph
 from companion.offboard.phases import (EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
                                        ClientOptions, State, transition)
@@ -48,6 +49,7 @@ __all__ = ["COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE", "ClientO
 
 COMPANION_SYSID = 245                                  # an offboard script's own system id (not the vehicle's)
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+ESO_INTERVAL_US = 100_000       # ADRC_ESO_STATE of the position loop at 10 Hz, the rate the vehicle sends its own
 # Heartbeats of these are never the vehicle's autopilot.
 _NOT_AUTOPILOTS = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
                    mavlink.MAV_TYPE_ADSB)
@@ -144,6 +146,8 @@ class OffboardClient:
         self._status_next = 0.0
         self._flush_next = 0.0
         self._seg_last = -1
+        self._eso_due_usec = 0          # the next ADRC_ESO_STATE of the position loop (ESO_INTERVAL_US)
+        self._law_id = CONTROLLER_KINDS.index(plan.control.position.controller)
         self.states = 0
         self.setpoints = 0
         self.first_mission_usec: int | None = None
@@ -256,12 +260,22 @@ class OffboardClient:
             self.last_mission_usec = state.time_usec
             if self._csv is not None:
                 self._csv.write(c.last_row)
+            if state.time_usec >= self._eso_due_usec:
+                self._send_eso_state(state.time_usec)
         if res.segment != self._seg_last and res.segment < len(self.mission.segments):
             self.log(f"segment {c.segment_name(res.segment)} at t = {c.mission_time(state):.2f} s")
         self._seg_last = res.segment
         if res.event is not None:
             self.epoch["mission_end"] = time.time()
             self._feed(ph.MissionEvent(res.event, c.mission_time(state), c.failure()))
+
+    def _send_eso_state(self, time_usec: int) -> None:
+        """The position loop's observers (x, y, z: z1 m, z2 m/s, z3 m/s^2 the total disturbance, u0), as the
+        vehicle sends its attitude loop's, on ADRC_ESO_STATE from this component; the vehicle forwards it to its
+        ground stations (PX4's MAVLink forwarding)."""
+        self._eso_due_usec = time_usec + ESO_INTERVAL_US
+        z1, z2, z3, u0 = (list(v) for v in zip(*self.control.position.telemetry()))
+        self.mav.adrc_eso_state_send(time_usec, z1, z2, z3, u0, self._law_id)
 
     def _resume_laws(self, a: ph.ResumeLaws) -> None:
         self.control.resume(self._last_state)
