@@ -198,8 +198,8 @@ def test_a_missing_path_is_one_line(tmp_path):
 
 def test_every_eso_state_of_a_launched_run_folder(tmp_path):
     """A 50 s lockstep flight: every ADRC_ESO_STATE of its tlogs decoded; the offboard link's tlogs (vehicle.tlog,
-    companion.tlog) carry the stream at its configured 10 Hz of simulated time (the GCS link's gcs.tlog follows
-    the wall clock in lockstep)."""
+    companion.tlog) carry both streams (the vehicle's and the companion's) at their 10 Hz of simulated time (the
+    GCS link's gcs.tlog follows the wall clock in lockstep)."""
     mission = tmp_path / "hold.yaml"
     mission.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
                                        "segments": [{"type": "hold", "duration": 50.0, "position": [1.0, 1.0, 1.0]}]}))
@@ -215,10 +215,15 @@ def test_every_eso_state_of_a_launched_run_folder(tmp_path):
     got = _jsonl(r.stdout)
     assert [(x.pop("source_file"), x.pop("timestamp_us"), x) for x in got] == want
     for name in ("vehicle.tlog", "companion.tlog"):
-        stamps = [m["time_usec"] for f, _, m in want if f == name]
-        odom = [m.time_usec for _, m in read_tlog(run_dir / name) if m.get_type() == "ODOMETRY"]
+        msgs = [m for _, m in read_tlog(run_dir / name)]
+        odom = [m.time_usec for m in msgs if m.get_type() == "ODOMETRY"]
         span = (max(odom) - min(odom)) * 1e-6
-        assert span > 45 and abs(len(stamps) / span - 10.0) <= 0.1, (name, len(stamps), span)
+        # Two streams: the vehicle's attitude loop (system 1) over the whole run, and the companion's position loop
+        # (system 245) over its mission (50 s), every 100 ms of simulated time.
+        eso = {system: [m.time_usec for m in msgs if m.get_type() == "ADRC_ESO_STATE" and m.get_srcSystem() == system]
+               for system in (1, 245)}
+        assert span > 45 and abs(len(eso[1]) / span - 10.0) <= 0.1, (name, len(eso[1]), span)
+        assert len(eso[245]) >= 495 and {b - a for a, b in zip(eso[245], eso[245][1:])} == {100000}, name
 
 
 def test_pymavlink_reads_the_tlog_with_the_project_binding(tlog):
