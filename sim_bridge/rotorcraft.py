@@ -82,7 +82,7 @@ class RotorcraftDynamics:
         self._rotor_drag = a.rotor_drag
         self._has_drag = any(self._drag) or any(self._drag2) or a.rotor_drag > 0
         self.air = (0.0, 0.0, 0.0)        # the wind's velocity, NED m/s (sim_bridge.wind), held over each step
-        self._rotor_speed_sum = 0.0       # sum |w_i| of the step (rotor drag)
+        self._rotor_speed_sum = 0.0       # sum |w_i| of the step (formed only with rotor drag)
         self.t = 0.0
         self.w = [0.0] * self.n           # rotor speeds, rad/s
         self.on_ground = False
@@ -156,7 +156,8 @@ class RotorcraftDynamics:
             k = du if target > w[i] else dd
             w[i] = target + (w[i] - target) * k
         tx, ty, tz, thrust = self.wrench()
-        self._rotor_speed_sum = sum(abs(wi) for wi in w)
+        if self._rotor_drag:
+            self._rotor_speed_sum = sum(abs(wi) for wi in w)
         self._rk4(tx, ty, tz, thrust)
         self._s = None
         self.t += self.dt
@@ -177,7 +178,8 @@ class RotorcraftDynamics:
         """The drag force now (NED, N): what the wind does to the vehicle, for the record."""
         if not self._has_drag:
             return (0.0, 0.0, 0.0)
-        self._rotor_speed_sum = sum(abs(w) for w in self.w)
+        if self._rotor_drag:
+            self._rotor_speed_sum = sum(abs(w) for w in self.w)
         return self._drag_force(self.v, self.q)
 
     def _deriv(self, v, q, om, tx, ty, tz, thrust):

@@ -163,20 +163,18 @@ class Link:
         """Queue a frame packed for this link's MAVLink (its sequence number is then taken)."""
         mav = self.mav
         mav.seq = (mav.seq + 1) & 0xFF
-        self._out.append(buf)
-        self._out_len += len(buf)
         self.sent += 1
         self.sent_by_name[name] += 1
-        if self.tlog is not None:
-            self.tlog.write(buf)
-        if self._out_len >= _DATAGRAM_MAX:
-            self.flush()
+        self._queue(buf)
 
     def forward(self, buf: bytes, name: str) -> None:
         """Queue a frame another component packed (its sequence number is its own)."""
+        self.forwarded[name] += 1
+        self._queue(buf)
+
+    def _queue(self, buf: bytes) -> None:
         self._out.append(buf)
         self._out_len += len(buf)
-        self.forwarded[name] += 1
         if self.tlog is not None:
             self.tlog.write(buf)
         if self._out_len >= _DATAGRAM_MAX:

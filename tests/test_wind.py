@@ -117,10 +117,11 @@ def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(win
     over the last 15 s; the PID's hold ends 1 m off).  Both miss the mission's 0.10 m; ADRC-GPC by 23 %."""
     gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
     assert gpc < 0.2 and pid > 4 * gpc, (gpc, pid)
-    for law in ("adrc-gpc", "pid"):
-        f = wind_hold[law][1]
-        assert f.event in ("landed", "complete") or not f.completed
-        assert [o["type"] for o in f.control.outcomes] == ["takeoff", "hold", "land"]
+    gpc_flight, pid_flight = wind_hold["adrc-gpc"][1], wind_hold["pid"][1]
+    # ADRC-GPC holds on to the end and fails only the hold's 95th percentile; the PID is pushed past max_error.
+    assert [o["type"] for o in gpc_flight.control.outcomes] == ["takeoff", "hold", "land"]
+    assert gpc_flight.control.failure() == f"segment 2/3 hold: track_p95 {gpc:.4g} > 0.1", gpc_flight.control.failure()
+    assert "hold: max_error" in pid_flight.control.failure(), pid_flight.control.failure()
 
 
 def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwidth(wind_hold):

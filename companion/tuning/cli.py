@@ -502,7 +502,7 @@ def _run_law(args, spec, base: ControllerParams) -> int:
     inner = bool(spec.position.plant.inner_loop)
     try:
         if args.law == "adrc":
-            d = design_adrc(spec.position, base.position, base.T, inner)
+            d = design_adrc(spec.position, base.position, base.T)
             pos = replace(base.position, adrc=replace(base.position.adrc, **d.params))
         else:
             d = design_pid(spec.position, base.T, inner)

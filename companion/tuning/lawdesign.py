@@ -153,18 +153,18 @@ def _adrc_loop(smp, omega_o, b0, T, disc, wc):
 OBSERVER_RATIOS = (None, 2.0, 3.0, 5.0, 8.0)     # ADRC's omega_o / omega_c tried; None: the loop's ESO (shared)
 
 
-def design_adrc(tuning, base, T: float, inner: bool, omega_c=None, ratios=OBSERVER_RATIOS) -> LawDesign:
+def design_adrc(tuning, base, T: float) -> LawDesign:
     """ADRC's own design on the templates (all axes together): w_c, and its ESO's w_o as a multiple of w_c
     (the usual w_o = 2..10 w_c of linear ADRC) or the loop's ESO (``base.eso``, ADRC-GPC's) as it is."""
     qft = tuning.qft
     smp = plant_samples(tuning.plant, qft.input_gain)
-    wcs = np.geomspace(0.1, 20.0, 30) if omega_c is None else np.atleast_1d(omega_c)
+    wcs = np.geomspace(0.1, 20.0, 30)
     k0 = _nominal_index(smp)
     n_iae = int(round(tuning.search.horizon / T))
     e = base.eso
     rows = []
     for wc in wcs:
-        for ratio_o in ratios:
+        for ratio_o in OBSERVER_RATIOS:
             wo = e.omega_o if ratio_o is None else float(ratio_o * wc)
             A, Br, Bn, C, Dn, Bdist = _adrc_loop(smp, wo, e.b0, T, e.discretization, float(wc))
             t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T)

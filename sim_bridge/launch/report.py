@@ -60,7 +60,7 @@ def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
         return {}
     header = lines[0].split(",") if lines else []
     # A file from before the drag columns has the pose alone.
-    if header != list(TRUTH_COLUMNS) and header != list(TRUTH_COLUMNS[:7]):
+    if header != list(TRUTH_COLUMNS) and header != list(TRUTH_COLUMNS[:TRUTH_COLUMNS.index("drag_x")]):
         return {}
     if any(c not in header for c in columns):
         return {}
