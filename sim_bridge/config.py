@@ -32,6 +32,7 @@ from companion.control.params import AttitudeLoopParams
 from companion.control.schema import ConfigError, Overrides, build, field
 from companion.mission import PROFILES
 from sim_bridge.conditions import VehicleConditions
+from sim_bridge.wind import NO_AIRSPEED, WIND_PARAMS
 
 __all__ = ["VehicleProfile", "HomeParams", "VehicleConfig", "PROFILE_DIR", "PROFILES", "load_vehicle_config",
            "load_profile_data", "vehicle_config_from_mapping", "merge", "check_profile"]
@@ -94,8 +95,11 @@ class VehicleConfig:
         elif prof.inner_loop == "px4":
             raise ConfigError("", "profile.inner_loop", "px4 needs a rotor airframe (profile.airframe)")
         elif not self.conditions.wind.calm:
-            raise ConfigError("", "conditions.wind", "the paper's eq. (1) has no airspeed for a wind to act "
-                              "through: wind needs a rotor airframe (profile.airframe, e.g. profile x500)")
+            raise ConfigError("", "conditions.wind", NO_AIRSPEED)
+        else:
+            for name in WIND_PARAMS:
+                if self.params.get(name):
+                    raise ConfigError("", f"params.{name}", NO_AIRSPEED)
         vl = self.profile.voltage_limits
         if vl is not None and not vl[0] < vl[1]:
             raise ConfigError("", "profile.voltage_limits", f"value {list(vl)} must be [V_min, V_max] with V_min < V_max")

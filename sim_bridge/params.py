@@ -105,6 +105,10 @@ def _specs() -> tuple[ParamSpec, ...]:
         ParamSpec("BAT_LOW_THR", R, 0.15, 0.12, 0.5, "battery low threshold (fraction)"),
         ParamSpec("BAT_CRIT_THR", R, 0.07, 0.05, 0.5, "battery critical threshold (fraction)"),
         ParamSpec("BAT_EMERGEN_THR", R, 0.05, 0.03, 0.5, "battery emergency threshold (fraction)"),
+        # PX4 SIH's wind (simulator_sih's sih_params.yaml): the mean wind of a rotor airframe, live.  The vehicle
+        # starts them at its configured wind (conditions.wind); a set replaces the mean from the next period.
+        ParamSpec("SIH_WIND_N", R, 0.0, -100.0, 100.0, "wind velocity from north direction, m/s (rotor airframes)"),
+        ParamSpec("SIH_WIND_E", R, 0.0, -100.0, 100.0, "wind velocity from east direction, m/s (rotor airframes)"),
         ParamSpec("ATT_CTRL", I, 0, 0, len(ATT_CTRL_KINDS) - 1,
                   "attitude law: 0 ADRC-GPC, 1 ADRC, 2 PID", ("controller",)),
         _att("ATT_ESO_WO", ("eso", "omega_o"), "attitude ESO bandwidth, rad/s (eq. 11)"),

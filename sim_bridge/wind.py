@@ -7,6 +7,8 @@ relative to the air), as gz-sim's wind reaches PX4's x500 through MulticopterMot
 
 * **Mean wind**: ``speed`` m/s blowing from ``direction`` degrees (clockwise from north: where it comes
   from, as a weather report gives it).
+  A ground station changes it in flight through the parameters ``SIH_WIND_N`` / ``SIH_WIND_E`` as on PX4's SIH
+  (``simulator_sih``: the speeds of the wind from the north and from the east; :meth:`Wind.set_mean`).
 * **1-cosine gust** (``gust``): U(t) = (U_m / 2) (1 - cos(2 pi (t - t0) / d)) for t0 <= t <= t0 + d, the
   discrete gust of CS-25.341 (a rise and a decay over d seconds), amplitude U_m from its own direction.
 * **Dryden turbulence** (``turbulence: light | moderate | severe``), MIL-F-8785C 3.7.2 / MIL-HDBK-1797
@@ -34,11 +36,16 @@ import numpy as np
 
 from companion.control.schema import field
 
-__all__ = ["GustParams", "WindParams", "Wind", "TURBULENCE_W20", "dryden_scales"]
+__all__ = ["GustParams", "WindParams", "Wind", "TURBULENCE_W20", "WIND_PARAMS", "NO_AIRSPEED", "NO_AIRSPEED_LIVE",
+           "dryden_scales"]
 
 KNOT = 0.514444                    # m/s
 FOOT = 0.3048                      # m
 _SQRT3 = math.sqrt(3.0)
+WIND_PARAMS = ("SIH_WIND_N", "SIH_WIND_E")   # the vehicle's parameters of the mean wind (PX4 SIH's names)
+NO_AIRSPEED = ("the paper's eq. (1) has no airspeed for a wind to act through: wind needs a rotor airframe "
+               "(profile.airframe, e.g. profile x500)")
+NO_AIRSPEED_LIVE = "wind needs a rotor airframe, e.g. x500"   # a refused set's STATUSTEXT, after the name (50 chars)
 TURBULENCE_W20 = {"light": 15 * KNOT, "moderate": 30 * KNOT, "severe": 45 * KNOT}   # MIL-F-8785C, m/s
 
 
@@ -59,6 +66,12 @@ class WindParams:
     altitude: float = field(6.0, gt=0, le=300, doc="m, the height the turbulence scales are taken at")
     gust: GustParams | None = field(None, doc="a 1-cosine gust; null: none")
     seed: int = field(0, ge=0, doc="the turbulence's own seed")
+
+    @property
+    def mean_from(self) -> tuple[float, float]:
+        """The mean wind as PX4's SIH_WIND_N / SIH_WIND_E give it: the speeds (m/s) from the north and the east."""
+        a = math.radians(self.direction)
+        return self.speed * math.cos(a), self.speed * math.sin(a)
 
     @property
     def calm(self) -> bool:
@@ -90,6 +103,8 @@ class Wind:
         self.dt = float(dt)
         self.t = 0.0
         self._mean_dir = _from(p.direction)
+        from_n, from_e = p.mean_from
+        self.mean = (-from_n, -from_e)           # the mean wind's velocity (north, east), m/s
         self._gust_dir = _from(p.gust.direction) if p.gust is not None else (0.0, 0.0)
         self._turbulent = p.turbulence != "none"
         self.velocity = self._deterministic(0.0)
@@ -115,9 +130,17 @@ class Wind:
             self._u = su * float(self._rng.standard_normal())
             self._z, self._k = [], 0
 
+    def set_mean(self, from_north: float, from_east: float) -> None:
+        """A new mean wind from the next step on, as PX4's SIH takes SIH_WIND_N / SIH_WIND_E: the speeds (m/s) of
+        the wind blowing *from* the north and *from* the east.  The gust and the turbulence keep what they were
+        configured with (the turbulence its scales and axes, which depend on the configured mean)."""
+        if not (math.isfinite(from_north) and math.isfinite(from_east)):
+            raise ValueError(f"wind ({from_north!r}, {from_east!r}) is not finite")
+        self.mean = (-float(from_north), -float(from_east))
+
     def _deterministic(self, t: float) -> tuple[float, float, float]:
         p = self.params
-        n, e = p.speed * self._mean_dir[0], p.speed * self._mean_dir[1]
+        n, e = self.mean
         g = p.gust
         if g is not None and g.start <= t <= g.start + g.duration:
             u = 0.5 * g.amplitude * (1.0 - math.cos(2.0 * math.pi * (t - g.start) / g.duration))

@@ -93,6 +93,11 @@ def test_set_read_back_refuse_and_persist(vehicle):
     assert m.param_value == pytest.approx(0.4)
     texts = [t.text for t in off.skipped if t.get_type() == "STATUSTEXT"]
     assert any("ATT_GPC_ALPHA" in t and "out of range" in t for t in texts), texts
+    off.skipped.clear()
+    m = off.param_set("SIH_WIND_N", 3.0)                            # PX4 SIH's wind: only with an airspeed
+    assert m.param_value == 0.0
+    texts = [t.text for t in off.skipped if t.get_type() == "STATUSTEXT"]
+    assert "SIH_WIND_N: wind needs a rotor airframe, e.g. x500" in texts, texts
     m = off.param_set("ATT_GPC_NU", 700, INT32)                     # Nu <= N = 600
     assert _int(m) == 200
     m = off.param_set("ATT_CTRL", 2, INT32)                         # PID

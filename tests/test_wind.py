@@ -178,3 +178,63 @@ def test_flight_records_carry_the_eso_estimate_and_older_records_still_read(tmp_
     (tmp_path / "old.csv").write_text(",".join(old) + "\n" + ",".join("1" for _ in old) + "\n")
     (back,) = read_flight_csv(tmp_path / "old.csv")
     assert back[:-3] == (1.0,) * len(old) and all(math.isnan(v) for v in back[-3:])
+
+
+# ------------------------------------------------------------------------------- the wind, live (SIH_WIND_*)
+def test_sih_wind_parameters_start_at_the_configured_wind_and_set_it_live():
+    """SIH_WIND_N / SIH_WIND_E (PX4 SIH: the wind's speed from the north / from the east) start at the mission's
+    mean wind; a set replaces the mean from the next period, on a calm vehicle too; the paper profile refuses any
+    but 0, at load and live."""
+    from sim_bridge.vehicle import Vehicle
+    from sim_bridge.wind import NO_AIRSPEED_LIVE
+    plan = mission_plan("wind-hold", "adrc-gpc", None)
+    windy = Vehicle(plan.vehicle, plan.flight.control)
+    assert windy.params.get("SIH_WIND_N") == pytest.approx(0.0, abs=1e-12)
+    assert windy.params.get("SIH_WIND_E") == pytest.approx(-5.0)                # 5 m/s from the west
+    windy.begin_period()
+    assert windy.dyn.air[1] - windy.wind.turbulence[1] == pytest.approx(5.0)     # blowing east
+    assert windy.set_param("SIH_WIND_E", 0.0) is None and windy.set_param("SIH_WIND_N", 3.0) is None
+    windy.begin_period()
+    mean = tuple(a - t for a, t in zip(windy.dyn.air, windy.wind.turbulence))
+    assert mean == pytest.approx((-3.0, 0.0, 0.0), abs=1e-12)                    # from the north: blowing south
+    calm = Vehicle(load_vehicle_config("x500"))
+    assert calm.wind is None and calm.params.get("SIH_WIND_N") == 0.0
+    assert calm.set_param("SIH_WIND_E", 2.0) is None
+    calm.begin_period()
+    assert calm.dyn.air == (0.0, -2.0, 0.0)
+    assert calm.set_param("SIH_WIND_E", math.nan) is not None and calm.params.get("SIH_WIND_E") == 2.0
+    paper = Vehicle(load_vehicle_config("paper"))
+    assert paper.set_param("SIH_WIND_N", 1.0) == NO_AIRSPEED_LIVE and paper.set_param("SIH_WIND_N", 0.0) is None
+    with pytest.raises(ConfigError, match="params.SIH_WIND_E") as exc:
+        vehicle_config_from_mapping(merge(load_profile_data("paper"), {"params": {"SIH_WIND_E": 2.0}}), "test")
+    assert "\n" not in str(exc.value)
+
+
+def test_a_wind_set_in_flight_pushes_the_hovering_x500_and_its_esos_see_the_force(tmp_path):
+    """An x500 hover in process, a 3 m/s wind from the north set (as a ground station's PARAM_SET would) 6 s in:
+    the drag on the hovering vehicle turns south at its rotor drag (0.25 N per m/s), the position ESO's z3 x the
+    mass reads that force within 15 %, and the vehicle still holds its position."""
+    mission = tmp_path / "hover.yaml"
+    mission.write_text("name: hover\nprofile: x500\nsegments:\n  - {type: takeoff, altitude: 2.0, speed: 1.0, "
+                       "settle: 2.0}\n  - {type: hold, duration: 12.0}\n  - {type: land, speed: 0.5}\n")
+    plan = mission_plan(str(mission), "adrc-gpc", None)
+    rec = []
+
+    def on_period(v, c):
+        if v.t_us == 6_000_000:
+            assert v.set_param("SIH_WIND_N", 3.0) is None
+        rec.append((v.t_us, v.drag_force(), v.dyn.s[:2]))
+
+    f = fly_mission(plan.flight, plan.vehicle, max_time=14.0, hover_as_read=True, on_period=on_period)
+    rows = np.array(f.control.rows)
+    t = np.array([r[0] for r in rec]) * 1e-6
+    drag = np.array([r[1] for r in rec])
+    late = (t > 11.0) & (t <= 14.0)
+    assert np.all(np.abs(drag[t <= 6.0, 0]) < 0.05)                               # still air: only its motion
+    assert drag[late, 0].mean() == pytest.approx(-0.75, rel=0.1)                   # N, pushed south
+    z3 = rows[:, ROW_NAMES.index("z3_x")]
+    stamps = rows[:, ROW_NAMES.index("time_usec")] * 1e-6
+    est = vehicle_mass(plan.vehicle) * z3[(stamps > 11.0) & (stamps <= 14.0)]
+    assert est.mean() == pytest.approx(drag[late, 0].mean(), rel=0.15)
+    x = np.array([r[2][0] for r in rec])[late]
+    assert np.all(np.abs(x) < 0.1), np.abs(x).max()                               # held against it

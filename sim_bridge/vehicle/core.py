@@ -49,7 +49,7 @@ from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sample
 from sim_bridge.params import ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
 from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
 from sim_bridge.estimator import EstimatorModel
-from sim_bridge.wind import Wind
+from sim_bridge.wind import NO_AIRSPEED_LIVE, WIND_PARAMS, Wind
 
 from . import commander, failsafe, land_detector, mission, navigator, offboard
 from .commander import MISSION, OFFBOARD, Event, Status
@@ -84,6 +84,9 @@ class Vehicle:
             # A rotor airframe (sim_bridge.rotorcraft): its hover command is MPC_THR_HOVER unless the config gives one
             self.dyn = RotorcraftDynamics(self.airframe, self.g, cond.physics_dt, ground_z, cond.perturbation)
             start_params.setdefault("MPC_THR_HOVER", round(self.airframe.hover_throttle(self.g), 4))
+            wind_n, wind_e = cond.wind.mean_from       # SIH_WIND_N / _E start at the configured mean wind
+            start_params.setdefault("SIH_WIND_N", wind_n)
+            start_params.setdefault("SIH_WIND_E", wind_e)
         else:
             self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
                                          voltage_limits=self.prof.voltage_limits, ground_z=ground_z)
@@ -153,6 +156,7 @@ class Vehicle:
         self.reset_counter = 0   # ODOMETRY.reset_counter: +1 whenever the state is reset (paper profile, arming)
         self._period = 0
         self._pub = (None, None)
+        self._wind_from_params()        # a parameter file may hold another mean wind than the configured one
 
     # ------------------------------------------------------------------ the reported status
     armed = property(lambda self: self.status.armed)
@@ -289,12 +293,28 @@ class Vehicle:
             # It scales the thrust set-points (U1_max = g / MPC_THR_HOVER); a change in flight would make
             # the companion's and the vehicle's thrust disagree.
             return "MPC_THR_HOVER cannot change while armed"
+        if name in WIND_PARAMS and self.airframe is None and value != 0:
+            return NO_AIRSPEED_LIVE
         err = self.params.set(name, value)
+        if err is None and name in WIND_PARAMS:
+            self._wind_from_params()
         if err is None and name.startswith("ATT_"):
             self._att_dirty = True
         if err is None and name in PX4_INNER_PARAMS and self.inner is not None:
             self.inner.set_params(self.params.px4_inner_params())     # as PX4's modules on parameter_update
         return err
+
+    def _wind_from_params(self) -> None:
+        """The mean wind SIH_WIND_N / SIH_WIND_E ask for, from the next period (a calm vehicle gets its wind
+        now, on its own clock)."""
+        want = (self.params.get("SIH_WIND_N"), self.params.get("SIH_WIND_E"))
+        if self.wind is None:
+            if want == (0.0, 0.0):
+                return
+            self.wind = Wind(self.cfg.conditions.wind, self.T)
+            self.wind.t = self._period * self.T
+        if want != (-self.wind.mean[0], -self.wind.mean[1]):
+            self.wind.set_mean(*want)
 
     def _redesign(self) -> None:
         """Build the attitude law for the current parameters.  A small design (N Nu <= SYNC_DESIGN_MAX: a few
