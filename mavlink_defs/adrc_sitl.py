@@ -6588,9 +6588,14 @@ setattr(MAVLink_protocol_version_message, "name", mavlink_msg_deprecated_name_pr
 
 class MAVLink_adrc_eso_state_message(MAVLink_message):
     """
-    Extended state observer of each attitude channel (roll phi, pitch
-    theta, yaw psi of the paper frame, eq. (8)-(11)) and the virtual
-    input u0 of eq. (12), after the control step at time_usec.
+    Extended state observer of each channel of one loop (eq. (8)-(11))
+    and the virtual input u0 of eq. (12), after the control step at
+    time_usec. From the autopilot (its component): the attitude loop,
+    channels roll phi, pitch theta, yaw psi of the paper frame, in
+    rad. From the onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER): the
+    position loop, channels x, y, z of the paper frame, in m (z1 m, z2
+    m/s, z3 and u0 m/s/s; z3 times the mass is the total disturbance
+    force).
     """
 
     id = MAVLINK_MSG_ID_ADRC_ESO_STATE
@@ -6600,7 +6605,7 @@ class MAVLink_adrc_eso_state_message(MAVLink_message):
     fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint8_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"controller": "ADRC_ATT_CONTROLLER"}
-    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "z1": "rad", "z2": "rad/s", "z3": "rad/s/s", "u0": "rad/s/s"}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us"}
     native_format = bytearray(b"<QffffB")
     orders = [0, 1, 2, 3, 4, 5]
     lengths = [1, 3, 3, 3, 3, 1]
@@ -17344,34 +17349,42 @@ class MAVLink(object):
 
     def adrc_eso_state_encode(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int) -> MAVLink_adrc_eso_state_message:
         """
-        Extended state observer of each attitude channel (roll phi, pitch
-        theta, yaw psi of the paper frame, eq. (8)-(11)) and the
-        virtual input u0 of eq. (12), after the control step at
-        time_usec.
+        Extended state observer of each channel of one loop (eq. (8)-(11)) and
+        the virtual input u0 of eq. (12), after the control step at
+        time_usec. From the autopilot (its component): the attitude
+        loop, channels roll phi, pitch theta, yaw psi of the paper
+        frame, in rad. From the onboard computer
+        (MAV_COMP_ID_ONBOARD_COMPUTER): the position loop, channels x,
+        y, z of the paper frame, in m (z1 m, z2 m/s, z3 and u0 m/s/s;
+        z3 times the mass is the total disturbance force).
 
         time_usec                 : Simulation time since boot. [us] (type:uint64_t)
-        z1                        : ESO output estimate z1 (phi, theta, psi). [rad] (type:float)
-        z2                        : ESO rate estimate z2 (phi, theta, psi). [rad/s] (type:float)
-        z3                        : ESO total-disturbance estimate z3 (phi, theta, psi). [rad/s/s] (type:float)
-        u0                        : Virtual input u0 of the compensated channel (phi, theta, psi); for PID the law output. [rad/s/s] (type:float)
-        controller                : Attitude-loop control law in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
+        z1                        : ESO output estimate z1 of the three channels (rad, or m for the position loop). (type:float)
+        z2                        : ESO rate estimate z2 (rad/s, or m/s). (type:float)
+        z3                        : ESO total-disturbance estimate z3 (rad/s/s, or m/s/s). (type:float)
+        u0                        : Virtual input u0 of the compensated channel (rad/s/s, or m/s/s); for PID the law output. (type:float)
+        controller                : Control law of the loop in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
 
         """
         return MAVLink_adrc_eso_state_message(time_usec, z1, z2, z3, u0, controller)
 
     def adrc_eso_state_send(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, force_mavlink1: bool = False) -> None:
         """
-        Extended state observer of each attitude channel (roll phi, pitch
-        theta, yaw psi of the paper frame, eq. (8)-(11)) and the
-        virtual input u0 of eq. (12), after the control step at
-        time_usec.
+        Extended state observer of each channel of one loop (eq. (8)-(11)) and
+        the virtual input u0 of eq. (12), after the control step at
+        time_usec. From the autopilot (its component): the attitude
+        loop, channels roll phi, pitch theta, yaw psi of the paper
+        frame, in rad. From the onboard computer
+        (MAV_COMP_ID_ONBOARD_COMPUTER): the position loop, channels x,
+        y, z of the paper frame, in m (z1 m, z2 m/s, z3 and u0 m/s/s;
+        z3 times the mass is the total disturbance force).
 
         time_usec                 : Simulation time since boot. [us] (type:uint64_t)
-        z1                        : ESO output estimate z1 (phi, theta, psi). [rad] (type:float)
-        z2                        : ESO rate estimate z2 (phi, theta, psi). [rad/s] (type:float)
-        z3                        : ESO total-disturbance estimate z3 (phi, theta, psi). [rad/s/s] (type:float)
-        u0                        : Virtual input u0 of the compensated channel (phi, theta, psi); for PID the law output. [rad/s/s] (type:float)
-        controller                : Attitude-loop control law in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
+        z1                        : ESO output estimate z1 of the three channels (rad, or m for the position loop). (type:float)
+        z2                        : ESO rate estimate z2 (rad/s, or m/s). (type:float)
+        z3                        : ESO total-disturbance estimate z3 (rad/s/s, or m/s/s). (type:float)
+        u0                        : Virtual input u0 of the compensated channel (rad/s/s, or m/s/s); for PID the law output. (type:float)
+        controller                : Control law of the loop in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
 
         """
         self.send(self.adrc_eso_state_encode(time_usec, z1, z2, z3, u0, controller), force_mavlink1=force_mavlink1)
