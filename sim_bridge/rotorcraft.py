@@ -182,55 +182,87 @@ class RotorcraftDynamics:
             self._rotor_speed_sum = sum(abs(w) for w in self.w)
         return self._drag_force(self.v, self.q)
 
-    def _deriv(self, v, q, om, tx, ty, tz, thrust):
-        qw, qx, qy, qz = q
-        m = self._m
-        # body z axis in NED (third column of R(q)); thrust acts along -z_body
-        zx = 2 * (qx * qz + qw * qy)
-        zy = 2 * (qy * qz - qw * qx)
-        zz = 1 - 2 * (qx * qx + qy * qy)
-        ax = -thrust * zx / m
-        ay = -thrust * zy / m
-        az = -thrust * zz / m + self.g
-        if self._has_drag:
-            fn = self._drag_force(v, q)
-            ax += fn[0] / m
-            ay += fn[1] / m
-            az += fn[2] / m
-        p, r_, s = om
+    def _derivative(self, tx, ty, tz, thrust):
+        """The rigid body's derivative with the rotor wrench held, as a function of the state's scalars
+        (vx, vy, vz, qw, qx, qy, qz, p, q, r) -> (v', q', omega') flattened: Newton-Euler with the drag of
+        :meth:`_drag_force`, written out on scalars (the hot path of every rotor-airframe flight) with its
+        arithmetic and :func:`mavlink_defs.frames.quaternion_rotate`'s, operation for operation
+        (``tests/test_x500.py`` holds the two equal to the bit)."""
+        m, g = self._m, self.g
         Jx, Jy, Jz = self._J
-        dp = (tx - (Jz - Jy) * r_ * s) / Jx
-        dq = (ty - (Jx - Jz) * s * p) / Jy
-        ds = (tz - (Jy - Jx) * p * r_) / Jz
-        dqw = 0.5 * (-qx * p - qy * r_ - qz * s)
-        dqx = 0.5 * (qw * p + qy * s - qz * r_)
-        dqy = 0.5 * (qw * r_ - qx * s + qz * p)
-        dqz = 0.5 * (qw * s + qx * r_ - qy * p)
-        return (ax, ay, az), (dqw, dqx, dqy, dqz), (dp, dq, ds)
+        jzy, jxz, jyx = Jz - Jy, Jx - Jz, Jy - Jx
+        drag = self._has_drag
+        (dx, dy, dz), (cx, cy, cz) = self._drag, self._drag2
+        rd = self._rotor_drag * self._rotor_speed_sum
+        ax_, ay_, az_ = self.air
+        nth = -thrust
+
+        def deriv(vx, vy, vz, qw, qx, qy, qz, p, r_, s):
+            # body z axis in NED (third column of R(q)); thrust acts along -z_body
+            zx = 2 * (qx * qz + qw * qy)
+            zy = 2 * (qy * qz - qw * qx)
+            zz = 1 - 2 * (qx * qx + qy * qy)
+            ax = nth * zx / m
+            ay = nth * zy / m
+            az = nth * zz / m + g
+            if drag:
+                # v_a = q* (v - v_air) q, the body drag on it, rotated back: q f q*
+                ux, uy, uz = vx - ax_, vy - ay_, vz - az_
+                nx, ny, nz = -qx, -qy, -qz
+                t1 = 2 * (ny * uz - nz * uy)
+                t2 = 2 * (nz * ux - nx * uz)
+                t3 = 2 * (nx * uy - ny * ux)
+                b0 = ux + qw * t1 + (ny * t3 - nz * t2)
+                b1 = uy + qw * t2 + (nz * t1 - nx * t3)
+                b2 = uz + qw * t3 + (nx * t2 - ny * t1)
+                f0 = -(dx + cx * abs(b0) + rd) * b0
+                f1 = -(dy + cy * abs(b1) + rd) * b1
+                f2 = -(dz + cz * abs(b2)) * b2
+                t1 = 2 * (qy * f2 - qz * f1)
+                t2 = 2 * (qz * f0 - qx * f2)
+                t3 = 2 * (qx * f1 - qy * f0)
+                ax += (f0 + qw * t1 + (qy * t3 - qz * t2)) / m
+                ay += (f1 + qw * t2 + (qz * t1 - qx * t3)) / m
+                az += (f2 + qw * t3 + (qx * t2 - qy * t1)) / m
+            return (ax, ay, az,
+                    0.5 * (-qx * p - qy * r_ - qz * s), 0.5 * (qw * p + qy * s - qz * r_),
+                    0.5 * (qw * r_ - qx * s + qz * p), 0.5 * (qw * s + qx * r_ - qy * p),
+                    (tx - jzy * r_ * s) / Jx, (ty - jxz * s * p) / Jy, (tz - jyx * p * r_) / Jz)
+        return deriv
+
+    def _deriv(self, v, q, om, tx, ty, tz, thrust):
+        """(v', q', omega') at one state (the step's wind and rotor speeds held)."""
+        k = self._derivative(tx, ty, tz, thrust)(*v, *q, *om)
+        return k[0:3], k[3:7], k[7:10]
 
     def _rk4(self, tx, ty, tz, thrust) -> None:
+        """One classical RK4 step of the rigid body with the rotor wrench held."""
         h = self.dt
-        p, v, q, om = self.p, self.v, self.q, self.om
-        a1, dq1, do1 = self._deriv(v, q, om, tx, ty, tz, thrust)
-        v2 = [v[i] + 0.5 * h * a1[i] for i in range(3)]
-        q2 = [q[i] + 0.5 * h * dq1[i] for i in range(4)]
-        o2 = [om[i] + 0.5 * h * do1[i] for i in range(3)]
-        a2, dq2, do2 = self._deriv(v2, q2, o2, tx, ty, tz, thrust)
-        v3 = [v[i] + 0.5 * h * a2[i] for i in range(3)]
-        q3 = [q[i] + 0.5 * h * dq2[i] for i in range(4)]
-        o3 = [om[i] + 0.5 * h * do2[i] for i in range(3)]
-        a3, dq3, do3 = self._deriv(v3, q3, o3, tx, ty, tz, thrust)
-        v4 = [v[i] + h * a3[i] for i in range(3)]
-        q4 = [q[i] + h * dq3[i] for i in range(4)]
-        o4 = [om[i] + h * do3[i] for i in range(3)]
-        a4, dq4, do4 = self._deriv(v4, q4, o4, tx, ty, tz, thrust)
+        deriv = self._derivative(tx, ty, tz, thrust)
+        px, py, pz = self.p
+        vx, vy, vz = self.v
+        qw, qx, qy, qz = self.q
+        ox, oy, oz = self.om
+        hh = 0.5 * h
+        k1 = deriv(vx, vy, vz, qw, qx, qy, qz, ox, oy, oz)
+        v2 = (vx + hh * k1[0], vy + hh * k1[1], vz + hh * k1[2])
+        k2 = deriv(*v2, qw + hh * k1[3], qx + hh * k1[4], qy + hh * k1[5], qz + hh * k1[6],
+                   ox + hh * k1[7], oy + hh * k1[8], oz + hh * k1[9])
+        v3 = (vx + hh * k2[0], vy + hh * k2[1], vz + hh * k2[2])
+        k3 = deriv(*v3, qw + hh * k2[3], qx + hh * k2[4], qy + hh * k2[5], qz + hh * k2[6],
+                   ox + hh * k2[7], oy + hh * k2[8], oz + hh * k2[9])
+        v4 = (vx + h * k3[0], vy + h * k3[1], vz + h * k3[2])
+        k4 = deriv(*v4, qw + h * k3[3], qx + h * k3[4], qy + h * k3[5], qz + h * k3[6],
+                   ox + h * k3[7], oy + h * k3[8], oz + h * k3[9])
         h6 = h / 6
-        self.p = [p[i] + h6 * (v[i] + 2 * (v2[i] + v3[i]) + v4[i]) for i in range(3)]
-        self.v = [v[i] + h6 * (a1[i] + 2 * (a2[i] + a3[i]) + a4[i]) for i in range(3)]
-        qn = [q[i] + h6 * (dq1[i] + 2 * (dq2[i] + dq3[i]) + dq4[i]) for i in range(4)]
-        norm = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
-        self.q = [c / norm for c in qn]
-        self.om = [om[i] + h6 * (do1[i] + 2 * (do2[i] + do3[i]) + do4[i]) for i in range(3)]
+        self.p = [px + h6 * (vx + 2 * (v2[0] + v3[0]) + v4[0]), py + h6 * (vy + 2 * (v2[1] + v3[1]) + v4[1]),
+                  pz + h6 * (vz + 2 * (v2[2] + v3[2]) + v4[2])]
+        x = (vx, vy, vz, qw, qx, qy, qz, ox, oy, oz)
+        n = [x[i] + h6 * (k1[i] + 2 * (k2[i] + k3[i]) + k4[i]) for i in range(10)]
+        self.v = n[0:3]
+        norm = math.sqrt(n[3] * n[3] + n[4] * n[4] + n[5] * n[5] + n[6] * n[6])
+        self.q = [n[3] / norm, n[4] / norm, n[5] / norm, n[6] / norm]
+        self.om = n[7:10]
 
     def advance(self, duration: float, u=None) -> None:
         """Hold motor commands ``u`` (None: disarmed) for ``duration`` (a whole number of physics steps)."""

@@ -238,3 +238,29 @@ def test_body_drag_slows_the_rigid_body():
     (ax, ay, az), _, _ = dyn._deriv([2.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                     a.mass * 9.8)
     assert ax == pytest.approx(-0.4 * 2.0 / a.mass) and ay == 0.0 and az == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_written_out_derivative_is_the_drag_force_and_rotation_to_the_bit():
+    """The physics' derivative on scalars (the hot path) against the same Newton-Euler formed from
+    RotorcraftDynamics._drag_force and frames.quaternion_rotate: equal bit for bit over random states, winds
+    and rotor speeds."""
+    import random
+    rnd = random.Random(7)
+    a = dataclasses.replace(load_airframe("x500"), drag=(0.1, 0.2, 0.3), quadratic_drag=(0.01, 0.02, 0.03))
+    dyn = RotorcraftDynamics(a, 9.8, 0.001)
+    for _ in range(2000):
+        v = [rnd.uniform(-20, 20) for _ in range(3)]
+        q = [rnd.uniform(-1, 1) for _ in range(4)]
+        n = math.sqrt(sum(c * c for c in q))
+        q = [c / n for c in q]
+        om = [rnd.uniform(-5, 5) for _ in range(3)]
+        tx, ty, tz, thrust = (rnd.uniform(-2, 2) for _ in range(4))
+        dyn.air = tuple(rnd.uniform(-10, 10) for _ in range(3))
+        dyn._rotor_speed_sum = rnd.uniform(0, 4000)
+        (ax, ay, az), _, _ = dyn._deriv(v, q, om, tx, ty, tz, thrust)
+        qw, qx, qy, qz = q
+        zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
+        f = dyn._drag_force(v, q)
+        m = a.mass
+        assert (ax, ay, az) == (-thrust * zx / m + f[0] / m, -thrust * zy / m + f[1] / m,
+                                -thrust * zz / m + 9.8 + f[2] / m)
