@@ -16,12 +16,15 @@ not change pymavlink's process-wide dialect.
 from __future__ import annotations
 
 import ipaddress
+import math
+import os
 import socket
+import time
 from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN",
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN", "SpinPolicy",
            "RECEIVE_BUFFER", "size_receive_buffer"]
 
 MODES = ("udpin", "udpout")
@@ -33,7 +36,48 @@ PEER_TIMEOUT = 5.0   # s
 # slept paid a wake-up on each side for several periods (median flight of eight alternating launches 0.50 ->
 # 0.42 s; 10 ms gave nothing more).  Only lockstep polls (a real-time vehicle's next state is a period away).
 LOCKSTEP_SPIN = 0.002
+# Polling burns the core it waits on, which is free only on a host with a core to spare: the two lockstep
+# processes alternate on about one core, so when more tasks are runnable than the host has cores (both lockstep
+# processes counted: the waiting one and the peer it just woke) the wait sleeps in select at once.  On a busy
+# two-core host (a test suite on both cores) the x500 mission then takes 9 s of CPU instead of 14 s, and a set of
+# launch-heavy test files ran 12 % faster; on an idle host a launch polls as before.
 INSTANCES = range(0, 254)   # PX4 SITL instance N flies as system id N + 1 (1..254: 255 is the ground stations')
+
+
+class SpinPolicy:
+    """Whether a lockstep wait may poll (:data:`LOCKSTEP_SPIN`) before it sleeps: while no more tasks are
+    runnable than the host has cores (Linux's instantaneous count, ``/proc/loadavg``; elsewhere the one-minute
+    load average below cores - 0.5), looked at no more than once a second.  It changes only how soon a process
+    sees its peer's answer, never what is answered."""
+
+    def __init__(self, cores: int | None = None, clock=time.monotonic, runnable=None):
+        if cores is None:
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        self.cores = cores
+        self._clock = clock
+        self._runnable = runnable or _runnable_tasks
+        self._checked = -math.inf
+        self._allowed = True
+
+    def allowed(self) -> bool:
+        now = self._clock()
+        if now - self._checked >= 1.0:
+            self._checked = now
+            self._allowed = self._runnable() <= self.cores
+        return self._allowed
+
+
+def _runnable_tasks() -> float:
+    """Tasks runnable now (the fourth field of /proc/loadavg, "running/total"), or the load average + 0.5 where
+    there is none; 0 when neither can be read (then polling stays on)."""
+    try:
+        with open("/proc/loadavg", "rb") as f:
+            return float(f.read().split()[3].split(b"/")[0])
+    except (OSError, IndexError, ValueError):
+        try:
+            return os.getloadavg()[0] + 0.5
+        except (OSError, AttributeError):
+            return 0.0
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

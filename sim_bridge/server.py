@@ -50,7 +50,7 @@ from collections import Counter, deque
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_defs import dialect
-from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint, size_receive_buffer
+from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint, SpinPolicy, size_receive_buffer
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
 from mavlink_defs.px4 import decode_custom_mode
@@ -719,6 +719,7 @@ class VehicleServer:
         anchor_wall = time.monotonic()
         anchor_t = v.t_us
         lockstep = self.lockstep
+        spin_policy = SpinPolicy()      # polls for the answer only while the host has a core to spare
         n = 0
         while max_periods is None or n < max_periods:
             n += 1
@@ -739,7 +740,7 @@ class VehicleServer:
                 now = time.monotonic()
                 deadline = now + timeout
                 resend_at = now + RESEND_AFTER
-                spin_until = now + LOCKSTEP_SPIN
+                spin_until = now + LOCKSTEP_SPIN if spin_policy.allowed() else now
                 while v.sp_stamp_ms != t_ms and self._refused_stamp != t_ms:
                     now = time.monotonic()
                     remaining = deadline - now

@@ -202,3 +202,20 @@ def test_nearest_euler_recovers_integrated_angles(phi, theta, psi):
     # Without a hint the principal angles describe the same rotation.
     back = frames.paper_euler_to_ned_quaternion(*frames.ned_quaternion_to_paper_euler(q))
     assert abs(abs(sum(a * b for a, b in zip(back, q))) - 1) < 1e-9
+
+
+def test_lockstep_polls_only_while_the_host_has_a_core_to_spare():
+    """SpinPolicy: polling allowed while no more tasks are runnable than cores, looked at once a second."""
+    from mavlink_defs.connection import SpinPolicy, _runnable_tasks
+    clock, runnable = [0.0], [2.0]
+    p = SpinPolicy(cores=2, clock=lambda: clock[0], runnable=lambda: runnable[0])
+    assert p.allowed()                       # this process and the peer it woke: a core each
+    runnable[0] = 3.0                        # a third busy task (another test worker)
+    clock[0] = 0.5
+    assert p.allowed()                       # not looked at again within the second
+    clock[0] = 1.0
+    assert not p.allowed()
+    runnable[0] = 1.0
+    clock[0] = 2.5
+    assert p.allowed()
+    assert _runnable_tasks() > 0.0           # this process is running as it reads

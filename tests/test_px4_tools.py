@@ -238,6 +238,47 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     tools.on_ground_disarmed()
 
 
+def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_lag_behind(tools):
+    """MAVSDK's set_position_velocity_ned, a trajectory set-point: a position moving north at 0.5 m/s with that
+    velocity, sent as the vehicle's clock advances (each LOCAL_POSITION_NED of the GCS link answered with the
+    path's point at its time).  The vehicle moves at the path's speed a steady distance behind the path's point:
+    0.22-0.29 m measured, the velocity set-point's lag (the test above), since the lag is its position law's
+    (the realistic design's ADRC-GPC, which does not preview a ramp: README) and not the reference's."""
+    tools.on_ground_disarmed()
+    tools.action.arm()
+    tools.action.takeoff()
+    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    (n0, e0, d0), _ = tools.ned()
+    off, gcs = tools.offboard, tools.gcs
+    off.set_position_velocity_ned(PositionNedYaw(n0, e0, d0, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    off.start()
+    gcs.drain()
+    start = gcs.wait("LOCAL_POSITION_NED", 5).time_boot_ms
+    errors, behind, speeds = [], [], []
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        m = gcs.wait("LOCAL_POSITION_NED", 1.0)
+        if m is None:
+            continue
+        s = (m.time_boot_ms - start) * 1e-3
+        if s > 10.0:
+            break
+        off.set_position_velocity_ned(PositionNedYaw(n0 + 0.5 * s, e0, d0, 0.0), VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
+        if s > 5.0:                   # past the start (the reference's acceleration at MPC_ACC_HOR, the settling)
+            errors.append(math.dist((m.x, m.y, m.z), (n0 + 0.5 * s, e0, d0)))
+            behind.append(n0 + 0.5 * s - m.x)
+            speeds.append(m.vx)
+    seen = [round(e, 3) for e in errors]
+    assert len(errors) >= 20, len(errors)
+    assert sum(speeds) / len(speeds) == pytest.approx(0.5, abs=0.05), speeds
+    assert min(behind) > 0.1 and max(errors) <= 0.35 and max(errors) - min(errors) <= 0.12, seen
+    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    tools.until(lambda: math.hypot(*tools.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
+    off.stop()
+    tools.action.land()
+    tools.on_ground_disarmed()
+
+
 def test_qgc_style_sequence(tools):
     """What QGroundControl's initial connection does, on the GCS link, and a mission upload as it sends one."""
     gcs = tools.gcs

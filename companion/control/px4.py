@@ -118,13 +118,13 @@ def _quat_between(u, v):
         ax = (0.0, -u[2], u[1]) if abs(u[0]) < 0.9 else (-u[2], 0.0, u[0])
         n = math.sqrt(sum(c * c for c in ax))
         return (0.0, ax[0] / n, ax[1] / n, ax[2] / n)
-    q = (dot + math.sqrt((u[0] ** 2 + u[1] ** 2 + u[2] ** 2) * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2)), cx, cy, cz)
-    n = math.sqrt(sum(c * c for c in q))
-    return tuple(c / n for c in q)
+    w = dot + math.sqrt((u[0] ** 2 + u[1] ** 2 + u[2] ** 2) * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2))
+    n = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
+    return (w / n, cx / n, cy / n, cz / n)
 
 
 def _canonical(q):
-    return q if q[0] > 0 or (q[0] == 0 and (q[1], q[2], q[3]) >= (0, 0, 0)) else tuple(-c for c in q)
+    return q if q[0] > 0 or (q[0] == 0 and (q[1], q[2], q[3]) >= (0, 0, 0)) else (-q[0], -q[1], -q[2], -q[3])
 
 
 def _rotate_inverse(q, v):
@@ -166,7 +166,8 @@ class AttitudeControl:
         if yawspeed_ff:
             zb = _rotate_inverse(q, (0.0, 0.0, 1.0))   # the world z axis in body axes
             rate = [rate[i] + zb[i] * yawspeed_ff for i in range(3)]
-        return tuple(min(max(rate[i], -lim[i]), lim[i]) for i in range(3))
+        return (min(max(rate[0], -lim[0]), lim[0]), min(max(rate[1], -lim[1]), lim[1]),
+                min(max(rate[2], -lim[2]), lim[2]))
 
 
 # ---------------------------------------------------------------------------- filters

@@ -40,7 +40,7 @@ from companion.offboard.phases import (EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INT
                                        ClientOptions, State, transition)
 from companion.offboard.record import FlightCsv, FlightResult, flight_metrics, percentiles
 from companion.offboard.step import ControlStep, Setpoint, VehicleState, decode_odometry, setpoint_frame
-from mavlink_defs.connection import LOCKSTEP_SPIN
+from mavlink_defs.connection import LOCKSTEP_SPIN, SpinPolicy
 from mavlink_defs.dialect import send_frame
 from mavlink_defs.px4 import TYPE_MASK_ATTITUDE, decode_custom_mode, mode_name
 from mavlink_defs.tlog import TlogWriter
@@ -123,6 +123,7 @@ class OffboardClient:
         # period later).  Not "within LOCKSTEP_SPIN": then one slow wake-up from select made the next gap long
         # too, and the client slept through a run of periods after every stall of either process.
         self._spin = False
+        self._spin_policy = SpinPolicy()   # polls only while the host has a core to spare
         self._lockstep_gap = 0.5 * params.T
         self._answered_at = 0.0            # perf_counter of the last answer sent
         self._rx_addr = None
@@ -322,7 +323,7 @@ class OffboardClient:
             now = time.monotonic()
             self._timers(now)
             r = None
-            if self._spin:
+            if self._spin and self._spin_policy.allowed():
                 # In lockstep the next state follows our answer within microseconds: poll for it a moment
                 # before sleeping (waking up costs as much as the vehicle's whole period).
                 end = time.perf_counter() + LOCKSTEP_SPIN
