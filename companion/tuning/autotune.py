@@ -139,10 +139,15 @@ def _responses(q0, q1, t1, P, w, T):
 
 
 def _margin_matrix(templates, qft, C, Fp, mask_all):
-    cl = closed_loop_margins(templates.P, C, qft, templates.omega, templates.Py)
-    cols = [cl["stability"]] + [cl[s][:, mask_all] for s in SPECS[1:]]
+    """Candidates x margins: stability at every template frequency, the others at the design frequencies
+    (``mask_all``), each computed only where it is used (elementwise per frequency: the same bits)."""
+    P, Py, w = templates.P, templates.Py, templates.omega
+    cols = [closed_loop_margins(P, C, qft, w, Py, specs=("stability",))["stability"]]
+    Pm, Pym, wm, Cm = P[mask_all], None if Py is None else Py[mask_all], w[mask_all], C[:, mask_all]
+    at = closed_loop_margins(Pm, Cm, qft, wm, Pym, specs=SPECS[1:])
+    cols += [at[s] for s in SPECS[1:]]
     if qft.tracking:
-        cols.append(tracking_margins(templates.P, C, Fp, qft, templates.omega, templates.Py)[:, mask_all])
+        cols.append(tracking_margins(Pm, Cm, Fp[:, mask_all], qft, wm, Pym))
     return np.concatenate(cols, axis=1)
 
 

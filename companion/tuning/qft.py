@@ -349,18 +349,21 @@ def compute_bounds(templates: Templates, qft: QFTSpec, phases=None) -> list[Boun
             for i, w in enumerate(templates.omega)]
 
 
-def closed_loop_margins(P, C, qft: QFTSpec, omega, Py=None) -> dict:
-    """Worst-case slack (dB) of (38), (40), (41) over the template: P (F, K), C (..., F) -> {spec: (..., F)}."""
+def closed_loop_margins(P, C, qft: QFTSpec, omega, Py=None, specs=SPECS) -> dict:
+    """Worst-case slack (dB) of (38), (40), (41) over the template: P (F, K), C (..., F) -> {spec: (..., F)}, for
+    the ``specs`` asked.  max 1 / |1 + L| is taken as 1 / min |1 + L| (the same bits: 1 / x rounds monotonically)."""
     C = np.asarray(C, complex)[..., None]
     L = C * P
     onepl = np.abs(1.0 + L)
-    aP = np.abs(P if Py is None else Py)
+    out = {}
     with np.errstate(divide="ignore"):
-        out = {
-            "stability": 20 * np.log10(qft.W_s) - 20 * np.log10(np.max(np.abs(L) / onepl, axis=-1)),
-            "output": 20 * np.log10(qft.delta2.magnitude(omega)) - 20 * np.log10(np.max(1.0 / onepl, axis=-1)),
-            "input": 20 * np.log10(qft.delta3.magnitude(omega)) - 20 * np.log10(np.max(aP / onepl, axis=-1)),
-        }
+        if "stability" in specs:
+            out["stability"] = 20 * np.log10(qft.W_s) - 20 * np.log10(np.max(np.abs(L) / onepl, axis=-1))
+        if "output" in specs:
+            out["output"] = 20 * np.log10(qft.delta2.magnitude(omega)) - 20 * np.log10(1.0 / np.min(onepl, axis=-1))
+        if "input" in specs:
+            aP = np.abs(P if Py is None else Py)
+            out["input"] = 20 * np.log10(qft.delta3.magnitude(omega)) - 20 * np.log10(np.max(aP / onepl, axis=-1))
     return out
 
 
