@@ -1,13 +1,11 @@
 """Identification of the inner loop from a flight (the excite segment, adrc-sitl identify) and the identify ->
-tune -> fly chain on PX4's x500, nominal and with its rate gains halved."""
+tune -> fly chain on PX4's x500, nominal and with its rate gains halved.  The identification of a run folder
+flown over MAVLink is checked on the mission runner's x500-identify case (tests/test_missiontest.py)."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -134,29 +132,6 @@ def test_identify_works_on_the_papers_vehicle_too(tmp_path):
     for axis in ("roll", "pitch"):
         K, wn = res[axis]["params"][:2]
         assert 0.8 < K < 1.2 and wn > 5.0
-
-
-def test_identify_reads_a_launch_run_folder_and_its_offboard_log(tmp_path, capsys):
-    """Over MAVLink (vehicle and companion processes, lockstep): the run folder and the offboard link's
-    telemetry log give the same model."""
-    from companion.offboard.record import read_flight_csv
-    r = subprocess.run([sys.executable, "-m", "companion.cli", "launch", "--mission", "x500-identify", "--out",
-                        str(tmp_path / "runs"), "--instance", "61"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    (run,) = list((tmp_path / "runs").iterdir())
-    assert main(["identify", str(run), "--json", "--out", str(tmp_path / "m.yaml")]) == 0
-    folder = json.loads(capsys.readouterr().out)
-    rows = np.asarray(read_flight_csv(run / "flight.csv"), float)
-    t0 = rows[np.flatnonzero(rows[:, ROW_NAMES.index("segment")] == 1)[0], ROW_NAMES.index("time_usec")] * 1e-6 + 3.0
-    assert main(["identify", str(run / "companion.tlog"), "--window", f"{t0:.3f},{t0 + 40.0:.3f}", "--band",
-                 "0.8,15", "--json"]) == 0
-    tlog = json.loads(capsys.readouterr().out)
-    for axis in ("roll", "pitch", "thrust"):
-        a, b = folder["axes"][axis]["params"], tlog["axes"][axis]["params"]
-        assert a["K"] == pytest.approx(b["K"], rel=0.02)
-        assert folder["axes"][axis]["max_gain_error_db"] < 1.0
-    from companion.tuning.inner import load_inner_model
-    assert [c.name for c in load_inner_model(tmp_path / "m.yaml").channels] == ["roll", "pitch", "thrust"]
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -245,3 +245,25 @@ def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
         assert list(m.z3) == pytest.approx([r[i] for i in z3], rel=1e-6, abs=1e-6)
     # In the wind the disturbance estimate is not small: the mean wind's drag is about 0.3 m/s^2 on y.
     assert max(abs(m.z3[1]) for m, _ in matched) > 0.1
+
+
+def test_identify_reads_the_x500_identify_run_folder_and_its_offboard_log(shipped, tmp_path, capsys):
+    """x500-identify, flown by the runner over MAVLink (vehicle and companion processes, lockstep): the run folder
+    and the offboard link's telemetry log give the same model (``adrc-sitl identify``)."""
+    import numpy as np
+    from companion.offboard.record import ROW_NAMES, read_flight_csv
+    from companion.tuning.inner import load_inner_model
+    s, _ = _case(shipped, "x500-identify")
+    run = pathlib.Path(s["run_dir"])
+    assert cli.main(["identify", str(run), "--json", "--out", str(tmp_path / "m.yaml")]) == 0
+    folder = json.loads(capsys.readouterr().out)
+    rows = np.asarray(read_flight_csv(run / "flight.csv"), float)
+    t0 = rows[np.flatnonzero(rows[:, ROW_NAMES.index("segment")] == 1)[0], ROW_NAMES.index("time_usec")] * 1e-6 + 3.0
+    assert cli.main(["identify", str(run / "companion.tlog"), "--window", f"{t0:.3f},{t0 + 40.0:.3f}", "--band",
+                     "0.8,15", "--json"]) == 0
+    tlog = json.loads(capsys.readouterr().out)
+    for axis in ("roll", "pitch", "thrust"):
+        a, b = folder["axes"][axis]["params"], tlog["axes"][axis]["params"]
+        assert a["K"] == pytest.approx(b["K"], rel=0.02)
+        assert folder["axes"][axis]["max_gain_error_db"] < 1.0
+    assert [c.name for c in load_inner_model(tmp_path / "m.yaml").channels] == ["roll", "pitch", "thrust"]
