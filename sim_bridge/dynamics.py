@@ -246,6 +246,8 @@ class QuadrotorDynamics:
         # U_true = M_true M_nom^-1 U_cmd when the voltages are not clipped.
         self._M_nom_inv = portable.inv(allocation_matrix(nominal))
         self._M_true = allocation_matrix(self.true)
+        self._rows_nom_inv = self._M_nom_inv.tolist()       # the same matrices as rows, for portable.matvec_rows
+        self._rows_true = self._M_true.tolist()
         self._identity_map = perturbation.is_zero and voltage_limits is None
         p = self.true
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
@@ -271,11 +273,11 @@ class QuadrotorDynamics:
             self._V = None
             return tuple(U)
         if self.voltage_limits is not None:
-            V = self._mix_with_priority(U)
+            V = self._mix_with_priority(U).tolist()
         else:
-            V = portable.matvec(self._M_nom_inv, np.asarray(U, float))
+            V = portable.matvec_rows(self._rows_nom_inv, U)
         self._V = V
-        return tuple(portable.matvec(self._M_true, V).tolist())
+        return tuple(portable.matvec_rows(self._rows_true, V))
 
     def _mix_with_priority(self, U) -> np.ndarray:
         """Rotor voltages within the limits, giving up yaw first, then thrust, then roll/pitch.
@@ -310,8 +312,8 @@ class QuadrotorDynamics:
     def voltages(self) -> tuple[float, float, float, float]:
         """Rotor voltages of the last period (eq. (2) inverted with the nominal parameters, then clipped)."""
         if self._V is None:
-            return tuple(portable.matvec(self._M_nom_inv, np.asarray(self.applied_inputs, float)).tolist())
-        return tuple(self._V.tolist())
+            return tuple(portable.matvec_rows(self._rows_nom_inv, self.applied_inputs))
+        return tuple(self._V)
 
     def nominal_inputs_from_voltages(self) -> tuple[float, float, float, float]:
         """The commanded-frame U that the (possibly clipped) voltages correspond to, for ESO feedback."""

@@ -57,3 +57,13 @@ def test_trigonometry_is_the_c_librarys_also_where_numpys_loop_is_not(monkeypatc
         assert f(x, out) is out and np.array_equal(out[finite], want[finite]) and np.isnan(out[~finite]).all()
         monkeypatch.undo()
     assert np.array_equal(portable.powers(0.9, [1, 2, 3]), np.array([0.9 ** 1.0, 0.9 ** 2.0, 0.9 ** 3.0]))
+
+
+def test_matvec_rows_is_matvec_to_the_bit():
+    """The plain-Python product of the simulation's periods against portable.matvec: the same bits."""
+    rng = np.random.default_rng(5)
+    for n, k in ((4, 4), (3, 4), (4, 6), (1, 1)):
+        for _ in range(200):
+            A = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-8, 8, size=(n, k))
+            x = rng.normal(size=k) * 10.0 ** rng.integers(-8, 8, size=k)
+            assert portable.matvec_rows(A.tolist(), tuple(x)) == portable.matvec(A, x).tolist()

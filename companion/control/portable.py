@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-__all__ = ["dot", "matvec", "matmul", "solve", "inv", "libm", "sin", "cos", "powers"]
+__all__ = ["dot", "matvec", "matvec_rows", "matmul", "solve", "inv", "libm", "sin", "cos", "powers"]
 
 
 def dot(a, b) -> float:
@@ -64,6 +64,20 @@ def matvec(A, x) -> np.ndarray:
         raise ValueError(f"shapes {A.shape} and {x.shape} do not multiply")
     P = np.multiply(A, x) if A.ndim == 2 and x.ndim == 1 else np.multiply(A if A.ndim == 3 else A[:, :, None], x)
     return np.cumsum(P, axis=1)[:, -1]
+
+
+def matvec_rows(rows, x) -> list[float]:
+    """A x for a small matrix given as its rows (lists of floats) and x a sequence of floats, in plain Python:
+    :func:`matvec`'s products and order, ((a_0 x_0 + a_1 x_1) + a_2 x_2) + ..., so the same bits without
+    numpy's per-call cost (the per-period products of a simulation)."""
+    x = [float(v) for v in x]
+    out = []
+    for row in rows:
+        acc = row[0] * x[0]
+        for k in range(1, len(row)):
+            acc = acc + row[k] * x[k]
+        out.append(acc)
+    return out
 
 
 def solve(M, b) -> np.ndarray:
