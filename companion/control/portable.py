@@ -16,9 +16,9 @@ What is relied on instead, each exact or deterministic on every IEEE-754 machine
 * element-by-element ``+ - * /``, ``sqrt``, ``abs``, ``min``/``max``, comparisons and ``where``, in numpy
   or in Python: each is correctly rounded, so its bits do not depend on the SIMD width (numpy never
   fuses two ufunc calls into one multiply-add);
-* sums of products in a fixed order written here (:func:`matmul`, :func:`matvec`: accumulation over the
-  inner index in increasing order, one rounding per product and per addition; ``np.cumsum`` is a
-  strictly sequential sum) or correctly rounded (:func:`dot`: ``math.fsum``);
+* sums of products in a fixed order written here (:func:`matmul`, :func:`matvec`, :func:`matvec_rows`:
+  accumulation over the inner index in increasing order, one rounding per product and per addition;
+  ``np.cumsum`` is a strictly sequential sum) or correctly rounded (:func:`dot`: ``math.fsum``);
 * Gaussian elimination with partial pivoting written with those operations (:func:`solve`, :func:`inv`);
 * the C library's ``sin``, ``cos``, ``exp``, ``atan``, ``hypot`` through Python's ``math`` (the same
   library for the scalar code and, through :func:`libm`, for arrays); :func:`sin` and :func:`cos` use
