@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 from . import dialect
 
-__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT", "LOCKSTEP_SPIN", "SpinPolicy",
-           "RECEIVE_BUFFER", "size_receive_buffer"]
+__all__ = ["EndpointError", "Endpoint", "parse_url", "connect", "free_udp_port", "MODES", "INSTANCES", "PEER_TIMEOUT",
+           "LOCKSTEP_SPIN", "SpinPolicy", "RECEIVE_BUFFER", "size_receive_buffer"]
 
 MODES = ("udpin", "udpout")
 PEER_TIMEOUT = 5.0   # s
