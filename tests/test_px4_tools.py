@@ -210,8 +210,17 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     off.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
     gcs = tools.gcs
     gcs.drain()
-    start = gcs.wait("LOCAL_POSITION_NED", 5).time_boot_ms
-    # Past the acceleration (0.5 m/s at MPC_ACC_HOR and the loop's settling): 6 s of simulated time on, then 2 s.
+    # Past the acceleration: from the period the reference reaches 0.5 m/s (at MPC_ACC_HOR), 4 s of simulated
+    # time for the loop to settle, then 2 s measured (judged on the vehicle's clock, however loaded the host).
+    seen: dict = {}
+
+    def at_speed(m) -> bool:             # the reference's speed over its last 0.5 s at 0.5 m/s
+        seen[m.time_boot_ms] = m.x
+        back = [t for t in seen if t <= m.time_boot_ms - 500]
+        return bool(back) and (m.x - seen[max(back)]) / ((m.time_boot_ms - max(back)) * 1e-3) >= 0.49
+    reached = gcs.wait("POSITION_TARGET_LOCAL_NED", 60, at_speed)
+    assert reached is not None, "the reference never reached the commanded velocity"
+    start = reached.time_boot_ms - 2000
     gcs.wait("LOCAL_POSITION_NED", 60, lambda m: m.time_boot_ms > start + 6000)
     targets, positions = {}, {}
     deadline = time.monotonic() + 30
