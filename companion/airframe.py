@@ -25,6 +25,7 @@ import pathlib
 from dataclasses import dataclass
 
 from companion.config import load_mapping, shipped_file
+from companion.control.portable import add_up
 from companion.control.schema import ConfigError, build, field
 
 __all__ = ["Rotor", "AllocationRotor", "Airframe", "FRAME_DIR", "AIRFRAMES", "load_airframe", "PAPER_TABLE1", "MODELS"]
@@ -155,7 +156,7 @@ class Airframe:
         """The largest angular acceleration per axis (rad/s^2) from hover thrust with the rest of the range."""
         B = self.effectiveness
         f = self.max_rotor_thrust
-        return tuple(sum(abs(v) for v in B[i]) * f / 2 / self.inertia[i] for i in range(3))
+        return tuple(add_up(abs(v) for v in B[i]) * f / 2 / self.inertia[i] for i in range(3))
 
 
 def _rank(rows) -> int:

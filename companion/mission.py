@@ -56,6 +56,7 @@ from typing import Any, Mapping
 from companion.acceptance import DEFAULTS, Acceptance
 from companion.config import load_mapping, shipped_file
 from companion.control.params import CONTROLLER_KINDS, ControllerParams
+from companion.control.portable import add_up
 from companion.control.schema import ConfigError, Overrides, build, field, to_mapping
 from companion.experiment import load_experiment_spec
 from companion.reference import ReferenceParams, reference_at
@@ -168,7 +169,7 @@ class Waypoints(_Segment):
         return legs
 
     def duration_from(self, start: Pose, ctx) -> float:
-        length = sum(d for _, _, d in self._legs(start))
+        length = add_up(d for _, _, d in self._legs(start))
         return max(length / self.speed + self.dwell, 1e-9)
 
     def reference(self, tau: float, start: Pose, ctx):
@@ -387,8 +388,8 @@ class Excite(_Timed):
         for a, ks in self.harmonics.items():
             amp = (self.thrust_amplitude if a == "thrust" else self.amplitude) / len(ks)
             m = len(ks)
-            out[EXCITE_AXES.index(a)] = amp * sum(math.cos(k * w0 * tt - math.pi * j * (j + 1) / m)
-                                                 for j, k in enumerate(ks))
+            out[EXCITE_AXES.index(a)] = amp * add_up(math.cos(k * w0 * tt - math.pi * j * (j + 1) / m)
+                                                    for j, k in enumerate(ks))
         return tuple(out)
 
     def reference(self, tau: float, start: Pose, ctx):

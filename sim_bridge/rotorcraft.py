@@ -157,7 +157,7 @@ class RotorcraftDynamics:
             w[i] = target + (w[i] - target) * k
         tx, ty, tz, thrust = self.wrench()
         if self._rotor_drag:
-            self._rotor_speed_sum = sum(abs(wi) for wi in w)
+            self._rotor_speed_sum = portable.add_up(abs(wi) for wi in w)
         self._rk4(tx, ty, tz, thrust)
         self._s = None
         self.t += self.dt
@@ -179,7 +179,7 @@ class RotorcraftDynamics:
         if not self._has_drag:
             return (0.0, 0.0, 0.0)
         if self._rotor_drag:
-            self._rotor_speed_sum = sum(abs(w) for w in self.w)
+            self._rotor_speed_sum = portable.add_up(abs(w) for w in self.w)
         return self._drag_force(self.v, self.q)
 
     def _derivative(self, tx, ty, tz, thrust):

@@ -208,3 +208,14 @@ def test_flight_code_uses_no_machine_dependent_arithmetic():
                       and isinstance(node.value, ast.Name) and node.value.id in ("np", "numpy", "scipy")):
                     bad.append(f"{p.relative_to(ROOT)}:{node.lineno} uses {node.value.id}.{node.attr}")
     assert sorted(set(bad)) == []
+
+
+def test_flight_and_design_code_adds_up_without_the_builtin_sum():
+    """The builtin sum() compensates its rounding since Python 3.12, so a float sum's last bit would depend on the
+    interpreter (the package supports 3.10 on): the flight code, the mission references, the airframes and the
+    tuner add up with companion.control.portable.add_up (left to right, as sum() did before 3.12)."""
+    modules = [*FLIGHT_MODULES, ROOT / "companion" / "mission.py", ROOT / "companion" / "airframe.py",
+               *_modules("companion/tuning")]
+    bad = [f"{p.relative_to(ROOT)}:{node.lineno}" for p in modules for node in ast.walk(ast.parse(p.read_text()))
+           if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "sum"]
+    assert bad == []

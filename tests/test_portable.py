@@ -67,3 +67,17 @@ def test_matvec_rows_is_matvec_to_the_bit():
             A = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-8, 8, size=(n, k))
             x = rng.normal(size=k) * 10.0 ** rng.integers(-8, 8, size=k)
             assert portable.matvec_rows(A.tolist(), tuple(x)) == portable.matvec(A, x).tolist()
+
+
+def test_add_up_is_the_left_to_right_sum_on_every_python():
+    """add_up rounds after each addition, as sum() did up to Python 3.11 (3.12's sum() compensates: it gives 1.0
+    here, as math.fsum does)."""
+    assert portable.add_up([1e16, 1.0, -1e16]) == 0.0 and math.fsum([1e16, 1.0, -1e16]) == 1.0
+    assert portable.add_up([]) == 0.0 and math.copysign(1.0, portable.add_up([-0.0])) == 1.0   # from +0.0
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        v = (rng.normal(size=7) * 10.0 ** rng.integers(-10, 10, size=7)).tolist()
+        acc = 0.0
+        for x in v:
+            acc = acc + x
+        assert portable.add_up(iter(v)) == acc

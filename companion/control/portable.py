@@ -16,7 +16,8 @@ What is relied on instead, each exact or deterministic on every IEEE-754 machine
 * element-by-element ``+ - * /``, ``sqrt``, ``abs``, ``min``/``max``, comparisons and ``where``, in numpy
   or in Python: each is correctly rounded, so its bits do not depend on the SIMD width (numpy never
   fuses two ufunc calls into one multiply-add);
-* sums of products in a fixed order written here (:func:`matmul`, :func:`matvec`, :func:`matvec_rows`:
+* sums in a fixed order written here (:func:`add_up`, never the builtin ``sum``, which compensates since
+  Python 3.12) and sums of products in a fixed order written here (:func:`matmul`, :func:`matvec`, :func:`matvec_rows`:
   accumulation over the inner index in increasing order, one rounding per product and per addition;
   ``np.cumsum`` is a strictly sequential sum) or correctly rounded (:func:`dot`: ``math.fsum``);
 * Gaussian elimination with partial pivoting written with those operations (:func:`solve`, :func:`inv`);
@@ -33,7 +34,17 @@ import math
 
 import numpy as np
 
-__all__ = ["dot", "matvec", "matvec_rows", "matmul", "solve", "inv", "libm", "sin", "cos", "powers"]
+__all__ = ["add_up", "dot", "matvec", "matvec_rows", "matmul", "solve", "inv", "libm", "sin", "cos", "powers"]
+
+
+def add_up(values) -> float:
+    """sum(values) of floats as Python <= 3.11 forms it: left to right from 0.0, one rounding per addition.
+    The builtin ``sum`` compensates its rounding since Python 3.12, so its last bit depends on the interpreter
+    (the package runs on 3.10 and later); flight and design code adds up with this instead."""
+    acc = 0.0
+    for v in values:
+        acc += v
+    return acc
 
 
 def dot(a, b) -> float:

@@ -116,7 +116,7 @@ def _quat_between(u, v):
     if dot < 0.0 and cx * cx + cy * cy + cz * cz < 1e-12:
         # opposite vectors: half a turn about any axis perpendicular to u
         ax = (0.0, -u[2], u[1]) if abs(u[0]) < 0.9 else (-u[2], 0.0, u[0])
-        n = math.sqrt(sum(c * c for c in ax))
+        n = math.sqrt(portable.add_up(c * c for c in ax))
         return (0.0, ax[0] / n, ax[1] / n, ax[2] / n)
     w = dot + math.sqrt((u[0] ** 2 + u[1] ** 2 + u[2] ** 2) * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2))
     n = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)

@@ -39,6 +39,7 @@ from companion.offboard import phases as ph
 from companion.offboard.phases import (EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
                                        ClientOptions, State, transition)
 from companion.offboard.record import FlightCsv, FlightResult, flight_metrics, percentiles
+from companion.control.portable import add_up
 from companion.offboard.step import ControlStep, Setpoint, VehicleState, decode_odometry, setpoint_frame
 from mavlink_defs.connection import LOCKSTEP_SPIN, SpinPolicy
 from mavlink_defs.dialect import send_frame
@@ -593,7 +594,7 @@ class OffboardClient:
         t_off = 0.0
         if self.first_mission_usec is not None and self.last_mission_usec is not None:
             t_off = (self.last_mission_usec - self.first_mission_usec) * 1e-6 + T
-            t_off -= sum(g["vehicle_s"] for g in c.gaps) if c is not None else 0.0     # not in control then
+            t_off -= add_up(g["vehicle_s"] for g in c.gaps) if c is not None else 0.0  # not in control then
         info = {
             "vehicle": {"system": self.target[0] if self.target else None, "type": self.vehicle_type,
                         "MPC_THR_HOVER": self.hover},

@@ -38,6 +38,7 @@ from companion.cli import UsageError
 from companion.airframe import load_airframe
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
+from companion.control.portable import add_up
 from companion.config import load_file, load_overrides, shipped_file
 from companion.control.schema import ConfigError, build, to_mapping
 
@@ -124,7 +125,7 @@ def _with_airframe(args, spec):
     plant = spec.position.plant
     if frame is not None:
         a = load_airframe(frame)
-        kf = a.air_resistance if a.model == "eq2" else sum(a.drag[:2]) / 2
+        kf = a.air_resistance if a.model == "eq2" else add_up(a.drag[:2]) / 2
         plant = replace(plant, m=(0.8 * a.mass, 1.2 * a.mass), kf=(0.8 * kf, 1.2 * kf))
     qft = spec.position.qft
     cascade = spec.cascade

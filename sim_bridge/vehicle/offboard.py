@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.control.portable import add_up
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET
 
 __all__ = ["PositionTarget", "check_attitude_target", "check_position_target", "position_target",
@@ -144,7 +145,7 @@ def position_target(msg, yaw_ned: float) -> PositionTarget:
 def velocity_reference(ref: tuple[float, float, float], vel, meas, T: float) -> tuple[float, float, float]:
     """The position reference one period later at velocity ``vel``, kept within LEASH of the vehicle ``meas``."""
     nxt = [r + v * T for r, v in zip(ref, vel)]
-    d = math.sqrt(sum((a - m) ** 2 for a, m in zip(nxt, meas)))
+    d = math.sqrt(add_up((a - m) ** 2 for a, m in zip(nxt, meas)))
     if d > LEASH:
         nxt = [m + (a - m) * LEASH / d for a, m in zip(nxt, meas)]
     return (nxt[0], nxt[1], nxt[2])
