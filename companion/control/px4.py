@@ -292,7 +292,7 @@ class Allocator:
         rp = max(math.sqrt(portable.dot(mix[:, j], mix[:, j]) / (nnz(mix[:, j]) / 2)) for j in (0, 1))
         scale[0] = scale[1] = rp
         scale[2] = float(mix[:, 2].max())
-        scale[3] = float(np.abs(mix[:, 3]).sum()) / nnz(mix[:, 3])
+        scale[3] = portable.add_up(np.abs(mix[:, 3]).tolist()) / nnz(mix[:, 3])   # in order (np's is pairwise)
         mix = mix / scale
         mix[np.abs(mix) < 1e-3] = 0.0
         self.mix = mix
