@@ -23,9 +23,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
 
 from companion.control.schema import field
+from sim_bridge.streams import ESTIMATOR, stream
 
 __all__ = ["EstimatorParams", "EstimatorModel"]
 
@@ -59,7 +59,7 @@ class EstimatorModel:
             raise ValueError(f"estimator.latency {p.latency} is not a whole number of control periods of {self.T} s")
         self._past: deque = deque(maxlen=self.delay + 1)
         self._every = 1 if p.position_rate == 0 else max(1, int(round(1.0 / (p.position_rate * self.T))))
-        self._rng = np.random.Generator(np.random.PCG64(p.seed))
+        self._rng = stream(p.seed, ESTIMATOR)       # its own stream (sim_bridge.streams)
         self._k = 0
         self._held = None
         self._a = math.exp(-self.T / p.drift_time)

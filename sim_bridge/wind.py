@@ -24,7 +24,7 @@ relative to the air), as gz-sim's wind reaches PX4's x500 through MulticopterMot
 Discrete forms: u is the first-order Gauss-Markov process sampled exactly (x <- a x + sigma sqrt(1 - a^2) n,
 a = exp(-dt V / L)), whatever the step; v and w pass white noise held over a step through exact
 first-order sections, within O(dt V / L) of the filter's variance (L / V >= 1.2 s at 6 m and 5 m/s against
-a 1 ms step: under 0.1 %).  All three start in their stationary distributions (no warm-up).  The noise comes from its own seeded generator (``seed``), so a flight's wind is
+a 1 ms step: under 0.1 %).  All three start in their stationary distributions (no warm-up).  The noise comes from its own stream of ``seed`` (:mod:`sim_bridge.streams`), so a flight's wind is
 the same on every machine and independent of the sensor noise.
 """
 from __future__ import annotations
@@ -32,9 +32,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 
 from companion.control.schema import field
+from sim_bridge.streams import WIND, stream
 
 __all__ = ["GustParams", "WindParams", "Wind", "TURBULENCE_W20", "WIND_PARAMS", "NO_AIRSPEED", "NO_AIRSPEED_LIVE",
            "dryden_scales"]
@@ -112,7 +112,7 @@ class Wind:
         if self._turbulent:
             (su, sv, sw), (lu, lv, lw) = dryden_scales(p.turbulence, p.altitude)
             V = max(p.speed, 1.0)
-            self._rng = np.random.Generator(np.random.PCG64(p.seed))
+            self._rng = stream(p.seed, WIND)            # its own stream (sim_bridge.streams)
             self._a_u = math.exp(-self.dt * V / lu)
             self._g_u = su * math.sqrt(1.0 - self._a_u * self._a_u)
             # v and w: sigma (1 + sqrt3 tau s) / (1 + tau s)^2 driven by white noise of intensity tau (its output

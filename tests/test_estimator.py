@@ -78,3 +78,19 @@ def test_a_latency_that_is_not_a_whole_number_of_periods_is_one_line():
         check_control_period(T, 0.001, latency=0.0123)
     assert "\n" not in str(exc.value)
     check_control_period(T, 0.001, latency=0.04)
+
+
+def test_the_wind_the_estimator_and_the_measurement_noise_draw_from_streams_of_their_own():
+    """One seed number (wind-hold gives its wind and its estimator seed 1) gives each model its own stream: none of
+    the estimator's or the measurement noise's first numbers is among the turbulence's first block (with one
+    PCG64(1) for both, the estimator's 6th number was the turbulence's 1st)."""
+    from sim_bridge.wind import Wind, WindParams
+    w = Wind(WindParams(speed=5.0, turbulence="moderate", seed=1), 0.005)
+    w.step()                                                   # draws its first block of 1024 x 3
+    turbulence = {x for row in w._z for x in row}
+    est = EstimatorModel(EstimatorParams(position_noise=0.005, seed=1), 0.005)
+    assert not set(est._rng.standard_normal(64).tolist()) & turbulence
+    assert not set(np.random.default_rng(1).standard_normal(64).tolist()) & turbulence   # sim_bridge.dynamics
+    again = Wind(WindParams(speed=5.0, turbulence="moderate", seed=1), 0.005)
+    again.step()
+    assert again._z == w._z                                    # seeded

@@ -45,9 +45,11 @@ def test_turbulence_has_the_models_spread_and_the_mean_wind_its_direction():
     assert v[:, 1].std() == pytest.approx(su, rel=0.2) and v[:, 0].std() == pytest.approx(sv, rel=0.2)
     assert v[:, 2].std() == pytest.approx(sw, rel=0.1)
     wz = v[:, 2] - v[:, 2].mean()
-    lag = int(round(lw / 5.0 / T))                       # one correlation time: the second-order form's 0.3-0.5
+    lag = int(round(lw / 5.0 / T))                       # one correlation time, L_w / V
     rho = float(np.dot(wz[:-lag], wz[lag:]) / np.dot(wz, wz))
-    assert 0.2 < rho < 0.6, rho
+    # The second-order form's autocorrelation (1 - V tau / (2 L)) exp(-V tau / L) at tau = L / V: exp(-1) / 2,
+    # within the sampling error of 500 correlation times.
+    assert abs(rho - math.exp(-1.0) / 2) < 0.08, rho
     again = Wind(WindParams(speed=5.0, direction=270.0, turbulence="moderate", seed=3), T)
     assert [again.step() for _ in range(100)] == [tuple(x) for x in v[:100].tolist()]     # seeded
     other = Wind(WindParams(speed=5.0, direction=270.0, turbulence="moderate", seed=4), T)
@@ -113,10 +115,11 @@ def _p95(f) -> float:
 
 
 def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(wind_hold):
-    """The paper's claim in the wind (and a late, noisy estimate): measured 0.123 m against 0.99 m (95th percentile
-    over the last 15 s; the PID's hold ends 1 m off).  Both miss the mission's 0.10 m; ADRC-GPC by 23 %."""
+    """The paper's claim in the wind (and a late, noisy estimate): 95th percentile over the last 15 s, seed 1
+    measured 0.205 m against the PID's hold pushed 1.59 m off.  Both miss the mission's 0.10 m.  Over seeds 1-8
+    ADRC-GPC spans 0.14-0.26 m (README), so the bound is that band's, not this seed's figure."""
     gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
-    assert gpc < 0.2 and pid > 4 * gpc, (gpc, pid)
+    assert gpc < 0.3 and pid > 4 * gpc, (gpc, pid)
     gpc_flight, pid_flight = wind_hold["adrc-gpc"][1], wind_hold["pid"][1]
     # ADRC-GPC holds on to the end and fails only the hold's 95th percentile; the PID is pushed past max_error.
     assert [o["type"] for o in gpc_flight.control.outcomes] == ["takeoff", "hold", "land"]
@@ -127,7 +130,7 @@ def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(win
 def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwidth(wind_hold):
     """The ESOs' z3 (the companion's record) times the mass against the drag force the vehicle applied: over the
     hold z3 is the force through the observer's own bandwidth (omega_o^3 / (s + omega_o)^3,
-    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.6 and 0.03 measured):
+    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.72 and 0.46 measured):
     Dryden's first-order along-wind form keeps 7 % of its variance above 1 rad/s, which an observer designed at
     1 rad/s (for noise) does not follow."""
     from scipy.signal import lfilter
