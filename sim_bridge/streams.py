@@ -3,7 +3,7 @@ must not give them the same numbers.
 
 ``numpy.random.PCG64(seed)`` of an integer is ``PCG64(SeedSequence(seed))``, so two models seeded alike (a mission
 that gives its wind and its estimator seed 1) drew the same sequence, and one model's noise drove the other's
-a few periods apart.  Each model here takes its own spawn key of the seed's ``SeedSequence`` (numpy's way of
+later in the flight.  Each model here takes its own spawn key of the seed's ``SeedSequence`` (numpy's way of
 splitting one seed into independent streams; platform-independent, as PCG64 itself).  The measurement noise of
 :mod:`sim_bridge.dynamics` keeps ``default_rng(seed)`` (spawn key ()), so its flights are unchanged.
 """
