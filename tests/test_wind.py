@@ -241,3 +241,19 @@ def test_a_wind_set_in_flight_pushes_the_hovering_x500_and_its_esos_see_the_forc
     assert est.mean() == pytest.approx(drag[late, 0].mean(), rel=0.15)
     x = np.array([r[2][0] for r in rec])[late]
     assert np.all(np.abs(x) < 0.1), np.abs(x).max()                               # held against it
+
+
+def test_launch_seed_seeds_the_wind_and_the_estimator_too():
+    """launch --seed S: the measurement noise, the turbulence and the estimator's errors all take S (each its own
+    stream of it); without it the mission's seeds stand.  A calm mission gets no wind from it."""
+    from sim_bridge.launch import add_arguments, plan_from_args
+    import argparse
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    seeded = plan_from_args(parser.parse_args(["--mission", "wind-hold", "--seed", "3"])).vehicle.conditions
+    assert (seeded.seed, seeded.wind.seed, seeded.estimator.seed) == (3, 3, 3)
+    assert seeded.wind.turbulence == "moderate" and seeded.estimator.latency == 0.02
+    own = plan_from_args(parser.parse_args(["--mission", "wind-hold"])).vehicle.conditions
+    assert (own.wind.seed, own.estimator.seed) == (1, 1)
+    calm = plan_from_args(parser.parse_args(["--mission", "setpoint", "--seed", "4"])).vehicle.conditions
+    assert calm.seed == 4 and calm.wind.calm and calm.estimator.ideal

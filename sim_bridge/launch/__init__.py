@@ -76,7 +76,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(exit 4); wait: the vehicle keeps running until Ctrl-C or SIGTERM (or an explicit "
                         "--timeout); stop: launch ends it at once (default: wait when stdin and stderr are a "
                         "terminal, stop otherwise)")
-    p.add_argument("--seed", type=int, help="noise seed (default: the experiment's)")
+    p.add_argument("--seed", type=int, help="seed of the measurement noise, the wind's turbulence and the estimator's "
+                                             "errors, each drawn from its own stream of it (default: the experiment's "
+                                             "and the mission's)")
     p.add_argument("--vehicle-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a vehicle parameter (PX4 name) at start, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
     p.add_argument("--timeout", type=float, metavar="S", help="wall-clock limit for the whole run")

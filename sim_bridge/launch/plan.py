@@ -187,7 +187,9 @@ def plan_from_args(args, interactive: bool = False) -> RunPlan:
     if mission.conditions:
         data = merge(data, {"conditions": mission.conditions})
     if args.seed is not None:
-        data = merge(data, {"conditions": {"seed": args.seed}})
+        # One seed for every model that draws noise; each draws its own stream of it (sim_bridge.streams).
+        data = merge(data, {"conditions": {"seed": args.seed, "wind": {"seed": args.seed},
+                                           "estimator": {"seed": args.seed}}})
     if vehicle_params:
         data = merge(data, {"params": vehicle_params})
     vwhere = f"{where} (vehicle: profile {profile}" + (f" + experiment {mission.experiment})" if experiment else ")")
