@@ -262,15 +262,17 @@ _POS_TARGET_NONE = 0xFFF & ~(1 << 9)      # every field ignored: the built-in po
 
 def position_target_local_ned(v, mod):
     """The built-in position loop's (shaped) reference while it flies (auto modes, position and velocity
-    set-points), NED; every field ignored otherwise (attitude offboard: the companion's loop flies)."""
+    set-points), NED: its position, velocity and yaw, as PX4 reports its trajectory set-point; every field
+    ignored otherwise (attitude offboard: the companion's loop flies)."""
     ref = v.position_reference
     if ref is None:
         return mod.MAVLink_position_target_local_ned_message(v.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED,
                                                              _POS_TARGET_NONE, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     x, y, z, psi = ref
-    mask = 0b111111111000 & ~(1 << 9) & ~(1 << 10)      # position and yaw
+    vx, vy, vz = v.position_reference_velocity
+    mask = 0b111111000000 & ~(1 << 9) & ~(1 << 10)      # position, velocity and yaw
     return mod.MAVLink_position_target_local_ned_message(v.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, mask,
-                                                         x, -y, -z, 0, 0, 0, 0, 0, 0, -psi, 0)
+                                                         x, -y, -z, vx, -vy, -vz, 0, 0, 0, -psi, 0)
 
 
 _EST_FLAGS = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_VELOCITY_VERT

@@ -222,7 +222,7 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     assert reached is not None, "the reference never reached the commanded velocity"
     start = reached.time_boot_ms - 2000
     gcs.wait("LOCAL_POSITION_NED", 60, lambda m: m.time_boot_ms > start + 6000)
-    targets, positions = {}, {}
+    targets, positions, target_speeds = {}, {}, []
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and max(positions, default=0) < start + 8000:
         m = gcs.recv(0.05)
@@ -230,6 +230,7 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
             continue
         if m.get_type() == "POSITION_TARGET_LOCAL_NED":
             targets[m.time_boot_ms] = (m.x, m.y, m.z)
+            target_speeds.append(m.vx)
         elif m.get_type() == "LOCAL_POSITION_NED":
             positions[m.time_boot_ms] = ((m.x, m.y, m.z), m.vx)
     both = sorted(set(targets) & set(positions))
@@ -239,6 +240,8 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     # The reference moves at the commanded speed (the shaper adds no lag of its own) ...
     t0, t1 = both[0], both[-1]
     assert (targets[t1][0] - targets[t0][0]) / ((t1 - t0) * 1e-3) == pytest.approx(0.5, abs=0.02), seen
+    # ... and reports that velocity as PX4 reports its trajectory set-point's (POSITION_TARGET_LOCAL_NED vx).
+    assert all(vx == pytest.approx(0.5, abs=0.01) for vx in target_speeds), target_speeds
     # ... and the vehicle keeps up with it: the lag stays, rippling with the loop (+-0.15 m/s at about 0.5 Hz).
     assert max(lags) <= 0.35 and max(lags) - min(lags) <= 0.12, seen
     off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))

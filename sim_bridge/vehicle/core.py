@@ -137,6 +137,7 @@ class Vehicle:
         self._shape_v0 = (0.0, 0.0, 0.0)             # the velocity the shaped reference starts with
         self._off_vel = (0.0, 0.0, 0.0)              # a velocity set-point's reference velocity, ramped
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
+        self.position_reference_velocity = (0.0, 0.0, 0.0)   # that reference's velocity (paper frame, m/s)
         self.setpoints = 0
         # Missions: the stored lists and the protocol (mission_protocol), the flight through them (mission).
         self.missions = MissionManager(dialect.load(), self.sysid, self.compid)
@@ -580,6 +581,7 @@ class Vehicle:
         psi_now = self._shape_psi.r[0]
         (psi,) = self._shape_psi.step((frames.wrap_near(ref.psi, psi_now),))
         self.position_reference = (x, y, z, psi)
+        self.position_reference_velocity = tuple(self._shape_xyz.v)
         return x, y, z, psi
 
     def _track(self, ref, velocity=None):
