@@ -54,6 +54,21 @@ class Tools:
         self.until(lambda: not self.tel.armed(), 20, "disarmed")
         self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
 
+    def take_off(self):
+        """From the ground, disarmed: armed and taken off to near MIS_TAKEOFF_ALT."""
+        self.on_ground_disarmed()
+        self.action.arm()
+        self.action.takeoff()
+        self.until(lambda: self.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+
+    def stop_and_land(self):
+        """From offboard: stopped where it is, out of offboard, landed and disarmed."""
+        self.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        self.until(lambda: math.hypot(*self.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
+        self.offboard.stop()
+        self.action.land()
+        self.on_ground_disarmed()
+
     def ned(self):
         p = self.tel.position_velocity_ned()
         return (p.position.north_m, p.position.east_m, p.position.down_m), \
@@ -155,10 +170,7 @@ def test_mission_upload_download_and_fly(tools):
 
 
 def test_offboard_position_velocity_and_rates(tools):
-    tools.on_ground_disarmed()
-    tools.action.arm()
-    tools.action.takeoff()
-    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    tools.take_off()
     off = tools.offboard
     off.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
     off.start()
@@ -200,10 +212,7 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     steady distance behind the reference it reports (POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED of the
     same period, GCS link): the realistic design's ADRC-GPC lag, 0.24 m measured (README).  Its velocity ripples
     (about +-0.15 m/s), so the speed is read on the reference and the lag's spread bounds the vehicle's."""
-    tools.on_ground_disarmed()
-    tools.action.arm()
-    tools.action.takeoff()
-    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    tools.take_off()
     off = tools.offboard
     off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     off.start()
@@ -212,13 +221,7 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     gcs.drain()
     # Past the acceleration: from the period the reference reaches 0.5 m/s (at MPC_ACC_HOR), 4 s of simulated
     # time for the loop to settle, then 2 s measured (judged on the vehicle's clock, however loaded the host).
-    seen: dict = {}
-
-    def at_speed(m) -> bool:             # the reference's speed over its last 0.5 s at 0.5 m/s
-        seen[m.time_boot_ms] = m.x
-        back = [t for t in seen if t <= m.time_boot_ms - 500]
-        return bool(back) and (m.x - seen[max(back)]) / ((m.time_boot_ms - max(back)) * 1e-3) >= 0.49
-    reached = gcs.wait("POSITION_TARGET_LOCAL_NED", 60, at_speed)
+    reached = gcs.wait("POSITION_TARGET_LOCAL_NED", 60, lambda m: m.vx >= 0.49)
     assert reached is not None, "the reference never reached the commanded velocity"
     start = reached.time_boot_ms - 2000
     gcs.wait("LOCAL_POSITION_NED", 60, lambda m: m.time_boot_ms > start + 6000)
@@ -244,11 +247,7 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     assert all(vx == pytest.approx(0.5, abs=0.01) for vx in target_speeds), target_speeds
     # ... and the vehicle keeps up with it: the lag stays, rippling with the loop (+-0.15 m/s at about 0.5 Hz).
     assert max(lags) <= 0.35 and max(lags) - min(lags) <= 0.12, seen
-    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-    tools.until(lambda: math.hypot(*tools.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
-    off.stop()
-    tools.action.land()
-    tools.on_ground_disarmed()
+    tools.stop_and_land()
 
 
 def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_lag_behind(tools):
@@ -257,10 +256,7 @@ def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_l
     path's point at its time).  The vehicle moves at the path's speed a steady distance behind the path's point:
     0.22-0.29 m measured on a quiet host, the velocity set-point's lag (the test above), since the lag is its position law's
     (the realistic design's ADRC-GPC, which does not preview a ramp: README) and not the reference's."""
-    tools.on_ground_disarmed()
-    tools.action.arm()
-    tools.action.takeoff()
-    tools.until(lambda: tools.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+    tools.take_off()
     (n0, e0, d0), _ = tools.ned()
     off, gcs = tools.offboard, tools.gcs
     off.set_position_velocity_ned(PositionNedYaw(n0, e0, d0, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
@@ -287,11 +283,7 @@ def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_l
     # Steady: the median error is the lag; a loaded host delays some set-points (each holds until the next, 0.5
     # m/s x its age), which spreads the rest (0.19-0.32 m seen under a full test run), never past 0.45 m.
     assert min(behind) > 0.1 and 0.1 <= statistics.median(errors) <= 0.3 and max(errors) <= 0.45, seen
-    off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-    tools.until(lambda: math.hypot(*tools.ned()[1][:2]) < 0.1, 20, "the vehicle stopped")
-    off.stop()
-    tools.action.land()
-    tools.on_ground_disarmed()
+    tools.stop_and_land()
 
 
 def test_qgc_style_sequence(tools):
