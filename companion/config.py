@@ -44,6 +44,10 @@ __all__ = ["load_yaml", "load_mapping", "load_file", "load_overrides", "shipped_
 
 PARSES: Counter = Counter()   # resolved path -> times parsed in this process
 _TRACE = bool(os.environ.get("ADRC_SITL_TRACE_CONFIG"))
+# libyaml's parser where PyYAML was built with it (its wheels are), about ten times the pure-Python one's speed
+# (a run plan: 40 ms -> 4 ms, each process parses one); the same safe constructors build the same values.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_NESTED = "nested too deeply (no configuration needs more than a few levels)"
 
 
 def load_yaml(path: str | os.PathLike) -> Any:
@@ -67,15 +71,16 @@ def load_yaml(path: str | os.PathLike) -> Any:
     if _TRACE:
         print(f"config: parsed {p.resolve()}", file=sys.stderr, flush=True)
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         loc = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        if "nesting depth" in problem:         # libyaml's limit (the pure-Python parser recurses instead)
+            problem = _NESTED
         raise ConfigError(str(p), "", f"invalid YAML: {loc}{problem}") from None
     except RecursionError:
-        raise ConfigError(str(p), "", "invalid YAML: nested too deeply (no configuration needs more than a few "
-                                      "levels)") from None
+        raise ConfigError(str(p), "", f"invalid YAML: {_NESTED}") from None
 
 
 def load_mapping(path: str | os.PathLike) -> dict:

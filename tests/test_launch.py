@@ -51,13 +51,13 @@ def alive(pid: int) -> bool:
 class Launch:
     """``adrc-sitl launch`` as a child process; its children's PIDs are read from its stderr."""
 
-    def __init__(self, tmp_path, *args, gcs_port=None):
+    def __init__(self, tmp_path, *args, gcs_port=None, plots=False, env=None):
         self.out = tmp_path / "runs"
         self.gcs_port = gcs_port or free_port()
         argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--out", str(self.out),
-                "--gcs-url", f"udpout:127.0.0.1:{self.gcs_port}", *args]
+                "--gcs-url", f"udpout:127.0.0.1:{self.gcs_port}", *([] if plots else ["--no-plots"]), *args]
         self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  preexec_fn=default_sigint)    # Ctrl-C reaches it however the suite was started
+                                  env=None if env is None else dict(os.environ, **env), preexec_fn=default_sigint)    # Ctrl-C reaches it however the suite was started
         self.err: list[str] = []
         self.pids: dict[str, int] = {}
         self.flying = threading.Event()
@@ -144,9 +144,10 @@ def long_mission(tmp_path, profile="paper", seconds=300.0) -> pathlib.Path:
 
 # --------------------------------------------------------------------------- the paper's experiments
 
-@pytest.mark.parametrize("controller", ["adrc", "pid"])
-def test_setpoint_lockstep_equals_in_process_other_laws(launch, controller):
-    r = launch("--mission", "setpoint", "--controller", controller, "--no-plots")
+@pytest.mark.parametrize("controller, spawn", [("adrc", "fork"), ("pid", "exec")])
+def test_setpoint_lockstep_equals_in_process_other_laws(launch, controller, spawn):
+    """Either way of starting the children (forked from launch, the default; or each a fresh interpreter)."""
+    r = launch("--mission", "setpoint", "--controller", controller, env={"ADRC_SITL_SPAWN": spawn})
     assert r.wait() == 0, r.stderr()
     s = r.summary()
     ref = run_experiment(load_experiment("setpoint"), controller).iae
@@ -156,7 +157,7 @@ def test_setpoint_lockstep_equals_in_process_other_laws(launch, controller):
 
 
 def test_setpoint_lockstep_equals_in_process_and_run_folder(launch):
-    r = launch("--mission", "setpoint")
+    r = launch("--mission", "setpoint", plots=True)
     assert r.wait() == 0, r.stderr()
     s = r.summary()
     assert s["mission"] == "setpoint" and s["completed"] is True and s["exit_code"] == 0

@@ -31,9 +31,11 @@ def _launch(tmp_path, name, attack=None):
 
 
 def _companion_port(launch_pid: int) -> int:
-    """The companion's UDP port (its only socket)."""
+    """The companion's UDP port (its only socket); the child named adrc-companion (forked), or running
+    companion.offboard (ADRC_SITL_SPAWN=exec)."""
     for pid in child_pids(launch_pid):
-        if b"companion.offboard" in open(f"/proc/{pid}/cmdline", "rb").read():
+        if (open(f"/proc/{pid}/comm").read().strip() == "adrc-companion"
+                or b"companion.offboard" in open(f"/proc/{pid}/cmdline", "rb").read()):
             return udp_ports(pid)[0]
     raise LookupError("no companion child")
 

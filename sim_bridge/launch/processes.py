@@ -19,6 +19,7 @@ an explicit ``--timeout`` (:func:`takeover_mode`, :func:`takeover_text`).
 """
 from __future__ import annotations
 
+import gc
 import ipaddress
 import json
 import os
@@ -29,12 +30,15 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 
 from companion.cli import PARENT_ENV
 from companion.keygen import write_key
+from companion.offboard import cli as companion_cli
 from companion.offboard.phases import EXIT_TAKEN_OVER
 from mavlink_defs.connection import free_udp_port, parse_url
+from sim_bridge import cli as vehicle_cli
 from sim_bridge.launch.plan import GCS_NONE
 from sim_bridge.server import GCS_LOCAL, GCS_REMOTE
 
@@ -45,6 +49,8 @@ __all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TI
 READY_TIMEOUT = 30.0
 EXIT_VEHICLE_DIED, EXIT_COMPANION_DIED, EXIT_TIMEOUT = 6, 7, 124
 # The status line launch writes as it starts each child (read by adrc-sitl test and the pytest plugin).
+PROCESS_NAME_PREFIX = "adrc-"      # a forked child's name for ps / pgrep: adrc-vehicle, adrc-companion
+SPAWN_ENV = "ADRC_SITL_SPAWN"   # "exec": each child a fresh interpreter (default: forked, ForkedChild)
 PID_EVENT = re.compile(r"launch: (vehicle|companion) pid (\d+)")
 GCS_LISTEN = "udpin:127.0.0.1:0"     # --gcs-url none: a free loopback port; nothing sent until a peer writes
 
@@ -70,18 +76,152 @@ class RunFiles:
         return dict(self.__dict__)
 
 
-class ChildProcess:
-    """A child process whose stdout/stderr are pumped by threads into a log (and callbacks)."""
+def _set_mask(sigs) -> None:
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_SETMASK, sigs)
 
-    def __init__(self, name: str, argv: list[str], log_path: pathlib.Path, on_stdout=None, on_stderr=None):
+
+class ForkedChild:
+    """A child forked from this process that runs a command's ``main(argv)`` with the interface of
+    :class:`subprocess.Popen` that :class:`ChildProcess` uses (``pid``, ``poll``, ``wait``, ``send_signal``,
+    ``kill``, ``returncode``, text ``stdout`` / ``stderr``).
+
+    It is what ``Popen([sys.executable, "-m", module, *argv], start_new_session=True, stdin=DEVNULL)`` would
+    run, without starting an interpreter and importing every module again (most of a child's start-up): the
+    child gets a session of its own, /dev/null on stdin, pipes on stdout and stderr, every other descriptor
+    closed (as ``close_fds``), the default signal dispositions and mask, and ``env`` added to its
+    environment; it ends by ``os._exit`` with main's exit code, so nothing of this process's stack, threads or
+    exit handlers runs in it."""
+
+    def __init__(self, main, argv: list[str], env: dict, name: str = ""):
+        out_r, out_w = os.pipe()
+        err_r, err_w = os.pipe()
+        with warnings.catch_warnings():
+            # Python 3.12 warns of fork() beside other threads: the child runs none of them and touches none
+            # of their locks (its streams are new, see _child).
+            warnings.simplefilter("ignore", DeprecationWarning)
+            gc.freeze()         # this process's objects: the child's collector never scans (or copies) them
+            pid = -1
+            try:
+                pid = os.fork()
+            finally:
+                if pid != 0:
+                    gc.unfreeze()
+        if pid == 0:                                    # pragma: no cover (the child; its exit code is tested)
+            self._child(main, argv, env, out_w, err_w, name)
+        os.close(out_w)
+        os.close(err_w)
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdout = open(out_r, "r", buffering=1, encoding="utf-8", errors="replace")
+        self.stderr = open(err_r, "r", buffering=1, encoding="utf-8", errors="replace")
+
+    @staticmethod
+    def _child(main, argv, env, out_w, err_w, name):
+        code = 1
+        try:
+            os.setsid()
+            _set_comm(name)
+            devnull = os.open(os.devnull, os.O_RDONLY)
+            os.dup2(devnull, 0)
+            os.dup2(out_w, 1)
+            os.dup2(err_w, 2)
+            os.closerange(3, _max_fd())
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGHUP):
+                signal.signal(sig, signal.SIG_DFL)
+            _set_mask([])
+            sys.stdin = open(0, "r", closefd=False)
+            sys.stdout = open(1, "w", buffering=1, encoding="utf-8", closefd=False)
+            sys.stderr = open(2, "w", buffering=1, encoding="utf-8", errors="backslashreplace", closefd=False)
+            os.environ.update(env)
+            code = main(argv)
+        except SystemExit as exc:
+            if exc.code is None or isinstance(exc.code, int):
+                code = exc.code or 0
+            else:
+                print(exc.code, file=sys.stderr)
+                code = 1
+        except BaseException:
+            import traceback
+            traceback.print_exc()
+            code = 1
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code if isinstance(code, int) else 1)
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:       # reaped elsewhere: as Popen, taken as ended
+                self.returncode = 0
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+            time.sleep(0.005)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+def _set_comm(name: str) -> None:
+    """The name ps, top and pgrep show for the process (Linux ``prctl(PR_SET_NAME)``, 15 bytes), e.g.
+    ``adrc-companion``; its command line stays launch's."""
+    if name and sys.platform.startswith("linux"):
+        import ctypes
+        try:
+            ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)      # PR_SET_NAME = 15
+        except (OSError, AttributeError):
+            pass
+
+
+def _max_fd() -> int:
+    try:
+        return os.sysconf("SC_OPEN_MAX")
+    except (AttributeError, ValueError, OSError):
+        return 4096
+
+
+def _forks() -> bool:
+    """Children are forked where the platform can (POSIX), unless ``ADRC_SITL_SPAWN=exec`` asks for a fresh
+    interpreter each (the command lines of the summary, run as they are)."""
+    return hasattr(os, "fork") and os.environ.get(SPAWN_ENV, "fork") != "exec"
+
+
+class ChildProcess:
+    """A child process whose stdout/stderr are pumped by threads into a log (and callbacks).  With ``main``
+    (the command's entry, called with ``argv``'s arguments after ``-m module``) it is forked from this process
+    (:class:`ForkedChild`), else ``argv`` is run."""
+
+    def __init__(self, name: str, argv: list[str], log_path: pathlib.Path, on_stdout=None, on_stderr=None,
+                 main=None):
         self.name = name
         self.argv = argv
         self.log = open(log_path, "w", buffering=1)
         self.lock = threading.Lock()
         # The child ends with launch even if launch is killed (companion.cli.die_with_parent).
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_ENV: str(os.getpid())})
-        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                  env=env, start_new_session=True, text=True, bufsize=1)
+        extra = {"PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
+        if main is not None and _forks():
+            self.p = ForkedChild(main, argv[3:], extra, name=f"{PROCESS_NAME_PREFIX}{name}")
+        else:
+            self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      stdin=subprocess.DEVNULL, env=dict(os.environ, **extra),
+                                      start_new_session=True, text=True, bufsize=1)
         self.pid = self.p.pid
         self.threads = [threading.Thread(target=self._pump, args=(self.p.stdout, on_stdout, "out"), daemon=True),
                         threading.Thread(target=self._pump, args=(self.p.stderr, on_stderr, "err"), daemon=True)]
@@ -98,6 +238,7 @@ class ChildProcess:
                     callback(line.rstrip("\n"))
                 except Exception:
                     pass
+        stream.close()
 
     def poll(self):
         return self.p.poll()
@@ -355,14 +496,14 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
     previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
         vehicle = ChildProcess("vehicle", out.vehicle_argv, run_dir / files.vehicle_log, on_vehicle_out,
-                               on_vehicle_err)
+                               on_vehicle_err, main=vehicle_cli.main)
         out.vehicle_pid = vehicle.pid
         status.event(f"launch: vehicle pid {vehicle.pid} ({plan.profile}, "
                      f"{'real time' if plan.realtime else 'lockstep'}), {gcs_text(plan.gcs_url, plan.instance)}")
         # Both start at once (each spends most of its start importing): the companion waits for the vehicle's
         # first message on its port, whichever is ready first.
         companion = ChildProcess("companion", out.companion_argv, run_dir / files.companion_log,
-                                 on_companion_out, status.event)
+                                 on_companion_out, status.event, main=companion_cli.main)
         out.companion_pid = companion.pid
         status.event(f"launch: companion pid {companion.pid}")
         ready_deadline = time.monotonic() + min(READY_TIMEOUT, plan.timeout)
