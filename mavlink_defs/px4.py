@@ -13,7 +13,12 @@ from pymavlink.dialects.v20 import common as _mavlink
 __all__ = ["MainMode", "AutoSubMode", "PosctlSubMode", "custom_mode", "decode_custom_mode", "mode_name",
            "mode_from_name", "base_mode_for", "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MODE_NAMES",
            "BASE_MODE_CUSTOM", "BASE_MODE_ARMED", "FORCE_MAGIC", "TYPE_MASK_ATTITUDE",
-           "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET"]
+           "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", "OFFBOARD_LOCAL", "OFFBOARD_REMOTE", "GCS_LOCAL",
+           "GCS_REMOTE"]
+
+# PX4 SITL's UDP ports for instance N (its ``px4-rc.mavlink``): the onboard (offboard API) link from local port
+# 14580+N to 14540+N, the ground-station link from local port 18570+N to 14550.
+OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 
 MAV_TYPE_QUADROTOR = _mavlink.MAV_TYPE_QUADROTOR
 MAV_AUTOPILOT_PX4 = _mavlink.MAV_AUTOPILOT_PX4

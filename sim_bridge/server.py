@@ -53,16 +53,16 @@ from mavlink_defs import dialect
 from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint, SpinPolicy, size_receive_buffer
 from mavlink_defs.gate import InboundGate
 from mavlink_defs.signing import READ_ONLY, SignatureCheck, enable_signing
-from mavlink_defs.px4 import decode_custom_mode
+from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE, OFFBOARD_LOCAL, OFFBOARD_REMOTE, decode_custom_mode
 from mavlink_defs.tlog import TlogWriter
 from sim_bridge import telemetry
 from sim_bridge.params import decode_value, encode_value
+from sim_bridge.truth import TRUTH_COLUMNS
 from sim_bridge.vehicle import Vehicle, thrust_body_z
 from sim_bridge.vehicle.offboard import check_attitude_target, check_position_target
 
 __all__ = ["LinkError", "Link", "VehicleServer", "default_endpoints"]
 
-OFFBOARD_LOCAL, OFFBOARD_REMOTE, GCS_LOCAL, GCS_REMOTE = 14580, 14540, 18570, 14550
 _UDP_MAX = 65535
 _DATAGRAM_MAX = 1200   # flush queued frames before a datagram outgrows a typical path MTU
 RESEND_AFTER = 0.005           # s of wall clock before a lockstep vehicle sends the same ODOMETRY again
@@ -211,9 +211,6 @@ def _interval(hz: float) -> int:
     return 0 if hz <= 0 else int(round(1e6 / hz))
 
 
-# Ground truth (``--truth-csv``): simulation time, the true paper-frame pose and the drag force the air puts on
-# the vehicle (N, paper frame; Vehicle.drag_force), one row per armed period.
-TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi", "drag_x", "drag_y", "drag_z")
 
 
 class VehicleServer:

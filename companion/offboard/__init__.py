@@ -17,14 +17,21 @@ else), 5 refused by the vehicle, 130/143 interrupted / terminated.
 """
 from __future__ import annotations
 
-from companion.metrics import error_metrics
-from companion.offboard.client import (COMPANION_COMPID, COMPANION_SYSID, TYPE_MASK_ATTITUDE, ClientOptions,
-                                       OffboardClient)
-from companion.offboard.phases import (EXIT_CODES, EXIT_FAILED, EXIT_FEEDBACK_LOST, EXIT_INTERRUPTED, EXIT_OK,
-                                       EXIT_REFUSED, EXIT_TAKEN_OVER, EXIT_TERMINATED, EXIT_USAGE)
-from companion.offboard.record import ROW_NAMES, FlightCsv, FlightResult, flight_metrics, read_flight_csv
-from companion.offboard.step import (ControlStep, Setpoint, StepResult, VehicleState, attitude_setpoint,
-                                     decode_odometry)
+import importlib
+
+# Each name and the module that defines it, loaded when first asked for (PEP 562): importing one module of the
+# package (the phases' exit codes, say) does not load the client and its link.
+_WHERE = {
+    "error_metrics": "companion.metrics",
+    **dict.fromkeys(("COMPANION_COMPID", "COMPANION_SYSID", "TYPE_MASK_ATTITUDE", "ClientOptions", "OffboardClient"),
+                    "companion.offboard.client"),
+    **dict.fromkeys(("EXIT_CODES", "EXIT_FAILED", "EXIT_FEEDBACK_LOST", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_REFUSED",
+                     "EXIT_TAKEN_OVER", "EXIT_TERMINATED", "EXIT_USAGE"), "companion.offboard.phases"),
+    **dict.fromkeys(("ROW_NAMES", "FlightCsv", "FlightResult", "flight_metrics", "read_flight_csv"),
+                    "companion.offboard.record"),
+    **dict.fromkeys(("ControlStep", "Setpoint", "StepResult", "VehicleState", "attitude_setpoint", "decode_odometry"),
+                    "companion.offboard.step"),
+}
 
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
@@ -33,3 +40,16 @@ __all__ = [
     "FlightCsv", "read_flight_csv", "ClientOptions", "FlightResult", "OffboardClient",
     "COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE",
 ]
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -20,6 +20,7 @@ an explicit ``--timeout`` (:func:`takeover_mode`, :func:`takeover_text`).
 from __future__ import annotations
 
 import gc
+import importlib
 import ipaddress
 import json
 import os
@@ -35,12 +36,10 @@ from dataclasses import dataclass, field
 
 from companion.cli import PARENT_ENV
 from companion.keygen import write_key
-from companion.offboard import cli as companion_cli
 from companion.offboard.phases import EXIT_TAKEN_OVER
 from mavlink_defs.connection import free_udp_port, parse_url
-from sim_bridge import cli as vehicle_cli
+from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE
 from sim_bridge.launch.plan import GCS_NONE
-from sim_bridge.server import GCS_LOCAL, GCS_REMOTE
 
 __all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT", "PID_EVENT",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "gcs_vehicle_args", "gcs_text",
@@ -438,6 +437,14 @@ def _keep_vehicle(vehicle: ChildProcess, mode: str, deadline: float | None, time
     return {"mode": mode, "seconds": kept, "ended_by": ended_by}
 
 
+def _main_of(module: str):
+    """The command's ``main``, imported in the forked child: what only one side runs loads there, in both
+    children at once, not in launch before them."""
+    def main(argv):
+        return importlib.import_module(module).main(argv)
+    return main
+
+
 def _module(name: str) -> list[str]:
     """Run one subcommand's module directly (the same arguments and exit codes as ``adrc-sitl <command>``)."""
     return [sys.executable, "-m", name]
@@ -496,14 +503,14 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
     previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
         vehicle = ChildProcess("vehicle", out.vehicle_argv, run_dir / files.vehicle_log, on_vehicle_out,
-                               on_vehicle_err, main=vehicle_cli.main)
+                               on_vehicle_err, main=_main_of("sim_bridge.cli"))
         out.vehicle_pid = vehicle.pid
         status.event(f"launch: vehicle pid {vehicle.pid} ({plan.profile}, "
                      f"{'real time' if plan.realtime else 'lockstep'}), {gcs_text(plan.gcs_url, plan.instance)}")
         # Both start at once (each spends most of its start importing): the companion waits for the vehicle's
         # first message on its port, whichever is ready first.
         companion = ChildProcess("companion", out.companion_argv, run_dir / files.companion_log,
-                                 on_companion_out, status.event, main=companion_cli.main)
+                                 on_companion_out, status.event, main=_main_of("companion.offboard.cli"))
         out.companion_pid = companion.pid
         status.event(f"launch: companion pid {companion.pid}")
         ready_deadline = time.monotonic() + min(READY_TIMEOUT, plan.timeout)

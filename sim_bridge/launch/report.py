@@ -27,7 +27,7 @@ from sim_bridge.launch.processes import (
     RunFiles,
 )
 from sim_bridge.paper import PAPER_IAE
-from sim_bridge.server import TRUTH_COLUMNS
+from sim_bridge.truth import TRUTH_COLUMNS
 
 __all__ = [
     "LAUNCH_EXIT_CODES",
