@@ -246,8 +246,10 @@ class QuadrotorDynamics:
         # U_true = M_true M_nom^-1 U_cmd when the voltages are not clipped.
         self._M_nom_inv = portable.inv(allocation_matrix(nominal))
         self._M_true = allocation_matrix(self.true)
-        self._rows_nom_inv = self._M_nom_inv.tolist()       # the same matrices as rows, for portable.matvec_rows
+        # The same matrices as rows, for portable.matvec_rows (and eq. (2) itself, the voltages back to U).
+        self._rows_nom_inv = self._M_nom_inv.tolist()
         self._rows_true = self._M_true.tolist()
+        self._rows_nom = allocation_matrix(nominal).tolist()
         self._identity_map = perturbation.is_zero and voltage_limits is None
         p = self.true
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
@@ -273,32 +275,37 @@ class QuadrotorDynamics:
             self._V = None
             return tuple(U)
         if self.voltage_limits is not None:
-            V = self._mix_with_priority(U).tolist()
+            V = self._mix_with_priority(U)
         else:
             V = portable.matvec_rows(self._rows_nom_inv, U)
         self._V = V
         return tuple(portable.matvec_rows(self._rows_true, V))
 
-    def _mix_with_priority(self, U) -> np.ndarray:
+    def _mix_with_priority(self, U) -> list[float]:
         """Rotor voltages within the limits, giving up yaw first, then thrust, then roll/pitch.
 
         As a multicopter mixer does: roll and pitch are kept (scaled down only
         if their spread alone exceeds the voltage range), the collective is
         shifted to make room for them, and yaw gets what headroom is left.
+        Plain Python on the four rotors (each operation correctly rounded, as numpy's element-wise ones).
         """
         lo, hi = self.voltage_limits
-        Minv = self._M_nom_inv
-        base = Minv[:, 0] * U[0]
-        rp = Minv[:, 1] * U[1] + Minv[:, 2] * U[2]
-        yaw = Minv[:, 3] * U[3]
-        spread = float(rp.max() - rp.min())
+        u0, u1, u2, u3 = U
+        rows = self._rows_nom_inv
+        base = [r[0] * u0 for r in rows]
+        rp = [r[1] * u1 + r[2] * u2 for r in rows]
+        yaw = [r[3] * u3 for r in rows]
+        spread = max(rp) - min(rp)
         if spread > hi - lo:
-            rp = rp * ((hi - lo) / spread)
-        V = base + rp
-        if V.max() > hi:
-            V = V - (V.max() - hi)
-        if V.min() < lo:
-            V = V + (lo - V.min())
+            scale = (hi - lo) / spread
+            rp = [v * scale for v in rp]
+        V = [b + v for b, v in zip(base, rp)]
+        top = max(V)
+        if top > hi:
+            V = [v - (top - hi) for v in V]
+        bottom = min(V)
+        if bottom < lo:
+            V = [v + (lo - bottom) for v in V]
         # Largest share s of the yaw demand that keeps every rotor in range.
         s = 1.0
         for v, dy in zip(V, yaw):
@@ -306,7 +313,8 @@ class QuadrotorDynamics:
                 s = min(s, (hi - v) / dy)
             elif dy < 0 and v + dy < lo:
                 s = min(s, (lo - v) / dy)
-        return np.clip(V + max(s, 0.0) * yaw, lo, hi)
+        s = max(s, 0.0)
+        return [min(max(v + s * dy, lo), hi) for v, dy in zip(V, yaw)]
 
     @property
     def voltages(self) -> tuple[float, float, float, float]:
@@ -317,7 +325,7 @@ class QuadrotorDynamics:
 
     def nominal_inputs_from_voltages(self) -> tuple[float, float, float, float]:
         """The commanded-frame U that the (possibly clipped) voltages correspond to, for ESO feedback."""
-        return tuple(float(u) for u in portable.matvec(allocation_matrix(self.nominal), np.asarray(self.voltages)))
+        return tuple(portable.matvec_rows(self._rows_nom, self.voltages))
 
     def advance(self, U, duration: float) -> None:
         """Hold U for ``duration`` seconds (a whole number of physics steps)."""
