@@ -16,6 +16,7 @@ what is allowed), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import sys
 
@@ -54,10 +55,16 @@ def positive(value, flag: str):
 
 def commands() -> dict[str, str]:
     """Subcommand name -> module, from the installed entry points (and the companion's own)."""
+    return dict(_registered())
+
+
+@functools.lru_cache(maxsize=1)
+def _registered() -> tuple:
+    """The scan of the installed distributions' entry points, once per process."""
     from importlib.metadata import entry_points
     found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group=GROUP)}
     found.update(OWN)
-    return dict(sorted(found.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
+    return tuple(sorted(found.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
 
 
 def _summary(module) -> str:

@@ -4,7 +4,8 @@
 [--realtime] [--json] [--instance N] [--gcs-url URL|none] [--after-takeover wait|stop]``
 resolves its inputs once into a run plan (:mod:`sim_bridge.launch.plan`),
 runs ``adrc-sitl vehicle`` and ``adrc-sitl companion`` as two OS processes linked by MAVLink 2
-over UDP on 127.0.0.1, both reading that plan (:mod:`sim_bridge.launch.processes`), streams a
+over UDP on 127.0.0.1 (forked from launch, or fresh interpreters with ``ADRC_SITL_SPAWN=exec``),
+both reading that plan (:mod:`sim_bridge.launch.processes`), streams a
 one-line live status, prints the results table (IAE of eq. (49) per axis beside the paper's
 Tables 2-4 where the mission is one of its experiments, peak error, time in offboard) and
 writes ``runs/<timestamp>-<mission>/`` (:mod:`sim_bridge.launch.report`): ``plan.yaml``,

@@ -1,7 +1,9 @@
 """The two processes of a launch: start them, pump their output, watch them, end them by PID.
 
 The vehicle (``python -m sim_bridge.cli``) and the companion (``python -m
-companion.offboard``) each read the run plan (``--plan``); the vehicle sends
+companion.offboard``), forked from launch with those command lines' arguments
+(:class:`ForkedChild`; ``ADRC_SITL_SPAWN=exec``: run as they are), each read
+the run plan (``--plan``); the vehicle sends
 the offboard link to a free UDP port on 127.0.0.1 where the companion
 listens.  Teardown always completes: signals are held until both children
 have ended (SIGTERM, then SIGKILL after a grace period).
