@@ -8,7 +8,9 @@ import os
 
 WORKERS = 2
 # The longest files first (their test time in a full run, longest first), so that the two workers do not end
-# with one of them idle while the other runs a long file begun late (files go to the workers in this order).
+# with one of them idle while the other runs a long file begun late: files go to the workers in this order
+# (``--no-loadscope-reorder`` in pyproject.toml; by default xdist orders files by their number of tests, which
+# put the few long tests of these files last).
 LONGEST_FIRST = ("test_missiontest.py", "test_x500.py", "test_airframes.py", "test_montecarlo.py",
                  "test_launch.py", "test_px4_tools.py", "test_readme_differences.py", "test_machine_independence.py",
                  "test_identify.py", "test_fuzz.py", "test_netem.py", "test_experiments.py", "test_companion_stall.py",

@@ -323,7 +323,7 @@ def test_realtime_launch(launch, tmp_path):
 
 # --------------------------------------------------------------------------- bad input
 
-def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
+def test_launch_bad_input_one_line_no_folder(tmp_path, capsys, monkeypatch):
     out = tmp_path / "runs"
     bad = tmp_path / "bad.yaml"
     bad.write_text("segments: [{type: hold, duration: -2}]\n")
@@ -349,6 +349,11 @@ def test_launch_bad_input_one_line_no_folder(tmp_path, capsys):
         assert code == 2, (args, err)
         lines = [l for l in err.splitlines() if l.strip()]
         assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, (args, err)
+    monkeypatch.setenv("ADRC_SITL_SPAWN", "spoon")
+    code = cli.main(["launch", "--out", str(out), "--mission", "setpoint"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err == "adrc-sitl launch: error: ADRC_SITL_SPAWN='spoon': allowed fork, exec", err
+    monkeypatch.delenv("ADRC_SITL_SPAWN")
     assert not out.exists()
     code = cli.main(["launch", "--mission", "setpoint", "--out", "/proc/no-runs-here"])
     err = capsys.readouterr().err.strip()

@@ -146,7 +146,7 @@ def _one_line(capsys, code, *words):
         assert w in lines[0], lines[0]
 
 
-def test_bad_input_is_one_line_exit_2_and_flies_nothing(tmp_path, capsys):
+def test_bad_input_is_one_line_exit_2_and_flies_nothing(tmp_path, capsys, monkeypatch):
     runs = tmp_path / "runs"
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -161,6 +161,8 @@ def test_bad_input_is_one_line_exit_2_and_flies_nothing(tmp_path, capsys):
              ([str(MISSIONS / "setpoint.yaml"), "--junit", str(tmp_path / "no" / "dir" / "r.xml")], "--junit")]
     for argv, word in cases:
         _one_line(capsys, cli.main(["test", *argv, "--out", str(runs)]), word)
+    monkeypatch.setenv("ADRC_SITL_SPAWN", "spoon")
+    _one_line(capsys, cli.main(["test", str(MISSIONS / "setpoint.yaml"), "--out", str(runs)]), "ADRC_SITL_SPAWN")
     assert not runs.exists()                  # nothing flown: every case's inputs are checked first
 
 

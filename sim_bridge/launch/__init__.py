@@ -45,7 +45,7 @@ from companion.runfolder import atomic_write_text, dumps, make_run_dir, write_js
 from sim_bridge.config import PROFILES
 from sim_bridge.launch.plan import AFTER_TAKEOVER, RunPlan, plan_from_args
 from sim_bridge.launch.processes import (EXIT_COMPANION_DIED, EXIT_TIMEOUT, EXIT_VEHICLE_DIED, LiveStatus, RunFiles,
-                                         fly)
+                                         fly, spawn_mode)
 from sim_bridge.launch.report import LAUNCH_EXIT_CODES, format_table, plots, summarize
 
 __all__ = ["add_arguments", "run", "launch", "plan_from_args", "RunPlan", "format_table", "LAUNCH_EXIT_CODES",
@@ -124,6 +124,7 @@ def run(args) -> int:
     # Every input validated before anything is started or written.  A person at a terminal (stdin and stderr)
     # sees the line after a take-over and can end the wait; anything else (a script, CI, a pipe) never waits.
     plan = plan_from_args(args, interactive=all(f is not None and f.isatty() for f in (sys.stdin, sys.stderr)))
+    spawn_mode()                        # ADRC_SITL_SPAWN checked before anything is written
     run_dir = make_run_dir(plan.out, plan.mission.name)
     summary = launch(plan, run_dir)
     print(dumps(summary, indent=2) if plan.json else format_table(summary))

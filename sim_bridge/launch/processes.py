@@ -36,14 +36,14 @@ import time
 import warnings
 from dataclasses import dataclass, field
 
-from companion.cli import PARENT_ENV
+from companion.cli import PARENT_ENV, UsageError
 from companion.keygen import write_key
 from companion.offboard.phases import EXIT_TAKEN_OVER
 from mavlink_defs.connection import free_udp_port, parse_url
 from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE
 from sim_bridge.launch.plan import GCS_NONE
 
-__all__ = ["ChildProcess", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT", "PID_EVENT",
+__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT", "PID_EVENT",
            "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "gcs_vehicle_args", "gcs_text",
            "start_failure_text", "takeover_mode", "takeover_text"]
 
@@ -51,7 +51,7 @@ READY_TIMEOUT = 30.0
 EXIT_VEHICLE_DIED, EXIT_COMPANION_DIED, EXIT_TIMEOUT = 6, 7, 124
 # The status line launch writes as it starts each child (read by adrc-sitl test and the pytest plugin).
 PROCESS_NAME_PREFIX = "adrc-"      # a forked child's name for ps / pgrep: adrc-vehicle, adrc-companion
-SPAWN_ENV = "ADRC_SITL_SPAWN"   # "exec": each child a fresh interpreter (default: forked, ForkedChild)
+SPAWN_ENV = "ADRC_SITL_SPAWN"   # "exec": each child a fresh interpreter; "fork": forked (ForkedChild, Linux's default)
 PID_EVENT = re.compile(r"launch: (vehicle|companion) pid (\d+)")
 GCS_LISTEN = "udpin:127.0.0.1:0"     # --gcs-url none: a free loopback port; nothing sent until a peer writes
 
@@ -198,10 +198,18 @@ def _max_fd() -> int:
         return 4096
 
 
-def _forks() -> bool:
-    """Children are forked where the platform can (POSIX), unless ``ADRC_SITL_SPAWN=exec`` asks for a fresh
-    interpreter each (the command lines of the summary, run as they are)."""
-    return hasattr(os, "fork") and os.environ.get(SPAWN_ENV, "fork") != "exec"
+SPAWN_MODES = ("fork", "exec")
+
+
+def spawn_mode() -> str:
+    """How launch starts its children: ``fork`` (:class:`ForkedChild`; Linux's default) or ``exec`` (a fresh
+    interpreter each, on the command lines of the summary; the default elsewhere: on macOS a fork without exec
+    is unsafe once some system libraries are loaded, which is why Python's multiprocessing spawns there), from
+    ``ADRC_SITL_SPAWN``; another value is a UsageError."""
+    how = os.environ.get(SPAWN_ENV, "").strip().lower() or ("fork" if sys.platform.startswith("linux") else "exec")
+    if how not in SPAWN_MODES:
+        raise UsageError(f"{SPAWN_ENV}={os.environ[SPAWN_ENV]!r}: allowed {', '.join(SPAWN_MODES)}")
+    return "fork" if how == "fork" and hasattr(os, "fork") else "exec"
 
 
 class ChildProcess:
@@ -217,7 +225,7 @@ class ChildProcess:
         self.lock = threading.Lock()
         # The child ends with launch even if launch is killed (companion.cli.die_with_parent).
         extra = {"PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
-        if main is not None and _forks():
+        if main is not None and spawn_mode() == "fork":
             self.p = ForkedChild(main, argv[3:], extra, name=f"{PROCESS_NAME_PREFIX}{name}")
         else:
             self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
