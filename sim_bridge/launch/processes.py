@@ -82,6 +82,9 @@ def _set_mask(sigs) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, sigs)
 
 
+_FORK_LOCK = threading.Lock()
+
+
 class ForkedChild:
     """A child forked from this process that runs a command's ``main(argv)`` with the interface of
     :class:`subprocess.Popen` that :class:`ChildProcess` uses (``pid``, ``poll``, ``wait``, ``send_signal``,
@@ -97,7 +100,9 @@ class ForkedChild:
     def __init__(self, main, argv: list[str], env: dict, name: str = ""):
         out_r, out_w = os.pipe()
         err_r, err_w = os.pipe()
-        with warnings.catch_warnings():
+        # One fork at a time (adrc-sitl test starts cases from several threads): the warning filters and the
+        # collector's frozen set are this process's, not the thread's.
+        with _FORK_LOCK, warnings.catch_warnings():
             # Python 3.12 warns of fork() beside other threads: the child runs none of them and touches none
             # of their locks (its streams are new, see _child).
             warnings.simplefilter("ignore", DeprecationWarning)
