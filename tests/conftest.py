@@ -7,14 +7,6 @@ from __future__ import annotations
 import os
 
 WORKERS = 2
-# The longest files first (their test time in a full run, longest first), so that the two workers do not end
-# with one of them idle while the other runs a long file begun late: files go to the workers in this order
-# (``--no-loadscope-reorder`` in pyproject.toml; by default xdist orders files by their number of tests, which
-# put the few long tests of these files last).
-LONGEST_FIRST = ("test_missiontest.py", "test_x500.py", "test_airframes.py", "test_montecarlo.py",
-                 "test_launch.py", "test_px4_tools.py", "test_readme_differences.py", "test_machine_independence.py",
-                 "test_identify.py", "test_fuzz.py", "test_netem.py", "test_experiments.py", "test_companion_stall.py",
-                 "test_feedforward.py", "test_signing.py", "test_wire.py")
 
 
 def pytest_xdist_auto_num_workers(config):
@@ -23,13 +15,6 @@ def pytest_xdist_auto_num_workers(config):
     except AttributeError:          # not on Linux
         cpus = os.cpu_count() or 1
     return max(1, min(WORKERS, cpus))
-
-
-def pytest_collection_modifyitems(session, config, items):
-    """Files in :data:`LONGEST_FIRST`'s order, then the others as collected; tests keep their order in a file."""
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    order = {id(item): i for i, item in enumerate(items)}
-    items.sort(key=lambda item: (rank.get(item.path.name, len(rank)), order[id(item)]))
 
 
 def pytest_configure(config):

@@ -279,7 +279,8 @@ def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_l
             speeds.append(m.vx)
     seen = [round(e, 3) for e in errors]
     assert len(errors) >= 20, len(errors)
-    assert sum(speeds) / len(speeds) == pytest.approx(0.5, abs=0.05), speeds
+    # The median speed: after a set-point a starved host held, the vehicle catches up at 1.3-1.5 m/s for a while.
+    assert statistics.median(speeds) == pytest.approx(0.5, abs=0.05), speeds
     # Steady: the median error is the lag; a loaded host delays some set-points (each holds until the next, 0.5
     # m/s x its age), which spreads the rest (0.19-0.32 m seen under a full test run; once 0.78 m after a set-point
     # held about a second beside four busy processes on two cores), so nine in ten within 0.45 m.
