@@ -45,7 +45,7 @@ __all__ = ["load_yaml", "load_mapping", "load_file", "load_overrides", "shipped_
 PARSES: Counter = Counter()   # resolved path -> times parsed in this process
 _TRACE = bool(os.environ.get("ADRC_SITL_TRACE_CONFIG"))
 # libyaml's parser where PyYAML was built with it (its wheels are), about ten times the pure-Python one's speed
-# (a run plan: 40 ms -> 4 ms, each process parses one); the same safe constructors build the same values.
+# (a run plan: 14 ms -> 1.6 ms, each process parses one); the same safe constructors build the same values.
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _NESTED = "nested too deeply (no configuration needs more than a few levels)"
 

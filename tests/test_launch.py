@@ -56,8 +56,9 @@ class Launch:
         self.gcs_port = gcs_port or free_port()
         argv = [sys.executable, "-m", "companion.cli", "launch", "--json", "--out", str(self.out),
                 "--gcs-url", f"udpout:127.0.0.1:{self.gcs_port}", *([] if plots else ["--no-plots"]), *args]
+        # preexec_fn: Ctrl-C reaches it however the suite was started.
         self.p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env=None if env is None else dict(os.environ, **env), preexec_fn=default_sigint)    # Ctrl-C reaches it however the suite was started
+                                  env=None if env is None else dict(os.environ, **env), preexec_fn=default_sigint)
         self.err: list[str] = []
         self.pids: dict[str, int] = {}
         self.flying = threading.Event()

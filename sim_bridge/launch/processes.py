@@ -43,15 +43,15 @@ from mavlink_defs.connection import free_udp_port, parse_url
 from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE
 from sim_bridge.launch.plan import GCS_NONE
 
-__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly", "READY_TIMEOUT", "PID_EVENT",
-           "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT", "gcs_vehicle_args", "gcs_text",
-           "start_failure_text", "takeover_mode", "takeover_text"]
+__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly",
+           "READY_TIMEOUT", "PID_EVENT", "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT",
+           "gcs_vehicle_args", "gcs_text", "start_failure_text", "takeover_mode", "takeover_text"]
 
 READY_TIMEOUT = 30.0
 EXIT_VEHICLE_DIED, EXIT_COMPANION_DIED, EXIT_TIMEOUT = 6, 7, 124
-# The status line launch writes as it starts each child (read by adrc-sitl test and the pytest plugin).
 PROCESS_NAME_PREFIX = "adrc-"      # a forked child's name for ps / pgrep: adrc-vehicle, adrc-companion
-SPAWN_ENV = "ADRC_SITL_SPAWN"   # "exec": each child a fresh interpreter; "fork": forked (ForkedChild, Linux's default)
+SPAWN_ENV = "ADRC_SITL_SPAWN"      # how children start: fork (ForkedChild) or exec (spawn_mode)
+# The status line launch writes as it starts each child (read by adrc-sitl test and the pytest plugin).
 PID_EVENT = re.compile(r"launch: (vehicle|companion) pid (\d+)")
 GCS_LISTEN = "udpin:127.0.0.1:0"     # --gcs-url none: a free loopback port; nothing sent until a peer writes
 
@@ -140,7 +140,8 @@ class ForkedChild:
             sys.stdout = open(1, "w", buffering=1, encoding="utf-8", closefd=False)
             sys.stderr = open(2, "w", buffering=1, encoding="utf-8", errors="backslashreplace", closefd=False)
             os.environ.update(env)
-            code = main(argv)
+            rc = main(argv)
+            code = 0 if rc is None else rc          # as sys.exit(main()) would end
         except SystemExit as exc:
             if exc.code is None or isinstance(exc.code, int):
                 code = exc.code or 0
@@ -231,6 +232,7 @@ class ChildProcess:
         # The child ends with launch even if launch is killed (companion.cli.die_with_parent).
         extra = {"PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
         if main is not None and spawn_mode() == "fork":
+            # argv is [python, -m, module, *arguments] (_module): main gets the arguments.
             self.p = ForkedChild(main, argv[3:], extra, name=f"{PROCESS_NAME_PREFIX}{name}")
         else:
             self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
