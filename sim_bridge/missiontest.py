@@ -30,7 +30,7 @@ from companion.cli import UsageError
 from companion.control.params import CONTROLLER_KINDS
 from companion.runfolder import check_writable, dumps, make_run_dir, write_json
 from sim_bridge.config import PROFILES
-from sim_bridge.launch.processes import PID_EVENT, spawn_mode
+from sim_bridge.launch.processes import PID_EVENT, preload, spawn_mode
 
 __all__ = ["add_arguments", "run", "CaseResult", "mission_files", "case_plan", "case_failures", "case_passed", "junit_xml",
            "run_cases"]
@@ -248,7 +248,8 @@ def run(args) -> int:
     if args.junit:
         check_writable("--junit", args.junit)
     plans = [case_plan(f, args) for f in files]          # every case's inputs checked before the first flies
-    spawn_mode()
+    if spawn_mode() == "fork" and min(args.jobs, len(files)) > 1:
+        preload()                                       # the cases' threads fork: nothing half-imported then
     root = make_run_dir(pathlib.Path(args.out), "test")
     t0 = time.monotonic()
     show = not args.json

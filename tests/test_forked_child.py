@@ -18,7 +18,14 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="POSIX fork")
 
 def _ended(child: ForkedChild, timeout: float = 10.0) -> tuple[int, str, str]:
     code = child.wait(timeout)
-    return code, child.stdout.read(), child.stderr.read()
+    out, err = child.stdout.read(), child.stderr.read()
+    _close(child)
+    return code, out, err
+
+
+def _close(child: ForkedChild) -> None:
+    child.stdout.close()
+    child.stderr.close()
 
 
 def _report(argv):
@@ -88,3 +95,38 @@ def test_signals_end_it_as_a_process_and_wait_times_out_as_popen():
         if child.poll() is None:
             child.kill()
             child.wait(10)
+        _close(child)
+
+
+def _interruptible(argv):
+    """Sleeps until Ctrl-C; returns 130 when KeyboardInterrupt is caught (as the project's commands do), or lets
+    it through with ``argv == ["uncaught"]``."""
+    print("ready", flush=True)
+    try:
+        time.sleep(30)
+    except KeyboardInterrupt:
+        if argv == ["uncaught"]:
+            raise
+        return 130
+    return 0
+
+
+@pytest.mark.parametrize("how, code", [("caught", 130), ("uncaught", -signal.SIGINT)])
+def test_ctrl_c_is_a_keyboard_interrupt_as_in_a_fresh_interpreter(how, code):
+    """SIGINT raises KeyboardInterrupt in the child (Python's own handler, not the parent's nor SIG_DFL); one that
+    nobody catches ends the child by SIGINT, as an interpreter ends."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)           # the parent ignores it meanwhile
+    try:
+        child = ForkedChild(_interruptible, [how], {})
+        assert child.stdout.readline() == "ready\n"
+        child.send_signal(signal.SIGINT)
+        assert child.wait(10) == code
+        if how == "uncaught":
+            assert "KeyboardInterrupt" in child.stderr.read()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if child.poll() is None:
+            child.kill()
+            child.wait(10)
+        _close(child)
+

@@ -38,7 +38,9 @@ def _launch(mission: str, realtime: bool, root: str) -> dict:
     import io
     from companion.runfolder import make_run_dir
     from sim_bridge.launch import launch, plan_from_args
+    from sim_bridge.launch.processes import spawn_mode
     plan = plan_from_args(_args(mission, root, realtime))
+    spawn_mode()                        # ADRC_SITL_SPAWN checked before a run folder is made
     run_dir = make_run_dir(plan.out, plan.mission.name)
     return launch(plan, run_dir, err=io.StringIO())
 

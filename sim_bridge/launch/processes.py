@@ -43,7 +43,7 @@ from mavlink_defs.connection import free_udp_port, parse_url
 from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE
 from sim_bridge.launch.plan import GCS_NONE
 
-__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly",
+__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "preload", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly",
            "READY_TIMEOUT", "PID_EVENT", "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT",
            "gcs_vehicle_args", "gcs_text", "start_failure_text", "takeover_mode", "takeover_text"]
 
@@ -82,7 +82,19 @@ def _set_mask(sigs) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, sigs)
 
 
+def _block(sigs) -> set:
+    """Block ``sigs`` in this thread; returns the mask before."""
+    if hasattr(signal, "pthread_sigmask"):
+        return signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    return set()
+
+
 _FORK_LOCK = threading.Lock()
+_FORK_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+# Python 3.12 warns of fork() beside other threads: the child runs none of them and touches none of their locks
+# (its streams are new, see ForkedChild._child), and what it imports launch has imported first (preload).
+warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks in the child",
+                        category=DeprecationWarning)
 
 
 class ForkedChild:
@@ -100,21 +112,24 @@ class ForkedChild:
     def __init__(self, main, argv: list[str], env: dict, name: str = ""):
         out_r, out_w = os.pipe()
         err_r, err_w = os.pipe()
-        # One fork at a time (adrc-sitl test starts cases from several threads): the warning filters and the
-        # collector's frozen set are this process's, not the thread's.
-        with _FORK_LOCK, warnings.catch_warnings():
-            # Python 3.12 warns of fork() beside other threads: the child runs none of them and touches none
-            # of their locks (its streams are new, see _child).
-            warnings.simplefilter("ignore", DeprecationWarning)
+        # One fork at a time (adrc-sitl test starts cases from several threads): the collector's frozen set is
+        # the process's, not the thread's.  The signals launch handles are blocked across the fork, so none can
+        # reach the child before it has its own dispositions (it would run launch's handlers, and its teardown).
+        with _FORK_LOCK:
+            held = _block(_FORK_SIGNALS)
             gc.freeze()         # this process's objects: the child's collector never scans (or copies) them
-            pid = -1
             try:
                 pid = os.fork()
-            finally:
-                if pid != 0:
-                    gc.unfreeze()
-        if pid == 0:                                    # pragma: no cover (the child; its exit code is tested)
-            self._child(main, argv, env, out_w, err_w, name)
+            except BaseException:
+                gc.unfreeze()
+                _set_mask(held)
+                for fd in (out_r, out_w, err_r, err_w):
+                    os.close(fd)
+                raise
+            if pid == 0:                                # pragma: no cover (the child; its exit code is tested)
+                self._child(main, argv, env, out_w, err_w, name)
+            gc.unfreeze()
+            _set_mask(held)
         os.close(out_w)
         os.close(err_w)
         self.pid = pid
@@ -133,7 +148,9 @@ class ForkedChild:
             os.dup2(out_w, 1)
             os.dup2(err_w, 2)
             os.closerange(3, _max_fd())
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGHUP):
+            # A fresh interpreter's dispositions: Ctrl-C raises KeyboardInterrupt, the others end the process.
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            for sig in (signal.SIGTERM, signal.SIGCHLD, signal.SIGHUP):
                 signal.signal(sig, signal.SIG_DFL)
             _set_mask([])
             sys.stdin = open(0, "r", closefd=False)
@@ -148,6 +165,15 @@ class ForkedChild:
             else:
                 print(exc.code, file=sys.stderr)
                 code = 1
+        except KeyboardInterrupt:
+            # As an interpreter ends on an uncaught Ctrl-C: the traceback, then killed by SIGINT itself.
+            import traceback
+            traceback.print_exc()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGINT)
+            code = 130
         except BaseException:
             import traceback
             traceback.print_exc()
@@ -452,6 +478,20 @@ def _keep_vehicle(vehicle: ChildProcess, mode: str, deadline: float | None, time
     else:
         status.event(f"launch: {ended_by} after {kept:.1f} s in the ground station's hands")
     return {"mode": mode, "seconds": kept, "ended_by": ended_by}
+
+
+# What a child imports as it starts, and what launch's report imports after a flight: imported before cases
+# run from several threads (adrc-sitl test), so that no fork happens while another thread is importing one of
+# them (a child would then wait for ever on that module's lock, held by a thread it does not have).
+PRELOAD = ("sim_bridge.cli", "sim_bridge.server", "sim_bridge.vehicle", "companion.offboard.cli",
+           "companion.offboard.client", "companion.design_cache", "companion.keygen", "companion.runfolder",
+           "companion.flightplan", "companion.airframe", "companion.mission", "ctypes", "traceback")
+
+
+def preload() -> None:
+    """Import :data:`PRELOAD` (see there)."""
+    for module in PRELOAD:
+        importlib.import_module(module)
 
 
 def _main_of(module: str):
