@@ -480,9 +480,10 @@ def _keep_vehicle(vehicle: ChildProcess, mode: str, deadline: float | None, time
     return {"mode": mode, "seconds": kept, "ended_by": ended_by}
 
 
-# What a child imports as it starts, and what launch's report imports after a flight: imported before cases
-# run from several threads (adrc-sitl test), so that no fork happens while another thread is importing one of
-# them (a child would then wait for ever on that module's lock, held by a thread it does not have).
+# What a child imports as it starts, and what launch's report imports after a flight: imported before a fork
+# from a process with other threads (adrc-sitl test's cases, a launch called from a test), so that no fork
+# happens while another thread is importing one of them (a child would then wait for ever on that module's
+# lock, held by a thread it does not have).  adrc-sitl test imports them before its threads start.
 PRELOAD = ("sim_bridge.cli", "sim_bridge.server", "sim_bridge.vehicle", "companion.offboard.cli",
            "companion.offboard.client", "companion.design_cache", "companion.keygen", "companion.runfolder",
            "companion.flightplan", "companion.airframe", "companion.mission", "ctypes", "traceback")
@@ -555,6 +556,8 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
             out.result_line = json.loads(line[7:])
 
     vehicle = companion = None
+    if threading.active_count() > 1 and spawn_mode() == "fork":
+        preload()           # other threads may be importing: what the children import is imported before
     deadline = time.monotonic() + plan.timeout
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
