@@ -101,8 +101,8 @@ def test_signals_end_it_as_a_process_and_wait_times_out_as_popen():
 def _interruptible(argv):
     """Sleeps until Ctrl-C; returns 130 when KeyboardInterrupt is caught (as the project's commands do), or lets
     it through with ``argv == ["uncaught"]``."""
-    print("ready", flush=True)
     try:
+        print("ready", flush=True)      # inside the try: the test's Ctrl-C may come as soon as this is out
         time.sleep(30)
     except KeyboardInterrupt:
         if argv == ["uncaught"]:
