@@ -244,12 +244,13 @@ class QuadrotorDynamics:
         self.voltage_limits = voltage_limits
         self.ground_z = ground_z
         # U_true = M_true M_nom^-1 U_cmd when the voltages are not clipped.
-        self._M_nom_inv = portable.inv(allocation_matrix(nominal))
+        M_nom = allocation_matrix(nominal)
+        self._M_nom_inv = portable.inv(M_nom)
         self._M_true = allocation_matrix(self.true)
         # The same matrices as rows, for portable.matvec_rows (and eq. (2) itself, the voltages back to U).
         self._rows_nom_inv = self._M_nom_inv.tolist()
         self._rows_true = self._M_true.tolist()
-        self._rows_nom = allocation_matrix(nominal).tolist()
+        self._rows_nom = M_nom.tolist()
         self._identity_map = perturbation.is_zero and voltage_limits is None
         p = self.true
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,

@@ -151,6 +151,7 @@ def test_setpoint_lockstep_equals_in_process_other_laws(launch, controller, spaw
     r = launch("--mission", "setpoint", "--controller", controller, env={"ADRC_SITL_SPAWN": spawn})
     assert r.wait() == 0, r.stderr()
     s = r.summary()
+    assert s["processes"]["vehicle"]["started"] == s["processes"]["companion"]["started"] == spawn
     ref = run_experiment(load_experiment("setpoint"), controller).iae
     for a in ("x", "y", "z", "psi"):
         assert abs(s["iae"][a] - ref[a]) <= 1e-3 * ref[a], (a, s["iae"][a], ref[a])

@@ -33,13 +33,7 @@ _WHERE = {
                     "companion.offboard.step"),
 }
 
-__all__ = [
-    "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_FEEDBACK_LOST", "EXIT_TAKEN_OVER", "EXIT_REFUSED",
-    "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_CODES", "VehicleState", "Setpoint", "StepResult",
-    "ControlStep", "decode_odometry", "attitude_setpoint", "flight_metrics", "error_metrics", "ROW_NAMES",
-    "FlightCsv", "read_flight_csv", "ClientOptions", "FlightResult", "OffboardClient",
-    "COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE",
-]
+__all__ = list(_WHERE)
 
 
 def __getattr__(name: str):

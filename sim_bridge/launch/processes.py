@@ -77,20 +77,7 @@ class RunFiles:
         return dict(self.__dict__)
 
 
-def _set_mask(sigs) -> None:
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_SETMASK, sigs)
-
-
-def _block(sigs) -> set:
-    """Block ``sigs`` in this thread; returns the mask before."""
-    if hasattr(signal, "pthread_sigmask"):
-        return signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    return set()
-
-
 _FORK_LOCK = threading.Lock()
-_FORK_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 # Python 3.12 warns of fork() beside other threads: the child runs none of them and touches none of their locks
 # (its streams are new, see ForkedChild._child), and what it imports launch has imported first (preload).
 warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks in the child",
@@ -105,9 +92,10 @@ class ForkedChild:
     It is what ``Popen([sys.executable, "-m", module, *argv], start_new_session=True, stdin=DEVNULL)`` would
     run, without starting an interpreter and importing every module again (most of a child's start-up): the
     child gets a session of its own, /dev/null on stdin, pipes on stdout and stderr, every other descriptor
-    closed (as ``close_fds``), the default signal dispositions and mask, and ``env`` added to its
-    environment; it ends by ``os._exit`` with main's exit code, so nothing of this process's stack, threads or
-    exit handlers runs in it."""
+    closed (as ``close_fds``), a fresh interpreter's signal dispositions (Ctrl-C raises KeyboardInterrupt) and
+    an empty mask, and ``env`` added to its environment; it ends by ``os._exit`` with main's exit code (killed
+    by SIGINT after an uncaught Ctrl-C, as an interpreter), so nothing of this process's stack, threads or exit
+    handlers runs in it.  POSIX only (:func:`spawn_mode` chooses it only where ``os.fork`` exists)."""
 
     def __init__(self, main, argv: list[str], env: dict, name: str = ""):
         out_r, out_w = os.pipe()
@@ -116,20 +104,19 @@ class ForkedChild:
         # the process's, not the thread's.  The signals launch handles are blocked across the fork, so none can
         # reach the child before it has its own dispositions (it would run launch's handlers, and its teardown).
         with _FORK_LOCK:
-            held = _block(_FORK_SIGNALS)
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
             gc.freeze()         # this process's objects: the child's collector never scans (or copies) them
             try:
                 pid = os.fork()
+                if pid == 0:                            # pragma: no cover (the child; its exit code is tested)
+                    self._child(main, argv, env, out_w, err_w, name)
             except BaseException:
-                gc.unfreeze()
-                _set_mask(held)
                 for fd in (out_r, out_w, err_r, err_w):
                     os.close(fd)
                 raise
-            if pid == 0:                                # pragma: no cover (the child; its exit code is tested)
-                self._child(main, argv, env, out_w, err_w, name)
-            gc.unfreeze()
-            _set_mask(held)
+            finally:
+                gc.unfreeze()
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(out_w)
         os.close(err_w)
         self.pid = pid
@@ -139,7 +126,7 @@ class ForkedChild:
 
     @staticmethod
     def _child(main, argv, env, out_w, err_w, name):
-        code = 1
+        code, interrupted = 1, False
         try:
             os.setsid()
             _set_comm(name)
@@ -152,7 +139,7 @@ class ForkedChild:
             signal.signal(signal.SIGINT, signal.default_int_handler)
             for sig in (signal.SIGTERM, signal.SIGCHLD, signal.SIGHUP):
                 signal.signal(sig, signal.SIG_DFL)
-            _set_mask([])
+            signal.pthread_sigmask(signal.SIG_SETMASK, ())
             sys.stdin = open(0, "r", closefd=False)
             sys.stdout = open(1, "w", buffering=1, encoding="utf-8", closefd=False)
             sys.stderr = open(2, "w", buffering=1, encoding="utf-8", errors="backslashreplace", closefd=False)
@@ -165,23 +152,17 @@ class ForkedChild:
             else:
                 print(exc.code, file=sys.stderr)
                 code = 1
-        except KeyboardInterrupt:
-            # As an interpreter ends on an uncaught Ctrl-C: the traceback, then killed by SIGINT itself.
+        except BaseException as exc:
             import traceback
             traceback.print_exc()
-            sys.stdout.flush()
-            sys.stderr.flush()
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            os.kill(os.getpid(), signal.SIGINT)
-            code = 130
-        except BaseException:
-            import traceback
-            traceback.print_exc()
-            code = 1
+            interrupted = isinstance(exc, KeyboardInterrupt)
         finally:
             try:
                 sys.stdout.flush()
                 sys.stderr.flush()
+                if interrupted:         # as an interpreter ends on an uncaught Ctrl-C: killed by SIGINT itself
+                    signal.signal(signal.SIGINT, signal.SIG_DFL)
+                    os.kill(os.getpid(), signal.SIGINT)
             finally:
                 os._exit(code if isinstance(code, int) else 1)
 
@@ -257,7 +238,8 @@ class ChildProcess:
         self.lock = threading.Lock()
         # The child ends with launch even if launch is killed (companion.cli.die_with_parent).
         extra = {"PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
-        if main is not None and spawn_mode() == "fork":
+        self.started = "fork" if main is not None and spawn_mode() == "fork" else "exec"
+        if self.started == "fork":
             # argv is [python, -m, module, *arguments] (_module): main gets the arguments.
             self.p = ForkedChild(main, argv[3:], extra, name=f"{PROCESS_NAME_PREFIX}{name}")
         else:
@@ -368,6 +350,7 @@ class Outcome:
     vehicle_pid: int | None = None
     companion_pid: int | None = None
     vehicle_ready: float | None = None
+    started: str | None = None         # how the children were started: fork | exec (spawn_mode)
     result_line: dict | None = None
     kept: dict | None = None          # after a take-over, the vehicle kept running: mode, seconds, what ended it
 
@@ -564,7 +547,7 @@ def fly(plan, run_dir: pathlib.Path, files: RunFiles, status: LiveStatus) -> Out
     try:
         vehicle = ChildProcess("vehicle", out.vehicle_argv, run_dir / files.vehicle_log, on_vehicle_out,
                                on_vehicle_err, main=_main_of("sim_bridge.cli"))
-        out.vehicle_pid = vehicle.pid
+        out.vehicle_pid, out.started = vehicle.pid, vehicle.started
         status.event(f"launch: vehicle pid {vehicle.pid} ({plan.profile}, "
                      f"{'real time' if plan.realtime else 'lockstep'}), {gcs_text(plan.gcs_url, plan.instance)}")
         # Both start at once (each spends most of its start importing): the companion waits for the vehicle's

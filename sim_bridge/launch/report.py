@@ -138,8 +138,10 @@ def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: f
             "flight_wall_s": (end_t - start_t) if start_t and end_t else None,
             "total_wall_s": t_end - t_launch,
         },
-        "processes": {"vehicle": {"pid": out.vehicle_pid, "exit": out.vehicle_exit, "argv": out.vehicle_argv},
-                      "companion": {"pid": out.companion_pid, "exit": crc, "argv": out.companion_argv}},
+        "processes": {"vehicle": {"pid": out.vehicle_pid, "exit": out.vehicle_exit, "argv": out.vehicle_argv,
+                                  "started": out.started},
+                      "companion": {"pid": out.companion_pid, "exit": crc, "argv": out.companion_argv,
+                                    "started": out.started}},
         "companion": {k: comp[k] for k in ("latency_us", "states_received", "setpoints_sent", "saturated_steps",
                                            "thrust_clamped", "rejected_inbound", "foreign_datagrams", "signed", "modes",
                                            "vehicle")
