@@ -43,17 +43,19 @@ import struct
 import sys
 import tempfile
 
-from pymavlink.dialects.v20 import common as _common
 
 __all__ = ["XML_PATH", "BINDING_PATH", "DIALECT_NAME", "generate_source", "regenerate", "is_current",
            "mcrf4xx", "mcrf4xx_binascii", "load", "frame_v2", "frame_packer", "send_frame", "MARKER_V1",
            "MARKER_V2", "IFLAG_SIGNED", "SIGNATURE_LEN"]
 
 DIALECT_NAME = "adrc_sitl"
-# MAVLink's framing constants (pymavlink's): the markers, the signed-frame flag and the signature's length, and
-# the MAVLink 2 header (marker, length, incompat and compat flags, sequence, system, component, message id).
-MARKER_V1, MARKER_V2 = _common.PROTOCOL_MARKER_V1, _common.PROTOCOL_MARKER_V2
-IFLAG_SIGNED, SIGNATURE_LEN = _common.MAVLINK_IFLAG_SIGNED, _common.MAVLINK_SIGNATURE_BLOCK_LEN
+# MAVLink's framing constants (mavlink.io, "Serialization" and "Message Signing"; the binding's PROTOCOL_MARKER_V1,
+# PROTOCOL_MARKER_V2, MAVLINK_IFLAG_SIGNED and MAVLINK_SIGNATURE_BLOCK_LEN, tests/test_codec.py compares them),
+# written out so that framing code needs no 1.8 MB binding imported: the markers, the signed-frame flag and the
+# signature's length, and the MAVLink 2 header (marker, length, incompat and compat flags, sequence, system,
+# component, message id).
+MARKER_V1, MARKER_V2 = 0xFE, 0xFD
+IFLAG_SIGNED, SIGNATURE_LEN = 0x01, 13
 _HDR2 = struct.Struct("<BBBBBBBHB")
 HERE = pathlib.Path(__file__).resolve().parent
 XML_PATH = HERE / f"{DIALECT_NAME}.xml"

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import enum
 
-from pymavlink.dialects.v20 import common as _mavlink
+from . import adrc_sitl as _mavlink
 
 __all__ = ["MainMode", "AutoSubMode", "PosctlSubMode", "custom_mode", "decode_custom_mode", "mode_name",
            "mode_from_name", "base_mode_for", "MAV_TYPE_QUADROTOR", "MAV_AUTOPILOT_PX4", "MODE_NAMES",

@@ -35,7 +35,7 @@ _SIG_TAIL = 13                     # link id (1) + timestamp (6) + signature (6)
 
 
 def _ids(*names: str) -> frozenset:
-    from pymavlink.dialects.v20 import common as mavlink
+    from . import adrc_sitl as mavlink
     return frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in names)
 
 

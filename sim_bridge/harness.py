@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs import frames
 from mavlink_defs.connection import connect, free_udp_port

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.flightplan import FlightPlan
 from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID

@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, replace
 
 import yaml
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.control.params import CONTROLLER_KINDS, AttitudeLoopParams
 from companion.control.px4 import Px4InnerParams

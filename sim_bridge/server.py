@@ -47,7 +47,7 @@ import socket
 import time
 from collections import Counter, deque
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs import dialect
 from mavlink_defs.connection import LOCKSTEP_SPIN, PEER_TIMEOUT, Endpoint, SpinPolicy, size_receive_buffer

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import struct
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import base_mode_for, custom_mode

@@ -49,6 +49,14 @@ def test_the_wire_package_imports_neither_side():
     assert bad == []
 
 
+def test_the_packages_read_mavlinks_constants_from_the_projects_binding():
+    """The binding (mavlink_defs/adrc_sitl.py) holds common.xml; a second 1.8 MB dialect module (pymavlink's
+    common) costs every process tens of milliseconds at start-up."""
+    bad = [f"{p.relative_to(ROOT)}:{line} imports {name}" for pkg in PACKAGES for p in _modules(pkg)
+           for line, name in _imports(p) if name.startswith("pymavlink.dialects")]
+    assert bad == []
+
+
 IO_MODULES = {"socket", "select", "selectors", "subprocess", "time", "os", "pathlib", "yaml", "io", "shutil",
               "tempfile", "threading", "asyncio"}
 

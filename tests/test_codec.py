@@ -164,3 +164,23 @@ def test_send_frame_keeps_the_links_books_as_send_does():
     assert sent[0] == sent[1] and a.seq == b.seq == 0
     assert (a.total_packets_sent, a.total_bytes_sent) == (b.total_packets_sent, b.total_bytes_sent)
     assert calls[0] == sent[0] and calls[1] is msg      # the callback gets the frame (a tlog writer takes both)
+
+
+def test_the_framing_constants_written_out_are_mavlinks():
+    """The markers, the signed flag and the signature length the framing code uses without importing a binding:
+    the values of pymavlink's common dialect and of the project's binding."""
+    for binding in (mavlink, mod):
+        assert (dialect.MARKER_V1, dialect.MARKER_V2, dialect.IFLAG_SIGNED, dialect.SIGNATURE_LEN) == (
+            binding.PROTOCOL_MARKER_V1, binding.PROTOCOL_MARKER_V2, binding.MAVLINK_IFLAG_SIGNED,
+            binding.MAVLINK_SIGNATURE_BLOCK_LEN)
+
+
+def test_the_packages_take_mavlinks_constants_from_the_projects_binding():
+    """The binding holds common.xml: every common constant and enum entry is pymavlink's common dialect's, so the
+    packages read them there and a process imports one 1.8 MB binding, not two."""
+    names = [n for n in dir(mavlink) if n.isupper() and isinstance(getattr(mavlink, n), (int, float, str))
+             and n != "DIALECT"]                   # the dialect's own name: "common" there, "adrc_sitl" here
+    assert len(names) > 1000
+    assert all(getattr(mod, n) == getattr(mavlink, n) for n in names)
+    assert all({v: e.name for v, e in mod.enums[k].items()} == {v: e.name for v, e in entries.items()}
+               for k, entries in mavlink.enums.items())

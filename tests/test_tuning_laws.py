@@ -61,6 +61,24 @@ def test_the_adrc_loop_the_design_checks_is_the_adrc_the_vehicle_flies():
     np.testing.assert_allclose(_response(A[0], Br[0], C[0]), _simulate(law, a, b), atol=1e-9)
 
 
+def test_the_step_iaes_of_many_loops_at_once_are_each_loops_own():
+    """The design ranks every candidate by eq. (49)'s IAE computed for all of them together: each figure is the
+    one a period-by-period run of that loop alone gives, and does not move with the loops beside it."""
+    a, b = 0.006, 1.1
+    Ad, Bd = zoh_plant([a], b, T)
+    c = np.array([[1.0, 0.0]])
+    loops = [lawdesign._pid_loop(Ad, Bd, c, T, kp, ki, kd) for kp, ki, kd in
+             ((3.0, 0.5, 2.5), (1.0, 0.0, 1.5), (6.0, 1.0, 4.0))]
+    A, Br, C, Bd_ = (np.concatenate([lp[i] for lp in loops]) for i in (0, 1, 3, 5))
+    n = 800
+    got = lawdesign._step_iaes(A, Br, C, n, T, Bd_)
+    for k in range(len(loops)):
+        ref = (np.abs(1.0 - _response(A[k], Br[k], C[k], n)).sum()
+               + np.abs(_response(A[k], Bd_[k], C[k], n)).sum()) * T
+        assert got[k] == pytest.approx(ref, rel=1e-12)
+        assert lawdesign._step_iaes(A[k:k + 1], Br[k:k + 1], C[k:k + 1], n, T, Bd_[k:k + 1])[0] == got[k]
+
+
 def test_tune_auto_law_pid_writes_gains_that_meet_the_bounds(tmp_path, capsys):
     out = tmp_path / "pid.yaml"
     assert main(["tune", "auto", "--loop", "position", "--law", "pid", "--out", str(out), "--json"]) == 0

@@ -31,7 +31,7 @@ import sys
 import time
 from array import array
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.flightplan import FlightPlan
 from companion.control.params import CONTROLLER_KINDS

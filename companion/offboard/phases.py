@@ -67,7 +67,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs.px4 import MainMode, mode_from_name
 

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
 from companion.control.shaping import ReferenceShaper

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.portable import matvec
 from .models import inner_zoh_plant, sampled_open_loop, zoh_plant
 from .spec import plant_samples
 
@@ -71,20 +72,32 @@ def _freq_response(A, B, C, D, w, T):
     return np.einsum("kn,kfn->kf", C, X) + D[:, None]
 
 
-def _step_iae(A, Br, C, n: int, T: float, Bd=None) -> float:
-    """IAE of y's unit reference step (zero initial state) of one system, plus (``Bd``) that of y's answer to a
-    unit step of the plant-input disturbance, y's reference 0 (how a hold recovers)."""
-    x = np.zeros(A.shape[0])
-    total = 0.0
-    for _ in range(n):
-        total += abs(1.0 - float(C @ x)) * T
-        x = A @ x + Br
-    if Bd is not None:
-        x = np.zeros(A.shape[0])
+def _step_iaes(A, Br, C, n: int, T: float, Bd) -> np.ndarray:
+    """(M,) per system of A (M, N, N), Br, Bd, C (M, N), all at once: the IAE of y's unit reference step (zero
+    initial state) plus that of y's answer to a unit step of the plant-input disturbance ``Bd``, y's reference 0
+    (how a hold recovers).  Each sum of products runs in :func:`~companion.control.portable.matvec`'s order and
+    each IAE adds up period by period, so a system's figure does not depend on the others beside it."""
+    A = np.ascontiguousarray(np.moveaxis(np.asarray(A, float), 0, -1))   # (N, N, M): one matrix per column
+    Cc = np.asarray(C, float).T[None]                                     # (1, N, M)
+    total = np.zeros(A.shape[-1])
+    for B, ref in ((Br, 1.0), (Bd, 0.0)):
+        B = np.asarray(B, float).T
+        x = np.zeros_like(B)
         for _ in range(n):
-            total += abs(float(C @ x)) * T
-            x = A @ x + Bd
+            total += np.abs(ref - matvec(Cc, x)[0]) * T
+            x = matvec(A, x) + B
     return total
+
+
+def _fastest_stable(rows, systems, n: int, T: float) -> list:
+    """rows (ratio, None, params, margins) with the IAE of :func:`_step_iaes` filled in where ``systems`` (one per
+    row: (A, Br, C, Bd) of the nominal plant, or None where the candidate is not ranked) has one, else inf."""
+    ranked = [i for i, s in enumerate(systems) if s is not None]
+    iae = np.full(len(rows), math.inf)
+    if ranked:
+        A, Br, C, Bd = (np.stack([systems[i][j] for i in ranked]) for j in range(4))
+        iae[ranked] = _step_iaes(A, Br, C, n, T, Bd)
+    return [(r[0], float(v), r[2], r[3]) for r, v in zip(rows, iae)]
 
 
 def _groups(tuning, inner: bool):
@@ -162,17 +175,17 @@ def design_adrc(tuning, base, T: float) -> LawDesign:
     k0 = _nominal_index(smp)
     n_iae = int(round(tuning.search.horizon / T))
     e = base.eso
-    rows = []
+    rows, systems = [], []
     for wc in wcs:
         for ratio_o in OBSERVER_RATIOS:
             wo = e.omega_o if ratio_o is None else float(ratio_o * wc)
             A, Br, Bn, C, Dn, Bdist = _adrc_loop(smp, wo, e.b0, T, e.discretization, float(wc))
             t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T)
             ratio = max(t_r, s_r) if pole < 1.0 else math.inf
-            iae = _step_iae(A[k0], Br[k0], C[k0], n_iae, T, Bdist[k0]) if pole < 1.0 else math.inf
+            systems.append((A[k0], Br[k0], C[k0], Bdist[k0]) if pole < 1.0 else None)
             params = {"omega_c": float(wc), "omega_o": None if ratio_o is None else wo}
-            rows.append((ratio, iae, params, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
-    (ratio, iae, params, m), met = _choose(rows)
+            rows.append((ratio, None, params, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
+    (ratio, iae, params, m), met = _choose(_fastest_stable(rows, systems, n_iae, T))
     if not math.isfinite(ratio):
         raise ValueError("no ADRC omega_c in 0.1..20 rad/s with any observer tried keeps every template's "
                          "closed loop stable")
@@ -218,7 +231,7 @@ def design_pid(tuning, T: float, inner: bool) -> LawDesign:
         Ad, Bd, c = _plant(smp, T)
         k0 = _nominal_index(smp)
         n = Ad.shape[1]
-        rows = []
+        rows, systems = [], []
         for kp in kps:
             wn = math.sqrt(kp)                 # kp = wn^2, kd = 2 zeta wn on a unit double integrator
             for zeta in zetas:
@@ -229,10 +242,10 @@ def design_pid(tuning, T: float, inner: bool) -> LawDesign:
                     A, Br, Bn, C, Dn, Bdist = _pid_loop(Ad, Bd, c, T, kp, ki, kd)
                     t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T, skip_state=n if ki == 0 else None)
                     ratio = max(t_r, s_r) if pole < 1.0 else math.inf
-                    iae = _step_iae(A[k0], Br[k0], C[k0], n_iae, T, Bdist[k0]) if ratio <= 1.0 else math.inf
-                    rows.append((ratio, iae, {"kp": float(kp), "ki": float(ki), "kd": float(kd)},
+                    systems.append((A[k0], Br[k0], C[k0], Bdist[k0]) if ratio <= 1.0 else None)
+                    rows.append((ratio, None, {"kp": float(kp), "ki": float(ki), "kd": float(kd)},
                                  {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
-        (ratio, iae, gains, m), met = _choose(rows)
+        (ratio, iae, gains, m), met = _choose(_fastest_stable(rows, systems, n_iae, T))
         if not math.isfinite(ratio):
             raise ValueError(f"no PID gains keep every template's closed loop stable (axes {group})")
         met_all = met_all and met

@@ -32,7 +32,7 @@ import statistics
 import struct
 import time
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.offboard.step import Setpoint, setpoint_frame
 from sim_bridge.bench import percentile

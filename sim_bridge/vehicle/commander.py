@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs.px4 import FORCE_MAGIC, AutoSubMode, MainMode
 

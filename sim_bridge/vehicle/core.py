@@ -34,7 +34,7 @@ import threading
 from collections import Counter
 from dataclasses import replace
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from companion.airframe import load_airframe
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits

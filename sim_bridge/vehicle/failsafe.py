@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Mapping
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs.px4 import AutoSubMode, MainMode
 from . import commander

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Mapping
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from . import commander
 from .commander import LAND, TAKEOFF, Event, Status

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 __all__ = ["Item", "MissionManager", "NAV_COMMANDS", "PAYLOAD_COMMANDS", "MAX_ITEMS", "RETRY_S", "TIMEOUT_S",
            "MISSION", "FENCE", "RALLY", "check_item"]

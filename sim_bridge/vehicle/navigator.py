@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Mapping
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_defs import adrc_sitl as mavlink
 
 from mavlink_defs.px4 import AutoSubMode, MainMode
 from . import commander
