@@ -108,24 +108,24 @@ def test_realistic_profile_every_adrc_gpc_vehicle_is_stable(realistic):
         assert report[law]["stable"] < 0.5
 
 
-def test_the_paper_model_is_the_paper_runner_without_the_wire():
+def test_the_paper_model_is_the_paper_runner_without_the_wire(paper):
     """--model paper flies run_experiment's loops (no float32, no thrust range, no max_error): the wire's lost
     draws fly (measured: 1000 of 1000 stable over each of the five seeds)."""
-    pa = draw_vehicles(200, SPREAD, SEED)
-    wire = simulate(BatchJob(case_for("setpoint", "paper"), "adrc-gpc"), pa, SEED, 200)
-    paper = simulate(BatchJob(case_for("setpoint", "paper", model="paper"), "adrc-gpc"), pa, SEED, 200)
+    _, pa, results, _ = paper                 # the wire model's 200 draws
+    wire = results["adrc-gpc"]
+    paper = simulate(BatchJob(case_for("setpoint", "paper", model="paper"), "adrc-gpc"), pa, SEED, VEHICLES)
     assert paper.stable.mean() >= 0.99 and wire.diverged.sum() >= 5
     lost = np.flatnonzero(wire.diverged)
     assert paper.stable[lost].all()
 
 
-def test_mission_mode_gives_the_batch_verdict_draw_by_draw(capsys):
+def test_mission_mode_gives_the_batch_verdict_draw_by_draw(paper, capsys):
     """montecarlo --mission flies the whole mission once per draw as launch does; on the paper set-point its
     verdicts and IAE are the batch's (wire model), draw by draw: the stable and the diverged draws of the
     first 200 (seed 2026) that a test can afford to fly whole."""
     from sim_bridge.montecarlo import MissionJob
-    pa = draw_vehicles(200, SPREAD, SEED)
-    batch = simulate(BatchJob(case_for("setpoint", "paper"), "adrc-gpc"), pa, SEED, 200)
+    _, pa, results, _ = paper
+    batch = results["adrc-gpc"]
     lost = [int(i) for i in np.flatnonzero(batch.diverged)]
     assert len(lost) >= 10                            # measured 19 of 200
     picked = lost[:4] + [int(i) for i in np.flatnonzero(batch.stable)[:4]]
