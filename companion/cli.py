@@ -5,9 +5,12 @@ Each subcommand is a module that provides ``add_arguments(parser)`` and
 group ``adrc_sitl.commands`` (``pyproject.toml``): the companion's own
 (``companion``, ``tune``, ``keygen``) and the simulator's (``vehicle``, ``launch``,
 ``reproduce``, ``bench``, in :mod:`sim_bridge`).  This dispatcher imports only
-the module of the subcommand it runs, and knows the simulator's commands only
-through their registration, so ``adrc-sitl companion`` on a companion
-computer never loads the simulator.
+the module of the subcommand it runs, so ``adrc-sitl companion`` on a companion
+computer never loads the simulator.  It finds this distribution's own
+commands by name (:data:`BUILTIN`, the same table as their registration, which a
+test holds equal), without scanning every installed distribution's entry
+points (about 45 ms of every command's start); another name is looked up by
+that scan (a command another distribution registers).
 
 Exit codes: 0 success, 1 the job ran but failed (mission incomplete, peer
 lost, ...), 2 bad input (one line on stderr naming file, key, value and
@@ -26,9 +29,12 @@ __all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PAREN
            "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
-# The companion's own subcommands (also registered; listed here so they start without an entry-point scan).
-OWN = {"companion": "companion.offboard.cli", "tune": "companion.tuning.cli", "identify": "companion.identify",
-       "keygen": "companion.keygen"}
+# This distribution's subcommands, as pyproject.toml registers them (tests/test_cli_dispatch.py holds the two
+# equal): each module is imported only when its command runs.
+BUILTIN = {"launch": "sim_bridge.launch", "vehicle": "sim_bridge.cli", "companion": "companion.offboard.cli",
+           "reproduce": "sim_bridge.reproduce", "tune": "companion.tuning.cli", "identify": "companion.identify",
+           "bench": "sim_bridge.bench", "keygen": "companion.keygen", "netem": "sim_bridge.netem",
+           "log": "mavlink_defs.logtool", "montecarlo": "sim_bridge.montecarlo", "test": "sim_bridge.missiontest"}
 ORDER = ("launch", "vehicle", "companion", "reproduce", "tune", "identify", "bench", "keygen", "netem")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -63,7 +69,7 @@ def _registered() -> tuple:
     """The scan of the installed distributions' entry points, once per process."""
     from importlib.metadata import entry_points
     found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group=GROUP)}
-    found.update(OWN)
+    found.update(BUILTIN)
     return tuple(sorted(found.items(), key=lambda kv: (ORDER.index(kv[0]) if kv[0] in ORDER else len(ORDER), kv[0])))
 
 
@@ -75,7 +81,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser with every registered subcommand, or just ``only`` (imported alone)."""
     parser = OneLineParser(prog="adrc-sitl", description="ADRC-GPC quadrotor control over MAVLink SITL")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    table = {only: OWN[only]} if only in OWN else commands()
+    table = {only: BUILTIN[only]} if only in BUILTIN else commands()
     for name, module in table.items():
         if only is not None and name != only:
             continue
@@ -104,7 +110,7 @@ def _run_guarded(command: str, run, args) -> int:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = argv[0] if argv else None
-    known = first if first in OWN or (first and first in commands()) else None
+    known = first if first in BUILTIN or (first and first in commands()) else None
     parser = build_parser(known)
     try:
         args = parser.parse_args(argv)

@@ -167,6 +167,30 @@ def test_a_running_companion_has_no_simulator_module_loaded(tmp_path):
     assert [m for m in imported if m.startswith("sim_bridge")] == []
 
 
+def test_the_dispatchers_own_commands_are_the_registered_ones():
+    """companion.cli.BUILTIN (the dispatcher finds these without an entry-point scan) is this distribution's
+    registration of adrc_sitl.commands, name for name and module for module; each module is a subcommand."""
+    import importlib
+    import importlib.metadata
+
+    from companion import cli
+    registered = {e.name: e.value.split(":")[0]
+                  for e in importlib.metadata.distribution("adrc-sitl").entry_points if e.group == cli.GROUP}
+    assert cli.BUILTIN == registered
+    for module in registered.values():
+        mod = importlib.import_module(module)
+        assert callable(mod.add_arguments) and callable(mod.run), module
+
+
+def test_a_builtin_command_starts_without_scanning_the_installed_distributions():
+    """adrc-sitl launch --help (a builtin name): importlib.metadata, the scan's module, is never imported."""
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "companion.cli", "launch", "--help"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr[-2000:]
+    imported = [ln.rsplit("|", 1)[-1].strip() for ln in p.stderr.splitlines() if ln.startswith("import time:")]
+    assert "sim_bridge.launch.plan" in imported and "importlib.metadata" not in imported
+
+
 @pytest.mark.slow
 def test_a_launch_parses_each_file_once_per_process(tmp_path, monkeypatch):
     """Both children read only the run plan, once each (the launcher's own parses: test_configuration)."""
