@@ -32,13 +32,15 @@
       <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
     </message>
     <message id="54000" name="ADRC_ESO_STATE">
-      <description>Extended state observer of each channel of one loop (eq. (8)-(11)) and the virtual input u0 of eq. (12), after the control step at time_usec. From the autopilot (its component): the attitude loop, channels roll phi, pitch theta, yaw psi of the paper frame, in rad. From the onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER): the position loop, channels x, y, z of the paper frame, in m (z1 m, z2 m/s, z3 and u0 m/s/s; z3 times the mass is the total disturbance force).</description>
+      <description>Extended state observer of each channel of one loop (eq. (8)-(11)) and the virtual input u0 of eq. (12), after the control step at time_usec. From the autopilot (its component): the attitude loop, channels roll phi, pitch theta, yaw psi of the paper frame, in rad. From the onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER): the position loop, channels x, y, z of the paper frame, in m (z1 m, z2 m/s, z3 and u0 m/s/s; disturbance is z3 times the mass, the total disturbance force in N).</description>
       <field type="uint64_t" name="time_usec" units="us">Simulation time since boot.</field>
       <field type="float[3]" name="z1">ESO output estimate z1 of the three channels (rad, or m for the position loop).</field>
       <field type="float[3]" name="z2">ESO rate estimate z2 (rad/s, or m/s).</field>
       <field type="float[3]" name="z3">ESO total-disturbance estimate z3 (rad/s/s, or m/s/s).</field>
       <field type="float[3]" name="u0">Virtual input u0 of the compensated channel (rad/s/s, or m/s/s); for PID the law output.</field>
       <field type="uint8_t" name="controller" enum="ADRC_ATT_CONTROLLER">Control law of the loop in use.</field>
+      <extensions/>
+      <field type="float[3]" name="disturbance">The total disturbance z3 in physical units: times the vehicle's mass, the force in N (position loop), or times its moment of inertia about each axis, the torque in N.m (attitude loop); NaN where the sender knows no mass or inertia (a flight stack without SIH_MASS, SIH_IXX, SIH_IYY, SIH_IZZ) or the loop has no observer.</field>
     </message>
   </messages>
 </mavlink>

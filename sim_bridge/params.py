@@ -32,7 +32,8 @@ from companion.control.eso import DISCRETIZATIONS
 from companion.config import load_yaml
 from companion.control.schema import ConfigError, build
 
-__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "PX4_INNER_PARAMS", "ATT_CTRL_KINDS", "encode_value", "decode_value"]
+__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "PX4_INNER_PARAMS", "AIRFRAME_PARAMS", "ATT_CTRL_KINDS", "encode_value",
+           "decode_value"]
 
 # N Nu of an attitude GPC designed within one control period (200 x 20: 0.7 ms; 1000 x 200: 10 ms; the
 # vehicle designs larger ones on a worker thread: 5000 x 2000 takes 0.5 s).
@@ -109,6 +110,12 @@ def _specs() -> tuple[ParamSpec, ...]:
         # starts them at its configured wind (conditions.wind); a set replaces the mean from the next period.
         ParamSpec("SIH_WIND_N", R, 0.0, -100.0, 100.0, "wind velocity from north direction, m/s (rotor airframes)"),
         ParamSpec("SIH_WIND_E", R, 0.0, -100.0, 100.0, "wind velocity from east direction, m/s (rotor airframes)"),
+        # And SIH's airframe (the same file): what the vehicle flies, read-only here (the profile sets it), so that
+        # a companion can turn its observers' disturbance into newtons (ADRC_ESO_STATE.disturbance).
+        ParamSpec("SIH_MASS", R, 1.0, 0.0, 1e6, "vehicle mass, kg (the simulated airframe's; read-only)", min_open=True),
+        ParamSpec("SIH_IXX", R, 0.025, 0.0, 1e6, "vehicle inertia about X axis, kg m^2 (read-only)", min_open=True),
+        ParamSpec("SIH_IYY", R, 0.025, 0.0, 1e6, "vehicle inertia about Y axis, kg m^2 (read-only)", min_open=True),
+        ParamSpec("SIH_IZZ", R, 0.030, 0.0, 1e6, "vehicle inertia about Z axis, kg m^2 (read-only)", min_open=True),
         ParamSpec("ATT_CTRL", I, 0, 0, len(ATT_CTRL_KINDS) - 1,
                   "attitude law: 0 ADRC-GPC, 1 ADRC, 2 PID", ("controller",)),
         _att("ATT_ESO_WO", ("eso", "omega_o"), "attitude ESO bandwidth, rad/s (eq. 11)"),
@@ -136,6 +143,7 @@ def _specs() -> tuple[ParamSpec, ...]:
 
 
 PARAM_SPECS = _specs()
+AIRFRAME_PARAMS = ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ")    # set by the vehicle from what it flies; read-only
 PX4_INNER_PARAMS = tuple(f.name.upper() for f in dataclasses.fields(Px4InnerParams))
 
 
@@ -174,6 +182,7 @@ class ParamStore:
         self.specs = PARAM_SPECS
         self.index = {s.name: i for i, s in enumerate(self.specs)}
         self.values: dict[str, float] = {}
+        self._pinned: dict[str, str] = {}       # name -> why a set is refused (pin)
         for s in self.specs:
             self.values[s.name] = self._from_attitude(s, base) if s.path else s.default
         self.persist_path = pathlib.Path(persist_path) if persist_path else None
@@ -214,11 +223,19 @@ class ParamStore:
     def get(self, name: str) -> float:
         return self.values[name]
 
+    def pin(self, name: str, value: float, reason: str) -> None:
+        """Fix ``name`` at ``value`` (what the vehicle flies: SIH_MASS, ...): every later set is refused with
+        ``reason``; a start value, never persisted."""
+        self.values[name] = self.defaults[name] = float(value)
+        self._pinned[name] = reason
+
     def check(self, name: str, value) -> str | None:
         """None if ``value`` is allowed for ``name``, else the reason."""
         spec = self.spec(name)
         if spec is None:
             return "unknown parameter"
+        if name in self._pinned:
+            return self._pinned[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             return f"value {value!r} is not a finite number"
         if spec.type == INT32 and not float(value).is_integer():

@@ -199,13 +199,14 @@ def sim_state(v, mod):
 
 
 def adrc_eso_state(v, mod):
+    """The attitude loop's observers; ``disturbance``: z3 times the inertia about each axis, the torque in N m."""
     tel = v.att.telemetry()
     z1 = [c[0] for c in tel]
     z2 = [c[1] for c in tel]
     z3 = [c[2] for c in tel]
     u0 = [c[3] for c in tel]
     kind = int(v.params.get("ATT_CTRL"))
-    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind)
+    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind, [j * d for j, d in zip(v.inertia, z3)])
 
 
 def hardware_uid(sysid: int) -> bytes:

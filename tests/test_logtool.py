@@ -104,7 +104,8 @@ def test_csv_has_one_column_per_array_element(tlog):
     rows = list(csv.DictReader(io.StringIO(r.stdout)))
     header = r.stdout.splitlines()[0].split(",")
     assert header == ["timestamp_us", "source_file", "time_usec", *[f"{f}_{j}" for f in ("z1", "z2", "z3", "u0")
-                                                                    for j in range(3)], "controller"]
+                                                                    for j in range(3)], "controller",
+                      *[f"disturbance_{j}" for j in range(3)]]          # the MAVLink 2 extension field
     assert len(rows) == N_ESO
     for i, row in enumerate(rows):
         for f, values in eso_arrays(i).items():

@@ -230,7 +230,9 @@ def test_ctrl_c_ends_the_running_cases_and_starts_no_more(tmp_path):
 def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
     """wind-hold, flown by the runner over MAVLink: the companion sends its position loop's ADRC_ESO_STATE (its own
     system and component) and the vehicle forwards it to the ground-station link (gcs.tlog); its z3 is the
-    flight record's at the same time stamp, float32 on the wire."""
+    flight record's at the same time stamp, float32 on the wire; its disturbance is that z3 times the vehicle's
+    SIH_MASS (the x500's mass), the force in newtons."""
+    from companion.airframe import load_airframe
     from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID
     from companion.offboard.record import ROW_NAMES, read_flight_csv
     from mavlink_defs.tlog import read_tlog
@@ -243,8 +245,11 @@ def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
     z3 = [ROW_NAMES.index(f"z3_{a}") for a in "xyz"]
     matched = [(m, rows[m.time_usec]) for m in eso if m.time_usec in rows]
     assert len(matched) > 100
+    mass = json.loads((run / "companion.json").read_text())["vehicle"]["SIH_MASS"]
+    assert mass == pytest.approx(load_airframe("x500").mass, rel=1e-6)
     for m, r in matched:
         assert list(m.z3) == pytest.approx([r[i] for i in z3], rel=1e-6, abs=1e-6)
+        assert list(m.disturbance) == pytest.approx([mass * v for v in m.z3], rel=1e-6, abs=1e-6)
     # In the wind the disturbance estimate is not small: the mean wind's drag is about 0.3 m/s^2 on y.
     assert max(abs(m.z3[1]) for m, _ in matched) > 0.1
 

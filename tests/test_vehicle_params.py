@@ -98,6 +98,11 @@ def test_set_read_back_refuse_and_persist(vehicle):
     assert m.param_value == 0.0
     texts = [t.text for t in off.skipped if t.get_type() == "STATUSTEXT"]
     assert "SIH_WIND_N: wind needs a rotor airframe, e.g. x500" in texts, texts
+    off.skipped.clear()
+    m = off.param_set("SIH_MASS", 5.0)                              # PX4 SIH's airframe: what is flown, read-only
+    assert m.param_value == pytest.approx(2.0)                      # the paper's Table 1
+    texts = [t.text for t in off.skipped if t.get_type() == "STATUSTEXT"]
+    assert "SIH_MASS: read-only: the simulated airframe's" in texts, texts
     m = off.param_set("ATT_GPC_NU", 700, INT32)                     # Nu <= N = 600
     assert _int(m) == 200
     m = off.param_set("ATT_CTRL", 2, INT32)                         # PID
@@ -201,3 +206,30 @@ def test_parameter_saving_never_blocks_the_caller_and_keeps_the_newest(tmp_path,
     assert bad.flush(5.0)
     notice = bad.take_persist_notice()
     assert notice and "cannot save parameters" in notice and bad.take_persist_notice() is None
+
+
+@pytest.mark.parametrize("profile", ["paper", "x500"])
+def test_sih_mass_and_inertia_are_the_flown_airframes_and_the_attitude_esos_torque(profile):
+    """SIH_MASS, SIH_IXX, SIH_IYY, SIH_IZZ (PX4 SIH's names) give what the vehicle flies, a perturbed draw's too;
+    the vehicle's own ADRC_ESO_STATE carries z3 times that inertia, the torque in N m, through the binding."""
+    from companion.control.schema import ConfigError
+    from mavlink_defs import dialect
+    from sim_bridge import telemetry
+    from sim_bridge.dynamics import Perturbation
+    import dataclasses
+    cfg = load_vehicle_config(profile)
+    v = Vehicle(cfg)
+    true = v.dyn.true
+    want = (true.mass, *true.inertia) if profile == "x500" else (true.m, true.Jx, true.Jy, true.Jz)
+    assert tuple(v.params.get(n) for n in ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ")) == want
+    assert v.set_param("SIH_IZZ", 1.0) == "read-only: the simulated airframe's" and v.params.get("SIH_IZZ") == want[3]
+    if profile == "paper":
+        heavy = dataclasses.replace(cfg, conditions=dataclasses.replace(
+            cfg.conditions, perturbation=Perturbation(m=0.2, Jx=-0.1)))
+        assert Vehicle(heavy).params.get("SIH_MASS") == pytest.approx(2.4)
+        v.att.telemetry = lambda: [(0.0, 0.0, 0.5, 0.0), (0.0, 0.0, -2.0, 0.0), (0.0, 0.0, 1.0, 0.0)]
+        mod = dialect.load()
+        msg = mod.MAVLink(None, 1, 1).parse_char(telemetry.adrc_eso_state(v, mod).pack(mod.MAVLink(None, 1, 1)))
+        assert list(msg.disturbance) == pytest.approx([1.25 * 0.5, 1.25 * -2.0, 2.5 * 1.0])
+    with pytest.raises(ConfigError, match="SIH_MASS"):
+        Vehicle(dataclasses.replace(cfg, params={"SIH_MASS": 3.0}))

@@ -50,6 +50,7 @@ __all__ = ["COMPANION_SYSID", "COMPANION_COMPID", "TYPE_MASK_ATTITUDE", "ClientO
 
 COMPANION_SYSID = 245                                  # an offboard script's own system id (not the vehicle's)
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+MASS_PARAM = "SIH_MASS"          # the vehicle's mass, kg (PX4 SIH's name): ADRC_ESO_STATE.disturbance = mass z3, N
 ESO_INTERVAL_US = 100_000       # ADRC_ESO_STATE of the position loop at 10 Hz, the rate the vehicle sends its own
 # Heartbeats of these are never the vehicle's autopilot.
 _NOT_AUTOPILOTS = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
@@ -139,6 +140,9 @@ class OffboardClient:
         self.armed: bool | None = None
         self.pending: dict[int, tuple] = {}   # command -> (params, sent_wall, tries, note)
         self._param: str | None = None        # the parameter being read
+        # The vehicle's mass, kg, from SIH_MASS (PX4 SIH's parameter; a flight stack without it never answers and
+        # the position loop's ADRC_ESO_STATE.disturbance stays NaN): the observers' z3 in newtons.
+        self.mass: float | None = None
         self._param_sent = (0.0, 0)
         self._t_rx = 0
         self._last_state_wall: float | None = None
@@ -189,6 +193,7 @@ class OffboardClient:
 
     def _use_hover(self, a: ph.UseHover) -> None:
         self.hover = a.value
+        self.mav.param_request_read_send(self.target[0], self.target[1], MASS_PARAM.encode(), -1)   # once, unawaited
         self.control = ControlStep(self.plan, a.value)
         if self.csv_path is not None and self._csv is None:
             self._csv = FlightCsv(self.csv_path)
@@ -272,12 +277,14 @@ class OffboardClient:
             self._feed(ph.MissionEvent(res.event, c.mission_time(state), c.failure()))
 
     def _send_eso_state(self, time_usec: int) -> None:
-        """The position loop's observers (x, y, z: z1 m, z2 m/s, z3 m/s^2 the total disturbance, u0), as the
-        vehicle sends its attitude loop's, on ADRC_ESO_STATE from this component; the vehicle forwards it to its
-        ground stations (PX4's MAVLink forwarding)."""
+        """The position loop's observers (x, y, z: z1 m, z2 m/s, z3 m/s^2 the total disturbance, u0; disturbance
+        z3 times the vehicle's SIH_MASS, the force in N, NaN without it), as the vehicle sends its attitude loop's,
+        on ADRC_ESO_STATE from this component; the vehicle forwards it to its ground stations (PX4's MAVLink
+        forwarding)."""
         self._eso_due_usec = time_usec + ESO_INTERVAL_US
         z1, z2, z3, u0 = (list(v) for v in zip(*self.control.position.telemetry()))
-        self.mav.adrc_eso_state_send(time_usec, z1, z2, z3, u0, self._law_id)
+        m = math.nan if self.mass is None else self.mass
+        self.mav.adrc_eso_state_send(time_usec, z1, z2, z3, u0, self._law_id, [m * d for d in z3])
 
     def _resume_laws(self, a: ph.ResumeLaws) -> None:
         self.control.resume(self._last_state)
@@ -527,8 +534,11 @@ class OffboardClient:
             self._on_ack(msg)
         elif name == "PARAM_VALUE":
             pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-            if pid.rstrip("\x00") == self._param:
+            pid = pid.rstrip("\x00")
+            if pid == self._param:
                 self._feed(ph.HoverParam(float(msg.param_value)))
+            elif pid == MASS_PARAM and 0 < msg.param_value < math.inf:
+                self.mass = float(msg.param_value)
         elif name == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
         elif name == "STATUSTEXT":
@@ -597,7 +607,7 @@ class OffboardClient:
             t_off -= add_up(g["vehicle_s"] for g in c.gaps) if c is not None else 0.0  # not in control then
         info = {
             "vehicle": {"system": self.target[0] if self.target else None, "type": self.vehicle_type,
-                        "MPC_THR_HOVER": self.hover},
+                        "MPC_THR_HOVER": self.hover, MASS_PARAM: self.mass},
             "experiment": self.mission.experiment, "T": T,
             "states_received": self.states, "setpoints_sent": self.setpoints,
             "segments": c.outcomes if c else [],

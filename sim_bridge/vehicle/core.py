@@ -40,13 +40,15 @@ from companion.airframe import load_airframe
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
 from companion.control.px4 import InnerLoops
 from companion.control.params import ControllerParams
+from companion.control.schema import ConfigError
 from companion.control.shaping import ReferenceShaper
 from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
 from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
-from sim_bridge.params import ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
+from sim_bridge.params import AIRFRAME_PARAMS, ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
+
 from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
 from sim_bridge.estimator import EstimatorModel
 from sim_bridge.wind import NO_AIRSPEED_LIVE, WIND_PARAMS, Wind
@@ -58,6 +60,7 @@ from .mission_protocol import MissionManager
 __all__ = ["Vehicle", "thrust_body_z"]
 
 _LEVEL_IDLE = (0.0, 0.0, 0.0, 0.0)
+READ_ONLY = "read-only: the simulated airframe's"   # SIH_MASS, SIH_IXX, ... refused (a STATUSTEXT fits 50 chars)
 
 
 class Vehicle:
@@ -90,8 +93,17 @@ class Vehicle:
         else:
             self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
                                          voltage_limits=self.prof.voltage_limits, ground_z=ground_z)
+        given = sorted(set(AIRFRAME_PARAMS) & set(cfg.params))
+        if given:
+            raise ConfigError("config params", given[0], READ_ONLY)
         self.params = ParamStore(control.attitude, overrides=start_params, persist_path=cfg.param_file,
                                  where="config params", T=float(control.T))
+        true = self.dyn.true                  # what is flown (a Monte Carlo draw's perturbed vehicle included)
+        mass, inertia = ((true.mass, tuple(true.inertia)) if self.airframe is not None else
+                         (true.m, (true.Jx, true.Jy, true.Jz)))
+        self.inertia = tuple(float(j) for j in inertia)   # kg m^2 about x, y, z: the attitude ESOs' torque
+        for name, value in zip(AIRFRAME_PARAMS, (mass, *self.inertia)):
+            self.params.pin(name, value, READ_ONLY)
         self.inner = None       # PX4's inner loops (profile inner_loop: px4), else the attitude law self.att
         if self.prof.inner_loop == "px4":
             self.inner = InnerLoops(self.params.px4_inner_params(), self.airframe.allocator_effectiveness,
