@@ -29,7 +29,7 @@ __all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PAREN
            "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
-# This distribution's subcommands, as pyproject.toml registers them (tests/test_cli_dispatch.py holds the two
+# This distribution's subcommands, as pyproject.toml registers them (tests/test_architecture.py holds the two
 # equal): each module is imported only when its command runs.
 BUILTIN = {"launch": "sim_bridge.launch", "vehicle": "sim_bridge.cli", "companion": "companion.offboard.cli",
            "reproduce": "sim_bridge.reproduce", "tune": "companion.tuning.cli", "identify": "companion.identify",

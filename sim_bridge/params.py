@@ -32,8 +32,8 @@ from companion.control.eso import DISCRETIZATIONS
 from companion.config import load_yaml
 from companion.control.schema import ConfigError, build
 
-__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "PX4_INNER_PARAMS", "AIRFRAME_PARAMS", "ATT_CTRL_KINDS", "encode_value",
-           "decode_value"]
+__all__ = ["ParamSpec", "ParamStore", "PARAM_SPECS", "PX4_INNER_PARAMS", "AIRFRAME_PARAMS", "ATT_CTRL_KINDS",
+           "encode_value", "decode_value"]
 
 # N Nu of an attitude GPC designed within one control period (200 x 20: 0.7 ms; 1000 x 200: 10 ms; the
 # vehicle designs larger ones on a worker thread: 5000 x 2000 takes 0.5 s).
@@ -112,7 +112,8 @@ def _specs() -> tuple[ParamSpec, ...]:
         ParamSpec("SIH_WIND_E", R, 0.0, -100.0, 100.0, "wind velocity from east direction, m/s (rotor airframes)"),
         # And SIH's airframe (the same file): what the vehicle flies, read-only here (the profile sets it), so that
         # a companion can turn its observers' disturbance into newtons (ADRC_ESO_STATE.disturbance).
-        ParamSpec("SIH_MASS", R, 1.0, 0.0, 1e6, "vehicle mass, kg (the simulated airframe's; read-only)", min_open=True),
+        ParamSpec("SIH_MASS", R, 1.0, 0.0, 1e6, "vehicle mass, kg (the simulated airframe's, read-only)",
+                  min_open=True),
         ParamSpec("SIH_IXX", R, 0.025, 0.0, 1e6, "vehicle inertia about X axis, kg m^2 (read-only)", min_open=True),
         ParamSpec("SIH_IYY", R, 0.025, 0.0, 1e6, "vehicle inertia about Y axis, kg m^2 (read-only)", min_open=True),
         ParamSpec("SIH_IZZ", R, 0.030, 0.0, 1e6, "vehicle inertia about Z axis, kg m^2 (read-only)", min_open=True),

@@ -89,7 +89,7 @@ def _step_iaes(A, Br, C, n: int, T: float, Bd) -> np.ndarray:
     return total
 
 
-def _fastest_stable(rows, systems, n: int, T: float) -> list:
+def _with_step_iaes(rows, systems, n: int, T: float) -> list:
     """rows (ratio, None, params, margins) with the IAE of :func:`_step_iaes` filled in where ``systems`` (one per
     row: (A, Br, C, Bd) of the nominal plant, or None where the candidate is not ranked) has one, else inf."""
     ranked = [i for i, s in enumerate(systems) if s is not None]
@@ -185,7 +185,7 @@ def design_adrc(tuning, base, T: float) -> LawDesign:
             systems.append((A[k0], Br[k0], C[k0], Bdist[k0]) if pole < 1.0 else None)
             params = {"omega_c": float(wc), "omega_o": None if ratio_o is None else wo}
             rows.append((ratio, None, params, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
-    (ratio, iae, params, m), met = _choose(_fastest_stable(rows, systems, n_iae, T))
+    (ratio, iae, params, m), met = _choose(_with_step_iaes(rows, systems, n_iae, T))
     if not math.isfinite(ratio):
         raise ValueError("no ADRC omega_c in 0.1..20 rad/s with any observer tried keeps every template's "
                          "closed loop stable")
@@ -245,7 +245,7 @@ def design_pid(tuning, T: float, inner: bool) -> LawDesign:
                     systems.append((A[k0], Br[k0], C[k0], Bdist[k0]) if ratio <= 1.0 else None)
                     rows.append((ratio, None, {"kp": float(kp), "ki": float(ki), "kd": float(kd)},
                                  {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
-        (ratio, iae, gains, m), met = _choose(_fastest_stable(rows, systems, n_iae, T))
+        (ratio, iae, gains, m), met = _choose(_with_step_iaes(rows, systems, n_iae, T))
         if not math.isfinite(ratio):
             raise ValueError(f"no PID gains keep every template's closed loop stable (axes {group})")
         met_all = met_all and met
