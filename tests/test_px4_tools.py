@@ -3,7 +3,8 @@
 Real processes and sockets on loopback: one vehicle (realistic profile, lockstep, free-running at 3x
 real time: no companion locks it) with its offboard link to MAVSDK and its GCS link to a pymavlink
 client.  Missions: upload, download, fly, MISSION_ITEM_REACHED per item; offboard position,
-velocity and body-rate set-points; arm, take off, land twice; a kill in the take-off; GPS.
+velocity and body-rate set-points; arm, take off, land twice; a kill in the take-off; GPS.  A second
+vehicle, the x500 (its built-in loop previews), flies the two tracking tests again.
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ profile:
   airframe: x500
   inner_loop: px4
   inner_loop_rate: 1000.0
-  position_preview: true    # the built-in loop's GPC previews its shaped reference (a velocity ramp 0.2 m behind without)
+  position_preview: true    # the built-in loop's GPC previews its shaped reference (a MAVSDK velocity ramp: 0.022 m behind)
 conditions:
   initial_position: [0.0, 0.0, 0.0]
   initial_attitude: [0.0, 0.0, 0.0]

@@ -50,7 +50,6 @@ from sim_bridge.conditions import check_control_period
 from sim_bridge.config import VehicleConfig
 from sim_bridge.dynamics import MeasurementNoise, QuadrotorDynamics, held_sampler, noise_hold, voltages_from_inputs
 from sim_bridge.params import AIRFRAME_PARAMS, ATT_CTRL_KINDS, PX4_INNER_PARAMS, SYNC_DESIGN_MAX, ParamStore
-
 from sim_bridge.rotorcraft import RotorcraftDynamics, fly_inner_loops, fly_own_law
 from sim_bridge.estimator import EstimatorModel
 from sim_bridge.wind import NO_AIRSPEED_LIVE, WIND_PARAMS, Wind
