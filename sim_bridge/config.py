@@ -55,10 +55,6 @@ class VehicleProfile:
                             doc="own: the attitude law of ATT_CTRL (the paper's laws); px4: PX4's attitude P and "
                                 "rate PID with its filters and allocator (needs an airframe of model rotors)")
     inner_loop_rate: float = field(1000.0, gt=0, le=8000, doc="Hz at which PX4's inner loops run (inner_loop: px4)")
-    position_preview: bool = field(False, doc="the built-in position loop's GPC previews its shaped reference "
-                                   "over the horizon, extrapolated at its velocity (velocity and trajectory "
-                                   "set-points followed without the GPC's ramp lag); off where a ramp's start rings "
-                                   "(the realistic airframe)")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,6 @@ profile:
   airframe: x500
   inner_loop: px4
   inner_loop_rate: 1000.0
-  position_preview: true    # the built-in loop's GPC previews its shaped reference (a MAVSDK velocity ramp: 0.022 m behind)
 conditions:
   initial_position: [0.0, 0.0, 0.0]
   initial_attitude: [0.0, 0.0, 0.0]

@@ -34,8 +34,6 @@ import threading
 from collections import Counter
 from dataclasses import replace
 
-import numpy as np
-
 from mavlink_defs import adrc_sitl as mavlink
 
 from companion.airframe import load_airframe
@@ -600,20 +598,13 @@ class Vehicle:
     def _track(self, ref, velocity=None):
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
         forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
-        trajectory set-point), which the shaper matches.  With the profile's ``position_preview`` the GPC takes
-        the shaped reference over its horizon, extrapolated at the shaper's velocity (exact while the velocity
-        holds); without it, r(k) held: on the realistic airframe the preview of a ramp's start rings (README,
-        "Tracking a known reference")."""
+        trajectory set-point), which the shaper matches.  The GPC does not preview here: on the realistic
+        airframe its preview of a ramp's start rings (README, "Tracking a known reference")."""
         m = self.meas
         x, y, z, psi = self._shaped(ref, velocity)
         sh = self._shape_xyz
-        pos = self._position_loop()
-        ahead = None
-        if self.prof.position_preview and pos.preview_gains is not None:
-            t = np.arange(1, len(pos.preview_gains) + 1) * self.T        # the next periods, s from now
-            ahead = np.array([x, y, z])[:, None] + np.array(sh.v, float)[:, None] * t[None, :]
-        U1, phi_d, theta_d = pos.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead=ahead,
-                                      rates=(sh.v, sh.a))
+        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]),
+                                                        rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
     @functools.cached_property
