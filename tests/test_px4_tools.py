@@ -78,7 +78,11 @@ class Tools:
 @pytest.fixture(scope="module")
 def tools(tmp_path_factory):
     cfg = tmp_path_factory.mktemp("px4tools") / "vehicle.yaml"
-    cfg.write_text(f"freewheel_speed: {SPEED}\n")
+    # Offboard loss after 5 s of simulated time (PX4's COM_OF_LOSS_T, 1 s by default): at 3x real time the default
+    # is a third of a wall second, and a loaded host can starve MAVSDK's set-point stream that long (seen once in
+    # a full run: the ramp test's vehicle braked into the failsafe hold mid-measurement).  The failsafe itself is
+    # tested in test_companion_stall.py and test_netem.py.
+    cfg.write_text(f"freewheel_speed: {SPEED}\nparams:\n  COM_OF_LOSS_T: 5.0\n")
     po, pg = free_udp_port(), free_udp_port()
     gcs = Client(pg)
     gcs.target = 8
