@@ -170,7 +170,11 @@ class ParamStore:
     """Parameter values by name and index; ``attitude_params()`` builds the attitude-loop dataclass."""
 
     def __init__(self, base_attitude: AttitudeLoopParams | None = None, overrides: dict | None = None,
-                 persist_path: str | os.PathLike | None = None, where: str = "params", T: float | None = None):
+                 persist_path: str | os.PathLike | None = None, where: str = "params", T: float | None = None,
+                 pinned: dict | None = None):
+        """``pinned``: {name: (value, reason)}, values the owner fixes (what the vehicle flies: SIH_MASS, ...),
+        never persisted; a set of one, from a client, the overrides or the persisted file, is refused with its
+        reason."""
         base = base_attitude or AttitudeLoopParams()
         self._base = base   # what no parameter sets (the GPC's feedback and constraints) stays the base's
         self.T = T   # control period: with it, a change must also give a law that can be designed
@@ -183,9 +187,12 @@ class ParamStore:
         self.specs = PARAM_SPECS
         self.index = {s.name: i for i, s in enumerate(self.specs)}
         self.values: dict[str, float] = {}
-        self._pinned: dict[str, str] = {}       # name -> why a set is refused (pin)
+        self._pinned: dict[str, str] = {}       # name -> why a set is refused
         for s in self.specs:
             self.values[s.name] = self._from_attitude(s, base) if s.path else s.default
+        for name, (value, reason) in (pinned or {}).items():
+            self.values[name] = float(value)
+            self._pinned[name] = reason
         self.persist_path = pathlib.Path(persist_path) if persist_path else None
         self._apply(overrides or {}, where)
         self.defaults = dict(self.values)   # the start values (profile + config): what persistence is relative to
@@ -223,12 +230,6 @@ class ParamStore:
 
     def get(self, name: str) -> float:
         return self.values[name]
-
-    def pin(self, name: str, value: float, reason: str) -> None:
-        """Fix ``name`` at ``value`` (what the vehicle flies: SIH_MASS, ...): every later set is refused with
-        ``reason``; a start value, never persisted."""
-        self.values[name] = self.defaults[name] = float(value)
-        self._pinned[name] = reason
 
     def check(self, name: str, value) -> str | None:
         """None if ``value`` is allowed for ``name``, else the reason."""

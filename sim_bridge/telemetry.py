@@ -206,7 +206,8 @@ def adrc_eso_state(v, mod):
     z3 = [c[2] for c in tel]
     u0 = [c[3] for c in tel]
     kind = int(v.params.get("ATT_CTRL"))
-    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind, [j * d for j, d in zip(v.inertia, z3)])
+    inertia = (v.params.get("SIH_IXX"), v.params.get("SIH_IYY"), v.params.get("SIH_IZZ"))    # the flown airframe's
+    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind, [j * d for j, d in zip(inertia, z3)])
 
 
 def hardware_uid(sysid: int) -> bytes:

@@ -40,7 +40,6 @@ from companion.airframe import load_airframe
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
 from companion.control.px4 import InnerLoops
 from companion.control.params import ControllerParams
-from companion.control.schema import ConfigError
 from companion.control.shaping import ReferenceShaper
 from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
@@ -92,17 +91,11 @@ class Vehicle:
         else:
             self.dyn = QuadrotorDynamics(cond.vehicle, cond.perturbation, cond.disturbance, cond.physics_dt,
                                          voltage_limits=self.prof.voltage_limits, ground_z=ground_z)
-        given = sorted(set(AIRFRAME_PARAMS) & set(cfg.params))
-        if given:
-            raise ConfigError("config params", given[0], READ_ONLY)
-        self.params = ParamStore(control.attitude, overrides=start_params, persist_path=cfg.param_file,
-                                 where="config params", T=float(control.T))
         true = self.dyn.true                  # what is flown (a Monte Carlo draw's perturbed vehicle included)
-        mass, inertia = ((true.mass, tuple(true.inertia)) if self.airframe is not None else
-                         (true.m, (true.Jx, true.Jy, true.Jz)))
-        self.inertia = tuple(float(j) for j in inertia)   # kg m^2 about x, y, z: the attitude ESOs' torque
-        for name, value in zip(AIRFRAME_PARAMS, (mass, *self.inertia)):
-            self.params.pin(name, value, READ_ONLY)
+        flown = ((true.mass, *true.inertia) if self.airframe is not None else (true.m, true.Jx, true.Jy, true.Jz))
+        self.params = ParamStore(control.attitude, overrides=start_params, persist_path=cfg.param_file,
+                                 where="config params", T=float(control.T),
+                                 pinned={n: (v, READ_ONLY) for n, v in zip(AIRFRAME_PARAMS, flown)})
         self.inner = None       # PX4's inner loops (profile inner_loop: px4), else the attitude law self.att
         if self.prof.inner_loop == "px4":
             self.inner = InnerLoops(self.params.px4_inner_params(), self.airframe.allocator_effectiveness,
