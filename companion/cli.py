@@ -25,8 +25,8 @@ import sys
 
 from companion.control.schema import ConfigError
 
-__all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PARENT_ENV", "UsageError", "positive", "commands", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE",
-           "EXIT_INTERRUPTED"]
+__all__ = ["main", "standalone_main", "OneLineParser", "die_with_parent", "PARENT_ENV", "UsageError", "positive",
+           "commands", "BUILTIN", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 
 GROUP = "adrc_sitl.commands"
 # This distribution's subcommands, as pyproject.toml registers them (tests/test_architecture.py holds the two

@@ -43,8 +43,8 @@ from mavlink_defs.connection import free_udp_port, parse_url
 from mavlink_defs.px4 import GCS_LOCAL, GCS_REMOTE
 from sim_bridge.launch.plan import GCS_NONE
 
-__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "preload", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome", "fly",
-           "READY_TIMEOUT", "PID_EVENT", "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT",
+__all__ = ["ChildProcess", "ForkedChild", "spawn_mode", "preload", "SPAWN_ENV", "LiveStatus", "RunFiles", "Outcome",
+           "fly", "READY_TIMEOUT", "PID_EVENT", "EXIT_VEHICLE_DIED", "EXIT_COMPANION_DIED", "EXIT_TIMEOUT",
            "gcs_vehicle_args", "gcs_text", "start_failure_text", "takeover_mode", "takeover_text"]
 
 READY_TIMEOUT = 30.0
