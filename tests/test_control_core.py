@@ -235,35 +235,35 @@ def test_limits_cap_tilt_and_thrust_and_feed_back():
     assert math.acos(math.cos(phi) * math.cos(theta)) <= 0.6 + 1e-9
 
 
-def test_gpc_preview_of_a_held_reference_is_the_plain_law_and_leads_a_moving_one():
-    """Eq. (24) built on the future reference: its gains sum to P, so a reference held over the horizon gives
-    the plain law of eq. (28) (to rounding); a ramp known ahead is met earlier than the same ramp seen now."""
+def test_gpc_preview_of_a_held_reference_is_the_plain_law_and_follows_a_known_ramp():
+    """The cost (23) on the future reference, the input counted from the reference's own acceleration: its gains
+    sum to P, so a reference held over the horizon gives the plain law of eq. (28) (to rounding); on the double
+    integrator of eq. (17) a ramp known ahead is followed exactly once its hinge has passed, which the plain
+    law lags."""
     from companion.control.gpc import GPCLaw, Preview, design_gpc
     from companion.control.portable import matvec
     d = design_gpc(0.005, 400, 40, 2e-5, 0.95)
     c = d.preview_gains
-    assert len(c) == d.N and abs(c.sum() - d.P) <= 1e-9 * abs(d.P)
+    assert len(c) == d.N + 1 and abs(c.sum() - d.P) <= 1e-9 * abs(d.P)
     plain, ahead = GPCLaw(d), GPCLaw(d)
+    term = lambda r, window: c[0] * r + float(matvec(np.array([window]), c[1:])[0])
     for k in range(200):
         r, y = 1.0, 0.001 * k
         u_plain = plain.step(r, y)
-        u_ahead = ahead.step(Preview(r, float(matvec(np.full((1, d.N), r), c)[0])), y)
+        u_ahead = ahead.step(Preview(r, term(r, [r] * d.N)), y)
         assert abs(u_ahead - u_plain) <= 1e-9 * max(1.0, abs(u_plain))
-    # A double integrator following a unit-speed ramp that starts at k = 100: previewed, it moves before.
+
     def fly(preview: bool):
         law, pos, vel, T = GPCLaw(d), 0.0, 0.0, 0.005
         ramp = lambda k: max(0.0, (k - 100) * T)
         out = []
-        for k in range(300):
-            ref = (Preview(ramp(k), float(matvec(np.array([[ramp(k + j) for j in range(1, d.N + 1)]]), c)[0]))
-                   if preview else ramp(k))
+        for k in range(400):
+            ref = Preview(ramp(k), term(ramp(k), [ramp(k + j) for j in range(1, d.N + 1)])) if preview else ramp(k)
             u = law.step(ref, pos)
             pos, vel = pos + vel * T + 0.5 * u * T * T, vel + u * T
-            out.append(pos)
-        return np.array(out)
+            out.append(pos - ramp(k + 1))
+        return np.abs(np.array(out))
     seen, known = fly(False), fly(True)
-    # Previewed, it moves before the ramp starts (first backwards: over the horizon, the Nu = 40 moves and the
-    # coast after them fit the ramp's hinge best from below), and lags less on it.
-    assert abs(seen[99]) < 1e-9 and abs(known[99]) > 1e-3
-    lag = lambda p: np.abs(p[250:] - (np.arange(250, 300) - 100) * 0.005).mean()
-    assert lag(known) < 0.8 * lag(seen)
+    assert seen[:100].max() < 1e-12 and seen[300:].mean() > 0.1         # the plain law waits, then lags 0.14 m
+    # Previewed: it rounds the hinge, which a ZOH input cannot turn (1.1 mm off at most), then it is on the ramp.
+    assert known.max() < 2e-3 and known[300:].max() < 1e-8 and known[-1] < 1e-10

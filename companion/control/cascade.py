@@ -175,7 +175,7 @@ class PositionController:
         """Periods of future reference :meth:`step` takes (``ahead``), or None when the law takes none: the GPC's
         horizon with preview, two for ADRC's and PID's feed-forward."""
         if self.preview_gains is not None:
-            return len(self.preview_gains)
+            return len(self.preview_gains) - 1
         return 2 if self.feedforward else None
 
     def reset(self, x: float, y: float, z: float) -> None:
@@ -195,8 +195,9 @@ class PositionController:
             if rates is not None:
                 reference = tuple(Tracking(float(r), float(v), float(a)) for r, v, a in zip(reference, *rates))
         elif ahead is not None and self.preview_gains is not None:
-            terms = portable.matvec(ahead, self.preview_gains)
-            reference = tuple(Preview(float(r), float(t)) for r, t in zip(reference, terms))
+            c = self.preview_gains            # on r(k), then the window r(k+1..k+N)
+            terms = portable.matvec(ahead, c[1:])
+            reference = tuple(Preview(float(r), float(t) + c[0] * float(r)) for r, t in zip(reference, terms))
         U1, phi_d, theta_d = self._step(reference, measurement)
         if self.tilt_filter is not None:
             phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))
