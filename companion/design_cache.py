@@ -26,7 +26,7 @@ import numpy as np
 __all__ = ["DesignStore", "enable", "cache_dir", "ENV"]
 
 ENV = "ADRC_SITL_CACHE"
-_ARRAYS = ("h", "T_poly", "Q_poly", "preview_gains")
+_ARRAYS = ("h", "T_poly", "Q_poly", "preview_gains", "feedforward_gains")     # feedforward_gains: empty for None
 
 
 def cache_dir() -> pathlib.Path | None:
@@ -81,12 +81,15 @@ class DesignStore:
             return None
         return GPCDesign(T=float(T), N=int(N), Nu=int(Nu), lam=float(lam), alpha=float(alpha), h=arrays["h"],
                          T_poly=tuple(float(v) for v in arrays["T_poly"]), P=float(arrays["P"]),
-                         Q_poly=tuple(float(v) for v in arrays["Q_poly"]), preview_gains=arrays["preview_gains"])
+                         Q_poly=tuple(float(v) for v in arrays["Q_poly"]), preview_gains=arrays["preview_gains"],
+                         feedforward_gains=arrays["feedforward_gains"] if arrays["feedforward_gains"].size else None)
 
     def _store(self, path: pathlib.Path, d) -> None:
         arrays = {"h": np.asarray(d.h, dtype=np.float64), "T_poly": np.asarray(d.T_poly, dtype=np.float64),
                   "Q_poly": np.asarray(d.Q_poly, dtype=np.float64),
-                  "preview_gains": np.asarray(d.preview_gains, dtype=np.float64), "P": np.float64(d.P)}
+                  "preview_gains": np.asarray(d.preview_gains, dtype=np.float64),
+                  "feedforward_gains": np.asarray(() if d.feedforward_gains is None else d.feedforward_gains,
+                                                  dtype=np.float64), "P": np.float64(d.P)}
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=".gpc-", suffix=".npz")

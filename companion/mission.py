@@ -51,7 +51,7 @@ import functools
 import math
 import pathlib
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 from companion.acceptance import DEFAULTS, Acceptance
 from companion.config import load_mapping, shipped_file
@@ -103,6 +103,9 @@ def _psi(value: float | None, start: Pose) -> float:
 
 @dataclass(frozen=True)
 class _Segment:
+    # A path whose reference still moves at its end (the mission's next segment is where it goes on): a preview
+    # of the reference looks into that segment instead of holding this one's end (companion.offboard.step).
+    ends_moving: ClassVar[bool] = False
     accept: Overrides[Acceptance] | None = dataclasses.field(
         default=None, kw_only=True,
         metadata={"doc": "acceptance criteria over this segment type's defaults (companion.acceptance)"})
@@ -195,6 +198,7 @@ class Circle(_Timed):
     center: Vec3 = field(doc="m; the circle lies in the horizontal plane z = center z")
     radius: float = field(gt=0, le=1e4, doc="m")
     omega: float = field(doc="rad/s, sign gives the direction (positive: counter-clockwise seen from above)")
+    ends_moving: ClassVar[bool] = True
     duration: float = field(gt=0, le=86400, doc="s")
     phase: float | None = field(None, doc="rad at the segment start; default: the angle of the start point")
     psi: float | None = field(None, doc="rad; default: keep")
@@ -219,6 +223,7 @@ class Figure8(_Timed):
     center: Vec3 = field(doc="m")
     radius: float = field(gt=0, le=1e4, doc="m, half the length of the eight along x")
     omega: float = field(doc="rad/s, one eight takes 2 pi / |omega|")
+    ends_moving: ClassVar[bool] = True
     duration: float = field(gt=0, le=86400, doc="s")
     psi: float | None = field(None, doc="rad; default: keep")
 

@@ -59,7 +59,8 @@ def designs() -> bytes:
         for loop in (control.attitude, control.position):
             T, g, e = control.T, loop.gpc, loop.eso
             d = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
-            parts.append(d.h.tobytes() + d.preview_gains.tobytes() + np.array(d.T_poly + (d.P,) + d.Q_poly).tobytes())
+            parts.append(d.h.tobytes() + d.preview_gains.tobytes() + d.feedforward_gains.tobytes()
+                         + np.array(d.T_poly + (d.P,) + d.Q_poly).tobytes())
             for disc in ("zoh-current", "euler"):
                 if disc == "zoh-current" or e.omega_o * T < 2:
                     o = design_eso(e.omega_o, e.b0, T, disc)

@@ -240,13 +240,16 @@ def test_gpc_preview_of_a_held_reference_is_the_plain_law_and_follows_a_known_ra
     sum to P, so a reference held over the horizon gives the plain law of eq. (28) (to rounding); on the double
     integrator of eq. (17) a ramp known ahead is followed exactly once its hinge has passed, which the plain
     law lags."""
-    from companion.control.gpc import GPCLaw, Preview, design_gpc
+    from companion.control.gpc import GPCLaw, Preview, design_gpc, reference_input
     from companion.control.portable import matvec
     d = design_gpc(0.005, 400, 40, 2e-5, 0.95)
-    c = d.preview_gains
-    assert len(c) == d.N + 1 and abs(c.sum() - d.P) <= 1e-9 * abs(d.P)
+    c, f = d.preview_gains, d.feedforward_gains
+    assert len(c) == d.N + 1 and abs(c.sum() - d.P) <= 1e-9 * abs(d.P) and len(f) == d.N
     plain, ahead = GPCLaw(d), GPCLaw(d)
-    term = lambda r, window: c[0] * r + float(matvec(np.array([window]), c[1:])[0])
+
+    def term(r, window):
+        full = np.array([[r, *window]])
+        return float(matvec(full, c)[0] + matvec(reference_input(full, d.T), f)[0])
     for k in range(200):
         r, y = 1.0, 0.001 * k
         u_plain = plain.step(r, y)

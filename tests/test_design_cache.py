@@ -14,6 +14,7 @@ ARGS = (0.005, 1000, 200, 1e-4, 0.4)      # the paper's design (Table 1's GPC)
 
 def _same(a, b) -> bool:
     return (a.h.tobytes() == b.h.tobytes() and a.preview_gains.tobytes() == b.preview_gains.tobytes()
+            and a.feedforward_gains.tobytes() == b.feedforward_gains.tobytes()
             and np.float64(a.P).tobytes() == np.float64(b.P).tobytes()
             and np.array(a.T_poly).tobytes() == np.array(b.T_poly).tobytes()
             and np.array(a.Q_poly).tobytes() == np.array(b.Q_poly).tobytes()

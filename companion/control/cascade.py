@@ -18,9 +18,11 @@ import functools
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from .eso import design_eso
 from . import portable
-from .gpc import GPCDesign, Preview, design_gpc
+from .gpc import GPCDesign, Preview, design_gpc, reference_input
 from .laws import ADRCController, ADRCGPCController, PIDController, Tracking
 from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams, law_eso
 from .shaping import TiltFilter
@@ -163,9 +165,17 @@ class PositionController:
         self._thrust_floor = THRUST_ANGLE_FLOORS[params.thrust_angles]
         # With gpc.preview the closed-form GPC law takes the reference over its horizon (Preview); the other laws
         # and the constrained GPC take r(k).
+        # The reference's input (gpc.reference_input) is bounded by g per axis (z: and by the thrust range): a path
+        # accelerates less, but a kink in the reference (a waypoint's corner, a segment's end) is an impulse of
+        # Delta v / T, which no vehicle gives and which, planned for, rings a slow airframe (README).
         g = params.gpc
-        self.preview_gains = (cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha).preview_gains
-                              if kind == "adrc-gpc" and g.preview and g.constraints == "none" else None)
+        self.preview_gains = self._ff_gains = None
+        if kind == "adrc-gpc" and g.preview and g.constraints == "none":
+            design = cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
+            self.preview_gains, self._ff_gains = design.preview_gains, design.feedforward_gains
+            g0 = self.g
+            self._ff_lo = np.array([[-g0], [-g0], [max(self._u1_range[0] - g0, -g0)]])
+            self._ff_hi = np.array([[g0], [g0], [min(self._u1_range[1] - g0, g0)]])
         # With feedforward, ADRC and PID take the reference's rate and acceleration (laws.Tracking): given
         # (``rates``, a shaped reference's) or from the next two periods of a reference known ahead.
         self.feedforward = params.feedforward and kind in ("adrc", "pid")
@@ -195,9 +205,8 @@ class PositionController:
             if rates is not None:
                 reference = tuple(Tracking(float(r), float(v), float(a)) for r, v, a in zip(reference, *rates))
         elif ahead is not None and self.preview_gains is not None:
-            c = self.preview_gains            # on r(k), then the window r(k+1..k+N)
-            terms = portable.matvec(ahead, c[1:])
-            reference = tuple(Preview(float(r), float(t) + c[0] * float(r)) for r, t in zip(reference, terms))
+            reference = tuple(Preview(float(r), float(t)) for r, t in zip(reference, self._preview_terms(reference,
+                                                                                                        ahead)))
         U1, phi_d, theta_d = self._step(reference, measurement)
         if self.tilt_filter is not None:
             phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))
@@ -206,6 +215,18 @@ class PositionController:
                 raise ValueError(f"thrust_angles: {self.params.thrust_angles} needs the measured attitude")
             U1 = thrust_at_attitude(U1, phi_d, theta_d, attitude[0], attitude[1], self._thrust_floor)
         return U1, phi_d, theta_d
+
+    def _preview_terms(self, reference, ahead) -> np.ndarray:
+        """sum_i c_i r(k+i) + sum_i f_i u_ff(k+i) per axis (companion.control.gpc): r(k), then the window
+        r(k+1..k+N), the reference's input bounded by the limits."""
+        full = np.empty((3, ahead.shape[1] + 1))
+        full[:, 0] = reference
+        full[:, 1:] = ahead
+        terms = portable.matvec(full, self.preview_gains)
+        if self._ff_gains is not None:
+            u_ff = np.minimum(np.maximum(reference_input(full, self.T), self._ff_lo), self._ff_hi)
+            terms = terms + portable.matvec(u_ff, self._ff_gains)
+        return terms
 
     def _step(self, reference, measurement) -> tuple[float, float, float]:
         rx, ry, rz = reference

@@ -19,13 +19,14 @@ Design (done once, :func:`design_gpc`):
 
 Runtime (:class:`GPCLaw`, O(1) per step): eq. (28) is exactly the difference
 equation T(z^-1) u0(k) = P y_r(k) - Q(z^-1) y(k).  With the reference known
-ahead (:class:`Preview`, ``gpc.preview``), P y_r(k) becomes sum_i c_i r(k+i),
-i = 0..N (:func:`preview_gains`): the cost (23) on the future reference, each
-w(k+j) = r(k+j) - alpha^j (r(k) - y(k)) (eq. (24)'s softening of the error, the
-same w for a held reference), and its input counted from the input that moves
-the model of eq. (17) along the reference (its acceleration, so the Nu moves
-and the zero input after them are the deviation from it).  The rest of the law
-is unchanged; a held reference gives the plain law.
+ahead (:class:`Preview`, ``gpc.preview``), P y_r(k) becomes
+sum_i c_i r(k+i) + sum_i f_i u_ff(k+i): the cost (23) on the future reference,
+each w(k+j) = r(k+j) - alpha^j (r(k) - y(k)) (eq. (24)'s softening of the error,
+the same w for a held reference; :func:`preview_gains`), and the input counted
+from u_ff, the one that moves the model of eq. (17) along the reference (its
+acceleration, :func:`reference_input`), so that the Nu moves and the zero input
+after them are the deviation from it (:func:`feedforward_gains`).  The rest of
+the law is unchanged; a held reference gives the plain law.
 
 The prediction matrices G, F, H of eq. (22) are also available on their own
 (:func:`prediction_model`), for the constrained law of
@@ -44,6 +45,7 @@ from . import portable
 __all__ = [
     "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
     "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw", "Preview", "preview_gains",
+    "feedforward_gains", "reference_input",
 ]
 
 
@@ -171,6 +173,7 @@ class GPCDesign:
     P: float               # P(z^-1) (a constant)
     Q_poly: tuple          # Q(z^-1)
     preview_gains: np.ndarray | None = None   # c_0..c_N of the previewed reference term sum_i c_i r(k+i) (sum: P)
+    feedforward_gains: np.ndarray | None = None   # f_0..f_(N-1) of the reference's input term sum_i f_i u_ff(k+i)
 
     @property
     def C(self) -> tuple[tuple, tuple]:
@@ -224,60 +227,60 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     Tp = np.concatenate([[1.0], [portable.dot(h, col) for col in Hm.T]])
     return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
                      T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q),
-                     preview_gains=preview_gains(h, a_j, G[:, 0] if A is None and B is None else None, T))
+                     preview_gains=preview_gains(h, a_j),
+                     feedforward_gains=(feedforward_gains(h, G[:, 0]) if A is None and B is None and N >= 3 else None))
 
 
-# The input at the middle of period k+i, where a ZOH input acts, from the reference at r(k+i-1)..r(k+i+2) (the
-# second derivative of the cubic through them; at the horizon's ends the cubic through its first or last four
-# samples), times T^2.
-_MID_PERIOD = (0.5, -0.5, -0.5, 0.5)
-_MID_FIRST = (1.5, -3.5, 2.5, -0.5)        # on r(k)..r(k+3)
-_MID_LAST = (-0.5, 2.5, -3.5, 1.5)         # on r(k+N-3)..r(k+N)
-
-
-def preview_gains(h, alpha_j, g=None, T: float | None = None) -> np.ndarray:
+def preview_gains(h, alpha_j) -> np.ndarray:
     """The gains c_0..c_N of the reference term sum_i c_i r(k+i) of eq. (28) with a known future reference.
 
     ``h``: the gain row of eq. (28); ``alpha_j``: alpha^j, j = 1..N.  The cost (23) tracks
     w(k+j) = r(k+j) - alpha^j (r(k) - y(k)) (eq. (24)'s softening applied to the error: for a held r the same
-    w as eq. (24)), so h^T w gives c_j = h_j and c_0 = -h^T alpha^j (the y(k) part is Q's, unchanged).
-
-    With ``g`` (the model's impulse response g_1..g_N: the double integrator of eq. (17)) and its period ``T``,
-    the input is counted from the reference's own: u0 = u_ff + u~ with u_ff(k+i) the acceleration of r at the
-    middle of period k+i (:data:`_MID_PERIOD`), which moves the model along r, and the Nu moves of eq. (27) and
-    the zero input after them are u~'s.  The prediction gains G u_ff, so u0(k) = u_ff(k) + h^T (w - f) -
-    (G_N^T h)^T U_ff with G_N the N x N Toeplitz of g: a linear map of r(k)..r(k+N), added here.  A held
-    reference has no acceleration, so sum_i c_i = P (the plain law) either way.  Every sum in a fixed order
-    (companion.control.portable)."""
+    w as eq. (24)), so h^T w gives c_j = h_j and c_0 = -h^T alpha^j (the y(k) part is Q's, unchanged), and
+    sum_i c_i = P: a held reference gives the plain law."""
     h = np.asarray(h, float)
-    n = h.size
-    c = np.zeros(n + 1)
+    c = np.zeros(h.size + 1)
     c[1:] = h
     c[0] = -portable.dot(h, alpha_j)
-    if g is None or n < 4:
-        return c
+    return c
+
+
+def feedforward_gains(h, g) -> np.ndarray:
+    """The gains f_0..f_(N-1) of the reference's input in eq. (28), sum_i f_i u_ff(k+i), with a known future reference.
+
+    The input is counted from the reference's own, u0 = u_ff + u~: ``u_ff(k+i)`` moves the model along r
+    (:func:`reference_input`), and the Nu moves of eq. (27) and the zero input after them are u~'s.  The
+    prediction gains G_N u_ff (G_N the N x N Toeplitz of the impulse response ``g``), so u0(k) = u_ff(k) +
+    h^T (w - f) - (G_N^T h)^T U_ff: f = e_1 - G_N^T h, summed in a fixed order (companion.control.portable)."""
+    h = np.asarray(h, float)
     g = np.asarray(g, float)
+    n = h.size
     Gn = np.zeros((n, n))
     for i in range(n):
         Gn[i:, i] = g[: n - i]
-    d = portable.matvec(Gn.T, h)             # d_i = sum_{j >= i} h_j g_(j-i+1): the prediction's gain on u_ff(k+i)
-    weight = -d / (T * T)
-    weight[0] += 1.0 / (T * T)
-    ff = np.zeros(n + 1)
-    for i in range(n):
-        if i == 0:
-            first, taps = 0, _MID_FIRST
-        elif i == n - 1:
-            first, taps = n - 3, _MID_LAST
-        else:
-            first, taps = i - 1, _MID_PERIOD
-        for j, tap in enumerate(taps):
-            ff[first + j] += weight[i] * tap
-    return c + ff
+    f = -portable.matvec(Gn.T, h)
+    f[0] += 1.0
+    return f
+
+
+def reference_input(window, T: float) -> np.ndarray:
+    """u_ff(k+i), i = 0..N-1, of the double integrator of eq. (17) along a reference ``window`` r(k)..r(k+N)
+    (rows: channels, shape (m, N+1), N >= 3): the acceleration at the middle of each period, where a ZOH input
+    acts, the second derivative of the cubic through r(k+i-1)..r(k+i+2) (at the ends, through the first or the
+    last four samples); exact on a cubic.  Element by element, in a fixed order."""
+    r = np.asarray(window, float)
+    n = r.shape[1] - 1
+    if n < 3:
+        raise ValueError(f"a reference input needs N >= 3 periods, got {n}")
+    u = np.empty((r.shape[0], n))
+    u[:, 1:n - 1] = 0.5 * ((r[:, 0:n - 2] - r[:, 1:n - 1]) + (r[:, 3:n + 1] - r[:, 2:n]))
+    u[:, 0] = ((1.5 * r[:, 0] - 3.5 * r[:, 1]) + (2.5 * r[:, 2] - 0.5 * r[:, 3]))
+    u[:, n - 1] = ((1.5 * r[:, n] - 3.5 * r[:, n - 1]) + (2.5 * r[:, n - 2] - 0.5 * r[:, n - 3]))
+    return u / (T * T)
 
 
 class Preview(NamedTuple):
-    """A reference known ahead, as a channel law takes it: r(k) now and sum_i c_i r(k+i), i = 0..N
+    """A reference known ahead, as a channel law takes it: r(k) now and sum_i c_i r(k+i) + sum_i f_i u_ff(k+i)
     (:func:`preview_gains`; made by the loop, which holds the whole window)."""
 
     now: float

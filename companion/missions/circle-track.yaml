@@ -2,7 +2,7 @@
 # (four laps, judged on the last), then a figure eight of 1 m at 0.5 rad/s through the same point (two eights,
 # judged on the last), land.  The paths are known ahead: ADRC-GPC previews them (gpc.preview), ADRC and PID feed
 # their rate and acceleration forward (position.feedforward); without either every law lags the circle by
-# 0.16-0.58 m (README, "Tracking a known reference").
+# 0.16-0.58 m (README, "Tracking a known reference").  The same paths on PX4's x500: x500-circle-track.
 name: circle-track
 description: "1 m circle at 1 rad/s and a figure eight after a take-off, realistic airframe; tracking judged on the last lap"
 profile: realistic
@@ -11,7 +11,7 @@ segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
   - {type: hold, duration: 3.0}
   - {type: circle, center: [-1.0, 0.0, 2.0], radius: 1.0, omega: 1.0, duration: 25.132741228718345,
-     accept: {track_error: 0.15, window: 6.283185307179586}}
+     accept: {track_error: 0.10, window: 6.283185307179586}}
   - {type: figure8, center: [0.0, 0.0, 2.0], radius: 1.0, omega: 0.5, duration: 25.132741228718345,
-     accept: {track_error: 0.12, window: 12.566370614359172}}
+     accept: {track_error: 0.10, window: 12.566370614359172}}
   - {type: land, speed: 0.5, timeout: 10.0}

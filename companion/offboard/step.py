@@ -111,7 +111,8 @@ class ReferencePreview:
     """The segment's reference (x, y, z) at the next N periods, r(tau + jT) for j = 1..N (``gpc.preview``).
 
     The segment flying now, held at its end past its end: a hold holds to its last period (its settle
-    criteria judge it there), and the next segment is previewed once it flies.  Kept as a ring: one new
+    criteria judge it there), and the next segment is previewed once it flies; but a path still moving at its
+    end (a circle, an eight) is previewed into the next segment, which is where its reference goes.  Kept as a ring: one new
     sample a period (the horizon's far end); the whole window again when the segment changes, the mission
     clock jumps or the timeline moves (a gap, an open segment that ended), so a period costs one reference
     evaluation and the loop's O(N) product.  Every sample is written twice, at j and j + N, so the window is
@@ -128,6 +129,15 @@ class ReferencePreview:
     def invalidate(self) -> None:
         self._last_us = None
 
+    @staticmethod
+    def _sample(timeline, segment: int, tau: float):
+        """The reference at mission time tau as segment ``segment`` sees it: its own, held at its end, but past the
+        end of a path still moving there (``ends_moving``: a circle, an eight) the next segment's."""
+        seg_end = timeline.t0[segment] + (timeline.length[segment] or math.inf)
+        if tau >= seg_end and timeline.segments[segment].ends_moving and segment + 1 < len(timeline.segments):
+            return timeline.within(segment + 1, tau)[:3]
+        return timeline.within(segment, tau)[:3]
+
     def window(self, timeline, segment: int, tau_us: int) -> np.ndarray:
         """(3, N): segment ``segment``'s reference at tau + T .. tau + N T (mission time tau in microseconds)."""
         n, T_us, buf = self.n, self.T_us, self._buf
@@ -135,11 +145,11 @@ class ReferencePreview:
         step = None if self._last_us is None or segment != self._segment else end - self._last_us
         if step == T_us:                    # the usual period: the oldest sample out, the far end in
             h = self._head
-            buf[:, h] = buf[:, h + n] = timeline.within(segment, end * 1e-6)[:3]
+            buf[:, h] = buf[:, h + n] = self._sample(timeline, segment, end * 1e-6)
             self._head = (h + 1) % n
         elif step != 0:                     # a jump (or a new segment): sample the whole horizon
             for j in range(n):
-                buf[:, j] = buf[:, j + n] = timeline.within(segment, (tau_us + (j + 1) * T_us) * 1e-6)[:3]
+                buf[:, j] = buf[:, j + n] = self._sample(timeline, segment, (tau_us + (j + 1) * T_us) * 1e-6)
             self._head = 0
         self._last_us, self._segment = end, segment
         h = self._head
