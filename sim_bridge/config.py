@@ -55,6 +55,9 @@ class VehicleProfile:
                             doc="own: the attitude law of ATT_CTRL (the paper's laws); px4: PX4's attitude P and "
                                 "rate PID with its filters and allocator (needs an airframe of model rotors)")
     inner_loop_rate: float = field(1000.0, gt=0, le=8000, doc="Hz at which PX4's inner loops run (inner_loop: px4)")
+    position_preview: bool = field(False, doc="the built-in position loop's GPC previews a velocity or trajectory "
+                                   "set-point's shaped reference over its horizon (followed without the GPC's "
+                                   "ramp lag); off where the preview's acceleration rings the loop (realistic)")
 
 
 @dataclass(frozen=True)

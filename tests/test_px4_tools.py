@@ -2,7 +2,8 @@
 
 Real processes and sockets on loopback: one vehicle (realistic profile, lockstep, free-running at 3x
 real time: no companion locks it) with its offboard link to MAVSDK and its GCS link to a pymavlink
-client.  Missions: upload, download, fly, MISSION_ITEM_REACHED per item; offboard position,
+client, and an x500 (PX4's inner loops) for the velocity and trajectory set-points its built-in loop
+previews.  Missions: upload, download, fly, MISSION_ITEM_REACHED per item; offboard position,
 velocity and body-rate set-points; arm, take off, land twice; a kill in the take-off; GPS.
 """
 from __future__ import annotations
@@ -75,8 +76,7 @@ class Tools:
             (p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s)
 
 
-@pytest.fixture(scope="module")
-def tools(tmp_path_factory):
+def _tools(tmp_path_factory, profile: str, instance: int):
     cfg = tmp_path_factory.mktemp("px4tools") / "vehicle.yaml"
     # Offboard loss after 5 s of simulated time (PX4's COM_OF_LOSS_T, 1 s by default): at 3x real time the default
     # is a third of a wall second, and a loaded host can starve MAVSDK's set-point stream that long (seen once in
@@ -85,8 +85,8 @@ def tools(tmp_path_factory):
     cfg.write_text(f"freewheel_speed: {SPEED}\nparams:\n  COM_OF_LOSS_T: 5.0\n")
     po, pg = free_udp_port(), free_udp_port()
     gcs = Client(pg)
-    gcs.target = 8
-    vp = VehicleProcess(["--profile", "realistic", "--instance", "7", "--config", str(cfg),
+    gcs.target = instance + 1
+    vp = VehicleProcess(["--profile", profile, "--instance", str(instance), "--config", str(cfg),
                          "--offboard-url", f"udpout:127.0.0.1:{po}", "--gcs-url", f"udpout:127.0.0.1:{pg}"])
     try:
         with mavsdk_autopilot(po) as system:
@@ -95,6 +95,18 @@ def tools(tmp_path_factory):
     finally:
         vp.stop()
         gcs.close()
+
+
+@pytest.fixture(scope="module")
+def tools(tmp_path_factory):
+    yield from _tools(tmp_path_factory, "realistic", 7)
+
+
+@pytest.fixture(scope="module")
+def x500_tools(tmp_path_factory):
+    """The x500 (PX4's inner loops), whose built-in position loop previews a velocity or trajectory set-point's
+    shaped reference (its profile's position_preview)."""
+    yield from _tools(tmp_path_factory, "x500", 9)
 
 
 def test_identity_and_gps(tools):
@@ -210,12 +222,12 @@ def test_offboard_position_velocity_and_rates(tools):
     tools.on_ground_disarmed()
 
 
-def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
-    """MAVSDK's set_velocity_ned: the reference the vehicle flies reaches that velocity at MPC_ACC_HOR and the
-    shaper matches it (no lag of its own), so once it has accelerated the vehicle moves at the commanded speed a
-    steady distance behind the reference it reports (POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED of the
-    same period, GCS link): the realistic design's ADRC-GPC lag, 0.24 m measured (README).  Its velocity ripples
-    (about +-0.15 m/s), so the speed is read on the reference and the lag's spread bounds the vehicle's."""
+def _velocity_ramp(tools, speed_tol: float = 0.01):
+    """MAVSDK's set_velocity_ned 0.5 m/s north after a take-off: from the period the reference reaches that
+    velocity (at MPC_ACC_HOR), 4 s of simulated time for the loop to settle, then 2 s measured on the vehicle's
+    clock (however loaded the host): the reference (POSITION_TARGET_LOCAL_NED) against the vehicle
+    (LOCAL_POSITION_NED) of the same period, GCS link; the reference's speed within ``speed_tol`` (the shaper
+    matches the velocity within a period of MPC_ACC_HOR).  (lags, what was seen)."""
     tools.take_off()
     off = tools.offboard
     off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
@@ -223,8 +235,6 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     off.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
     gcs = tools.gcs
     gcs.drain()
-    # Past the acceleration: from the period the reference reaches 0.5 m/s (at MPC_ACC_HOR), 4 s of simulated
-    # time for the loop to settle, then 2 s measured (judged on the vehicle's clock, however loaded the host).
     reached = gcs.wait("POSITION_TARGET_LOCAL_NED", 60, lambda m: m.vx >= 0.49)
     assert reached is not None, "the reference never reached the commanded velocity"
     start = reached.time_boot_ms - 2000
@@ -244,22 +254,37 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     assert len(both) >= 10, (len(targets), len(positions))
     lags = [math.dist(targets[t], positions[t][0]) for t in both]
     seen = [(t, round(positions[t][1], 3), round(lag, 4)) for t, lag in zip(both, lags)]
+    tools.stop_and_land()
     # The reference moves at the commanded speed (the shaper adds no lag of its own) ...
     t0, t1 = both[0], both[-1]
     assert (targets[t1][0] - targets[t0][0]) / ((t1 - t0) * 1e-3) == pytest.approx(0.5, abs=0.02), seen
     # ... and reports that velocity as PX4 reports its trajectory set-point's (POSITION_TARGET_LOCAL_NED vx).
-    assert all(vx == pytest.approx(0.5, abs=0.01) for vx in target_speeds), target_speeds
-    # ... and the vehicle keeps up with it: the lag stays, rippling with the loop (+-0.15 m/s at about 0.5 Hz).
+    assert all(vx == pytest.approx(0.5, abs=speed_tol) for vx in target_speeds), target_speeds
+    return lags, seen
+
+
+def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
+    """On the realistic profile: once it has accelerated the vehicle moves at the commanded speed a steady
+    distance behind the reference it reports, the realistic design's ADRC-GPC lag (0.24 m measured, README; its
+    GPC does not preview).  Its velocity ripples (about +-0.15 m/s), so the lag's spread bounds the vehicle's."""
+    lags, seen = _velocity_ramp(tools)
     assert max(lags) <= 0.35 and max(lags) - min(lags) <= 0.12, seen
-    tools.stop_and_land()
 
 
-def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_lag_behind(tools):
+def test_the_x500_follows_a_velocity_ramp_within_5_cm_with_its_previewing_loop(x500_tools):
+    """On the x500: its built-in loop's GPC previews the shaped reference (position_preview), so the vehicle moves
+    on the reference, not behind it: every lag of the 2 s measured within 5 cm."""
+    lags, seen = _velocity_ramp(x500_tools, speed_tol=0.02)        # MPC_ACC_HOR 3 m/s^2: 0.015 m/s a period
+    print(f"x500 velocity ramp: lag median {statistics.median(lags):.4f} m, max {max(lags):.4f} m")
+    assert max(lags) <= 0.05, seen
+
+
+def _moving_position(tools):
     """MAVSDK's set_position_velocity_ned, a trajectory set-point: a position moving north at 0.5 m/s with that
     velocity, sent as the vehicle's clock advances (each LOCAL_POSITION_NED of the GCS link answered with the
-    path's point at its time).  The vehicle moves at the path's speed a steady distance behind the path's point:
-    0.22-0.29 m measured on a quiet host, the velocity set-point's lag (the test above), since the lag is its position law's
-    (the realistic design's ADRC-GPC, which does not preview a ramp: README) and not the reference's."""
+    path's point at its time); from 5 s on (past the reference's acceleration at MPC_ACC_HOR and the settling):
+    (distances to the path's point, how far behind it, speeds, what was seen, distances to the reference the
+    vehicle reports flying in the same period: POSITION_TARGET_LOCAL_NED)."""
     tools.take_off()
     (n0, e0, d0), _ = tools.ned()
     off, gcs = tools.offboard, tools.gcs
@@ -267,30 +292,57 @@ def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_l
     off.start()
     gcs.drain()
     start = gcs.wait("LOCAL_POSITION_NED", 5).time_boot_ms
-    errors, behind, speeds = [], [], []
+    errors, behind, speeds, targets, positions = [], [], [], {}, {}
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
-        m = gcs.wait("LOCAL_POSITION_NED", 1.0)
+        m = gcs.recv(1.0)
         if m is None:
+            continue
+        if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+            targets[m.time_boot_ms] = (m.x, m.y, m.z)
+        if m.get_type() != "LOCAL_POSITION_NED":
             continue
         s = (m.time_boot_ms - start) * 1e-3
         if s > 10.0:
             break
         off.set_position_velocity_ned(PositionNedYaw(n0 + 0.5 * s, e0, d0, 0.0), VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
-        if s > 5.0:                   # past the start (the reference's acceleration at MPC_ACC_HOR, the settling)
+        if s > 5.0:
             errors.append(math.dist((m.x, m.y, m.z), (n0 + 0.5 * s, e0, d0)))
             behind.append(n0 + 0.5 * s - m.x)
             speeds.append(m.vx)
+            positions[m.time_boot_ms] = (m.x, m.y, m.z)
+    tools.stop_and_land()
     seen = [round(e, 3) for e in errors]
     assert len(errors) >= 20, len(errors)
     # The median speed: after a set-point a starved host held, the vehicle catches up at 1.3-1.5 m/s for a while.
     assert statistics.median(speeds) == pytest.approx(0.5, abs=0.05), speeds
+    to_reference = [math.dist(targets[t], positions[t]) for t in sorted(set(targets) & set(positions))]
+    return errors, behind, seen, to_reference
+
+
+def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_lag_behind(tools):
+    """On the realistic profile the vehicle moves at the path's speed a steady distance behind the path's point:
+    0.22-0.29 m measured on a quiet host, the velocity set-point's lag (the test above), since the lag is its
+    position law's (the realistic design's ADRC-GPC, which does not preview a ramp: README) and not the
+    reference's."""
+    errors, behind, seen, _ = _moving_position(tools)
     # Steady: the median error is the lag; a loaded host delays some set-points (each holds until the next, 0.5
     # m/s x its age), which spreads the rest (0.19-0.32 m seen under a full test run; once 0.78 m after a set-point
     # held about a second beside four busy processes on two cores), so nine in ten within 0.45 m.
     p90 = sorted(errors)[int(0.9 * len(errors))]
     assert min(behind) > 0.1 and 0.1 <= statistics.median(errors) <= 0.3 and p90 <= 0.45, seen
-    tools.stop_and_land()
+
+
+def test_the_x500_follows_a_moving_position_within_5_cm_with_its_previewing_loop(x500_tools):
+    """On the x500 the previewing loop keeps the vehicle on the reference it flies: the median distance to it, in
+    the same period, within 5 cm (0.02-0.03 m to the path's point on a quiet host).  The path's point is judged
+    loosely: a loaded host delays MAVSDK's set-points (each holds until the next), and the reference with them
+    (a median 0.09 m from the path seen in a full suite run)."""
+    errors, _, seen, to_reference = _moving_position(x500_tools)
+    print(f"x500 moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
+          f"to its reference median {statistics.median(to_reference):.4f} m")
+    assert len(to_reference) >= 10 and statistics.median(to_reference) <= 0.05, to_reference
+    assert statistics.median(errors) <= 0.15, seen
 
 
 def test_qgc_style_sequence(tools):

@@ -37,6 +37,22 @@ def test_a_moving_start_is_brought_to_rest_within_its_limits():
     assert r[-1] == (0.0, 0.0, 0.0) and max(p[0] for p in r) == pytest.approx(0.5, abs=0.02)   # v^2 / 2a
 
 
+def test_a_target_moving_at_its_given_velocity_is_matched_without_chatter():
+    """A target at 0.5 m/s given with its velocity (a trajectory or velocity set-point): once caught up the reference
+    moves with it, on it, at its velocity and without acceleration.  (The gap was once taken before this period's
+    move: the velocity then alternated 0.485 / 0.515 m/s and the acceleration fed forward +-a_max every period.)"""
+    T, vt = 0.005, 0.5
+    s = ReferenceShaper(100.0, 3.0, T, axes=1)
+    s.reset((0.0,))
+    rows = []
+    for k in range(2000):
+        target = vt * (k + 1) * T
+        (r,) = s.step((target,), (vt,))
+        rows.append((target - r, s.v[0], s.a[0]))
+    lag, v, a = np.array(rows[-1000:]).T
+    assert np.abs(lag).max() < 1e-9 and np.abs(v - vt).max() < 1e-9 and np.abs(a).max() < 1e-6
+
+
 def test_limits_take_speed_and_accel_together():
     seg = [{"type": "hold", "duration": 1.0}]
     m = build_mission({"limits": {"speed": 1.0, "accel": 2.0}, "segments": seg})

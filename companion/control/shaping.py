@@ -58,15 +58,20 @@ class ReferenceShaper:
         T, a_max, v_max = self.T, self.a_max, self.v_max
         dv_max = a_max * T
         for i in range(self.axes):
-            e = target[i] - self.r[i]
             vt = 0.0 if target_velocity is None else target_velocity[i]
+            # The gap left were the reference to move at the target's velocity this period (the target is where
+            # the reference is to be at its end).
+            e = target[i] - self.r[i] - vt * T
             # Brake in time: the speed (relative to the target's) from which a_max closes |e| (one period of
             # margin), on top of the target's own.
             dv = math.sqrt(2.0 * a_max * max(abs(e) - abs(self.v[i] - vt) * T, 0.0))
             v_des = max(-v_max, min(v_max, vt + math.copysign(dv, e)))
             v = self.v[i] + max(-dv_max, min(dv_max, v_des - self.v[i]))
+            v_on = vt + e / T                  # the velocity that ends this period on the target
             if vt == 0.0 and abs(e) <= abs(v) * T and abs(v) <= dv_max:
                 self.r[i], v = float(target[i]), 0.0          # arrived: land exactly on the target
+            elif vt != 0.0 and abs(v_on - self.v[i]) <= dv_max and abs(v_on) <= v_max:
+                self.r[i], v = float(target[i]), v_on         # caught up with a moving target: move with it
             else:
                 self.r[i] += v * T
             self.a[i] = (v - self.v[i]) / T

@@ -11,6 +11,7 @@ profile:
   airframe: x500
   inner_loop: px4
   inner_loop_rate: 1000.0
+  position_preview: true    # velocity / trajectory set-points previewed by the built-in GPC (0.16 m behind without)
 conditions:
   initial_position: [0.0, 0.0, 0.0]
   initial_attitude: [0.0, 0.0, 0.0]

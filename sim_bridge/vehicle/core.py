@@ -34,6 +34,8 @@ import threading
 from collections import Counter
 from dataclasses import replace
 
+import numpy as np
+
 from mavlink_defs import adrc_sitl as mavlink
 
 from companion.airframe import load_airframe
@@ -120,6 +122,7 @@ class Vehicle:
         self._att_gen = 0
         self._att_values = dict(self.params.values)    # the parameters the law in use was built from
         self.pos: PositionController | None = None
+        self._window_dv = None         # (j T), j = 1..N, of the GPC's preview window (_window)
         self.t_us = 0
         # Reported status (changes at once) and latched state (what the physics flies this period).
         self.status = Status(landed=bool(self.prof.ground and self.dyn.s[2] <= 1e-9))
@@ -567,7 +570,7 @@ class Vehicle:
             x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), self._off_vel, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
         self._off_ref = ref
-        return self._track(ref, tgt.vel if kind == "position" else self._off_vel)
+        return self._track(ref, tgt.vel if kind == "position" else self._off_vel, goal=tgt.vel)
 
     def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
@@ -588,17 +591,34 @@ class Vehicle:
         self.position_reference_velocity = tuple(self._shape_xyz.v)
         return x, y, z, psi
 
-    def _track(self, ref, velocity=None):
+    def _track(self, ref, velocity=None, goal=None):
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
         forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
-        trajectory set-point), which the shaper matches.  The GPC does not preview here: on the realistic
-        airframe its preview of a ramp's start rings (README, "Tracking a known reference")."""
+        trajectory set-point), which the shaper matches; ``goal``: the set-point's velocity, with which the GPC
+        previews the shaped reference over its horizon (:meth:`_window`; AUTO modes and position set-points: r(k)
+        held)."""
         m = self.meas
         x, y, z, psi = self._shaped(ref, velocity)
         sh = self._shape_xyz
-        U1, phi_d, theta_d = self._position_loop().step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]),
-                                                        rates=(sh.v, sh.a))
+        pos = self._position_loop()
+        ahead = None
+        if goal is not None and pos.preview_gains is not None and self.prof.position_preview:
+            ahead = self._window(sh, goal, len(pos.preview_gains) - 1)
+        U1, phi_d, theta_d = pos.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead=ahead,
+                                      rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
+
+    def _window(self, sh, goal, N: int):
+        """The shaped reference at the next N periods, shape (3, N), as it will be while the set-point holds: its
+        velocity reaching ``goal`` at MPC_ACC_HOR (a velocity set-point's ramp, which the shaper follows exactly;
+        a trajectory set-point's path once the shaper has caught up).  Elementwise and a cumulative sum: O(N)."""
+        T = self.T
+        if self._window_dv is None or self._window_dv.shape[1] != N:
+            self._window_dv = (np.arange(1, N + 1, dtype=float) * T)[None, :]
+        dv = self.params.values["MPC_ACC_HOR"] * self._window_dv          # the velocity change reachable by k+j
+        v0 = np.array(sh.v, float)[:, None]
+        v = v0 + np.minimum(np.maximum(np.array(goal, float)[:, None] - v0, -dv), dv)
+        return np.array(sh.r, float)[:, None] + np.cumsum(v * T, axis=1)
 
     @functools.cached_property
     def full_voltage(self) -> float:
