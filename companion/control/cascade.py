@@ -173,6 +173,9 @@ class PositionController:
         if kind == "adrc-gpc" and g.preview and g.constraints == "none":
             design = cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
             self.preview_gains, self._ff_gains = design.preview_gains, design.feedforward_gains
+            self._preview_all = (design.preview_gains if design.feedforward_gains is None
+                                 else np.concatenate([design.preview_gains, design.feedforward_gains]))
+            self._preview_row = None
             g0 = self.g
             self._ff_lo = np.array([[-g0], [-g0], [max(self._u1_range[0] - g0, -g0)]])
             self._ff_hi = np.array([[g0], [g0], [min(self._u1_range[1] - g0, g0)]])
@@ -218,15 +221,17 @@ class PositionController:
 
     def _preview_terms(self, reference, ahead) -> np.ndarray:
         """sum_i c_i r(k+i) + sum_i f_i u_ff(k+i) per axis (companion.control.gpc): r(k), then the window
-        r(k+1..k+N), the reference's input bounded by the limits."""
-        full = np.empty((3, ahead.shape[1] + 1))
-        full[:, 0] = reference
-        full[:, 1:] = ahead
-        terms = portable.matvec(full, self.preview_gains)
+        r(k+1..k+N), then the reference's input, bounded, in one row per axis and one product."""
+        n = ahead.shape[1]
+        row = self._preview_row
+        if row is None or row.shape[1] != self._preview_all.size:
+            row = self._preview_row = np.empty((3, self._preview_all.size))
+        row[:, 0] = reference
+        row[:, 1:n + 1] = ahead
         if self._ff_gains is not None:
-            u_ff = np.minimum(np.maximum(reference_input(full, self.T), self._ff_lo), self._ff_hi)
-            terms = terms + portable.matvec(u_ff, self._ff_gains)
-        return terms
+            u_ff = reference_input(row[:, :n + 1], self.T, out=row[:, n + 1:])
+            np.minimum(np.maximum(u_ff, self._ff_lo, out=u_ff), self._ff_hi, out=u_ff)
+        return portable.matvec(row, self._preview_all)
 
     def _step(self, reference, measurement) -> tuple[float, float, float]:
         rx, ry, rz = reference

@@ -263,20 +263,29 @@ def feedforward_gains(h, g) -> np.ndarray:
     return f
 
 
-def reference_input(window, T: float) -> np.ndarray:
+_FIRST = (1.5, -3.5, 2.5, -0.5)     # T^2 u_ff(k) on r(k)..r(k+3)
+_LAST = (-0.5, 2.5, -3.5, 1.5)      # T^2 u_ff(k+N-1) on r(k+N-3)..r(k+N)
+
+
+def reference_input(window, T: float, out=None) -> np.ndarray:
     """u_ff(k+i), i = 0..N-1, of the double integrator of eq. (17) along a reference ``window`` r(k)..r(k+N)
     (rows: channels, shape (m, N+1), N >= 3): the acceleration at the middle of each period, where a ZOH input
     acts, the second derivative of the cubic through r(k+i-1)..r(k+i+2) (at the ends, through the first or the
-    last four samples); exact on a cubic.  Element by element, in a fixed order."""
+    last four samples); exact on a cubic.  Into ``out`` (m, N) if given.  Element by element, in a fixed order."""
     r = np.asarray(window, float)
     n = r.shape[1] - 1
     if n < 3:
         raise ValueError(f"a reference input needs N >= 3 periods, got {n}")
-    u = np.empty((r.shape[0], n))
-    u[:, 1:n - 1] = 0.5 * ((r[:, 0:n - 2] - r[:, 1:n - 1]) + (r[:, 3:n + 1] - r[:, 2:n]))
-    u[:, 0] = ((1.5 * r[:, 0] - 3.5 * r[:, 1]) + (2.5 * r[:, 2] - 0.5 * r[:, 3]))
-    u[:, n - 1] = ((1.5 * r[:, n] - 3.5 * r[:, n - 1]) + (2.5 * r[:, n - 2] - 0.5 * r[:, n - 3]))
-    return u / (T * T)
+    u = np.empty((r.shape[0], n)) if out is None else out
+    mid = u[:, 1:n - 1]
+    np.subtract(r[:, 0:n - 2], r[:, 1:n - 1], out=mid)
+    mid += r[:, 3:n + 1]
+    mid -= r[:, 2:n]
+    mid *= 0.5
+    u[:, 0] = portable.matvec_rows(r[:, :4].tolist(), _FIRST)
+    u[:, n - 1] = portable.matvec_rows(r[:, n - 3:].tolist(), _LAST)
+    u *= 1.0 / (T * T)
+    return u
 
 
 class Preview(NamedTuple):
