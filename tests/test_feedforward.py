@@ -153,3 +153,29 @@ def test_x500_circle_track_adrc_gpc_previews_the_paths():
     circle = [i for i, seg in enumerate(plan.flight.mission.segments) if type(seg).__name__ == "Circle"][0]
     iae = _iae_xy(f, circle, 10.0)
     assert max(iae) < 0.6, iae
+
+
+def test_the_preview_window_holds_a_hold_and_follows_a_path_into_the_next_segment():
+    """ReferencePreview: a hold's window is its own value to its last period (the circle after it is not
+    previewed); a circle's window past its end is the next segment's reference (the eight it turns into), and the
+    ring advanced period by period equals the window sampled afresh."""
+    from companion.mission import Pose, Timeline, build_mission
+    from companion.offboard.step import ReferencePreview
+    m = build_mission({"segments": [
+        {"type": "hold", "duration": 1.0},
+        {"type": "circle", "center": [-1.0, 0.0, 2.0], "radius": 1.0, "omega": 1.0, "duration": 2.0},
+        {"type": "figure8", "center": [0.0, 0.0, 2.0], "radius": 1.0, "omega": 0.5, "duration": 5.0}]})
+    tl = Timeline(m, Pose(0.0, 0.0, 2.0, 0.0), airborne=True)
+    n, us = 100, 5000
+    hold = ReferencePreview(n, us * 1e-6).window(tl, 0, 1_000_000 - us)       # the hold's last period
+    assert np.array_equal(hold, np.tile(np.array(tl.within(0, 1.0)[:3])[:, None], (1, n)))
+    ring = ReferencePreview(n, us * 1e-6)
+    for tau in range(2_500_000, 2_800_000 + us, us):                         # the circle's last half second
+        w = ring.window(tl, 1, tau)
+    fresh = ReferencePreview(n, us * 1e-6).window(tl, 1, 2_800_000)
+    assert np.array_equal(w, fresh)
+    for j in range(n):                   # tau + (j + 1) T: the circle up to 3 s, the eight's after
+        t = (2_800_000 + (j + 1) * us) * 1e-6
+        expect = tl.within(1, t) if t < 3.0 else tl.within(2, t)
+        assert tuple(w[:, j]) == pytest.approx(expect[:3], abs=1e-12), j
+    assert w[0, -1] != pytest.approx(tl.within(1, 3.0)[0], abs=1e-3)        # not the circle's end held

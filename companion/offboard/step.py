@@ -112,10 +112,10 @@ class ReferencePreview:
 
     The segment flying now, held at its end past its end: a hold holds to its last period (its settle
     criteria judge it there), and the next segment is previewed once it flies; but a path still moving at its
-    end (a circle, an eight) is previewed into the next segment, which is where its reference goes.  Kept as a ring: one new
-    sample a period (the horizon's far end); the whole window again when the segment changes, the mission
-    clock jumps or the timeline moves (a gap, an open segment that ended), so a period costs one reference
-    evaluation and the loop's O(N) product.  Every sample is written twice, at j and j + N, so the window is
+    end (a circle, an eight) is previewed into the next segment, which is where its reference goes.  Kept as a
+    ring: one new sample a period (the horizon's far end); the whole window again when the segment changes, the
+    mission clock jumps or the timeline moves (a gap, an open segment that ended), so a period costs one
+    reference evaluation and the loop's O(N) product.  Every sample is written twice, at j and j + N, so the window is
     always one contiguous view (no copy a period)."""
 
     def __init__(self, n: int, T: float):
@@ -133,8 +133,9 @@ class ReferencePreview:
     def _sample(timeline, segment: int, tau: float):
         """The reference at mission time tau as segment ``segment`` sees it: its own, held at its end, but past the
         end of a path still moving there (``ends_moving``: a circle, an eight) the next segment's."""
-        seg_end = timeline.t0[segment] + (timeline.length[segment] or math.inf)
-        if tau >= seg_end and timeline.segments[segment].ends_moving and segment + 1 < len(timeline.segments):
+        length = timeline.length[segment]          # a path's is fixed (only an open segment's is None)
+        moving_on = timeline.segments[segment].ends_moving and segment + 1 < len(timeline.segments)
+        if moving_on and length is not None and tau >= timeline.t0[segment] + length:
             return timeline.within(segment + 1, tau)[:3]
         return timeline.within(segment, tau)[:3]
 
