@@ -56,11 +56,14 @@ class Tools:
         self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
 
     def take_off(self):
-        """From the ground, disarmed: armed and taken off to near MIS_TAKEOFF_ALT."""
+        """From the ground, disarmed: armed and taken off to near MIS_TAKEOFF_ALT, in both of MAVSDK's position
+        caches.  (Its NED position, LOCAL_POSITION_NED's, can lag the altitude, GLOBAL_POSITION_INT's: a
+        trajectory test that took its start point from it once sent the vehicle back to the ground.)"""
         self.on_ground_disarmed()
         self.action.arm()
         self.action.takeoff()
         self.until(lambda: self.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
+        self.until(lambda: -self.ned()[0][2] > 2.3, 15, "the take-off altitude in the NED position")
 
     def stop_and_land(self):
         """From offboard: stopped where it is, out of offboard, landed and disarmed."""
@@ -287,6 +290,7 @@ def _moving_position(tools):
     vehicle reports flying in the same period: POSITION_TARGET_LOCAL_NED)."""
     tools.take_off()
     (n0, e0, d0), _ = tools.ned()
+    assert -d0 > 2.3, (n0, e0, d0)
     off, gcs = tools.offboard, tools.gcs
     off.set_position_velocity_ned(PositionNedYaw(n0, e0, d0, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     off.start()
