@@ -1,8 +1,9 @@
 # Path tracking on PX4's x500 with PX4's inner loops: circle-track's paths (a 1 m circle at 1 rad/s, four laps,
 # judged on the last; a figure eight of 1 m at 0.5 rad/s, two eights, judged on the last) after a take-off to
-# 2 m.  The airframe's limits without its reference shaping (speed 2 m/s, accel 2 m/s^2): a path known ahead
-# is followed as it is, so ADRC-GPC previews it (gpc.preview) and ADRC and PID feed its rate and acceleration
-# forward (position.feedforward) (README, "Tracking a known reference").
+# 2 m.  The airframe's limits without its reference shaping (speed 2 m/s, accel 2 m/s^2): a path known
+# ahead is followed as it is, so ADRC-GPC previews it (gpc.preview) and ADRC and PID feed its rate and
+# acceleration forward (position.feedforward) (README, "Tracking a known reference").  Four laps of the
+# circle: the x500's PID design is still 0.17 m off the path in its second.
 name: x500-circle-track
 description: "1 m circle at 1 rad/s and a figure eight after a take-off, PX4's x500; tracking judged on the last lap"
 profile: x500
