@@ -22,7 +22,7 @@ import numpy as np
 
 from .eso import design_eso
 from . import portable
-from .gpc import GPCDesign, Preview, design_gpc, reference_input
+from .gpc import GPCDesign, Preview, design_gpc, reference_input, reference_input_gains
 from .laws import ADRCController, ADRCGPCController, PIDController, Tracking
 from .params import AttitudeLoopParams, GPCParams, PIDGains, PositionLoopParams, law_eso
 from .shaping import TiltFilter
@@ -179,6 +179,11 @@ class PositionController:
             g0 = self.g
             self._ff_lo = np.array([[-g0], [-g0], [max(self._u1_range[0] - g0, -g0)]])
             self._ff_hi = np.array([[g0], [g0], [min(self._u1_range[1] - g0, g0)]])
+            if design.feedforward_gains is not None:
+                # Where every second difference of the window is within half the smallest bound times T^2, no
+                # u_ff reaches a bound (each is at most twice one): the law is then one linear map of the window.
+                self._unbounded = design.preview_gains + reference_input_gains(design.feedforward_gains, T)
+                self._d2_max = 0.5 * min(g0, -float(self._ff_lo[2, 0]), float(self._ff_hi[2, 0])) * T * T
         # With feedforward, ADRC and PID take the reference's rate and acceleration (laws.Tracking): given
         # (``rates``, a shaped reference's) or from the next two periods of a reference known ahead.
         self.feedforward = params.feedforward and kind in ("adrc", "pid")
@@ -228,9 +233,13 @@ class PositionController:
             row = self._preview_row = np.empty((3, self._preview_all.size))
         row[:, 0] = reference
         row[:, 1:n + 1] = ahead
-        if self._ff_gains is not None:
-            u_ff = reference_input(row[:, :n + 1], self.T, out=row[:, n + 1:])
-            np.minimum(np.maximum(u_ff, self._ff_lo, out=u_ff), self._ff_hi, out=u_ff)
+        if self._ff_gains is None:
+            return portable.matvec(row, self._preview_all)
+        window = row[:, :n + 1]
+        if np.abs(np.diff(window, n=2)).max() <= self._d2_max:     # a smooth path: no bound acts
+            return portable.matvec(window, self._unbounded)
+        u_ff = reference_input(window, self.T, out=row[:, n + 1:])
+        np.minimum(np.maximum(u_ff, self._ff_lo, out=u_ff), self._ff_hi, out=u_ff)
         return portable.matvec(row, self._preview_all)
 
     def _step(self, reference, measurement) -> tuple[float, float, float]:

@@ -45,7 +45,7 @@ from . import portable
 __all__ = [
     "Diophantine", "solve_diophantine", "double_integrator_diophantine", "double_integrator_model",
     "PredictionModel", "prediction_model", "GPCDesign", "design_gpc", "GPCLaw", "Preview", "preview_gains",
-    "feedforward_gains", "reference_input",
+    "feedforward_gains", "reference_input", "reference_input_gains",
 ]
 
 
@@ -286,6 +286,25 @@ def reference_input(window, T: float, out=None) -> np.ndarray:
     u[:, n - 1] = portable.matvec_rows(r[:, n - 3:].tolist(), _LAST)
     u *= 1.0 / (T * T)
     return u
+
+
+def reference_input_gains(f, T: float) -> np.ndarray:
+    """The gains on r(k)..r(k+N) of sum_i f_i u_ff(k+i) with u_ff of :func:`reference_input` (its transpose
+    applied to ``f``): the previewed law as one linear map of the window where no bound acts on u_ff.  In a fixed
+    order."""
+    f = [float(v) for v in f]
+    n = len(f)
+    e = [0.0] * (n + 1)
+    for i, fi in enumerate(f):
+        if i == 0:
+            first, taps = 0, _FIRST
+        elif i == n - 1:
+            first, taps = n - 3, _LAST
+        else:
+            first, taps = i - 1, (0.5, -0.5, -0.5, 0.5)
+        for j, tap in enumerate(taps):
+            e[first + j] += fi * tap
+    return np.array(e) / (T * T)
 
 
 class Preview(NamedTuple):

@@ -34,8 +34,8 @@ def bench_core(repeat: int = 15) -> dict:
             att.step((p, t, 1.0), (0.0, 0.0, 0.0))
 
     # The same with gpc.preview (a mission's default): the position law takes the reference over its horizon,
-    # one fixed-order product of the (3, N) window with the preview gains per period (the window given here; the
-    # companion's ring that fills it is not in this figure).
+    # one fixed-order product of the (3, N) window with the preview gains per period, a smooth window's (the
+    # window given here; the companion's ring that fills it is not in this figure).
     from dataclasses import replace
     import numpy as np
     pos_pv = PositionController(replace(cfg.position, gpc=replace(cfg.position.gpc, preview=True)), cfg.T)
