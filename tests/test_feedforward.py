@@ -179,3 +179,31 @@ def test_the_preview_window_holds_a_hold_and_follows_a_path_into_the_next_segmen
         expect = tl.within(1, t) if t < 3.0 else tl.within(2, t)
         assert tuple(w[:, j]) == pytest.approx(expect[:3], abs=1e-12), j
     assert w[0, -1] != pytest.approx(tl.within(1, 3.0)[0], abs=1e-3)        # not the circle's end held
+
+
+def test_the_previewed_reference_input_is_bounded_at_a_kink_and_a_smooth_window_is_one_linear_map():
+    """The position loop's preview term: sum_i c_i r(k+i) + sum_i f_i u_ff(k+i), u_ff bounded by g per axis.  On a
+    circle's window no bound acts and the one linear map of the window gives the same term; a window whose
+    reference stops (a kink, an impulse of acceleration) is bounded, so its term is not the linear map's."""
+    from companion.control.cascade import ThrustLimits
+    from companion.control.gpc import reference_input
+    from companion.control.portable import matvec
+    pc = PositionController(PositionLoopParams(), T, limits=ThrustLimits(0.0, 19.6, 0.2))
+    g = pc.g
+    assert pc._ff_lo.ravel().tolist() == [-g, -g, -g] and pc._ff_hi.ravel().tolist() == [g, g, min(19.6 - g, g)]
+    n = pc.horizon
+    t = np.arange(0, n + 1) * T
+    circle = np.array([np.cos(t) - 1.0, np.sin(t), 2.0 + 0.0 * t])
+    stop = circle.copy()
+    stop[:, 60:] = stop[:, 60:61]
+
+    def term(full, bounded: bool):
+        u = reference_input(full, T)
+        if bounded:
+            u = np.minimum(np.maximum(u, pc._ff_lo), pc._ff_hi)
+        return matvec(full, pc.preview_gains) + matvec(u, pc._ff_gains)
+
+    for full, kinked in ((circle, False), (stop, True)):
+        got = pc._preview_terms(tuple(full[:, 0]), full[:, 1:])
+        assert np.allclose(got, term(full, True), rtol=1e-12, atol=1e-9), (kinked, got)
+        assert np.allclose(got, term(full, False), rtol=1e-12, atol=1e-9) != kinked
