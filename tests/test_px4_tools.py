@@ -56,14 +56,20 @@ class Tools:
         self.until(lambda: self.tel.position().relative_altitude_m < 0.05, 10, "on the ground")
 
     def take_off(self):
-        """From the ground, disarmed: armed and taken off to near MIS_TAKEOFF_ALT, in both of MAVSDK's position
-        caches.  (Its NED position, LOCAL_POSITION_NED's, can lag the altitude, GLOBAL_POSITION_INT's: a
-        trajectory test that took its start point from it once sent the vehicle back to the ground.)"""
+        """From the ground, disarmed: armed and taken off to near MIS_TAKEOFF_ALT."""
         self.on_ground_disarmed()
         self.action.arm()
         self.action.takeoff()
         self.until(lambda: self.tel.position().relative_altitude_m > 2.3, 15, "the take-off altitude")
-        self.until(lambda: -self.ned()[0][2] > 2.3, 15, "the take-off altitude in the NED position")
+
+    def caught_up(self):
+        """Read the GCS link up to now.  What queued while nobody read it (the previous flight's landing among it)
+        takes a loaded host longer than Client.drain's 0.5 s to read, and drain also stops early when the reader is
+        descheduled for a millisecond; the answer to a request sent now comes after all of it (one socket, in
+        order).  Without it, under load, a test once judged the previous flight's landed telemetry."""
+        self.gcs.drain()                # (room in the socket for the answer)
+        ack = self.gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, timeout=30)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED, ack
 
     def stop_and_land(self):
         """From offboard: stopped where it is, out of offboard, landed and disarmed."""
@@ -237,7 +243,7 @@ def _velocity_ramp(tools, speed_tol: float = 0.01):
     off.start()
     off.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
     gcs = tools.gcs
-    gcs.drain()
+    tools.caught_up()
     reached = gcs.wait("POSITION_TARGET_LOCAL_NED", 60, lambda m: m.vx >= 0.49)
     assert reached is not None, "the reference never reached the commanded velocity"
     start = reached.time_boot_ms - 2000
@@ -274,14 +280,6 @@ def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
     assert max(lags) <= 0.35 and max(lags) - min(lags) <= 0.12, seen
 
 
-def test_the_x500_follows_a_velocity_ramp_within_5_cm_with_its_previewing_loop(x500_tools):
-    """On the x500: its built-in loop's GPC previews the shaped reference (position_preview), so the vehicle moves
-    on the reference, not behind it: every lag of the 2 s measured within 5 cm."""
-    lags, seen = _velocity_ramp(x500_tools, speed_tol=0.02)        # MPC_ACC_HOR 3 m/s^2: 0.015 m/s a period
-    print(f"x500 velocity ramp: lag median {statistics.median(lags):.4f} m, max {max(lags):.4f} m")
-    assert max(lags) <= 0.05, seen
-
-
 def _moving_position(tools):
     """MAVSDK's set_position_velocity_ned, a trajectory set-point: a position moving north at 0.5 m/s with that
     velocity, sent as the vehicle's clock advances (each LOCAL_POSITION_NED of the GCS link answered with the
@@ -294,9 +292,9 @@ def _moving_position(tools):
     off, gcs = tools.offboard, tools.gcs
     off.set_position_velocity_ned(PositionNedYaw(n0, e0, d0, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     off.start()
-    gcs.drain()
+    tools.caught_up()
+    errors, behind, speeds, targets, positions, events, modes = [], [], [], {}, {}, [], []
     start = gcs.wait("LOCAL_POSITION_NED", 5).time_boot_ms
-    errors, behind, speeds, targets, positions = [], [], [], {}, {}
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         m = gcs.recv(1.0)
@@ -304,6 +302,10 @@ def _moving_position(tools):
             continue
         if m.get_type() == "POSITION_TARGET_LOCAL_NED":
             targets[m.time_boot_ms] = (m.x, m.y, m.z)
+        elif m.get_type() == "STATUSTEXT":
+            events.append(m.text)
+        elif m.get_type() == "HEARTBEAT" and (not modes or modes[-1] != m.custom_mode):
+            modes.append(m.custom_mode)
         if m.get_type() != "LOCAL_POSITION_NED":
             continue
         s = (m.time_boot_ms - start) * 1e-3
@@ -319,7 +321,8 @@ def _moving_position(tools):
     seen = [round(e, 3) for e in errors]
     assert len(errors) >= 20, len(errors)
     # The median speed: after a set-point a starved host held, the vehicle catches up at 1.3-1.5 m/s for a while.
-    assert statistics.median(speeds) == pytest.approx(0.5, abs=0.05), speeds
+    assert statistics.median(speeds) == pytest.approx(0.5, abs=0.05), (speeds, events, modes,
+                                                                       sorted(targets.items())[:5])
     to_reference = [math.dist(targets[t], positions[t]) for t in sorted(set(targets) & set(positions))]
     return errors, behind, seen, to_reference
 
@@ -335,18 +338,6 @@ def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_l
     # held about a second beside four busy processes on two cores), so nine in ten within 0.45 m.
     p90 = sorted(errors)[int(0.9 * len(errors))]
     assert min(behind) > 0.1 and 0.1 <= statistics.median(errors) <= 0.3 and p90 <= 0.45, seen
-
-
-def test_the_x500_follows_a_moving_position_within_5_cm_with_its_previewing_loop(x500_tools):
-    """On the x500 the previewing loop keeps the vehicle on the reference it flies: the median distance to it, in
-    the same period, within 5 cm (0.02-0.03 m to the path's point on a quiet host).  The path's point is judged
-    loosely: a loaded host delays MAVSDK's set-points (each holds until the next), and the reference with them
-    (a median 0.09 m from the path seen in a full suite run)."""
-    errors, _, seen, to_reference = _moving_position(x500_tools)
-    print(f"x500 moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
-          f"to its reference median {statistics.median(to_reference):.4f} m")
-    assert len(to_reference) >= 10 and statistics.median(to_reference) <= 0.05, to_reference
-    assert statistics.median(errors) <= 0.15, seen
 
 
 def test_qgc_style_sequence(tools):
@@ -396,3 +387,25 @@ def test_qgc_style_sequence(tools):
         assert len(stamps) >= 4
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]
         assert all(abs(g - 1.0) < 0.02 for g in gaps), gaps
+
+
+# The x500's tests last: its vehicle (PX4's inner loops at 3x real time) starts when the first of them needs it,
+# after every test of the realistic one.
+def test_the_x500_follows_a_velocity_ramp_within_5_cm_with_its_previewing_loop(x500_tools):
+    """On the x500: its built-in loop's GPC previews the shaped reference (position_preview), so the vehicle moves
+    on the reference, not behind it: every lag of the 2 s measured within 5 cm."""
+    lags, seen = _velocity_ramp(x500_tools, speed_tol=0.02)        # MPC_ACC_HOR 3 m/s^2: 0.015 m/s a period
+    print(f"x500 velocity ramp: lag median {statistics.median(lags):.4f} m, max {max(lags):.4f} m")
+    assert max(lags) <= 0.05, seen
+
+
+def test_the_x500_follows_a_moving_position_within_5_cm_with_its_previewing_loop(x500_tools):
+    """On the x500 the previewing loop keeps the vehicle on the reference it flies: the median distance to it, in
+    the same period, within 5 cm (0.02-0.03 m to the path's point on a quiet host).  The path's point is judged
+    loosely: a loaded host delays MAVSDK's set-points (each holds until the next), and the reference with them
+    (a median 0.09 m from the path seen in a full suite run)."""
+    errors, _, seen, to_reference = _moving_position(x500_tools)
+    print(f"x500 moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
+          f"to its reference median {statistics.median(to_reference):.4f} m")
+    assert len(to_reference) >= 10 and statistics.median(to_reference) <= 0.05, to_reference
+    assert statistics.median(errors) <= 0.15, seen
