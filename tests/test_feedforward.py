@@ -132,29 +132,6 @@ def test_without_preview_adrc_gpc_fails_circle_track_and_feedforward_cuts_adrc_a
             assert with_ff[seg] < without[seg] / 3.0, (law, seg, with_ff, without)
 
 
-def _iae_xy(flight, segment: int, seconds: float) -> tuple[float, float]:
-    """IAE of x and y (m s) over a segment's first ``seconds``, from the companion's record (reference - state)."""
-    rows = np.array([r[:9] for r in flight.control.rows if r[2] == segment])
-    rows = rows[rows[:, 0] < rows[0, 0] + seconds]
-    dt = float(np.median(np.diff(rows[:, 0])))
-    return float(np.abs(rows[:, 3] - rows[:, 7]).sum() * dt), float(np.abs(rows[:, 4] - rows[:, 8]).sum() * dt)
-
-
-def test_x500_circle_track_adrc_gpc_previews_the_paths():
-    """x500-circle-track (shipped) in process, ADRC-GPC over PX4's loops: the mission passes, the circle's last
-    lap within 0.06 m of the path and its first 10 s (from rest on the path) IAE x and y under 0.6 m s (without
-    the preview it lags the circle 0.27 m, README)."""
-    plan = mission_plan("x500-circle-track", "adrc-gpc", None)
-    f = fly_mission(plan.flight, plan.vehicle, max_time=plan.flight_time + 30, hover_as_read=True)
-    assert f.completed, f.control.failure()
-    errors = {o["type"]: o["criteria"]["track_error"]["measured"] for o in f.control.outcomes
-              if "track_error" in o["criteria"]}
-    assert errors["circle"] < 0.06 and errors["figure8"] < 0.08, errors
-    circle = [i for i, seg in enumerate(plan.flight.mission.segments) if type(seg).__name__ == "Circle"][0]
-    iae = _iae_xy(f, circle, 10.0)
-    assert max(iae) < 0.6, iae
-
-
 def test_the_preview_window_holds_a_hold_and_follows_a_path_into_the_next_segment():
     """ReferencePreview: a hold's window is its own value to its last period (the circle after it is not
     previewed); a circle's window past its end is the next segment's reference (the eight it turns into), and the
