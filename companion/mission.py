@@ -195,10 +195,10 @@ class Waypoints(_Segment):
 
 @dataclass(frozen=True)
 class Circle(_Timed):
+    ends_moving: ClassVar[bool] = True
     center: Vec3 = field(doc="m; the circle lies in the horizontal plane z = center z")
     radius: float = field(gt=0, le=1e4, doc="m")
     omega: float = field(doc="rad/s, sign gives the direction (positive: counter-clockwise seen from above)")
-    ends_moving: ClassVar[bool] = True
     duration: float = field(gt=0, le=86400, doc="s")
     phase: float | None = field(None, doc="rad at the segment start; default: the angle of the start point")
     psi: float | None = field(None, doc="rad; default: keep")
@@ -220,10 +220,10 @@ class Circle(_Timed):
 
 @dataclass(frozen=True)
 class Figure8(_Timed):
+    ends_moving: ClassVar[bool] = True
     center: Vec3 = field(doc="m")
     radius: float = field(gt=0, le=1e4, doc="m, half the length of the eight along x")
     omega: float = field(doc="rad/s, one eight takes 2 pi / |omega|")
-    ends_moving: ClassVar[bool] = True
     duration: float = field(gt=0, le=86400, doc="s")
     psi: float | None = field(None, doc="rad; default: keep")
 

@@ -175,7 +175,7 @@ class PositionController:
             self.preview_gains, self._ff_gains = design.preview_gains, design.feedforward_gains
             self._preview_all = (design.preview_gains if design.feedforward_gains is None
                                  else np.concatenate([design.preview_gains, design.feedforward_gains]))
-            self._preview_row = None
+            self._preview_row = np.empty((3, self._preview_all.size))   # r(k), the window, u_ff: filled a period
             g0 = self.g
             self._ff_lo = np.array([[-g0], [-g0], [max(self._u1_range[0] - g0, -g0)]])
             self._ff_hi = np.array([[g0], [g0], [min(self._u1_range[1] - g0, g0)]])
@@ -229,8 +229,6 @@ class PositionController:
         r(k+1..k+N), then the reference's input, bounded, in one row per axis and one product."""
         n = ahead.shape[1]
         row = self._preview_row
-        if row is None or row.shape[1] != self._preview_all.size:
-            row = self._preview_row = np.empty((3, self._preview_all.size))
         row[:, 0] = reference
         row[:, 1:n + 1] = ahead
         if self._ff_gains is None:

@@ -228,7 +228,7 @@ def design_gpc(T: float, N: int, Nu: int, lam: float, alpha: float, A=None, B=No
     return GPCDesign(T=float(T), N=N, Nu=Nu, lam=float(lam), alpha=float(alpha), h=h,
                      T_poly=tuple(float(v) for v in Tp), P=P, Q_poly=tuple(float(v) for v in Q),
                      preview_gains=preview_gains(h, a_j),
-                     feedforward_gains=(feedforward_gains(h, G[:, 0]) if A is None and B is None and N >= 3 else None))
+                     feedforward_gains=feedforward_gains(h, T) if A is None and B is None and N >= 3 else None)
 
 
 def preview_gains(h, alpha_j) -> np.ndarray:
@@ -245,25 +245,26 @@ def preview_gains(h, alpha_j) -> np.ndarray:
     return c
 
 
-def feedforward_gains(h, g) -> np.ndarray:
+def feedforward_gains(h, T: float) -> np.ndarray:
     """The gains f_0..f_(N-1) of the reference's input in eq. (28), sum_i f_i u_ff(k+i), with a known future reference.
 
     The input is counted from the reference's own, u0 = u_ff + u~: ``u_ff(k+i)`` moves the model along r
     (:func:`reference_input`), and the Nu moves of eq. (27) and the zero input after them are u~'s.  The
-    prediction gains G_N u_ff (G_N the N x N Toeplitz of the impulse response ``g``), so u0(k) = u_ff(k) +
-    h^T (w - f) - (G_N^T h)^T U_ff: f = e_1 - G_N^T h, summed in a fixed order (companion.control.portable)."""
+    prediction gains G_N u_ff (G_N the N x N Toeplitz of the impulse response g), so u0(k) = u_ff(k) +
+    h^T (w - f) - (G_N^T h)^T U_ff: f = e_1 - G_N^T h.  With eq. (20)'s g_m = T^2/2 (2m - 1) the product is
+    (G_N^T h)_i = T^2/2 (sum_{j>=i} (2j + 1) h_j - 2 i sum_{j>=i} h_j) (0-based), two suffix sums: O(N), not the
+    N x N product (each a strictly sequential sum, companion.control.portable)."""
     h = np.asarray(h, float)
-    g = np.asarray(g, float)
-    n = h.size
-    Gn = np.zeros((n, n))
-    for i in range(n):
-        Gn[i:, i] = g[: n - i]
-    f = -portable.matvec(Gn.T, h)
+    j = np.arange(h.size, dtype=float)
+    s0 = np.cumsum(h[::-1])[::-1]
+    s1 = np.cumsum((h * (2.0 * j + 1.0))[::-1])[::-1]
+    f = -(T * T / 2.0) * (s1 - 2.0 * j * s0)
     f[0] += 1.0
     return f
 
 
 _FIRST = (1.5, -3.5, 2.5, -0.5)     # T^2 u_ff(k) on r(k)..r(k+3)
+_MID = (0.5, -0.5, -0.5, 0.5)       # T^2 u_ff(k+i) on r(k+i-1)..r(k+i+2)
 _LAST = (-0.5, 2.5, -3.5, 1.5)      # T^2 u_ff(k+N-1) on r(k+N-3)..r(k+N)
 
 
@@ -277,7 +278,7 @@ def reference_input(window, T: float, out=None) -> np.ndarray:
     if n < 3:
         raise ValueError(f"a reference input needs N >= 3 periods, got {n}")
     u = np.empty((r.shape[0], n)) if out is None else out
-    mid = u[:, 1:n - 1]
+    mid = u[:, 1:n - 1]                 # _MID's taps, one array operation each
     np.subtract(r[:, 0:n - 2], r[:, 1:n - 1], out=mid)
     mid += r[:, 3:n + 1]
     mid -= r[:, 2:n]
@@ -301,7 +302,7 @@ def reference_input_gains(f, T: float) -> np.ndarray:
         elif i == n - 1:
             first, taps = n - 3, _LAST
         else:
-            first, taps = i - 1, (0.5, -0.5, -0.5, 0.5)
+            first, taps = i - 1, _MID
         for j, tap in enumerate(taps):
             e[first + j] += fi * tap
     return np.array(e) / (T * T)

@@ -603,7 +603,7 @@ class Vehicle:
         pos = self._position_loop()
         ahead = None
         if goal is not None and pos.preview_gains is not None and self.prof.position_preview:
-            ahead = self._window(sh, goal, len(pos.preview_gains) - 1)
+            ahead = self._window(sh, goal, pos.horizon)
         U1, phi_d, theta_d = pos.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead=ahead,
                                       rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
