@@ -222,6 +222,11 @@ def test_sih_mass_and_inertia_are_the_flown_airframes_and_the_attitude_esos_torq
     true = v.dyn.true
     want = (true.mass, *true.inertia) if profile == "x500" else (true.m, true.Jx, true.Jy, true.Jz)
     assert tuple(v.params.get(n) for n in ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ")) == want
+    if profile == "paper":
+        assert want == (2.0, 1.25, 1.25, 2.5)                       # Table 1
+    else:
+        from companion.airframe import load_airframe
+        assert want[0] == pytest.approx(load_airframe("x500").mass)  # the airframe file's 2.064 kg
     assert v.set_param("SIH_IZZ", 1.0) == "read-only: the simulated airframe's" and v.params.get("SIH_IZZ") == want[3]
     if profile == "paper":
         heavy = dataclasses.replace(cfg, conditions=dataclasses.replace(
