@@ -124,8 +124,10 @@ def test_every_law_tracking_the_known_path_passes_circle_track(circle_track):
 def test_without_preview_adrc_gpc_fails_circle_track_and_feedforward_cuts_adrc_and_pid_lag_3x(circle_track):
     completed, errors, failure = circle_track["adrc-gpc", False]
     assert not completed and "track_error" in failure, failure
-    # Previewed, its last lap of the circle within 0.05 m (a geometric controller's with feed-forward).
-    assert circle_track["adrc-gpc", True][1]["circle"] < min(0.05, 0.15 * errors["circle"])
+    # Previewed, its last full lap of the circle and of the eight within 0.05 m (a geometric controller's with
+    # feed-forward).
+    previewed = circle_track["adrc-gpc", True][1]
+    assert previewed["circle"] < min(0.05, 0.15 * errors["circle"]) and previewed["figure8"] < 0.05, previewed
     for law in ("adrc", "pid"):
         with_ff, without = circle_track[law, True][1], circle_track[law, False][1]
         for seg in ("circle", "figure8"):

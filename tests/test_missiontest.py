@@ -67,8 +67,8 @@ def test_every_shipped_mission_is_a_case_with_its_verdict(shipped):
 
 @pytest.mark.slow
 def test_x500_circle_track_as_the_runner_flew_it_previews_the_paths(shipped):
-    """x500-circle-track's case (ADRC-GPC over PX4's loops, two processes in lockstep): the circle's last lap within
-    0.06 m of the path, the eight's within 0.08 m, and the circle's first 10 s (from rest on the path) IAE x and y
+    """x500-circle-track's case (ADRC-GPC over PX4's loops, two processes in lockstep): the circle's and the eight's
+    last full lap within 0.05 m of the path, and the circle's first 10 s (from rest on the path) IAE x and y
     each under 0.6 m s, from the run folder's summary.json and flight.csv (README, "Tracking a known reference";
     without the preview the circle lags 0.27 m)."""
     import numpy as np
@@ -78,7 +78,7 @@ def test_x500_circle_track_as_the_runner_flew_it_previews_the_paths(shipped):
     summary = json.loads((run / "summary.json").read_text())
     errors = {s["type"]: s["criteria"]["track_error"]["measured"] for s in summary["segments"]
               if "track_error" in s["criteria"]}
-    assert errors["circle"] < 0.06 and errors["figure8"] < 0.08, errors
+    assert errors["circle"] < 0.05 and errors["figure8"] < 0.05, errors
     circle = next(i for i, seg in enumerate(yaml.safe_load((MISSIONS / "x500-circle-track.yaml").read_text())
                                             ["segments"]) if seg["type"] == "circle")
     rows = np.genfromtxt(run / "flight.csv", delimiter=",", names=True)
