@@ -13,6 +13,9 @@ process of its own): equal fingerprints mean equal bytes.  Parts:
   --seed 2026 --json`` without its ``run`` key (where and how fast it ran): the law whose draws tumble,
   7 % of them past the mission's bound, so the most sensitive to one bit;
 * ``reproduce``: ``adrc-sitl reproduce --table 3 --seed 1 --json`` (the tables);
+* ``tracking``: the in-process flight of the shipped ``circle-track`` mission with ADRC-GPC previewing its
+  paths (``gpc.preview``: the window, its bounded reference input, the linear fast path), its whole flight
+  record;
 * ``launch-setpoint``, ``launch-circle``: ``flight.csv`` of ``adrc-sitl launch --mission NAME`` (two
   processes over MAVLink, lockstep), its ``time_usec`` counted from the mission's first state (the arm
   time follows the wall-clock pre-arm handshake).
@@ -28,7 +31,7 @@ import pathlib
 import sys
 import tempfile
 
-PARTS = ("designs", "experiments", "montecarlo", "reproduce", "launch-setpoint", "launch-circle")
+PARTS = ("designs", "experiments", "montecarlo", "reproduce", "tracking", "launch-setpoint", "launch-circle")
 
 
 def _digest(data: bytes) -> str:
@@ -83,6 +86,17 @@ def experiments() -> bytes:
     return b"".join(parts)
 
 
+def tracking() -> bytes:
+    import numpy as np
+
+    from sim_bridge.inprocess import fly_mission
+    from sim_bridge.robustness import mission_plan
+
+    plan = mission_plan("circle-track", "adrc-gpc", None)
+    f = fly_mission(plan.flight, plan.vehicle, max_time=plan.flight_time + 30, hover_as_read=True)
+    return np.array(f.control.rows, dtype=float).tobytes() + json.dumps(f.control.outcomes, sort_keys=True).encode()
+
+
 def montecarlo() -> bytes:
     report = json.loads(_cli(["montecarlo", "--experiment", "setpoint", "--controller", "adrc-gpc", "--vehicles",
                               "200", "--seed", "2026", "--json"]))
@@ -116,7 +130,8 @@ def launch(mission: str) -> bytes:
 
 def fingerprint(parts) -> dict:
     makers = {"designs": designs, "experiments": experiments, "montecarlo": montecarlo, "reproduce": reproduce,
-              "launch-setpoint": lambda: launch("setpoint"), "launch-circle": lambda: launch("circle")}
+              "tracking": tracking, "launch-setpoint": lambda: launch("setpoint"),
+              "launch-circle": lambda: launch("circle")}
     return {p: _digest(makers[p]()) for p in parts}
 
 

@@ -22,11 +22,12 @@ HERE = pathlib.Path(__file__).parent
 KERNELS = [{"OPENBLAS_CORETYPE": c, "OPENBLAS_NUM_THREADS": t} for c in ("Prescott", "Sandybridge", "Haswell")
            for t in ("1", "2")] + [{"NPY_DISABLE_CPU_FEATURES": "X86_V3", "OPENBLAS_NUM_THREADS": "1"}]
 # Which parts fly under which settings: every setting designs and flies the in-process experiments; the
-# 200-draw Monte Carlo under the settings farthest apart (Prescott on one thread, Haswell on two, numpy's SSE
-# loops), the two launches under Prescott on one thread; each against the host's own choice.
-PLAN = [(k, "designs,experiments" + (",montecarlo" if i in (0, 5, 6) else "")
+# 200-draw Monte Carlo and the previewing circle-track flight under the settings farthest apart (Prescott on one
+# thread, Haswell on two, numpy's SSE loops), the two launches under Prescott on one thread; each against the
+# host's own choice.
+PLAN = [(k, "designs,experiments" + (",montecarlo,tracking" if i in (0, 5, 6) else "")
          + (",launch-setpoint,launch-circle" if i == 0 else "")) for i, k in enumerate(KERNELS)]
-PLAN.append(({}, "designs,experiments,montecarlo,launch-setpoint,launch-circle"))
+PLAN.append(({}, "designs,experiments,montecarlo,tracking,launch-setpoint,launch-circle"))
 
 
 def _fingerprint(setting: dict, parts: str, cwd) -> dict:
@@ -51,7 +52,8 @@ def fingerprints(tmp_path_factory):
 @pytest.mark.slow
 def test_every_kernel_thread_count_and_simd_path_gives_the_same_bytes(fingerprints):
     reference = fingerprints[-1][1]            # the host's own choice (nothing set)
-    assert set(reference) == {"designs", "experiments", "montecarlo", "launch-setpoint", "launch-circle"}
+    assert set(reference) == {"designs", "experiments", "montecarlo", "tracking", "launch-setpoint",
+                              "launch-circle"}
     for setting, fp in fingerprints[:-1]:
         for part, digest in fp.items():
             assert digest == reference[part], f"{part} differs under {setting}"
