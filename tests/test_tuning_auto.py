@@ -1,5 +1,9 @@
 """Automatic tuning (``tune auto``): every bound met, and the tuned parameters flown in the in-process
 disturbance experiment (Table 3 conditions) compared with the paper's, axis by axis."""
+import contextlib
+import io
+import json
+import pathlib
 from dataclasses import replace
 
 import numpy as np
@@ -14,6 +18,8 @@ from sim_bridge.experiment import load_experiment, run_experiment
 from sim_bridge.reproduce import READINGS, load_configs
 from companion.tuning.autotune import Infeasible, autotune
 from companion.tuning.spec import load_spec
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 BASE = ControllerParams()
 SPEC = load_spec()
@@ -164,3 +170,51 @@ def test_cli_infeasible_tuning_is_one_line_exit_2_and_writes_nothing(tmp_path, c
     assert len(err.splitlines()) == 1
     assert "infeasible" in err and "position.qft.delta2" in err and "rad/s" in err and str(spec) in err
     assert not out.exists()
+
+
+# ------------------------------------------------------------------------ objective disturbance, the omega_o grid
+def test_the_disturbance_objective_ranks_the_fastest_feasible_observer_first():
+    """Feasible rows (every margin >= min_margin) by omega_o, largest first, then step IAE, then margin; the
+    infeasible after them, however fast their observer."""
+    from companion.tuning.autotune import _rank, _Row
+    rows = [_Row(np.array([0.5, 1.0]), 0.30, 1.0, 100, 5, -4.0, 0.4),
+            _Row(np.array([0.2, 2.0]), 0.34, 1.5, 100, 1, -4.0, 0.0),
+            _Row(np.array([0.3, 2.0]), 0.33, 1.5, 100, 2, -4.0, 0.0),
+            _Row(np.array([-0.1, 3.0]), 0.20, 3.0, 100, 1, -4.0, 0.0)]
+    ranked = _rank(rows, "disturbance", 0.0, 0.01, iae_digits=3)
+    assert [(r.omega_o, r.Nu) for r in ranked] == [(1.5, 2), (1.5, 1), (1.0, 5), (3.0, 1)]
+    assert [r.Nu for r in _rank(rows, "speed", 0.0, 0.01, iae_digits=3)] == [5, 2, 1, 1]
+
+
+def test_the_log_grid_of_omega_o_has_its_ends_exact_and_equal_ratios():
+    from companion.tuning.autotune import _log_grid
+    g = _log_grid(1.0, 66.66666666666667, 12)
+    assert g[0] == 1.0 and g[-1] == 66.66666666666667 and g.size == 12
+    assert np.allclose(g[1:] / g[:-1], g[1] / g[0], rtol=1e-12, atol=0)
+
+
+def _json_of(argv) -> dict:
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(argv) == 0, argv
+    return json.loads(buf.getvalue())
+
+
+def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path):
+    """The x500's spec with single moves (Nu 1) and a log grid of omega_o, objective disturbance: the fastest
+    observer that meets every bound is 1.46 rad/s (Nu 1), where the shipped design (objective speed) has 1 rad/s,
+    at 7x its noise gain (910 against 130).  README, "Wind, drag and the disturbance estimate": that design holds
+    wind-hold within 0.10 m, with the commanded tilt at its limit in most periods under the estimator's noise."""
+    spec = yaml.safe_load((ROOT / "companion/tuning/specs/x500.yaml").read_text())
+    spec["position"]["search"].update({"N": [100], "Nu": [1, 5], "omega_o": 12, "omega_o_spacing": "log",
+                                       "objective": "disturbance", "step_iae": 0.5})
+    path = tmp_path / "wind.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    x500 = str(ROOT / "companion/airframes/x500.yaml")
+    common = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--params", x500, "--json"]
+    fast = _json_of(["tune", "auto", "--spec", str(path), *common, "--out", str(tmp_path / "design.yaml")])
+    shipped = _json_of(["tune", "qft", "--spec", "x500", *common])
+    assert fast["met"] and fast["objective"] == "disturbance"
+    assert fast["params"]["eso"]["omega_o"] > 1.4 and fast["params"]["gpc"]["Nu"] == 1
+    assert shipped["met"] and shipped["params"]["omega_o"] == 1.0
+    assert fast["noise_gain"] > 5 * shipped["noise_gain"], (fast["noise_gain"], shipped["noise_gain"])

@@ -118,8 +118,10 @@ def test_bad_files_and_paths(tmp_path, capsys):
     p = _spec(tmp_path, {"position": {"gpc": {"N": 0}}}, "p.yaml")
     _bad(capsys, ["tune", "auto", "--loop", "position", "--params", p, "--out", str(tmp_path / "o.yaml")],
          "position.gpc.N")
-    _bad(capsys, ["tune", "auto", "--loop", "position", "--out", str(tmp_path / "no" / "dir" / "o.yaml")],
-         "--out", "does not exist")
+    # Before the search (-v would print its progress first), with every law.
+    for law in ("adrc-gpc", "adrc", "pid"):
+        _bad(capsys, ["tune", "auto", "--loop", "position", "--law", law, "-v",
+                      "--out", str(tmp_path / "no" / "dir" / "o.yaml")], "--out", "does not exist")
 
 
 def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):

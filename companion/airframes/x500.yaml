@@ -11,7 +11,7 @@
 # adrc-sitl tune auto --loop position: objective speed, every QFT bound met (worst margin 0.136 dB, stability at 3.5 rad/s),
 # predicted step IAE 0.3083 (base 0.4829), noise gain 130.3 (base 47.21).
 # --law adrc: MISSES the bounds, the closest candidates' fastest (150 candidates; no omega_c with any observer tried
-#   meets them): |T|/W_s 2.108, |S|/delta2 0.546, max |pole| 0.99721, IAE 2.2388 (its ESO the loop's)
+#   meets them): |T|/W_s 2.108, |S|/delta2 0.546, max |pole| 0.99721, IAE 2.2388 (its ESO the loop's, written out)
 # --law pid: meets robust stability (38) and the output disturbance bound (40) on every template (840 candidates)
 #   xy: |T|/W_s 0.979, |S|/delta2 0.961, max |pole| 0.99978, IAE 12.5792
 #   z: |T|/W_s 0.937, |S|/delta2 0.025, max |pole| 0.99584, IAE 0.1973
@@ -23,6 +23,7 @@ position:
     discretization: zoh-current
   adrc:
     omega_c: 20.0
+    omega_o: 1.0
   gpc:
     N: 100
     Nu: 5

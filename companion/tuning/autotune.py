@@ -37,6 +37,11 @@ Both caps default to the base parameters' values (the paper's, unless
   margin >= ``min_margin_db``, ties by margin.
 * ``noise``: the smallest noise gain with every margin >= ``min_margin_db``
   and the step IAE capped (as for ``margin``), ties by margin.
+* ``disturbance``: the fastest observer, the largest omega_o with every
+  margin >= ``min_margin_db`` and both caps met, ties by step IAE, then by
+  margin.  In ADRC the observer's bandwidth is the disturbance rejection's
+  (eq. (11): z3 follows the total disturbance through omega_o^3 / (s +
+  omega_o)^3), which the nominal step of ``speed`` does not excite.
 
 :mod:`companion.tuning.compare` sets the result beside the base design on the
 three metrics (worst-case margin, also with the plant gain b uncertain; step
@@ -159,6 +164,13 @@ def rank_margins(M: np.ndarray, resolution: float) -> np.ndarray:
     return np.lexsort(keys)
 
 
+def _log_grid(lo: float, hi: float, n: int) -> np.ndarray:
+    """n values from lo to hi in equal ratios, each from the C library's pow (not numpy's SIMD log and exp, whose
+    last bit depends on the CPU's instruction set): the grid, and so the design file, is the same on every host."""
+    ratio = hi / lo
+    return np.array([lo] + [lo * ratio ** (i / (n - 1)) for i in range(1, n - 1)] + [hi])
+
+
 def _clamp_omega_o(wo: float, iv: ESOInterval) -> float:
     lo, hi = iv.omega_o_min, iv.omega_o_max
     if lo * 0.99 <= wo <= hi * 1.01:
@@ -182,8 +194,9 @@ class _Row:
 
 
 def _rank(rows: list, objective: str, min_margin: float, resolution: float, iae_digits: int = 9) -> list:
-    """Rows from best to worst.  margin: lexicographic max-min.  speed (noise): feasible (every margin >=
-    min_margin) first, by step IAE (by noise gain); the infeasible ones after, by lexicographic max-min."""
+    """Rows from best to worst.  margin: lexicographic max-min.  speed (noise, disturbance): feasible (every
+    margin >= min_margin) first, by step IAE (by noise gain; by omega_o, largest first, then step IAE); the
+    infeasible ones after, by lexicographic max-min."""
     if not rows:
         return []
     M = np.array([r.margins for r in rows])
@@ -194,8 +207,11 @@ def _rank(rows: list, objective: str, min_margin: float, resolution: float, iae_
     rank = np.empty(len(rows), int)
     rank[order] = np.arange(len(rows))
     feas = [i for i in range(len(rows)) if worst[i] >= min_margin]
-    key = (lambda i: round(rows[i].iae, iae_digits)) if objective == "speed" else (lambda i: rows[i].noise)
-    feas.sort(key=lambda i: (key(i), rank[i]))
+    keys = {"speed": lambda i: (round(rows[i].iae, iae_digits),),
+            "noise": lambda i: (rows[i].noise,),
+            "disturbance": lambda i: (-rows[i].omega_o, round(rows[i].iae, iae_digits))}
+    key = keys[objective]
+    feas.sort(key=lambda i: (*key(i), rank[i]))
     infeas = [i for i in order if worst[i] < min_margin]
     return [rows[i] for i in feas] + [rows[i] for i in infeas]
 
@@ -223,7 +239,8 @@ def autotune(tuning, base, T: float, loop: str = "position", progress=None, casc
     interval = (iv.omega_o_min, iv.omega_o_max)
     base_wo = _clamp_omega_o(base.eso.omega_o, iv)
     if qft.template_omega_o == "design":
-        wos = np.linspace(iv.omega_o_min, iv.omega_o_max, srch.omega_o) if srch.omega_o > 1 else \
+        spaced = _log_grid if srch.omega_o_spacing == "log" else np.linspace
+        wos = spaced(iv.omega_o_min, iv.omega_o_max, srch.omega_o) if srch.omega_o > 1 else \
             np.array([0.5 * (iv.omega_o_min + iv.omega_o_max)])
         wos = np.unique(np.append(wos, base_wo))
     else:

@@ -98,7 +98,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     q.add_argument("-v", "--verbose", action="store_true", help="report the search's progress on stderr")
     q.add_argument("--objective", choices=OBJECTIVES,
                    help="override the spec's search.objective: margin (largest worst-case margin), speed (smallest "
-                        "step IAE), noise (smallest noise gain)")
+                        "step IAE), noise (smallest noise gain), disturbance (fastest observer)")
     q.add_argument("--law", choices=("adrc-gpc", "adrc", "pid"), default="adrc-gpc",
                    help="the law designed (default adrc-gpc: its GPC and ESO; adrc: omega_c and its own ESO omega_o; pid: "
                         "kp, ki, kd per axis), position loop; adrc and pid by robust stability (38) and the output "
@@ -536,6 +536,8 @@ def _run_law(args, spec, base: ControllerParams) -> int:
 
 
 def _run_auto(args) -> int:
+    from companion.runfolder import check_writable
+    check_writable("--out", args.out)          # before the search, not after it
     spec = _spec(args)
     if getattr(args, "law", "adrc-gpc") != "adrc-gpc":
         _check_nyquist(args, spec.loop(args.loop), args.loop, _params(args.params).T)

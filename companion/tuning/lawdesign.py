@@ -35,7 +35,7 @@ __all__ = ["LawDesign", "design_adrc", "design_pid"]
 @dataclass
 class LawDesign:
     law: str
-    params: dict             # {"omega_c", "omega_o" (None: the loop's ESO)} or {"x": {kp, ki, kd}, ...}
+    params: dict             # {"omega_c", "omega_o"} or {"x": {kp, ki, kd}, ...}
     margins: dict            # per axis group: worst |T| / W_s and |S| / delta2 (<= 1 meets), max |pole|
     step_iae: dict
     candidates: int
@@ -168,7 +168,9 @@ OBSERVER_RATIOS = (None, 2.0, 3.0, 5.0, 8.0)     # ADRC's omega_o / omega_c trie
 
 def design_adrc(tuning, base, T: float) -> LawDesign:
     """ADRC's own design on the templates (all axes together): w_c, and its ESO's w_o as a multiple of w_c
-    (the usual w_o = 2..10 w_c of linear ADRC) or the loop's ESO (``base.eso``, ADRC-GPC's) as it is."""
+    (the usual w_o = 2..10 w_c of linear ADRC) or the loop's ESO (``base.eso``, ADRC-GPC's) as it is.  The w_o
+    chosen is written out either way, so the design keeps the observer it was made with when ADRC-GPC's ESO is
+    designed again (the x500's: companion/airframes/x500.yaml)."""
     qft = tuning.qft
     smp = plant_samples(tuning.plant, qft.input_gain)
     wcs = np.geomspace(0.1, 20.0, 30)
@@ -183,7 +185,7 @@ def design_adrc(tuning, base, T: float) -> LawDesign:
             t_r, s_r, pole = _check(A, Bn, C, Dn, qft, T)
             ratio = max(t_r, s_r) if pole < 1.0 else math.inf
             systems.append((A[k0], Br[k0], C[k0], Bdist[k0]) if pole < 1.0 else None)
-            params = {"omega_c": float(wc), "omega_o": None if ratio_o is None else wo}
+            params = {"omega_c": float(wc), "omega_o": float(wo)}
             rows.append((ratio, None, params, {"T/W_s": t_r, "S/delta2": s_r, "max_pole": pole}))
     (ratio, iae, params, m), met = _choose(_with_step_iaes(rows, systems, n_iae, T))
     if not math.isfinite(ratio):

@@ -86,7 +86,8 @@ LOOPS = ("position", "attitude")
 NOISE_MODELS = ("eq35", "eso-structure")
 PLANT_MODELS = ("continuous", "sampled")
 TEMPLATE_OMEGA_O = ("interval", "design")
-OBJECTIVES = ("margin", "speed", "noise")
+OBJECTIVES = ("margin", "speed", "noise", "disturbance")
+OMEGA_O_SPACINGS = ("linear", "log")
 
 
 def check_range(key: str, rng, *, positive: bool = False, nonneg: bool = False) -> None:
@@ -332,6 +333,9 @@ class SearchSpec:
     N: tuple[int, ...] = (100, 200, 400)
     Nu: tuple[int, ...] = (5, 10, 20, 40)
     omega_o: int = field(5, ge=1, le=50, doc="omega_o values tried in the interval (template_omega_o: design)")
+    omega_o_spacing: str = field("linear", choices=OMEGA_O_SPACINGS,
+                                 doc="how the omega_o values divide the interval: linear, or log (equal ratios: an "
+                                     "interval of 1 to 67 rad/s gridded linearly has nothing between 1 and 14)")
     lam_points: int = field(25, ge=2, le=400)
     alpha_points: int = field(50, ge=2, le=400)
     refine: int = field(3, ge=0, le=10, doc="local refinement rounds")
@@ -349,8 +353,10 @@ class SearchSpec:
                            doc="margin: the largest worst-case margin (lexicographic max-min) with the noise gain "
                                "and step IAE capped; speed: the smallest step IAE with every margin >= min_margin_db "
                                "and the noise gain capped; noise: the smallest noise gain with every margin >= "
-                               "min_margin_db and the step IAE capped")
-    min_margin_db: float = field(0.0, ge=0, doc="objectives speed and noise: the margin every bound must keep, dB")
+                               "min_margin_db and the step IAE capped; disturbance: the fastest observer (largest "
+                               "omega_o) with every margin >= min_margin_db and both capped, ties by step IAE")
+    min_margin_db: float = field(0.0, ge=0, doc="objectives speed, noise and disturbance: the margin every bound "
+                                                "must keep, dB")
 
     def __post_init__(self):
         check_range("lam", self.lam, positive=True)
