@@ -6600,22 +6600,22 @@ class MAVLink_adrc_eso_state_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_ADRC_ESO_STATE
     msgname = "ADRC_ESO_STATE"
-    fieldnames = ["time_usec", "z1", "z2", "z3", "u0", "controller", "disturbance"]
-    ordered_fieldnames = ["time_usec", "z1", "z2", "z3", "u0", "controller", "disturbance"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint8_t", "float"]
+    fieldnames = ["time_usec", "z1", "z2", "z3", "u0", "controller", "disturbance", "external"]
+    ordered_fieldnames = ["time_usec", "z1", "z2", "z3", "u0", "controller", "disturbance", "external"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint8_t", "float", "float"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"controller": "ADRC_ATT_CONTROLLER"}
     fieldunits_by_name: Dict[str, str] = {"time_usec": "us"}
-    native_format = bytearray(b"<QffffBf")
-    orders = [0, 1, 2, 3, 4, 5, 6]
-    lengths = [1, 3, 3, 3, 3, 1, 3]
-    array_lengths = [0, 3, 3, 3, 3, 0, 3]
+    native_format = bytearray(b"<QffffBff")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7]
+    lengths = [1, 3, 3, 3, 3, 1, 3, 3]
+    array_lengths = [0, 3, 3, 3, 3, 0, 3, 3]
     crc_extra = 195
-    unpacker = struct.Struct("<Q3f3f3f3fB3f")
+    unpacker = struct.Struct("<Q3f3f3f3fB3f3f")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0)):
+    def __init__(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0), external: Sequence[float] = (0, 0, 0)):
         MAVLink_message.__init__(self, MAVLink_adrc_eso_state_message.id, MAVLink_adrc_eso_state_message.msgname)
         self._fieldnames = MAVLink_adrc_eso_state_message.fieldnames
         self._instance_field = MAVLink_adrc_eso_state_message.instance_field
@@ -6627,9 +6627,10 @@ class MAVLink_adrc_eso_state_message(MAVLink_message):
         self.u0 = u0
         self.controller = controller
         self.disturbance = disturbance
+        self.external = external
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.z1[0], self.z1[1], self.z1[2], self.z2[0], self.z2[1], self.z2[2], self.z3[0], self.z3[1], self.z3[2], self.u0[0], self.u0[1], self.u0[2], self.controller, self.disturbance[0], self.disturbance[1], self.disturbance[2]), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.z1[0], self.z1[1], self.z1[2], self.z2[0], self.z2[1], self.z2[2], self.z3[0], self.z3[1], self.z3[2], self.u0[0], self.u0[1], self.u0[2], self.controller, self.disturbance[0], self.disturbance[1], self.disturbance[2], self.external[0], self.external[1], self.external[2]), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17348,7 +17349,7 @@ class MAVLink(object):
         """
         self.send(self.protocol_version_encode(version, min_version, max_version, spec_version_hash, library_version_hash), force_mavlink1=force_mavlink1)
 
-    def adrc_eso_state_encode(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0)) -> MAVLink_adrc_eso_state_message:
+    def adrc_eso_state_encode(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0), external: Sequence[float] = (0, 0, 0)) -> MAVLink_adrc_eso_state_message:
         """
         Extended state observer of each channel of one loop (eq. (8)-(11)) and
         the virtual input u0 of eq. (12), after the control step at
@@ -17367,11 +17368,12 @@ class MAVLink(object):
         u0                        : Virtual input u0 of the compensated channel (rad/s/s, or m/s/s); for PID the law output. (type:float)
         controller                : Control law of the loop in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
         disturbance               : The total disturbance z3 in physical units: times the vehicle's mass, the force in N (position loop), or times its moment of inertia about each axis, the torque in N.m (attitude loop); NaN where the sender knows no mass or inertia (a flight stack without SIH_MASS, SIH_IXX, SIH_IYY, SIH_IZZ) or the loop has no observer. (type:float)
+        external                  : The external force on the airframe in N (position loop): the mass times the extended state of an observer beside the loop, not in it, on the measured velocity with the acceleration the thrust gives at the measured attitude (eq. (3)) as its input instead of the commanded one, so the inner loop's lag is not in it (the wind's drag, a payload); NaN where the sender knows no mass, has no such observer, or for the attitude loop. (type:float)
 
         """
-        return MAVLink_adrc_eso_state_message(time_usec, z1, z2, z3, u0, controller, disturbance)
+        return MAVLink_adrc_eso_state_message(time_usec, z1, z2, z3, u0, controller, disturbance, external)
 
-    def adrc_eso_state_send(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0), force_mavlink1: bool = False) -> None:
+    def adrc_eso_state_send(self, time_usec: int, z1: Sequence[float], z2: Sequence[float], z3: Sequence[float], u0: Sequence[float], controller: int, disturbance: Sequence[float] = (0, 0, 0), external: Sequence[float] = (0, 0, 0), force_mavlink1: bool = False) -> None:
         """
         Extended state observer of each channel of one loop (eq. (8)-(11)) and
         the virtual input u0 of eq. (12), after the control step at
@@ -17390,9 +17392,10 @@ class MAVLink(object):
         u0                        : Virtual input u0 of the compensated channel (rad/s/s, or m/s/s); for PID the law output. (type:float)
         controller                : Control law of the loop in use. (type:uint8_t, values:ADRC_ATT_CONTROLLER)
         disturbance               : The total disturbance z3 in physical units: times the vehicle's mass, the force in N (position loop), or times its moment of inertia about each axis, the torque in N.m (attitude loop); NaN where the sender knows no mass or inertia (a flight stack without SIH_MASS, SIH_IXX, SIH_IYY, SIH_IZZ) or the loop has no observer. (type:float)
+        external                  : The external force on the airframe in N (position loop): the mass times the extended state of an observer beside the loop, not in it, on the measured velocity with the acceleration the thrust gives at the measured attitude (eq. (3)) as its input instead of the commanded one, so the inner loop's lag is not in it (the wind's drag, a payload); NaN where the sender knows no mass, has no such observer, or for the attitude loop. (type:float)
 
         """
-        self.send(self.adrc_eso_state_encode(time_usec, z1, z2, z3, u0, controller, disturbance), force_mavlink1=force_mavlink1)
+        self.send(self.adrc_eso_state_encode(time_usec, z1, z2, z3, u0, controller, disturbance, external), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

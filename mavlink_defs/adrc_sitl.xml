@@ -41,6 +41,7 @@
       <field type="uint8_t" name="controller" enum="ADRC_ATT_CONTROLLER">Control law of the loop in use.</field>
       <extensions/>
       <field type="float[3]" name="disturbance">The total disturbance z3 in physical units: times the vehicle's mass, the force in N (position loop), or times its moment of inertia about each axis, the torque in N.m (attitude loop); NaN where the sender knows no mass or inertia (a flight stack without SIH_MASS, SIH_IXX, SIH_IYY, SIH_IZZ) or the loop has no observer.</field>
+      <field type="float[3]" name="external">The external force on the airframe in N (position loop): the mass times the extended state of an observer beside the loop, not in it, on the measured velocity with the acceleration the thrust gives at the measured attitude (eq. (3)) as its input instead of the commanded one, so the inner loop's lag is not in it (the wind's drag, a payload); NaN where the sender knows no mass, has no such observer, or for the attitude loop.</field>
     </message>
   </messages>
 </mavlink>

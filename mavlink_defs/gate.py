@@ -63,6 +63,7 @@ NAN_ALLOWED = {
     "MISSION_ITEM_INT": {"param1", "param2", "param3", "param4", "z"},
     "MISSION_ITEM": {"param1", "param2", "param3", "param4", "x", "y", "z"},
     "BATTERY_STATUS": set(),
+    "ADRC_ESO_STATE": {"disturbance", "external"},       # the dialect's: NaN where the sender knows no mass
 }
 
 

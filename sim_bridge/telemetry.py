@@ -199,7 +199,8 @@ def sim_state(v, mod):
 
 
 def adrc_eso_state(v, mod):
-    """The attitude loop's observers; ``disturbance``: z3 times the inertia about each axis, the torque in N m."""
+    """The attitude loop's observers; ``disturbance``: z3 times the inertia about each axis, the torque in N m;
+    ``external``: NaN (a position-loop field)."""
     tel = v.att.telemetry()
     z1 = [c[0] for c in tel]
     z2 = [c[1] for c in tel]
@@ -207,7 +208,8 @@ def adrc_eso_state(v, mod):
     u0 = [c[3] for c in tel]
     kind = int(v.params.get("ATT_CTRL"))
     inertia = (v.params.get("SIH_IXX"), v.params.get("SIH_IYY"), v.params.get("SIH_IZZ"))    # the flown airframe's
-    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind, [j * d for j, d in zip(inertia, z3)])
+    return mod.MAVLink_adrc_eso_state_message(v.t_us, z1, z2, z3, u0, kind, [j * d for j, d in zip(inertia, z3)],
+                                              [math.nan] * 3)
 
 
 def hardware_uid(sysid: int) -> bytes:

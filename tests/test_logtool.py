@@ -61,6 +61,13 @@ def tlog(tmp_path) -> pathlib.Path:
     return path
 
 
+def _nan_as_null(d: dict) -> dict:
+    """A message's fields as the JSON lines give them: NaN as null (JSON has no NaN)."""
+    def one(v):
+        return None if isinstance(v, float) and math.isnan(v) else v
+    return {k: [one(x) for x in v] if isinstance(v, list) else one(v) for k, v in d.items()}
+
+
 def _jsonl(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines()]
 
@@ -105,7 +112,8 @@ def test_csv_has_one_column_per_array_element(tlog):
     header = r.stdout.splitlines()[0].split(",")
     assert header == ["timestamp_us", "source_file", "time_usec", *[f"{f}_{j}" for f in ("z1", "z2", "z3", "u0")
                                                                     for j in range(3)], "controller",
-                      *[f"disturbance_{j}" for j in range(3)]]          # the MAVLink 2 extension field
+                      *[f"disturbance_{j}" for j in range(3)],
+                      *[f"external_{j}" for j in range(3)]]             # the MAVLink 2 extension fields
     assert len(rows) == N_ESO
     for i, row in enumerate(rows):
         for f, values in eso_arrays(i).items():
@@ -210,7 +218,7 @@ def test_every_eso_state_of_a_launched_run_folder(tmp_path):
     run_dir = pathlib.Path(summary["run_dir"])
     r = _run(run_dir, "--types", "ADRC_ESO_STATE", "--format", "json")
     assert r.returncode == 0, r.stderr
-    want = [(f.name, t, m.to_dict()) for f in sorted(run_dir.glob("*.tlog")) for t, m in read_tlog(f)
+    want = [(f.name, t, _nan_as_null(m.to_dict())) for f in sorted(run_dir.glob("*.tlog")) for t, m in read_tlog(f)
             if m.get_type() == "ADRC_ESO_STATE"]
     assert {name for name, _, _ in want} == {"companion.tlog", "vehicle.tlog", "gcs.tlog"}
     got = _jsonl(r.stdout)

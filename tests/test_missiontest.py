@@ -255,7 +255,8 @@ def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
     """wind-hold, flown by the runner over MAVLink: the companion sends its position loop's ADRC_ESO_STATE (its own
     system and component) and the vehicle forwards it to the ground-station link (gcs.tlog); its z3 is the
     flight record's at the same time stamp, float32 on the wire; its disturbance is that z3 times the vehicle's
-    SIH_MASS (the x500's mass), the force in newtons."""
+    SIH_MASS (the x500's mass), the force in newtons, and its external force the external-force observer's
+    estimate times it."""
     from companion.airframe import load_airframe
     from companion.offboard.client import COMPANION_COMPID, COMPANION_SYSID
     from companion.offboard.record import ROW_NAMES, read_flight_csv
@@ -267,6 +268,7 @@ def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
     assert len(eso) > 100 and all(m.controller == 0 for m in eso)          # 10 Hz over the flight, ADRC-GPC
     rows = {int(r[ROW_NAMES.index("time_usec")]): r for r in read_flight_csv(run / "flight.csv")}
     z3 = [ROW_NAMES.index(f"z3_{a}") for a in "xyz"]
+    ext = [ROW_NAMES.index(f"ext_{a}") for a in "xyz"]
     matched = [(m, rows[m.time_usec]) for m in eso if m.time_usec in rows]
     assert len(matched) > 100
     mass = json.loads((run / "companion.json").read_text())["vehicle"]["SIH_MASS"]
@@ -274,8 +276,10 @@ def test_the_position_esos_estimate_reaches_the_ground_station(shipped):
     for m, r in matched:
         assert list(m.z3) == pytest.approx([r[i] for i in z3], rel=1e-6, abs=1e-6)
         assert list(m.disturbance) == pytest.approx([mass * v for v in m.z3], rel=1e-6, abs=1e-6)
+        assert list(m.external) == pytest.approx([mass * r[i] for i in ext], rel=1e-6, abs=1e-5)
     # In the wind the disturbance estimate is not small: the mean wind's drag is about 0.3 m/s^2 on y.
     assert max(abs(m.z3[1]) for m, _ in matched) > 0.1
+    assert max(abs(m.external[1]) for m, _ in matched) > 0.2
 
 
 def test_identify_reads_the_x500_identify_run_folder_and_its_offboard_log(shipped, tmp_path, capsys):

@@ -152,35 +152,58 @@ def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwid
         assert rho >= 0.95, (axis, rho)
 
 
+def test_the_external_force_observer_is_the_raw_drag_force(wind_hold):
+    """The observer beside the loop (companion.control.external: eq. (3) at the measured attitude, 12 rad/s) against
+    the drag force the vehicle applied, raw, over wind-hold's hold, with the estimator's lateness and jitter: rho >=
+    0.9 per horizontal axis (measured 0.975 and 0.958; the loop's own ESO, 1 rad/s on the commanded input, 0.72 and
+    0.46), the means within 0.1 N."""
+    plan, f, drag = wind_hold["adrc-gpc"]
+    rows = np.array(f.control.rows)
+    n = min(len(rows), len(drag))
+    hold = rows[:n, 2] == 1
+    m = vehicle_mass(plan.vehicle)
+    for k, axis in enumerate("xy"):
+        est = m * rows[:n, ROW_NAMES.index(f"ext_{axis}")]
+        F = np.array(drag[:n])[:, k]
+        rho = float(np.corrcoef(est[hold], F[hold])[0, 1])
+        assert rho >= 0.9, (axis, rho)
+        assert est[hold].mean() == pytest.approx(F[hold].mean(), abs=0.1), axis
+
+
 def test_disturbance_figure_draws_both_forces(wind_hold, tmp_path):
     pytest.importorskip("matplotlib")
     plan, f, drag = wind_hold["adrc-gpc"]
     from companion.plots import save_figure
     stamps = {int(r[ROW_NAMES.index("time_usec")]): d for r, d in zip(f.control.rows, drag)}
     series = disturbance_series(f.control.rows, stamps, vehicle_mass(plan.vehicle))
-    assert series is not None and series[1].shape == series[2].shape
+    assert series is not None and series[1].shape == series[2].shape == series[3].shape
     fig = disturbance_figure(series, plan)
     notes = [t.get_text() for ax in fig.axes for t in ax.texts if t.get_gid() == "rho-note"]
-    assert len(notes) == 2 and all(n.startswith("Pearson rho ") for n in notes)
+    assert len(notes) == 2 and all(n.startswith("Pearson rho ") and "(external)" in n for n in notes)
     assert save_figure(fig, tmp_path / "disturbance.png").stat().st_size > 1000
     pid_plan, pid_f, pid_drag = wind_hold["pid"]
     stamps = {int(r[ROW_NAMES.index("time_usec")]): d for r, d in zip(pid_f.control.rows, pid_drag)}
-    assert disturbance_series(pid_f.control.rows, stamps, 2.0) is None            # PID observes nothing
+    _, _, est, ext = disturbance_series(pid_f.control.rows, stamps, 2.0)
+    assert np.isnan(est).all() and np.isfinite(ext).all()             # PID has no ESO; the observer is beside it
 
 
-def test_flight_records_carry_the_eso_estimate_and_older_records_still_read(tmp_path):
-    """flight.csv's last columns are the position ESOs' z3; a record written before them reads with NaN there."""
+def test_flight_records_carry_the_estimates_and_older_records_still_read(tmp_path):
+    """flight.csv's last columns are the position ESOs' z3, then the external-force observer's; a record written
+    before either reads with NaN in their place."""
     from companion.offboard.record import FlightCsv, read_flight_csv
     row = tuple(float(i) for i in range(len(ROW_NAMES)))
     f = FlightCsv(tmp_path / "new.csv")
     f.write(row)
     f.close()
     assert read_flight_csv(tmp_path / "new.csv") == [row]
-    assert ROW_NAMES[-3:] == ("z3_x", "z3_y", "z3_z")
-    old = ROW_NAMES[:-3]
-    (tmp_path / "old.csv").write_text(",".join(old) + "\n" + ",".join("1" for _ in old) + "\n")
-    (back,) = read_flight_csv(tmp_path / "old.csv")
-    assert back[:-3] == (1.0,) * len(old) and all(math.isnan(v) for v in back[-3:])
+    assert ROW_NAMES[-6:] == ("z3_x", "z3_y", "z3_z", "ext_x", "ext_y", "ext_z")
+    for missing in (3, 6):
+        old = ROW_NAMES[:-missing]
+        (tmp_path / "old.csv").write_text(",".join(old) + "\n" + ",".join("1" for _ in old) + "\n")
+        (back,) = read_flight_csv(tmp_path / "old.csv")
+        assert back[:-missing] == (1.0,) * len(old) and all(math.isnan(v) for v in back[-missing:])
+    (tmp_path / "odd.csv").write_text(",".join(ROW_NAMES[:-1]) + "\n" + ",".join("1" for _ in ROW_NAMES[:-1]) + "\n")
+    assert read_flight_csv(tmp_path / "odd.csv") == []          # not a record of any version
 
 
 # ------------------------------------------------------------------------------- the wind, live (SIH_WIND_*)

@@ -278,13 +278,14 @@ class OffboardClient:
 
     def _send_eso_state(self, time_usec: int) -> None:
         """The position loop's observers (x, y, z: z1 m, z2 m/s, z3 m/s^2 the total disturbance, u0; disturbance
-        z3 times the vehicle's SIH_MASS, the force in N, NaN without it), as the vehicle sends its attitude loop's,
-        on ADRC_ESO_STATE from this component; the vehicle forwards it to its ground stations (PX4's MAVLink
-        forwarding)."""
+        z3 times the vehicle's SIH_MASS, the force in N, NaN without it; external the external-force observer's
+        estimate times it), as the vehicle sends its attitude loop's, on ADRC_ESO_STATE from this component; the
+        vehicle forwards it to its ground stations (PX4's MAVLink forwarding)."""
         self._eso_due_usec = time_usec + ESO_INTERVAL_US
         z1, z2, z3, u0 = (list(v) for v in zip(*self.control.position.telemetry()))
         m = math.nan if self.mass is None else self.mass
-        self.mav.adrc_eso_state_send(time_usec, z1, z2, z3, u0, self._law_id, [m * d for d in z3])
+        self.mav.adrc_eso_state_send(time_usec, z1, z2, z3, u0, self._law_id, [m * d for d in z3],
+                                     [m * d for d in self.control.external_estimate])
 
     def _resume_laws(self, a: ph.ResumeLaws) -> None:
         self.control.resume(self._last_state)

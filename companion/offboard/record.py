@@ -1,7 +1,7 @@
 """The flight record: one CSV row per control period, its metrics, and the flight's result.
 
-``flight.csv`` has the columns :data:`ROW_NAMES` (reference, state, commands
-and the position ESOs' disturbance estimates per control period, in the paper frame); :class:`FlightCsv` writes it as the
+``flight.csv`` has the columns :data:`ROW_NAMES` (reference, state, commands, the position ESOs' disturbance
+estimates and the external-force estimate per control period, in the paper frame); :class:`FlightCsv` writes it as the
 companion flies and :func:`read_flight_csv` reads it back (dropping a last
 line cut short by a killed process).  :func:`flight_metrics` gives the IAE of
 eq. (49) and the peak error of a record; :class:`FlightResult` is what a
@@ -21,8 +21,11 @@ __all__ = ["ROW_NAMES", "ROW_FORMAT", "FlightCsv", "read_flight_csv", "flight_me
            "percentiles", "FlightResult"]
 
 _ESO_COLUMNS = ("z3_x", "z3_y", "z3_z")      # the position ESOs' total disturbance, m/s^2 (eq. (9)-(11); NaN: PID)
+# The external force per unit mass, m/s^2, from the observer beside the loop (companion.control.external; NaN: off).
+_EXTERNAL_COLUMNS = ("ext_x", "ext_y", "ext_z")
 ROW_NAMES = ("t", "time_usec", "segment", "ref_x", "ref_y", "ref_z", "ref_psi", "x", "y", "z", "phi", "theta",
-             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated", *_ESO_COLUMNS)
+             "psi", "vx", "vy", "vz", "U1", "phi_d", "theta_d", "psi_d", "thrust", "saturated", *_ESO_COLUMNS,
+             *_EXTERNAL_COLUMNS)
 ROW_FORMAT = ",".join("%d" if n in ("time_usec", "segment", "saturated") else "%.9g" for n in ROW_NAMES) + "\n"
 _REF = [ROW_NAMES.index(n) for n in ("ref_x", "ref_y", "ref_z", "ref_psi")]
 _OUT = [ROW_NAMES.index(n) for n in ("x", "y", "z", "psi")]
@@ -48,19 +51,19 @@ class FlightCsv:
 
 def read_flight_csv(path) -> list[tuple]:
     """Rows of a flight CSV; a last line cut short (a killed process) is dropped.  A record written before the
-    ESO columns (its header ROW_NAMES without them) reads with NaN in their place."""
+    ESO or the external-force columns (its header ROW_NAMES without the last of them) reads with NaN in their
+    place."""
     try:
         text = pathlib.Path(path).read_text()
     except OSError:
         return []
     lines = text.split("\n")
     header = lines[0].split(",") if lines else []
-    if header == list(ROW_NAMES):
-        pad = ()
-    elif header == list(ROW_NAMES[:-len(_ESO_COLUMNS)]):
-        pad = (math.nan,) * len(_ESO_COLUMNS)
-    else:
+    missing = len(ROW_NAMES) - len(header)
+    if missing not in (0, len(_EXTERNAL_COLUMNS), len(_EXTERNAL_COLUMNS) + len(_ESO_COLUMNS)) \
+            or header != list(ROW_NAMES[:len(header)]):
         return []
+    pad = (math.nan,) * missing
     out = []
     n = len(header)
     for line in lines[1:]:

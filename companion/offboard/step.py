@@ -21,6 +21,7 @@ import numpy as np
 from mavlink_defs import adrc_sitl as mavlink
 
 from companion.control.cascade import GRAVITY, PositionController, ThrustLimits
+from companion.control.external import ExternalForceObserver
 from companion.control.shaping import ReferenceShaper
 from companion.metrics import AXES
 from companion.flightplan import FlightPlan
@@ -199,6 +200,10 @@ class ControlStep:
         # feed-forward differentiates, unless a shaper makes it causal (the shaper's rates are fed forward then).
         n = self.position.horizon
         self.preview = ReferencePreview(n, self.T) if n is not None and self.shaper is None else None
+        # The external force beside the loop (companion.control.external): recorded and sent, never fed back.
+        eo = params.position.external_observer
+        self.external = ExternalForceObserver(eo, self.T, self.g) if eo > 0 else None
+        self.external_estimate = (math.nan, math.nan, math.nan)      # its last estimate, m/s^2
         self.timeline: Timeline | None = None
         self.t0_usec: int | None = None
         self.keep_rows = keep_rows
@@ -294,6 +299,8 @@ class ControlStep:
 
     def _reset_laws(self, state: VehicleState) -> None:
         self.position.reset(state.x, state.y, state.z)
+        if self.external is not None:
+            self.external.reset((state.vx, state.vy, state.vz))
         if self.shaper is not None:
             self.shaper.reset((state.x, state.y, state.z), (state.vx, state.vy, state.vz))
         if self.yaw_shaper is not None:
@@ -340,6 +347,8 @@ class ControlStep:
             # The identification signal on top of the hold (after the position loop: it is not its output).
             e_phi, e_theta, e_psi, e_u1 = seg.excitation(tau - tl.t0[i])
             phi_d, theta_d, psi_d, U1 = phi_d + e_phi, theta_d + e_theta, psi_d + e_psi, U1 + e_u1
+        if self.external is not None:
+            self.external_estimate = self.external.step((state.vx, state.vy, state.vz), (phi, theta, psi), U1)
         sat = self.position.saturated
         if sat:
             self.saturated_steps += 1
@@ -350,7 +359,7 @@ class ControlStep:
             err = math.inf      # the loop's output is no command: the flight has diverged
         row = (tau, state.time_usec, i, rx, ry, rz, rpsi, state.x, state.y, state.z, phi, theta, psi,
                state.vx, state.vy, state.vz, U1, phi_d, theta_d, psi_d, thrust, 1 if sat else 0,
-               *(ch[2] for ch in self.position.telemetry()))
+               *(ch[2] for ch in self.position.telemetry()), *self.external_estimate)
         self._pending = (row, err)
         if not self._monitor_for(i).within(err):
             self.commit()

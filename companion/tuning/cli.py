@@ -443,12 +443,12 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     Not written, since they are not the design's: the law (``controller``: the mission or ``--controller``
     chooses it), the angles of eq. (4) (``thrust_angles``: an experiment's ``readings.angles``), the GPC's
     ``preview`` and ADRC's and PID's ``feedforward`` (whether the reference is known ahead and used: the
-    mission's, or an experiment's reading).  ADRC's ``omega_o`` is left out when it is null (the loop's ESO, the
+    mission's, or an experiment's reading), and the ``external_observer`` beside the loop (it feeds nothing back).  ADRC's ``omega_o`` is left out when it is null (the loop's ESO, the
     default), so files from before it existed stay as they were."""
     from companion.runfolder import atomic_write_text, check_writable
     check_writable("--out", path)
     block = {k: v for k, v in to_mapping(getattr(params, loop)).items()
-             if k not in ("controller", "thrust_angles", "feedforward")}
+             if k not in ("controller", "thrust_angles", "feedforward", "external_observer")}
     block["gpc"] = {k: v for k, v in block["gpc"].items() if k != "preview"}
     if block["adrc"].get("omega_o", 0.0) is None:
         del block["adrc"]["omega_o"]          # ADRC on the loop's ESO: the default, left out

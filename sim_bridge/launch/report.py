@@ -493,8 +493,9 @@ def vehicle_mass(vehicle_cfg) -> float:
 
 
 def disturbance_series(rows, drag: dict, mass: float):
-    """(t, applied drag (K, 3) N, the ESOs' estimate m z3 (K, 3) N) of the records matched by time stamp, paper
-    frame; None when nothing matches or the law has no observer (PID)."""
+    """(t, applied drag (K, 3) N, the ESOs' estimate m z3 (K, 3) N, the external-force observer's m ext (K, 3) N)
+    of the records matched by time stamp, paper frame (NaN where there is none: PID has no ESO, the external
+    observer may be off); None when nothing matches or neither estimate exists."""
     import numpy as np
     if not rows or not drag:
         return None
@@ -503,32 +504,36 @@ def disturbance_series(rows, drag: dict, mass: float):
     if not matched:
         return None
     t = np.array([r[c["t"]] for r, _ in matched])
-    est = mass * np.array([[r[c[f"z3_{a}"]] for a in "xyz"] for r, _ in matched])
-    if not np.isfinite(est).any():
+    est, ext = (mass * np.array([[r[c[f"{name}_{a}"]] for a in "xyz"] for r, _ in matched]) for name in ("z3", "ext"))
+    if not (np.isfinite(est).any() or np.isfinite(ext).any()):
         return None
-    return t, np.array([d for _, d in matched]), est
+    return t, np.array([d for _, d in matched]), est, ext
+
+
+def _rho(a, b) -> float:
+    import numpy as np
+    ok = np.isfinite(b)
+    return float(np.corrcoef(a[ok], b[ok])[0, 1]) if ok.sum() > 2 and a[ok].std() > 0 and b[ok].std() > 0 \
+        else float("nan")
 
 
 def disturbance_figure(series, plan):
-    """disturbance.png: the drag force the air put on the vehicle against the position ESOs' estimate m z3 (N),
-    per horizontal axis, with their correlation."""
-    import numpy as np
-
+    """disturbance.png: the drag force the air put on the vehicle against the position ESOs' estimate m z3 and
+    the external-force observer's (N), per horizontal axis, with their correlations."""
     from companion.plots import pyplot
     plt = pyplot()
-    t, applied, est = series
+    t, applied, est, ext = series
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     for k, (ax, axis) in enumerate(zip(axes, "xy")):
         ax.plot(t, applied[:, k], lw=1.0, color="k", label="applied drag force (vehicle)")
-        ax.plot(t, est[:, k], lw=1.0, color="C0", label="ESO estimate m z3 (companion)")
-        ok = np.isfinite(est[:, k])
-        rho = float(np.corrcoef(applied[ok, k], est[ok, k])[0, 1]) if ok.sum() > 2 and applied[ok, k].std() > 0 \
-            else float("nan")
+        ax.plot(t, est[:, k], lw=1.0, color="C0", label="loop's ESO estimate m z3 (companion)")
+        ax.plot(t, ext[:, k], lw=0.8, color="C3", label="external-force observer (companion)")
         _panel(ax, f"F_{axis} (N)")
-        ax.text(1.01, 0.0, f"Pearson rho {rho:.3f}", transform=ax.transAxes, gid="rho-note", **_NOTE)
+        ax.text(1.01, 0.0, f"Pearson rho {_rho(applied[:, k], est[:, k]):.3f} (ESO), "
+                f"{_rho(applied[:, k], ext[:, k]):.3f} (external)", transform=ax.transAxes, gid="rho-note", **_NOTE)
     axes[0].legend(**_LEGEND)
     axes[-1].set_xlabel("mission time (s)")
-    fig.suptitle(f"{plan.mission.name}: the wind's force and the position loop's estimate of it (paper frame)")
+    fig.suptitle(f"{plan.mission.name}: the wind's force and the companion's estimates of it (paper frame)")
     return fig
 
 
