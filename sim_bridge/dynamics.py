@@ -256,6 +256,7 @@ class QuadrotorDynamics:
         self._c = (p.kf / p.m, (p.Jy - p.Jz) / p.Jx, (p.Jz - p.Jx) / p.Jy, (p.Jx - p.Jy) / p.Jz,
                    p.kf / p.Jx, p.kf / p.Jy, p.kf / p.Jz, p.g, p.coupling == "standard")
         dgain = disturbance.gain if disturbance.kind == "paper" else 0.0
+        self.disturbance_gain = dgain
         self._rk4 = _rk4_integrator(p.coupling == "standard", bool(dgain), ground_z is not None)
         self._c_rk4 = self._c[:8] + (paper_disturbance, dgain, ground_z)
         self._steps = {}
@@ -264,6 +265,15 @@ class QuadrotorDynamics:
         self.applied_inputs = (0.0, 0.0, 0.0, 0.0)
         self._V = None
         self.on_ground = False
+
+    def disturbance_now(self) -> tuple[float, float, float]:
+        """Eq. (50)'s disturbance acting now (time ``t``), times its gain: the angular accelerations of roll, pitch
+        and yaw, rad/s^2; zeros without one."""
+        g = self.disturbance_gain
+        if not g:
+            return (0.0, 0.0, 0.0)
+        d1, d2, d3 = paper_disturbance(self.t)
+        return (g * d1, g * d2, g * d3)
 
     def reset(self, position=(0.0, 0.0, 0.0), attitude=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
         self.s = [float(v) for v in (*position, *attitude)] + [0.0] * 6

@@ -315,7 +315,8 @@ class VehicleServer:
         return f"READY sysid={self.v.sysid} offboard={o[0]}:{o[1]} gcs={g[0]}:{g[1]}"
 
     def _write_truth(self, t_us: int, s) -> None:
-        self._truth_rows.append((t_us, s[0], s[1], s[2], s[3], s[4], s[5], *self.v.drag_force()))
+        self._truth_rows.append((t_us, s[0], s[1], s[2], s[3], s[4], s[5], *self.v.drag_force(),
+                                 *self.v.attitude_disturbance(), *self.v.attitude_disturbance_estimate()))
 
     def commit(self) -> None:
         """Write what the period logged (tlog records, truth rows): called while the loop waits anyway."""

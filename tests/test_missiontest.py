@@ -139,7 +139,7 @@ def test_paper_experiments_over_mavlink(shipped, name, bounds):
     assert s["iae_estimate"]["psi"] < 0.8 * s["iae"]["psi"]
     assert "ground truth" in s["iae_source"]
     assert (pathlib.Path(s["run_dir"]) / "truth.csv").read_text().startswith(
-        "time_usec,x,y,z,phi,theta,psi,drag_x,drag_y,drag_z\n")
+        "time_usec,x,y,z,phi,theta,psi,drag_x,drag_y,drag_z,dist_phi,dist_theta,dist_psi,z3_phi,z3_theta,z3_psi\n")
     cond = yaml.safe_load((pathlib.Path(s["run_dir"]) / "plan.yaml").read_text())["vehicle"]["conditions"]
     exp = load_experiment(name).conditions
     assert cond["disturbance"]["kind"] == "paper" and cond["perturbation"]["m"] == exp.perturbation.m
@@ -302,3 +302,30 @@ def test_identify_reads_the_x500_identify_run_folder_and_its_offboard_log(shippe
         assert a["K"] == pytest.approx(b["K"], rel=0.02)
         assert folder["axes"][axis]["max_gain_error_db"] < 1.0
     assert [c.name for c in load_inner_model(tmp_path / "m.yaml").channels] == ["roll", "pitch", "thrust"]
+
+
+@pytest.mark.slow
+def test_the_attitude_esos_follow_eq_50_in_the_disturbance_case(shipped):
+    """disturbance (the paper's Table 3 experiment over MAVLink): truth.csv carries eq. (50)'s disturbance the
+    vehicle applied and its attitude ESOs' z3, every period.  Yaw follows it (rho >= 0.95 from 1 s into the
+    mission on; measured 0.97); roll and pitch only through the experiment's measurement noise (their d is +-1 to
+    +-2 rad/s^2 under a z3 the noise moves by several): positive, far from 1 (measured 0.12 and 0.14).
+    attitude-disturbance.png draws the three."""
+    import numpy as np
+
+    from companion.offboard.record import read_flight_csv
+    from sim_bridge.launch.report import (ATTITUDE_DISTURBANCE_COLUMNS, SETTLED_S, attitude_disturbance_figure,
+                                          attitude_disturbance_series, read_truth_csv)
+    from sim_bridge.robustness import mission_plan
+    _, doc, _ = shipped
+    run = pathlib.Path(next(c for c in doc["cases"] if c["name"] == "disturbance")["run_dir"])
+    truth = read_truth_csv(run / "truth.csv", ATTITUDE_DISTURBANCE_COLUMNS)
+    assert len(truth) > 1000 and max(abs(v[2]) for v in truth.values()) > 2.0
+    t, a, est = attitude_disturbance_series(truth, read_flight_csv(run / "flight.csv"))
+    k = t >= SETTLED_S
+    assert k.sum() > 1700                                # every period of the 10 s experiment after the first
+    rho = [float(np.corrcoef(a[k, i], est[k, i])[0, 1]) for i in range(3)]
+    assert rho[2] >= 0.95 and 0.0 < rho[0] < 0.8 and 0.0 < rho[1] < 0.8, rho
+    fig = attitude_disturbance_figure((t, a, est), mission_plan("disturbance", "adrc-gpc", None).flight)
+    notes = [x.get_text() for ax in fig.axes for x in ax.texts if x.get_gid() == "rho-note"]
+    assert len(notes) == 3 and notes[2].startswith(f"Pearson rho {rho[2]:.3f}")

@@ -280,3 +280,38 @@ def test_launch_seed_seeds_the_wind_and_the_estimator_too():
     assert (own.wind.seed, own.estimator.seed) == (1, 1)
     calm = plan_from_args(parser.parse_args(["--mission", "setpoint", "--seed", "4"])).vehicle.conditions
     assert calm.seed == 4 and calm.wind.calm and calm.estimator.ideal
+
+
+def test_the_vehicle_reports_eq_50s_disturbance_as_its_dynamics_apply_it():
+    """Vehicle.attitude_disturbance (truth.csv's dist_*): eq. (50) at the physics time, times the configured gain;
+    zeros without it and on a rotor airframe, which has none."""
+    from sim_bridge.dynamics import paper_disturbance
+    from sim_bridge.vehicle import Vehicle
+    from companion.control.params import ControllerParams
+    data = merge(load_profile_data("paper"), {"conditions": {"disturbance": {"kind": "paper", "gain": 0.5}}})
+    v = Vehicle(vehicle_config_from_mapping(data, "test"), ControllerParams())
+    for _ in range(300):
+        v.begin_period()
+        v.step()
+    got = v.attitude_disturbance()
+    assert got == tuple(0.5 * d for d in paper_disturbance(v.dyn.t)) and any(got)
+    calm = Vehicle(load_vehicle_config("paper"), ControllerParams())
+    calm.begin_period()
+    assert calm.attitude_disturbance() == (0.0, 0.0, 0.0)
+    x500 = mission_plan("x500-step", "adrc-gpc", None)
+    assert Vehicle(x500.vehicle, x500.flight.control).attitude_disturbance() == (0.0, 0.0, 0.0)
+
+
+def test_truth_files_of_every_version_read(tmp_path):
+    """read_truth_csv: the pose alone, the pose and the drag, and the current columns; anything else is no file."""
+    from sim_bridge.launch.report import read_truth_csv
+    from sim_bridge.truth import TRUTH_COLUMNS, TRUTH_VERSIONS
+    assert TRUTH_VERSIONS[-1] == TRUTH_COLUMNS
+    for cols in TRUTH_VERSIONS:
+        path = tmp_path / "truth.csv"
+        path.write_text(",".join(cols) + "\n" + ",".join(["7"] + ["1.5"] * (len(cols) - 1)) + "\n")
+        assert read_truth_csv(path) == {7: (1.5, 1.5, 1.5, 1.5)}
+        drag = read_truth_csv(path, ("drag_x",))
+        assert drag == ({7: (1.5,)} if "drag_x" in cols else {})
+    path.write_text(",".join(TRUTH_COLUMNS[:-1]) + "\n")
+    assert read_truth_csv(path) == {}

@@ -27,7 +27,7 @@ from sim_bridge.launch.processes import (
     RunFiles,
 )
 from sim_bridge.paper import PAPER_IAE
-from sim_bridge.truth import TRUTH_COLUMNS
+from sim_bridge.truth import TRUTH_VERSIONS
 
 __all__ = [
     "LAUNCH_EXIT_CODES",
@@ -59,8 +59,8 @@ def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
     except OSError:
         return {}
     header = lines[0].split(",") if lines else []
-    # A file from before the drag columns has the pose alone.
-    if header != list(TRUTH_COLUMNS) and header != list(TRUTH_COLUMNS[:TRUTH_COLUMNS.index("drag_x")]):
+    # A file from before the drag (or the eq. (50)) columns has the pose alone (or the pose and the drag).
+    if tuple(header) not in TRUTH_VERSIONS:
         return {}
     if any(c not in header for c in columns):
         return {}
@@ -537,17 +537,76 @@ def disturbance_figure(series, plan):
     return fig
 
 
+def attitude_disturbance_series(truth: dict, rows):
+    """(t s of the mission, eq. (50)'s disturbance (K, 3) rad/s^2, the vehicle's attitude ESOs' z3 (K, 3) rad/s^2)
+    from truth.csv's ``truth`` (time_usec -> (dist_phi, dist_theta, dist_psi, z3_phi, z3_theta, z3_psi)), every
+    period within the flight record ``rows`` (the mission, not what the vehicle flew after it); None when nothing
+    matches or the vehicle has no attitude observer."""
+    import numpy as np
+    if not rows or not truth:
+        return None
+    col = ROW_NAMES.index("time_usec")
+    first, last = int(rows[0][col]), int(rows[-1][col])
+    stamps = sorted(t for t in truth if first <= t <= last)
+    if not stamps:
+        return None
+    both = np.array([truth[t] for t in stamps], dtype=float)
+    if not np.isfinite(both[:, 3:]).any():
+        return None
+    return np.array([(t - first) * 1e-6 for t in stamps]), both[:, :3], both[:, 3:]
+
+
+ATTITUDE_DISTURBANCE_COLUMNS = ("dist_phi", "dist_theta", "dist_psi", "z3_phi", "z3_theta", "z3_psi")
+SETTLED_S = 1.0      # s into the mission (just after arming) the observers are taken to have converged
+
+
+def attitude_disturbance_figure(series, plan):
+    """attitude-disturbance.png: eq. (50)'s disturbance the vehicle applied against its attitude ESOs' estimate
+    z3 (rad/s^2), roll, pitch and yaw, with their correlation from :data:`SETTLED_S` on (the observers' start,
+    hundreds of rad/s^2 in the first tenths of a second, is drawn but not counted, and the axis is scaled to the
+    rest)."""
+    import numpy as np
+
+    from companion.plots import pyplot
+    plt = pyplot()
+    t, applied, est = series
+    settled = t >= SETTLED_S
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for k, (ax, name) in enumerate(zip(axes, ("phi", "theta", "psi"))):
+        ax.plot(t, applied[:, k], lw=1.0, color="k", label="eq. (50) disturbance (vehicle)")
+        ax.plot(t, est[:, k], lw=0.8, color="C0", label="attitude ESO estimate z3 (vehicle)")
+        _panel(ax, f"d_{name} (rad/s^2)")
+        if settled.sum() > 2:
+            seen = np.concatenate([applied[settled, k], est[settled, k]])
+            lo, hi = float(np.nanmin(seen)), float(np.nanmax(seen))
+            pad = 0.1 * (hi - lo) or 1.0
+            ax.set_ylim(lo - pad, hi + pad)
+        ax.text(1.01, 0.0, f"Pearson rho {_rho(applied[settled, k], est[settled, k]):.3f} (from {SETTLED_S:g} s)",
+                transform=ax.transAxes, gid="rho-note", **_NOTE)
+    axes[0].legend(**_LEGEND)
+    axes[-1].set_xlabel("mission time (s)")
+    fig.suptitle(f"{plan.mission.name}: eq. (50)'s disturbance and the attitude loop's estimate of it")
+    return fig
+
+
 def plots(rows, run_dir: pathlib.Path, plan, err) -> list[str]:
-    """position.png, commands.png and track.png of a flight record, and disturbance.png where the air put a
-    force on the vehicle (truth.csv) and the law observes it; [] (and a note) without matplotlib."""
+    """position.png, commands.png and track.png of a flight record, disturbance.png where the air put a force on
+    the vehicle (truth.csv) and attitude-disturbance.png where eq. (50) acted on it and the vehicle observes it
+    (truth.csv); [] (and a note) without matplotlib."""
     from companion.plots import PlotsUnavailable, save_figure
     try:
         figs = build_figures(rows, plan)
-        drag = read_truth_csv(run_dir / RunFiles().truth, ("drag_x", "drag_y", "drag_z"))
+        files = RunFiles()
+        drag = read_truth_csv(run_dir / files.truth, ("drag_x", "drag_y", "drag_z"))
         if any(any(v) for v in drag.values()):
             series = disturbance_series(rows, drag, vehicle_mass(plan.vehicle))
             if series is not None:
                 figs["disturbance.png"] = disturbance_figure(series, plan)
+        torque = read_truth_csv(run_dir / files.truth, ATTITUDE_DISTURBANCE_COLUMNS)
+        if any(any(v[:3]) for v in torque.values()):
+            series = attitude_disturbance_series(torque, rows)
+            if series is not None:
+                figs["attitude-disturbance.png"] = attitude_disturbance_figure(series, plan)
     except PlotsUnavailable as exc:
         print(f"launch: {exc}", file=err)
         return []

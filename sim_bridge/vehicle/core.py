@@ -691,6 +691,20 @@ class Vehicle:
         n, e, d = self.dyn.drag_force()
         return (n, -e, -d)
 
+    def attitude_disturbance(self) -> tuple[float, float, float]:
+        """Eq. (50)'s disturbance the dynamics applies now, rad/s^2 on roll, pitch and yaw (the paper's and the
+        realistic profile's ``disturbance: {kind: paper}``); zeros without one, and on a rotor airframe."""
+        if self.airframe is not None:
+            return (0.0, 0.0, 0.0)
+        return self.dyn.disturbance_now()
+
+    def attitude_disturbance_estimate(self) -> tuple[float, float, float]:
+        """The attitude ESOs' total-disturbance estimate z3 (rad/s^2; eq. (9)-(11)) after the last period, as its
+        ADRC_ESO_STATE carries it; NaN where the vehicle flies PX4's inner loops (no observer) or a PID."""
+        if self.inner is not None:
+            return (math.nan, math.nan, math.nan)
+        return tuple(float(ch[2]) for ch in self.att.telemetry())
+
     def motor_outputs(self) -> tuple[float, ...]:
         """The motors' commands of the last period, 0..1 (rotor voltages over the full voltage on eq. (2))."""
         if self.airframe is not None:
