@@ -1,6 +1,7 @@
-"""The vehicle's ground truth file (``--truth-csv``, ``truth.csv`` of a run folder): its columns, shared by the
-vehicle that writes it (:mod:`sim_bridge.server`) and launch's report that reads it
-(:func:`sim_bridge.launch.report.read_truth_csv`), so that reading one does not load the other."""
+"""The vehicle's ground truth file (``--truth-csv``, ``truth.csv`` of a run folder), and beside the truth its own
+attitude loop's estimate of the disturbance: its columns, shared by the vehicle that writes it
+(:mod:`sim_bridge.server`) and launch's report that reads it (:func:`sim_bridge.launch.report.read_truth_csv`), so
+that reading one does not load the other."""
 
 # Simulation time, the true paper-frame pose, the drag force the air puts on the vehicle (N, paper frame;
 # Vehicle.drag_force), eq. (50)'s disturbance the dynamics applies (rad/s^2 on roll, pitch, yaw;
@@ -11,3 +12,5 @@ TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi", "drag_x", "d
 # The columns files of earlier versions end with (each a prefix of TRUTH_COLUMNS): the pose, then the drag.
 TRUTH_VERSIONS = (TRUTH_COLUMNS[:TRUTH_COLUMNS.index("drag_x")], TRUTH_COLUMNS[:TRUTH_COLUMNS.index("dist_phi")],
                   TRUTH_COLUMNS)
+# Eq. (50)'s disturbance and the attitude ESOs' estimate of it (launch's attitude-disturbance.png).
+ATTITUDE_DISTURBANCE_COLUMNS = TRUTH_COLUMNS[TRUTH_COLUMNS.index("dist_phi"):]

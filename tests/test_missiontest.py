@@ -314,8 +314,9 @@ def test_the_attitude_esos_follow_eq_50_in_the_disturbance_case(shipped):
     import numpy as np
 
     from companion.offboard.record import read_flight_csv
-    from sim_bridge.launch.report import (ATTITUDE_DISTURBANCE_COLUMNS, SETTLED_S, attitude_disturbance_figure,
-                                          attitude_disturbance_series, read_truth_csv)
+    from sim_bridge.launch.report import (SETTLED_S, attitude_disturbance_figure, attitude_disturbance_series,
+                                          read_truth_csv)
+    from sim_bridge.truth import ATTITUDE_DISTURBANCE_COLUMNS
     from sim_bridge.robustness import mission_plan
     _, doc, _ = shipped
     run = pathlib.Path(next(c for c in doc["cases"] if c["name"] == "disturbance")["run_dir"])

@@ -109,10 +109,10 @@ class PositionLoopParams:
                                doc="cutoff, rad/s, of a second-order low-pass on the roll/pitch set-points the loop "
                                    "sends (reference shaping for the attitude loop); 0: none (the paper)")
     external_observer: float = field(12.0, ge=0, le=100,
-                                     doc="bandwidth, rad/s, of the external-force observer beside the loop (companion."
-                                         "control.external: the measured velocity extended by a force, its input the "
-                                         "acceleration eq. (3) gives at the measured attitude; recorded and sent, never "
-                                         "fed back); 0: none")
+                                     doc="bandwidth, rad/s, of the external-force observer beside the loop "
+                                         "(companion.control.external: the measured velocity extended by a force, its "
+                                         "input the acceleration eq. (3) gives at the measured attitude; recorded and "
+                                         "sent, never fed back); 0: none")
     thrust_angles: str = field("desired", choices=THRUST_ANGLES,
                                doc="the roll and pitch eq. (4) divides U_z by: the desired ones of eq. (5)-(6) (the "
                                    "paper), the measured ones, or the measured ones with cos phi cos theta floored at "

@@ -443,8 +443,9 @@ def _write_params(path: pathlib.Path, params: ControllerParams, loop: str, heade
     Not written, since they are not the design's: the law (``controller``: the mission or ``--controller``
     chooses it), the angles of eq. (4) (``thrust_angles``: an experiment's ``readings.angles``), the GPC's
     ``preview`` and ADRC's and PID's ``feedforward`` (whether the reference is known ahead and used: the
-    mission's, or an experiment's reading), and the ``external_observer`` beside the loop (it feeds nothing back).  ADRC's ``omega_o`` is left out when it is null (the loop's ESO, the
-    default), so files from before it existed stay as they were."""
+    mission's, or an experiment's reading), and the ``external_observer`` beside the loop (it feeds nothing
+    back).  ADRC's ``omega_o`` is left out when it is null (the loop's ESO, the default), so files from before it
+    existed stay as they were."""
     from companion.runfolder import atomic_write_text, check_writable
     check_writable("--out", path)
     block = {k: v for k, v in to_mapping(getattr(params, loop)).items()

@@ -27,7 +27,7 @@ from sim_bridge.launch.processes import (
     RunFiles,
 )
 from sim_bridge.paper import PAPER_IAE
-from sim_bridge.truth import TRUTH_VERSIONS
+from sim_bridge.truth import ATTITUDE_DISTURBANCE_COLUMNS, TRUTH_VERSIONS
 
 __all__ = [
     "LAUNCH_EXIT_CODES",
@@ -556,7 +556,6 @@ def attitude_disturbance_series(truth: dict, rows):
     return np.array([(t - first) * 1e-6 for t in stamps]), both[:, :3], both[:, 3:]
 
 
-ATTITUDE_DISTURBANCE_COLUMNS = ("dist_phi", "dist_theta", "dist_psi", "z3_phi", "z3_theta", "z3_psi")
 SETTLED_S = 1.0      # s into the mission (just after arming) the observers are taken to have converged
 
 
