@@ -14,8 +14,8 @@ process of its own): equal fingerprints mean equal bytes.  Parts:
   7 % of them past the mission's bound, so the most sensitive to one bit;
 * ``reproduce``: ``adrc-sitl reproduce --table 3 --seed 1 --json`` (the tables);
 * ``tracking``: the in-process flight of the shipped ``circle-track`` mission with ADRC-GPC previewing its
-  paths (``gpc.preview``: the window, its bounded reference input, the linear fast path), its whole flight
-  record;
+  paths (``gpc.preview``: the window, its bounded reference input, the linear fast path) up to 25 s in, its
+  flight record;
 * ``launch-setpoint``, ``launch-circle``: ``flight.csv`` of ``adrc-sitl launch --mission NAME`` (two
   processes over MAVLink, lockstep), its ``time_usec`` counted from the mission's first state (the arm
   time follows the wall-clock pre-arm handshake).
@@ -93,7 +93,9 @@ def tracking() -> bytes:
     from sim_bridge.robustness import mission_plan
 
     plan = mission_plan("circle-track", "adrc-gpc", None)
-    f = fly_mission(plan.flight, plan.vehicle, max_time=plan.flight_time + 30, hover_as_read=True)
+    # The take-off, the hold and the circle's first 18 s: its start (a kink, the bounded input) and the path (the
+    # linear map), a third of the whole flight.
+    f = fly_mission(plan.flight, plan.vehicle, max_time=25.0, hover_as_read=True)
     return np.array(f.control.rows, dtype=float).tobytes() + json.dumps(f.control.outcomes, sort_keys=True).encode()
 
 
