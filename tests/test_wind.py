@@ -304,8 +304,8 @@ def test_the_vehicle_reports_eq_50s_disturbance_as_its_dynamics_apply_it():
 
 def test_truth_files_of_every_version_read(tmp_path):
     """read_truth_csv: the pose alone, the pose and the drag, and the current columns; anything else is no file."""
-    from sim_bridge.launch.report import read_truth_csv
-    from sim_bridge.truth import TRUTH_COLUMNS, TRUTH_VERSIONS
+    from sim_bridge.launch.report import read_truth_csv, read_truth_groups
+    from sim_bridge.truth import ATTITUDE_DISTURBANCE_COLUMNS, TRUTH_COLUMNS, TRUTH_VERSIONS
     assert TRUTH_VERSIONS[-1] == TRUTH_COLUMNS
     for cols in TRUTH_VERSIONS:
         path = tmp_path / "truth.csv"
@@ -313,5 +313,8 @@ def test_truth_files_of_every_version_read(tmp_path):
         assert read_truth_csv(path) == {7: (1.5, 1.5, 1.5, 1.5)}
         drag = read_truth_csv(path, ("drag_x",))
         assert drag == ({7: (1.5,)} if "drag_x" in cols else {})
+        # One read for several groups: each as read alone, {} where the version lacks it.
+        groups = (("x", "y", "z", "psi"), ("drag_x",), ATTITUDE_DISTURBANCE_COLUMNS)
+        assert read_truth_groups(path, *groups) == [read_truth_csv(path, g) for g in groups]
     path.write_text(",".join(TRUTH_COLUMNS[:-1]) + "\n")
     assert read_truth_csv(path) == {}

@@ -35,6 +35,7 @@ __all__ = [
     "format_table",
     "plots",
     "read_truth_csv",
+    "read_truth_groups",
     "summarize",
     "truth_metrics",
 ]
@@ -54,18 +55,23 @@ def _read_json(path: pathlib.Path):
 def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
     """time_usec -> the true ``columns`` (default the pose x, y, z, psi) from the vehicle's ``--truth-csv``; {}
     when absent or unreadable."""
+    return read_truth_groups(path, columns)[0]
+
+
+def read_truth_groups(path, *groups) -> list[dict]:
+    """One read of the vehicle's ``--truth-csv`` for several column groups: per group, time_usec -> its columns
+    ({} for a group the file's version lacks, and for every group when the file is absent or unreadable)."""
     try:
         lines = pathlib.Path(path).read_text().split("\n")
     except OSError:
-        return {}
+        return [{} for _ in groups]
     header = lines[0].split(",") if lines else []
     # A file from before the drag (or the eq. (50)) columns has the pose alone (or the pose and the drag).
     if tuple(header) not in TRUTH_VERSIONS:
-        return {}
-    if any(c not in header for c in columns):
-        return {}
-    idx = [header.index(c) for c in columns]
-    out = {}
+        return [{} for _ in groups]
+    present = [all(c in header for c in cols) for cols in groups]
+    idx = [[header.index(c) for c in cols] if ok else None for cols, ok in zip(groups, present)]
+    out = [{} for _ in groups]
     for line in lines[1:]:
         vals = line.split(",")
         if len(vals) != len(header):
@@ -74,7 +80,10 @@ def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
             row = [float(v) for v in vals]
         except ValueError:
             continue
-        out[int(row[0])] = tuple(row[i] for i in idx)
+        t = int(row[0])
+        for d, ix in zip(out, idx):
+            if ix is not None:
+                d[t] = tuple(row[i] for i in ix)
     return out
 
 
@@ -595,13 +604,12 @@ def plots(rows, run_dir: pathlib.Path, plan, err) -> list[str]:
     from companion.plots import PlotsUnavailable, save_figure
     try:
         figs = build_figures(rows, plan)
-        files = RunFiles()
-        drag = read_truth_csv(run_dir / files.truth, ("drag_x", "drag_y", "drag_z"))
+        drag, torque = read_truth_groups(run_dir / RunFiles().truth, ("drag_x", "drag_y", "drag_z"),
+                                         ATTITUDE_DISTURBANCE_COLUMNS)
         if any(any(v) for v in drag.values()):
             series = disturbance_series(rows, drag, vehicle_mass(plan.vehicle))
             if series is not None:
                 figs["disturbance.png"] = disturbance_figure(series, plan)
-        torque = read_truth_csv(run_dir / files.truth, ATTITUDE_DISTURBANCE_COLUMNS)
         if any(any(v[:3]) for v in torque.values()):
             series = attitude_disturbance_series(torque, rows)
             if series is not None:
