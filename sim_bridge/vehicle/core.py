@@ -122,7 +122,6 @@ class Vehicle:
         self._att_gen = 0
         self._att_values = dict(self.params.values)    # the parameters the law in use was built from
         self.pos: PositionController | None = None
-        self._window_dv = None         # (j T), j = 1..N, of the GPC's preview window (_window)
         self.t_us = 0
         # Reported status (changes at once) and latched state (what the physics flies this period).
         self.status = Status(landed=bool(self.prof.ground and self.dyn.s[2] <= 1e-9))
@@ -613,9 +612,7 @@ class Vehicle:
         velocity reaching ``goal`` at MPC_ACC_HOR (a velocity set-point's ramp, which the shaper follows exactly;
         a trajectory set-point's path once the shaper has caught up).  Elementwise and a cumulative sum: O(N)."""
         T = self.T
-        if self._window_dv is None or self._window_dv.shape[1] != N:
-            self._window_dv = (np.arange(1, N + 1, dtype=float) * T)[None, :]
-        dv = self.params.values["MPC_ACC_HOR"] * self._window_dv          # the velocity change reachable by k+j
+        dv = self.params.values["MPC_ACC_HOR"] * (np.arange(1, N + 1, dtype=float) * T)[None, :]   # reachable by k+j
         v0 = np.array(sh.v, float)[:, None]
         v = v0 + np.minimum(np.maximum(np.array(goal, float)[:, None] - v0, -dv), dv)
         return np.array(sh.r, float)[:, None] + np.cumsum(v * T, axis=1)
