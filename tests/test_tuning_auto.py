@@ -1,7 +1,5 @@
 """Automatic tuning (``tune auto``): every bound met, and the tuned parameters flown in the in-process
 disturbance experiment (Table 3 conditions) compared with the paper's, axis by axis."""
-import contextlib
-import io
 import json
 import pathlib
 from dataclasses import replace
@@ -193,14 +191,7 @@ def test_the_log_grid_of_omega_o_has_its_ends_exact_and_equal_ratios():
     assert np.allclose(g[1:] / g[:-1], g[1] / g[0], rtol=1e-12, atol=0)
 
 
-def _json_of(argv) -> dict:
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        assert main(argv) == 0, argv
-    return json.loads(buf.getvalue())
-
-
-def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path):
+def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path, capsys):
     """The x500's spec with single moves (Nu 1) and a log grid of omega_o, objective disturbance: the fastest
     observer that meets every bound is 1.46 rad/s (Nu 1), where the shipped design (objective speed) has 1 rad/s,
     at 7x its noise gain (910 against 130).  README, "Wind, drag and the disturbance estimate": that design holds
@@ -212,8 +203,10 @@ def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the
     path.write_text(yaml.safe_dump(spec))
     x500 = str(ROOT / "companion/airframes/x500.yaml")
     common = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--params", x500, "--json"]
-    fast = _json_of(["tune", "auto", "--spec", str(path), *common, "--out", str(tmp_path / "design.yaml")])
-    shipped = _json_of(["tune", "qft", "--spec", "x500", *common])
+    assert main(["tune", "auto", "--spec", str(path), *common, "--out", str(tmp_path / "design.yaml")]) == 0
+    fast = json.loads(capsys.readouterr().out)
+    assert main(["tune", "qft", "--spec", "x500", *common]) == 0
+    shipped = json.loads(capsys.readouterr().out)
     assert fast["met"] and fast["objective"] == "disturbance"
     assert fast["params"]["eso"]["omega_o"] > 1.4 and fast["params"]["gpc"]["Nu"] == 1
     assert shipped["met"] and shipped["params"]["omega_o"] == 1.0

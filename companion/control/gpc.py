@@ -253,7 +253,7 @@ def feedforward_gains(h, T: float) -> np.ndarray:
     prediction gains G_N u_ff (G_N the N x N Toeplitz of the impulse response g), so u0(k) = u_ff(k) +
     h^T (w - f) - (G_N^T h)^T U_ff: f = e_1 - G_N^T h.  With eq. (20)'s g_m = T^2/2 (2m - 1) the product is
     (G_N^T h)_i = T^2/2 (sum_{j>=i} (2j + 1) h_j - 2 i sum_{j>=i} h_j) (0-based), two suffix sums: O(N), not the
-    N x N product (each a strictly sequential sum, companion.control.portable)."""
+    N x N product (np.cumsum: a strictly sequential sum, machine-independent as companion.control.portable's)."""
     h = np.asarray(h, float)
     j = np.arange(h.size, dtype=float)
     s0 = np.cumsum(h[::-1])[::-1]
