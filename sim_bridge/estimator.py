@@ -8,8 +8,12 @@ vehicle's state (pure but for its own seeded noise):
   its fused sensors (PX4's EKF2 predicts over its fusion-time horizon, ``EKF2_*_DELAY`` 10-200 ms; its
   output predictor brings the estimate back to the present, but the companion reads it over a link);
 * ``position_rate``: the position changes only at this rate (a GPS's 5-10 Hz), held in between; 0: every period;
-* ``position_noise``, ``velocity_noise``, ``attitude_noise``: white errors (std, per axis) on each new position,
-  and on the velocity and attitude every period;
+* ``position_noise``, ``velocity_noise``, ``attitude_noise``: errors (std, per axis) on each new position, and on
+  the velocity and attitude every period; white (a new draw each sample) with ``noise_time`` 0, else each a
+  first-order Gauss-Markov process of that correlation time, as EKF2's output predictor leaves its estimate: it
+  propagates the IMU forward from the fusion horizon and pulls the result toward the fused state through a
+  complementary filter of time constants ``EKF2_TAU_POS`` and ``EKF2_TAU_VEL`` (0.25 s by default), so what
+  reaches the controllers is the filter's error low-passed by that time constant, not a per-sample jitter;
 * ``position_drift`` with ``drift_time``: a position bias that wanders as a first-order Gauss-Markov process
   (std ``position_drift``, correlation time ``drift_time``), the slow error of a GNSS-aided estimate.
 
@@ -37,6 +41,8 @@ class EstimatorParams:
     position_noise: float = field(0.0, ge=0, le=10, doc="m, std of each new position's error per axis")
     velocity_noise: float = field(0.0, ge=0, le=10, doc="m/s, std per axis, every period")
     attitude_noise: float = field(0.0, ge=0, le=0.5, doc="rad, std per angle, every period")
+    noise_time: float = field(0.0, ge=0, le=60, doc="s, the correlation time of the three errors above (EKF2_TAU_POS "
+                                                 "/ _VEL); 0: white, a new draw each sample")
     position_drift: float = field(0.0, ge=0, le=10, doc="m, std of a wandering position bias per axis")
     drift_time: float = field(30.0, gt=0, le=3600, doc="s, the bias's correlation time")
     seed: int = field(0, ge=0, doc="the estimator errors' own seed")
@@ -65,6 +71,10 @@ class EstimatorModel:
         self._a = math.exp(-self.T / p.drift_time)
         self._bias = [p.position_drift * float(z) for z in self._rng.standard_normal(3)] if p.position_drift else \
             [0.0, 0.0, 0.0]
+        # colored errors (noise_time > 0): position, attitude, velocity, each started in its stationary law
+        self._c = math.exp(-self.T / p.noise_time) if p.noise_time else 0.0
+        self._sigma = (p.position_noise,) * 3 + (p.attitude_noise,) * 3 + (p.velocity_noise,) * 3
+        self._err = [s * float(z) for s, z in zip(self._sigma, self._rng.standard_normal(9))] if p.noise_time else None
 
     def step(self, pose, velocity, rates):
         p = self.params
@@ -74,10 +84,26 @@ class EstimatorModel:
         if p.position_drift:
             g = p.position_drift * math.sqrt(1.0 - self._a * self._a)
             self._bias = [self._a * b + g * zi for b, zi in zip(self._bias, z[6:9])]
+        if self._err is not None:
+            return self._colored(pose, velocity, rates, z)
         if self._held is None or self._k % self._every == 0:
             self._held = tuple(pose[i] + p.position_noise * z[i] + self._bias[i] for i in range(3))
         self._k += 1
         att = tuple(pose[3 + i] + p.attitude_noise * z[3 + i] for i in range(3))
         vel = tuple(v + p.velocity_noise * zi for v, zi in zip(velocity, self._rng.standard_normal(3).tolist())) \
             if p.velocity_noise else tuple(velocity)
+        return (*self._held, *att), vel, tuple(rates)
+
+    def _colored(self, pose, velocity, rates, z):
+        """:meth:`step` with ``noise_time`` > 0: each error moves one period of its Gauss-Markov process
+        (e <- c e + sigma sqrt(1 - c^2) w, c = exp(-T / noise_time)); the position is read at ``position_rate``."""
+        c = self._c
+        g = math.sqrt(1.0 - c * c)
+        w = z[0:6] + self._rng.standard_normal(3).tolist()
+        self._err = e = [c * ei + g * s * wi for ei, s, wi in zip(self._err, self._sigma, w)]
+        if self._held is None or self._k % self._every == 0:
+            self._held = tuple(pose[i] + e[i] + self._bias[i] for i in range(3))
+        self._k += 1
+        att = tuple(pose[3 + i] + e[3 + i] for i in range(3))
+        vel = tuple(velocity[i] + e[6 + i] for i in range(3))
         return (*self._held, *att), vel, tuple(rates)

@@ -51,6 +51,25 @@ def test_noise_and_drift_have_their_stated_spread_and_their_own_seed():
     assert float(np.dot(b[:-lag], b[lag:]) / np.dot(b, b)) == pytest.approx(np.exp(-1), abs=0.12)
 
 
+def test_colored_errors_keep_their_spread_and_decorrelate_over_noise_time():
+    """noise_time > 0 (EKF2's output predictor): each error is a Gauss-Markov process, its std as stated and its
+    autocorrelation exp(-lag / noise_time); one period apart it is nearly the same error, not a new draw."""
+    p = EstimatorParams(position_noise=0.002, velocity_noise=0.012, attitude_noise=0.0005, noise_time=0.25, seed=3)
+    est = EstimatorModel(p, T)
+    out = [est.step(*_ramp(0)) for _ in range(int(600 / T))]
+    err = np.hstack([np.array([o[0] for o in out]) - np.array(_ramp(0)[0]),
+                     np.array([o[1] for o in out]) - np.array(_ramp(0)[1])])
+    assert err.std(0) == pytest.approx([0.002] * 3 + [0.0005] * 3 + [0.012] * 3, rel=0.1)
+    e = err - err.mean(0)
+    for lag, want in ((1, np.exp(-T / 0.25)), (50, np.exp(-50 * T / 0.25))):
+        rho = (e[:-lag] * e[lag:]).sum(0) / (e * e).sum(0)
+        assert rho == pytest.approx([want] * 9, abs=0.06), (lag, rho)
+    assert [EstimatorModel(p, T).step(*_ramp(0)) for _ in range(10)] == out[:10]
+    held = EstimatorModel(EstimatorParams(position_noise=0.002, noise_time=0.25, position_rate=10.0), T)
+    xs = [held.step(*_ramp(0))[0][0] for _ in range(100)]
+    assert xs[:20] == [xs[0]] * 20 and len(set(xs)) == 5                  # read at the GPS's rate, held
+
+
 def test_the_vehicle_publishes_its_estimate_and_flies_on_its_measurement(tmp_path):
     """A take-off with 30 ms of latency: what the vehicle publishes (ODOMETRY's source) is its state six periods
     before; its own measurement (what its loops use) is the state now."""
@@ -59,7 +78,8 @@ def test_the_vehicle_publishes_its_estimate_and_flies_on_its_measurement(tmp_pat
     from sim_bridge.inprocess import fly_mission
     from sim_bridge.robustness import mission_plan
     m = yaml.safe_load(open(ROOT / "companion/missions/x500-step.yaml"))
-    m["conditions"] = {"estimator": {"latency": 0.03}}
+    m["conditions"] = {"estimator": {"latency": 0.03, "position_noise": 0.0, "velocity_noise": 0.0,
+                                     "attitude_noise": 0.0}}        # the profile's errors off: only the lateness
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(m))
     plan = mission_plan(str(tmp_path / "m.yaml"), None, None)
     rec = []

@@ -9,9 +9,9 @@ profile: x500
 controller: adrc-gpc
 conditions:
   wind: {speed: 5.0, direction: 270.0, turbulence: moderate, seed: 1}
-  # What the companion reads is an estimator's output (sim_bridge/estimator.py): 20 ms behind the truth, with the
-  # per-sample jitter of a well-aided estimate (5 mm, 2 cm/s, 2 mrad).
-  estimator: {latency: 0.02, position_noise: 0.005, velocity_noise: 0.02, attitude_noise: 0.002, seed: 1}
+  # What the companion reads is the x500 profile's EKF2-like estimate (20 ms late, its errors colored by 0.25 s:
+  # sim_bridge/profiles/x500.yaml), drawn from seed 1.
+  estimator: {seed: 1}
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
   - {type: hold, duration: 30.0,

@@ -473,10 +473,22 @@ def input_gain_range(plant_set, input_gain=None) -> tuple[float, float]:
 SPEC_DIR = pathlib.Path(__file__).resolve().parent / "specs"
 
 
-def load_spec(path: str | pathlib.Path | None = None) -> TuningSpec:
+def load_spec(path: str | pathlib.Path | None = None, _seen: tuple = ()) -> TuningSpec:
     """The paper's specifications, or a spec file's: a path or the name of a shipped one (``realistic``)
-    (validated; one-line :class:`ConfigError` on bad input)."""
+    (validated; one-line :class:`ConfigError` on bad input).  A file's ``base: NAME`` (a shipped spec or a path)
+    is the spec its keys override, merged key by key (``x500-wind`` is ``x500`` with another search)."""
     if path is None:
         return TuningSpec()
     path = shipped_file(str(path), SPEC_DIR, "tuning spec")
-    return build(TuningSpec, load_yaml(path), str(path))
+    data = load_yaml(path)
+    base = None
+    if isinstance(data, dict) and "base" in data:
+        data = dict(data)
+        name = data.pop("base")
+        if not isinstance(name, str) or not name:
+            raise ConfigError(str(path), "base", f"value {name!r} must be a spec's name or path")
+        here = path.resolve()
+        if here in _seen:
+            raise ConfigError(str(path), "base", "the specs' bases form a cycle")
+        base = load_spec(name, _seen + (here,))
+    return build(TuningSpec, data, str(path), base=base)
