@@ -64,7 +64,8 @@ def test_colored_errors_keep_their_spread_and_decorrelate_over_noise_time():
     for lag, want in ((1, np.exp(-T / 0.25)), (50, np.exp(-50 * T / 0.25))):
         rho = (e[:-lag] * e[lag:]).sum(0) / (e * e).sum(0)
         assert rho == pytest.approx([want] * 9, abs=0.06), (lag, rho)
-    assert [EstimatorModel(p, T).step(*_ramp(0)) for _ in range(10)] == out[:10]
+    again = EstimatorModel(p, T)
+    assert [again.step(*_ramp(0)) for _ in range(10)] == out[:10]
     held = EstimatorModel(EstimatorParams(position_noise=0.002, noise_time=0.25, position_rate=10.0), T)
     xs = [held.step(*_ramp(0))[0][0] for _ in range(100)]
     assert xs[:20] == [xs[0]] * 20 and len(set(xs)) == 5                  # read at the GPS's rate, held
