@@ -139,7 +139,7 @@ def long_mission(tmp_path, profile="paper", seconds=300.0) -> pathlib.Path:
         segs = [{"type": "takeoff", "altitude": 1.5, "speed": 1.5, "settle": 0.5}, {"type": "hold", "duration": seconds}]
     p.write_text(yaml.safe_dump({"name": "long", "profile": profile, "limits": None if profile == "paper" else
                                  {"thrust": [0.0, 0.8], "tilt_max": 0.2},
-                                 "control": {"attitude": {"gpc": {"lam": 1.0e-4}}}, "segments": segs}))
+                                 "segments": segs}))
     return p
 
 

@@ -59,7 +59,6 @@ def hold_mission(tmp_path, seconds: float = 300.0):
     """A long hold (the paper's airframe, lockstep: about 12x real time); a take-over or a signal ends it."""
     p = tmp_path / "hold.yaml"
     p.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
-                                 "control": {"attitude": {"gpc": {"lam": 1.0e-4}}},
                                  "segments": [{"type": "hold", "duration": seconds, "position": [1.0, 1.0, 1.0]}]}))
     return p
 

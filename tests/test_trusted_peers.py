@@ -16,9 +16,11 @@ from sim_bridge.harness import child_pids, launch_json, udp_ports
 
 
 def _mission(tmp_path):
+    """A hold long enough that the attack below (1.2 s of sending) ends while it flies: lockstep flies the paper's
+    airframe at up to about 40x real time (40 s of hold ended before the attack on such a host; 120 s is 3 s)."""
     p = tmp_path / "hold.yaml"
     p.write_text(yaml.safe_dump({"name": "hold", "profile": "paper", "limits": None,
-                                 "segments": [{"type": "hold", "duration": 40.0, "position": [1.0, 1.0, 1.0]}]}))
+                                 "segments": [{"type": "hold", "duration": 120.0, "position": [1.0, 1.0, 1.0]}]}))
     return p
 
 
