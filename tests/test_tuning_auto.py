@@ -193,23 +193,20 @@ def test_the_log_grid_of_omega_o_has_its_ends_exact_and_equal_ratios():
 
 
 def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path, capsys):
-    """The shipped x500 design's last step (spec x500-wind: single moves, a log grid of omega_o, objective
-    disturbance) against its first (objective speed: omega_o 1 rad/s, Nu 5, alpha 0.44): both meet every bound of
-    the x500's spec, the wind design's observer 1.46 times faster at 7x the noise gain (910 against 130)."""
-    x500 = ROOT / "companion/airframes/x500.yaml"
-    speed = yaml.safe_load(x500.read_text())
-    speed["position"]["eso"]["omega_o"] = 1.0
-    speed["position"]["gpc"].update({"Nu": 5, "alpha": 0.44})
-    speed_file = tmp_path / "speed.yaml"
-    speed_file.write_text(yaml.safe_dump(speed))
-    common = ["--loop", "position", "--spec", "x500", "--airframe", "x500", "--inner-loop", "px4", "--json"]
-    assert main(["tune", "qft", *common, "--params", str(x500)]) == 0
-    wind = json.loads(capsys.readouterr().out)
-    assert main(["tune", "qft", *common, "--params", str(speed_file)]) == 0
-    first = json.loads(capsys.readouterr().out)
-    assert wind["met"] and wind["params"]["omega_o"] > 1.4
-    assert first["met"] and first["params"]["omega_o"] == 1.0
-    assert wind["noise_gain"] > 5 * first["noise_gain"], (wind["noise_gain"], first["noise_gain"])
+    """Spec x500-wind (the x500's bounds, single moves allowed, a log grid of omega_o, objective disturbance): the
+    fastest observer that meets every bound is 1.46 rad/s (Nu 1), where the shipped design (objective speed) has
+    1 rad/s, at 7x its noise gain (910 against 130).  README, "Wind, drag and the disturbance estimate": that
+    design holds wind-hold within 0.10 m, and loses draws of the Monte Carlo under the link's latency."""
+    x500 = str(ROOT / "companion/airframes/x500.yaml")
+    common = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--params", x500, "--json"]
+    assert main(["tune", "auto", "--spec", "x500-wind", *common, "--out", str(tmp_path / "design.yaml")]) == 0
+    fast = json.loads(capsys.readouterr().out)
+    assert main(["tune", "qft", "--spec", "x500", *common]) == 0
+    shipped = json.loads(capsys.readouterr().out)
+    assert fast["met"] and fast["objective"] == "disturbance"
+    assert fast["params"]["eso"]["omega_o"] > 1.4 and fast["params"]["gpc"]["Nu"] == 1
+    assert shipped["met"] and shipped["params"]["omega_o"] == 1.0
+    assert fast["noise_gain"] > 5 * shipped["noise_gain"], (fast["noise_gain"], shipped["noise_gain"])
 
 
 def test_a_spec_with_a_base_is_the_base_with_its_keys_over_it(tmp_path):

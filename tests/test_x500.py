@@ -130,20 +130,15 @@ def test_the_x500s_descent_never_commands_free_fall(step_flights):
 
 
 def test_tune_auto_against_px4s_inner_loops_writes_the_shipped_x500_design(tmp_path, capsys):
-    """The four steps of the shipped file's header: ADRC-GPC, then ADRC (closest to the bounds, exit 1: none
-    meets them) and PID (meets them) on the same templates, then ADRC-GPC again for wind (spec x500-wind), each
-    over the previous step's file; the last leaves ADRC's observer as it was designed."""
+    """The three steps of the shipped file's header: ADRC-GPC, then ADRC (closest to the bounds, exit 1: none
+    meets them) and PID (meets them) on the same templates, each over the previous step's file."""
     out = tmp_path / "x500.yaml"
     common = ["--spec", "x500", "--airframe", "x500", "--inner-loop", "px4", "--out", str(out)]
     assert main(["tune", "auto", "--loop", "position", *common,
                  "--params", str(ROOT / "companion/airframes/realistic.yaml")]) == 0
     assert main(["tune", "auto", "--loop", "position", "--law", "adrc", *common, "--params", str(out)]) == 1
     assert main(["tune", "auto", "--loop", "position", "--law", "pid", *common, "--params", str(out)]) == 0
-    adrc = yaml.safe_load(out.read_text())["position"]["adrc"]
-    wind = ["--spec", "x500-wind"] + common[2:]
-    assert main(["tune", "auto", "--loop", "position", *wind, "--params", str(out)]) == 0
     got = yaml.safe_load(out.read_text())["position"]
-    assert got["adrc"] == adrc
     shipped = yaml.safe_load(open(ROOT / "companion/airframes/x500.yaml"))["position"]
     assert got == shipped
 
