@@ -79,8 +79,7 @@ def test_the_vehicle_publishes_its_estimate_and_flies_on_its_measurement(tmp_pat
     from sim_bridge.inprocess import fly_mission
     from sim_bridge.robustness import mission_plan
     m = yaml.safe_load(open(ROOT / "companion/missions/x500-step.yaml"))
-    m["conditions"] = {"estimator": {"latency": 0.03, "position_noise": 0.0, "velocity_noise": 0.0,
-                                     "attitude_noise": 0.0}}        # the profile's errors off: only the lateness
+    m["conditions"] = {"estimator": {"latency": 0.03}}
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(m))
     plan = mission_plan(str(tmp_path / "m.yaml"), None, None)
     rec = []
