@@ -116,7 +116,7 @@ def _p95(f) -> float:
 
 def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(wind_hold):
     """The paper's claim in the wind (and a late, noisy estimate): 95th percentile over the last 15 s, seed 1
-    measured 0.205 m against the PID's hold pushed 1.59 m off.  Both miss the mission's 0.10 m.  Over seeds 1-8
+    measured 0.211 m against the PID's hold pushed 1 m off.  Both miss the mission's 0.10 m.  Over seeds 1-8
     ADRC-GPC spans 0.14-0.26 m (README), so the bound is that band's, not this seed's figure."""
     gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
     assert gpc < 0.3 and pid > 4 * gpc, (gpc, pid)
@@ -130,7 +130,7 @@ def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(win
 def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwidth(wind_hold):
     """The ESOs' z3 (the companion's record) times the mass against the drag force the vehicle applied: over the
     hold z3 is the force through the observer's own bandwidth (omega_o^3 / (s + omega_o)^3,
-    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.72 and 0.46 measured):
+    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.73 and 0.46 measured):
     Dryden's first-order along-wind form keeps 7 % of its variance above 1 rad/s, which an observer designed at
     1 rad/s (for noise) does not follow."""
     from scipy.signal import lfilter
@@ -155,7 +155,7 @@ def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwid
 def test_the_external_force_observer_is_the_raw_drag_force(wind_hold):
     """The observer beside the loop (companion.control.external: eq. (3) at the measured attitude, 12 rad/s) against
     the drag force the vehicle applied, raw, over wind-hold's hold, with the estimator's lateness and jitter: rho >=
-    0.9 per horizontal axis (measured 0.975 and 0.958; the loop's own ESO, 1 rad/s on the commanded input, 0.72 and
+    0.9 per horizontal axis (measured 0.970 and 0.944; the loop's own ESO, 1 rad/s on the commanded input, 0.73 and
     0.46), the means within 0.1 N."""
     plan, f, drag = wind_hold["adrc-gpc"]
     rows = np.array(f.control.rows)
