@@ -154,6 +154,27 @@ def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):
     assert check(str(ROOT / "companion/airframes/x500.yaml")) == (0, True)
 
 
+def test_the_links_latency_joins_the_templates(tmp_path, capsys):
+    """tune qft --latency 0.02: every channel of PX4's loops also spans 20 ms more of delay.  The shipped x500
+    design, which meets every bound without it, then misses robust stability at 3.5 rad/s (by 0.03 dB); the
+    wind design (spec x500-wind) made with it meets them.  Without an inner loop's channels it is one line, exit 2."""
+    shipped = str(ROOT / "companion/airframes/x500.yaml")
+    late = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--latency", "0.02", "--json"]
+    assert main(["tune", "qft", "--spec", "x500", *late, "--params", shipped]) == 1
+    worst = json.loads(capsys.readouterr().out)["worst"]
+    assert worst["spec"] == "stability" and worst["omega"] == 3.5 and -0.1 < worst["margin_db"] < 0, worst
+    wind = tmp_path / "wind.yaml"
+    assert main(["tune", "auto", "--spec", "x500-wind", *late, "--params", shipped, "--out", str(wind)]) == 0
+    capsys.readouterr()
+    assert main(["tune", "qft", "--spec", "x500", *late, "--params", str(wind)]) == 0
+    assert json.loads(capsys.readouterr().out)["met"]
+    assert main(["tune", "qft", "--loop", "position", "--latency", "0.02"]) == 2
+    err = capsys.readouterr().err
+    assert "--latency" in err and err.count("\n") == 1
+    assert main(["tune", "qft", "--spec", "x500", *late[:6], "--latency", "-1"]) == 2
+    capsys.readouterr()
+
+
 def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
     assert main(["tune", "auto", "--loop", "position", "--inner-loop", "px4", "--out", "/tmp/never.yaml"]) == 2
     assert "--airframe" in capsys.readouterr().err

@@ -114,12 +114,29 @@ def _inner_loop_arguments(q) -> None:
     q.add_argument("--inner-loop", metavar="own|px4|MODEL.yaml", default=None,
                    help="what the position loop's commands go through: own (an ideal inner loop, the paper's), "
                         "px4 (PX4's attitude and rate loops on --airframe, linearized at hover), or a model file")
+    q.add_argument("--latency", metavar="S", type=_latency, default=0.0,
+                   help="the age of the state the companion reads (an estimator's link, s): each channel of "
+                        "--inner-loop then spans delays up to S more than its own, so the templates hold any "
+                        "latency from 0 to S (default 0)")
+
+
+def _latency(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give seconds from 0 to 1")
+    return v
 
 
 def _with_airframe(args, spec):
     """The position plant of ``--airframe`` and the channels of ``--inner-loop`` in the spec (position loop)."""
     frame = getattr(args, "airframe", None)
     which = getattr(args, "inner_loop", None)
+    latency = getattr(args, "latency", 0.0)
+    if latency and which in (None, "own"):
+        raise ConfigError("", "--latency", "needs --inner-loop px4 or a model: the latency joins its channels' delays")
     if frame is None and which is None:
         return spec
     plant = spec.position.plant
@@ -131,7 +148,8 @@ def _with_airframe(args, spec):
     cascade = spec.cascade
     if which is not None and which != "own":
         model = inner_loop_model(which, frame)
-        plant = replace(plant, inner_loop=model.channels)
+        plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
+                                                for ch in model.channels))
         # The inner loop is in the templates: they check the separation the cascade ratio stood for.
         qft = replace(qft, model="sampled")
         cascade = replace(cascade, ratio=0.0, noise_command=0.0)
