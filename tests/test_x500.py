@@ -175,6 +175,23 @@ def test_the_links_latency_joins_the_templates(tmp_path, capsys):
     capsys.readouterr()
 
 
+def test_the_rotors_time_constant_spreads_over_the_templates(capsys):
+    """--tau-spread S: PX4's channels three times, the rotors' time constant at 1 - S, 1 and 1 + S (the templates'
+    plants their union, as montecarlo --tau-spread draws them); any other inner loop refuses it, one line."""
+    from companion.airframe import load_airframe
+    from companion.tuning.inner import px4_channels
+    frame = load_airframe("x500")
+    plain, spread = px4_channels(frame), px4_channels(frame, tau_spread=0.5)
+    assert len(spread) == 3 * len(plain) and spread[3:6] == plain
+    thrust = [ch for ch in spread if ch.name == "thrust"]
+    tau = 0.5 * (frame.time_constant_up + frame.time_constant_down)
+    assert [ch.den[0] for ch in thrust] == pytest.approx([0.5 * tau, tau, 1.5 * tau])
+    assert main(["tune", "qft", "--loop", "position", "--airframe", "x500", "--inner-loop", "own",
+                 "--tau-spread", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "--tau-spread" in err and err.count("\n") == 1
+
+
 def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
     assert main(["tune", "auto", "--loop", "position", "--inner-loop", "px4", "--out", "/tmp/never.yaml"]) == 2
     assert "--airframe" in capsys.readouterr().err

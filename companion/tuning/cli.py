@@ -118,16 +118,27 @@ def _inner_loop_arguments(q) -> None:
                    help="the age of the state the companion reads (an estimator's link, s): each channel of "
                         "--inner-loop then spans delays up to S more than its own, so the templates hold any "
                         "latency from 0 to S (default 0)")
+    q.add_argument("--tau-spread", metavar="S", type=_spread, default=0.0,
+                   help="with --inner-loop px4: the rotors' time constant in the templates at 1 - S, 1 and 1 + S "
+                        "times the airframe's, as montecarlo --tau-spread draws it (default 0)")
 
 
-def _latency(text: str) -> float:
+def _bounded(text: str, hi: float, what: str) -> float:
     try:
         v = float(text)
     except ValueError:
         v = math.nan
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r}: give seconds from 0 to 1")
+    if not 0.0 <= v <= hi:
+        raise argparse.ArgumentTypeError(f"{text!r}: give {what}")
     return v
+
+
+def _latency(text: str) -> float:
+    return _bounded(text, 1.0, "seconds from 0 to 1")
+
+
+def _spread(text: str) -> float:
+    return _bounded(text, 0.9, "a fraction from 0 to 0.9")
 
 
 def _with_airframe(args, spec):
@@ -135,6 +146,9 @@ def _with_airframe(args, spec):
     frame = getattr(args, "airframe", None)
     which = getattr(args, "inner_loop", None)
     latency = getattr(args, "latency", 0.0)
+    if getattr(args, "tau_spread", 0.0) and which != "px4":
+        raise ConfigError("", "--tau-spread", "needs --inner-loop px4: it spreads the rotors' time constant of "
+                          "PX4's channels")
     if latency and which in (None, "own"):
         raise ConfigError("", "--latency", "needs --inner-loop px4 or a model: the latency joins its channels' delays")
     if frame is None and which is None:
@@ -147,7 +161,7 @@ def _with_airframe(args, spec):
     qft = spec.position.qft
     cascade = spec.cascade
     if which is not None and which != "own":
-        model = inner_loop_model(which, frame)
+        model = inner_loop_model(which, frame, tau_spread=getattr(args, "tau_spread", 0.0))
         plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
                                                 for ch in model.channels))
         # The inner loop is in the templates: they check the separation the cascade ratio stood for.

@@ -60,8 +60,17 @@ def _pmul(*ps):
 
 
 def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), rate: float = 1000.0,
-                 g: float = 9.8, mass_range: float = 0.2) -> tuple[InnerChannel, ...]:
-    """Roll, pitch and thrust channels of PX4's inner loops on ``airframe`` (see the module docstring)."""
+                 g: float = 9.8, mass_range: float = 0.2, tau_spread: float = 0.0) -> tuple[InnerChannel, ...]:
+    """Roll, pitch and thrust channels of PX4's inner loops on ``airframe`` (see the module docstring); with
+    ``tau_spread`` s > 0, each channel three times, its rotors' time constant times 1 - s, 1 and 1 + s (the
+    templates' plants are their union: rotors as ``montecarlo --tau-spread`` draws them)."""
+    if tau_spread:
+        out = []
+        for f in (1.0 - tau_spread, 1.0, 1.0 + tau_spread):
+            frame = replace(airframe, time_constant_up=airframe.time_constant_up * f,
+                            time_constant_down=airframe.time_constant_down * f)
+            out += px4_channels(frame, params, rate, g, mass_range)
+        return tuple(out)
     if airframe.model != "rotors":
         raise ConfigError("", "--airframe", f"{airframe.name!r} is model {airframe.model}: PX4's inner loops need a "
                           "rotor airframe")
@@ -116,14 +125,18 @@ def _gains_over_mass(airframe: Airframe, g: float, mass_range: float):
 
 
 def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
-                     params: Px4InnerParams | None = None) -> InnerLoopModel:
-    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE``."""
+                     params: Px4InnerParams | None = None, tau_spread: float = 0.0) -> InnerLoopModel:
+    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE`` (``tau_spread``: px4's only)."""
+    if tau_spread and which != "px4":
+        raise ConfigError("", "--tau-spread", "needs --inner-loop px4: it spreads the rotors' time constant of "
+                          "PX4's channels")
     if which == "own":
         return InnerLoopModel("own")
     if which == "px4":
         if airframe is None:
             raise ConfigError("", "--inner-loop", "px4 needs --airframe (the airframe PX4's loops fly)")
-        return InnerLoopModel("px4", px4_channels(load_airframe(airframe), params or Px4InnerParams(), rate, g))
+        return InnerLoopModel("px4", px4_channels(load_airframe(airframe), params or Px4InnerParams(), rate, g,
+                                                  tau_spread=tau_spread))
     if pathlib.Path(which).suffix in (".yaml", ".yml") or pathlib.Path(which).exists():
         return load_inner_model(which)
     raise ConfigError("", "--inner-loop", f"{which!r}: allowed own, px4 or a model .yaml file")
