@@ -186,3 +186,40 @@ def test_the_previewed_reference_input_is_bounded_at_a_kink_and_a_smooth_window_
         got = pc._preview_terms(tuple(full[:, 0]), full[:, 1:])
         assert np.allclose(got, term(full, True), rtol=1e-12, atol=1e-9), (kinked, got)
         assert np.allclose(got, term(full, False), rtol=1e-12, atol=1e-9) != kinked
+
+
+@pytest.mark.parametrize("Nu", [1, 4])
+def test_the_constrained_law_previews_as_the_closed_form_law_where_no_limit_acts(Nu):
+    """gpc.constraints: qp with gpc.preview: each move gets its own previewed term (row 0 the closed-form law's),
+    so on a circle far inside the limits the position loop commands what the unconstrained previewing loop does
+    (to rounding); a tight tilt limit then bounds the same previewing loop's command, which the closed-form law
+    clips only after it."""
+    from companion.control.cascade import ThrustLimits
+    gpc = dataclasses.replace(PositionLoopParams().gpc, N=100, Nu=Nu, lam=1e-3, alpha=0.3)
+    free = PositionLoopParams(gpc=gpc)
+    qp = PositionLoopParams(gpc=dataclasses.replace(gpc, constraints="qp"))
+    wide = ThrustLimits(0.0, 40.0, 1.2)          # its tilt box (the square in the cone) far from the commands
+    a, b = PositionController(free, T, limits=wide), PositionController(qp, T, limits=wide)
+    assert a.horizon == b.horizon == 100 and b.preview_gains.shape == (Nu, 101)
+    assert np.array_equal(b.preview_gains[0], a.preview_gains) and np.array_equal(b._ff_gains[0], a._ff_gains)
+    for pc in (a, b):
+        pc.reset(0.0, 0.0, 2.0)
+    k = np.arange(0, 101)
+    for step in range(200):
+        t = (step + k) * T
+        window = np.array([0.5 * np.sin(t), 0.5 - 0.5 * np.cos(t), 2.0 + 0.0 * t])
+        meas = (float(window[0, 0]) + 0.01, float(window[1, 0]), 2.0, 0.0)     # on the path, 1 cm off
+        ua = a.step(tuple(window[:, 0]), meas, ahead=window[:, 1:])
+        ub = b.step(tuple(window[:, 0]), meas, ahead=window[:, 1:])
+        assert ub == pytest.approx(ua, rel=1e-9, abs=1e-9), step
+    tight = PositionController(qp, T, limits=ThrustLimits(0.0, 40.0, 0.01))
+    tight.reset(0.0, 0.0, 2.0)
+    t = k * T
+    far = np.array([2.0 + 0.0 * t, 0.0 * t, 2.0 + 0.0 * t])
+    U1, phi, theta = tight.step(tuple(far[:, 0]), (0.0, 0.0, 2.0, 0.0), ahead=far[:, 1:])
+    assert max(abs(phi), abs(theta)) <= 0.01 + 1e-9 and tight.channels[0].gpc.bound
+
+
+def test_a_rate_limited_constrained_law_takes_r_k_only():
+    gpc = dataclasses.replace(PositionLoopParams().gpc, N=100, Nu=4, constraints="qp", du_max=0.5)
+    assert PositionController(PositionLoopParams(gpc=gpc), T).horizon is None

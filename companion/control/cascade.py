@@ -67,6 +67,15 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
     raise ValueError(f"unknown controller kind {kind!r}")
 
 
+def _apply(rows, gains) -> np.ndarray:
+    """``rows`` (3, L) times a gain vector (L,) -> (3,), or times gain rows (Nu, L) -> (3, Nu); fixed order."""
+    if gains.ndim == 1:
+        return portable.matvec(rows, gains)
+    if gains.shape[0] == 1:                  # one move (Nu 1): the same sums as the closed-form law's
+        return portable.matvec(rows, gains[0])[:, None]
+    return portable.matmul(rows, gains.T)
+
+
 def feedforward_rates(reference, ahead, T: float):
     """((vx, vy, vz), (ax, ay, az)) of a reference known ahead, from r(k) and the next two periods r(k+1), r(k+2)
     (``ahead[:, :2]``): the second-order one-sided differences, exact on a parabola."""
@@ -163,26 +172,29 @@ class PositionController:
         self._tilt_box = math.tan(limits.tilt_max) / math.sqrt(2.0) if limits.tilt_max is not None else math.inf
         self.tilt_filter = TiltFilter(params.tilt_filter, T) if params.tilt_filter > 0 else None
         self._thrust_floor = THRUST_ANGLE_FLOORS[params.thrust_angles]
-        # With gpc.preview the closed-form GPC law takes the reference over its horizon (Preview); the other laws
-        # and the constrained GPC take r(k).
+        # With gpc.preview the GPC law takes the reference over its horizon (Preview): the closed-form law one
+        # term per axis, the constrained one (without a rate limit) a term per move; the other laws take r(k).
         # The reference's input (gpc.reference_input) is bounded by g per axis (z: and by the thrust range): a path
         # accelerates less, but a kink in the reference (a waypoint's corner, a segment's end) is an impulse of
         # Delta v / T, which no vehicle gives and which, planned for, rings a slow airframe (README).
         g = params.gpc
         self.preview_gains = self._ff_gains = None
-        if kind == "adrc-gpc" and g.preview and g.constraints == "none":
-            design = cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha)
+        if kind == "adrc-gpc" and g.preview and (g.constraints == "none" or g.du_max is None):
+            design = (self.channels[0].gpc.qp if g.constraints == "qp"
+                      else cached_gpc_design(float(T), g.N, g.Nu, g.lam, g.alpha))
             self.preview_gains, self._ff_gains = design.preview_gains, design.feedforward_gains
             self._preview_all = (design.preview_gains if design.feedforward_gains is None
-                                 else np.concatenate([design.preview_gains, design.feedforward_gains]))
-            self._preview_row = np.empty((3, self._preview_all.size))   # r(k), the window, u_ff: filled a period
+                                 else np.concatenate([design.preview_gains, design.feedforward_gains], axis=-1))
+            self._preview_row = np.empty((3, self._preview_all.shape[-1]))   # r(k), the window, u_ff: a period's
             g0 = self.g
             self._ff_lo = np.array([[-g0], [-g0], [max(self._u1_range[0] - g0, -g0)]])
             self._ff_hi = np.array([[g0], [g0], [min(self._u1_range[1] - g0, g0)]])
             if design.feedforward_gains is not None:
                 # Where every second difference of the window is within half the smallest bound times T^2, no
                 # u_ff reaches a bound (each is at most twice one): the law is then one linear map of the window.
-                self._unbounded = design.preview_gains + reference_input_gains(design.feedforward_gains, T)
+                self._unbounded = design.preview_gains + (
+                    reference_input_gains(design.feedforward_gains, T) if design.feedforward_gains.ndim == 1
+                    else np.array([reference_input_gains(row, T) for row in design.feedforward_gains]))
                 self._d2_max = 0.5 * min(g0, -float(self._ff_lo[2, 0]), float(self._ff_hi[2, 0])) * T * T
         # With feedforward, ADRC and PID take the reference's rate and acceleration (laws.Tracking): given
         # (``rates``, a shaped reference's) or from the next two periods of a reference known ahead.
@@ -193,7 +205,7 @@ class PositionController:
         """Periods of future reference :meth:`step` takes (``ahead``), or None when the law takes none: the GPC's
         horizon with preview, two for ADRC's and PID's feed-forward."""
         if self.preview_gains is not None:
-            return len(self.preview_gains) - 1
+            return self.preview_gains.shape[-1] - 1
         return 2 if self.feedforward else None
 
     def reset(self, x: float, y: float, z: float) -> None:
@@ -213,8 +225,8 @@ class PositionController:
             if rates is not None:
                 reference = tuple(Tracking(float(r), float(v), float(a)) for r, v, a in zip(reference, *rates))
         elif ahead is not None and self.preview_gains is not None:
-            reference = tuple(Preview(float(r), float(t)) for r, t in zip(reference, self._preview_terms(reference,
-                                                                                                        ahead)))
+            terms = self._preview_terms(reference, ahead)
+            reference = tuple(Preview(float(r), float(t) if terms.ndim == 1 else t) for r, t in zip(reference, terms))
         U1, phi_d, theta_d = self._step(reference, measurement)
         if self.tilt_filter is not None:
             phi_d, theta_d = self.tilt_filter.step((phi_d, theta_d))
@@ -226,19 +238,20 @@ class PositionController:
 
     def _preview_terms(self, reference, ahead) -> np.ndarray:
         """sum_i c_i r(k+i) + sum_i f_i u_ff(k+i) per axis (companion.control.gpc): r(k), then the window
-        r(k+1..k+N), then the reference's input, bounded, in one row per axis and one product."""
+        r(k+1..k+N), then the reference's input, bounded, in one row per axis and one product; (3,), or (3, Nu)
+        for the constrained law (a term per move)."""
         n = ahead.shape[1]
         row = self._preview_row
         row[:, 0] = reference
         row[:, 1:n + 1] = ahead
         if self._ff_gains is None:
-            return portable.matvec(row, self._preview_all)
+            return _apply(row, self._preview_all)
         window = row[:, :n + 1]
         if np.abs(np.diff(window, n=2)).max() <= self._d2_max:     # a smooth path: no bound acts
-            return portable.matvec(window, self._unbounded)
+            return _apply(window, self._unbounded)
         u_ff = reference_input(window, self.T, out=row[:, n + 1:])
         np.minimum(np.maximum(u_ff, self._ff_lo, out=u_ff), self._ff_hi, out=u_ff)
-        return portable.matvec(row, self._preview_all)
+        return _apply(row, self._preview_all)
 
     def _step(self, reference, measurement) -> tuple[float, float, float]:
         rx, ry, rz = reference

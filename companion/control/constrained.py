@@ -71,7 +71,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import portable
-from .gpc import GPCDesign, prediction_model
+from .gpc import GPCDesign, Preview, feedforward_gains, prediction_model, preview_gains
 from .schema import ConfigError
 
 __all__ = ["SOLVERS", "ConstrainedGPCDesign", "design_constrained_gpc", "ActiveSetQP", "OSQPQP",
@@ -119,6 +119,10 @@ class ConstrainedGPCDesign:
     C: np.ndarray          # constraint rows (Nu, or 2 Nu + 1 with a rate limit) x Nu
     W: np.ndarray          # M^-1 C^T
     S: np.ndarray          # C M^-1 C^T
+    # With a reference known ahead (gpc.preview, no rate limit): the Nu moves' gains on r(k)..r(k+N) and on the
+    # reference's input u_ff(k)..u_ff(k+N-1), row 0 the unconstrained design's (companion.control.gpc).
+    preview_gains: np.ndarray | None = None        # Nu x (N + 1)
+    feedforward_gains: np.ndarray | None = None    # Nu x N
 
 
 def design_constrained_gpc(gpc: GPCDesign, du_max: float | None = None, A=None, B=None) -> ConstrainedGPCDesign:
@@ -143,9 +147,31 @@ def design_constrained_gpc(gpc: GPCDesign, du_max: float | None = None, A=None, 
     if du_max is not None:
         C = np.vstack([C, np.eye(Nu) - np.eye(Nu, k=-1), C[-1:]])
     W = portable.matmul(Minv, C.T)
+    pre = ff = None
+    if du_max is None and gpc.preview_gains is not None:
+        pre, ff = _preview_rows(gpc, portable.solve(M, G.T), a_j)
     return ConstrainedGPCDesign(gpc=gpc, du_max=None if du_max is None else float(du_max), M=M,
                                 Minv=Minv, K_r=K[:, 0], K_y=K[:, 1:1 + nf], K_u=K[:, 1 + nf:], C=C, W=W,
-                                S=portable.matmul(C, W))
+                                S=portable.matmul(C, W), preview_gains=pre, feedforward_gains=ff)
+
+
+def _preview_rows(gpc: GPCDesign, KG: np.ndarray, a_j: np.ndarray):
+    """Each move's previewed reference and reference-input gains (rows of M^-1 G^T, ``KG``): move i's
+    unconstrained value is row i of M^-1 G^T (w - f - G_N U_ff) plus u_ff(k+i), so its gains are
+    :func:`~companion.control.gpc.preview_gains` of that row, and :func:`~companion.control.gpc.feedforward_gains`
+    with the unit moved to u_ff(k+i).  The limits then act on the moves themselves (the reference's input shifts
+    the unconstrained minimizer, not the Hessian).  Without a rate limit only: its terminal row assumes zero input
+    after the horizon, not the reference's."""
+    pre = np.array([preview_gains(row, a_j) for row in KG])
+    pre[0] = gpc.preview_gains
+    if gpc.feedforward_gains is None:
+        return pre, None
+    ff = np.array([feedforward_gains(row, gpc.T) for row in KG])
+    for i in range(1, ff.shape[0]):
+        ff[i, 0] -= 1.0
+        ff[i, i] += 1.0
+    ff[0] = gpc.feedforward_gains
+    return pre, ff
 
 
 class ActiveSetQP:
@@ -331,11 +357,16 @@ class ConstrainedGPCLaw:
         self.solver.reset()
         self.bound = False
 
-    def step(self, reference: float, measurement: float, lo: float | None = None, hi: float | None = None) -> float:
+    def step(self, reference, measurement: float, lo: float | None = None, hi: float | None = None) -> float:
+        """``reference``: r(k) (held over the horizon) or a :class:`~companion.control.gpc.Preview` whose ``term``
+        holds each move's previewed term (Nu values, :attr:`ConstrainedGPCDesign.preview_gains`)."""
         qp, yv, uv = self.qp, self._yv, self._uv
         yv[1:] = yv[:-1]
         yv[0] = measurement
-        x = qp.K_r * reference - _mv(qp.K_y, yv) - _mv(qp.K_u, uv)    # eq. (26): the unconstrained minimizer
+        if type(reference) is Preview:       # the moves' previewed terms (ConstrainedGPCDesign.preview_gains)
+            x = np.asarray(reference.term, float) - _mv(qp.K_y, yv) - _mv(qp.K_u, uv)
+        else:
+            x = qp.K_r * reference - _mv(qp.K_y, yv) - _mv(qp.K_u, uv)    # eq. (26): the unconstrained minimizer
         u0 = free = float(x[0])
         if lo is not None or hi is not None or self._du is not None:
             first_lo, first_hi = self._set_bounds(lo, hi)
