@@ -5,6 +5,9 @@ workers than two would load the real-time flights' hosts beyond what their timin
 from __future__ import annotations
 
 import os
+import pathlib
+
+import pytest
 
 WORKERS = 2
 
@@ -31,3 +34,16 @@ def pytest_unconfigure(config):
     folder = getattr(config, "_design_cache", None)
     if folder:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture
+def x500_speed_design(tmp_path):
+    """The x500 design's first step (objective speed: omega_o 1 rad/s, Nu 5, alpha 0.44, the limits clipped after
+    the law; companion/airframes/x500.yaml's header), as a parameter file over the shipped one."""
+    import yaml
+    d = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / "companion/airframes/x500.yaml").read_text())
+    d["position"]["eso"]["omega_o"] = 1.0
+    d["position"]["gpc"].update({"Nu": 5, "alpha": 0.44, "constraints": "none"})
+    path = tmp_path / "speed.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path

@@ -21,9 +21,9 @@ EXAMPLES = ROOT / "examples"
 # Shipped missions that no law flies (README, "The paper's experiments on the realistic airframe": eq. (50)'s
 # disturbance is beyond the realistic airframe's authority).
 BEYOND_AUTHORITY = {"realistic-circle", "realistic-disturbance"}
-# And one whose criterion the shipped design misses (README, "Wind, drag and the disturbance estimate"):
-# wind-hold asks for 0.10 m at the 95th percentile in moderate turbulence.
-EXPECTED_FAILURES = BEYOND_AUTHORITY | {"wind-hold"}
+# (wind-hold, 0.10 m at the 95th percentile in moderate turbulence, is flown: README, "Wind, drag and the
+# disturbance estimate".)
+EXPECTED_FAILURES = BEYOND_AUTHORITY
 
 
 def _impossible_hover(tmp_path) -> pathlib.Path:

@@ -192,21 +192,24 @@ def test_the_log_grid_of_omega_o_has_its_ends_exact_and_equal_ratios():
     assert np.allclose(g[1:] / g[:-1], g[1] / g[0], rtol=1e-12, atol=0)
 
 
-def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path, capsys):
+def test_on_the_x500_the_fastest_observer_the_bounds_allow_costs_seven_times_the_noise_gain(tmp_path, capsys,
+                                                                                           x500_speed_design):
     """Spec x500-wind (the x500's bounds, single moves allowed, a log grid of omega_o, objective disturbance): the
-    fastest observer that meets every bound is 1.46 rad/s (Nu 1), where the shipped design (objective speed) has
-    1 rad/s, at 7x its noise gain (910 against 130).  README, "Wind, drag and the disturbance estimate": that
-    design holds wind-hold within 0.10 m, and loses draws of the Monte Carlo under the link's latency."""
+    fastest observer that meets every bound is 1.46 rad/s (Nu 1), the shipped x500 design's, where the design's
+    first step (objective speed) has 1 rad/s, at 7x its noise gain (910 against 130)."""
     x500 = str(ROOT / "companion/airframes/x500.yaml")
-    common = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--params", x500, "--json"]
-    assert main(["tune", "auto", "--spec", "x500-wind", *common, "--out", str(tmp_path / "design.yaml")]) == 0
+    common = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--json"]
+    assert main(["tune", "auto", "--spec", "x500-wind", *common, "--params", str(x500_speed_design),
+                 "--out", str(tmp_path / "design.yaml")]) == 0
     fast = json.loads(capsys.readouterr().out)
-    assert main(["tune", "qft", "--spec", "x500", *common]) == 0
-    shipped = json.loads(capsys.readouterr().out)
+    assert main(["tune", "qft", "--spec", "x500", *common, "--params", str(x500_speed_design)]) == 0
+    first = json.loads(capsys.readouterr().out)
     assert fast["met"] and fast["objective"] == "disturbance"
     assert fast["params"]["eso"]["omega_o"] > 1.4 and fast["params"]["gpc"]["Nu"] == 1
-    assert shipped["met"] and shipped["params"]["omega_o"] == 1.0
-    assert fast["noise_gain"] > 5 * shipped["noise_gain"], (fast["noise_gain"], shipped["noise_gain"])
+    shipped = yaml.safe_load(open(x500))["position"]
+    assert fast["params"]["eso"]["omega_o"] == shipped["eso"]["omega_o"]
+    assert first["met"] and first["params"]["omega_o"] == 1.0
+    assert fast["noise_gain"] > 5 * first["noise_gain"], (fast["noise_gain"], first["noise_gain"])
 
 
 def test_a_spec_with_a_base_is_the_base_with_its_keys_over_it(tmp_path):

@@ -115,24 +115,23 @@ def _p95(f) -> float:
 
 
 def test_wind_hold_adrc_gpc_rejects_turbulence_several_times_better_than_pid(wind_hold):
-    """The paper's claim in the wind (and a late, noisy estimate): 95th percentile over the last 15 s, seed 1
-    measured 0.211 m against the PID's hold pushed 1 m off.  Both miss the mission's 0.10 m.  Over seeds 1-8
-    ADRC-GPC spans 0.14-0.26 m (README), so the bound is that band's, not this seed's figure."""
-    gpc, pid = _p95(wind_hold["adrc-gpc"][1]), _p95(wind_hold["pid"][1])
-    assert gpc < 0.3 and pid > 4 * gpc, (gpc, pid)
+    """The paper's claim in the wind (and a late, noisy estimate): the 95th percentile over the last 15 s, seed 1,
+    within the mission's 0.10 m (measured 0.081 m; 0.065-0.1015 m over seeds 1-8, two of them just over: README),
+    the mission complete, where the PID's hold is pushed past 1 m off."""
     gpc_flight, pid_flight = wind_hold["adrc-gpc"][1], wind_hold["pid"][1]
-    # ADRC-GPC holds on to the end and fails only the hold's 95th percentile; the PID is pushed past max_error.
+    gpc = _p95(gpc_flight)
+    assert gpc <= 0.10 and gpc_flight.completed, (gpc, gpc_flight.control.failure())
     assert [o["type"] for o in gpc_flight.control.outcomes] == ["takeoff", "hold", "land"]
-    assert gpc_flight.control.failure() == f"segment 2/3 hold: track_p95 {gpc:.4g} > 0.1", gpc_flight.control.failure()
     assert "hold: max_error" in pid_flight.control.failure(), pid_flight.control.failure()
+    assert _p95(pid_flight) > 4 * gpc
 
 
 def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwidth(wind_hold):
     """The ESOs' z3 (the companion's record) times the mass against the drag force the vehicle applied: over the
     hold z3 is the force through the observer's own bandwidth (omega_o^3 / (s + omega_o)^3,
-    eq. (11) at omega_o 1): means within 0.05 N and rho >= 0.95 per horizontal axis.  Raw, rho is lower (0.73 and 0.46 measured):
-    Dryden's first-order along-wind form keeps 7 % of its variance above 1 rad/s, which an observer designed at
-    1 rad/s (for noise) does not follow."""
+    eq. (11) at the x500 design's omega_o, 1.46 rad/s): means within 0.05 N and rho >= 0.95 per horizontal axis.
+    Raw, rho is lower (0.81 and 0.66 measured): Dryden's first-order along-wind form keeps a part of its variance
+    above the observer's bandwidth, which it does not follow."""
     from scipy.signal import lfilter
     plan, f, drag = wind_hold["adrc-gpc"]
     rows = np.array(f.control.rows)
@@ -155,8 +154,8 @@ def test_the_position_esos_estimate_is_the_wind_force_seen_through_their_bandwid
 def test_the_external_force_observer_is_the_raw_drag_force(wind_hold):
     """The observer beside the loop (companion.control.external: eq. (3) at the measured attitude, 12 rad/s) against
     the drag force the vehicle applied, raw, over wind-hold's hold, with the estimator's lateness and jitter: rho >=
-    0.9 per horizontal axis (measured 0.970 and 0.944; the loop's own ESO, 1 rad/s on the commanded input, 0.73 and
-    0.46), the means within 0.1 N."""
+    0.9 per horizontal axis (measured 0.970 and 0.943; the loop's own ESO, 1.46 rad/s on the commanded input, 0.81 and
+    0.66), the means within 0.1 N."""
     plan, f, drag = wind_hold["adrc-gpc"]
     rows = np.array(f.control.rows)
     n = min(len(rows), len(drag))

@@ -130,15 +130,22 @@ def test_the_x500s_descent_never_commands_free_fall(step_flights):
 
 
 def test_tune_auto_against_px4s_inner_loops_writes_the_shipped_x500_design(tmp_path, capsys):
-    """The three steps of the shipped file's header: ADRC-GPC, then ADRC (closest to the bounds, exit 1: none
-    meets them) and PID (meets them) on the same templates, each over the previous step's file."""
+    """The four steps of the shipped file's header: ADRC-GPC, then ADRC (closest to the bounds, exit 1: none
+    meets them) and PID (meets them) on the same templates, then ADRC-GPC again for wind (spec x500-wind), each
+    over the previous step's file; the fourth leaves ADRC's observer as it was designed.  Then the header's one
+    setting: GPC's limits in its QP."""
     out = tmp_path / "x500.yaml"
     common = ["--spec", "x500", "--airframe", "x500", "--inner-loop", "px4", "--out", str(out)]
     assert main(["tune", "auto", "--loop", "position", *common,
                  "--params", str(ROOT / "companion/airframes/realistic.yaml")]) == 0
     assert main(["tune", "auto", "--loop", "position", "--law", "adrc", *common, "--params", str(out)]) == 1
     assert main(["tune", "auto", "--loop", "position", "--law", "pid", *common, "--params", str(out)]) == 0
+    adrc = yaml.safe_load(out.read_text())["position"]["adrc"]
+    wind = ["--spec", "x500-wind"] + common[2:]
+    assert main(["tune", "auto", "--loop", "position", *wind, "--params", str(out)]) == 0
     got = yaml.safe_load(out.read_text())["position"]
+    assert got["adrc"] == adrc and got["gpc"]["constraints"] == "none"
+    got["gpc"]["constraints"] = "qp"
     shipped = yaml.safe_load(open(ROOT / "companion/airframes/x500.yaml"))["position"]
     assert got == shipped
 
@@ -154,19 +161,17 @@ def test_the_realistic_design_misses_stability_against_px4s_inner_loops(capsys):
     assert check(str(ROOT / "companion/airframes/x500.yaml")) == (0, True)
 
 
-def test_the_links_latency_joins_the_templates(tmp_path, capsys):
-    """tune qft --latency 0.02: every channel of PX4's loops also spans 20 ms more of delay.  The shipped x500
-    design, which meets every bound without it, then misses robust stability at 3.5 rad/s (by 0.03 dB); the
-    wind design (spec x500-wind) made with it meets them.  Without an inner loop's channels it is one line, exit 2."""
-    shipped = str(ROOT / "companion/airframes/x500.yaml")
+def test_the_links_latency_joins_the_templates(capsys, x500_speed_design):
+    """tune qft --latency 0.02: every channel of PX4's loops also spans 20 ms more of delay.  The x500 design's
+    first step (objective speed), which meets every bound without it, then misses robust stability at 3.5 rad/s
+    (by 0.03 dB); the shipped design meets them, with the rotors' time constant spread +-50 % too.  Without an
+    inner loop's channels it is one line, exit 2."""
     late = ["--loop", "position", "--airframe", "x500", "--inner-loop", "px4", "--latency", "0.02", "--json"]
-    assert main(["tune", "qft", "--spec", "x500", *late, "--params", shipped]) == 1
+    assert main(["tune", "qft", "--spec", "x500", *late, "--params", str(x500_speed_design)]) == 1
     worst = json.loads(capsys.readouterr().out)["worst"]
     assert worst["spec"] == "stability" and worst["omega"] == 3.5 and -0.1 < worst["margin_db"] < 0, worst
-    wind = tmp_path / "wind.yaml"
-    assert main(["tune", "auto", "--spec", "x500-wind", *late, "--params", shipped, "--out", str(wind)]) == 0
-    capsys.readouterr()
-    assert main(["tune", "qft", "--spec", "x500", *late, "--params", str(wind)]) == 0
+    shipped = str(ROOT / "companion/airframes/x500.yaml")
+    assert main(["tune", "qft", "--spec", "x500", *late, "--tau-spread", "0.5", "--params", shipped]) == 0
     assert json.loads(capsys.readouterr().out)["met"]
     assert main(["tune", "qft", "--loop", "position", "--latency", "0.02"]) == 2
     err = capsys.readouterr().err
