@@ -70,7 +70,7 @@ def test_x500_circle_track_as_the_runner_flew_it_previews_the_paths(shipped):
     """x500-circle-track's case (ADRC-GPC over PX4's loops, two processes in lockstep): the circle's and the eight's
     last full lap within 0.05 m of the path, and the circle's first 10 s (from rest on the path) IAE x and y
     each under 0.6 m s, from the run folder's summary.json and flight.csv (README, "Tracking a known reference";
-    without the preview the circle lags 0.27 m)."""
+    without the preview the circle lags 0.30 m)."""
     import numpy as np
     _, doc, _ = shipped
     case = next(c for c in doc["cases"] if c["name"] == "x500-circle-track")

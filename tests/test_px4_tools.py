@@ -287,8 +287,9 @@ def _moving_position(tools):
     (distances to the path's point, how far behind it, speeds, what was seen, distances to the reference the
     vehicle reports flying in the same period: POSITION_TARGET_LOCAL_NED)."""
     tools.take_off()
-    (n0, e0, d0), _ = tools.ned()
-    assert -d0 > 2.3, (n0, e0, d0)
+    # MAVSDK keeps the last of each stream: its LOCAL_POSITION_NED can be a period older than the altitude
+    # take_off waited for (seen once under load: 2.292 m, still climbing), so wait for it to say so too.
+    n0, e0, d0 = tools.until(lambda: (p := tools.ned()[0])[2] < -2.3 and p, 5, "the take-off altitude in NED")
     off, gcs = tools.offboard, tools.gcs
     off.set_position_velocity_ned(PositionNedYaw(n0, e0, d0, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     off.start()
