@@ -310,7 +310,8 @@ def reference_input_gains(f, T: float) -> np.ndarray:
 
 class Preview(NamedTuple):
     """A reference known ahead, as a channel law takes it: r(k) now and sum_i c_i r(k+i) + sum_i f_i u_ff(k+i)
-    (:func:`preview_gains`; made by the loop, which holds the whole window)."""
+    (:func:`preview_gains`; made by the loop, which holds the whole window).  For the constrained law
+    (:mod:`companion.control.constrained`) ``term`` holds that sum for each of its Nu moves."""
 
     now: float
     term: float

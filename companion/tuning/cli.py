@@ -46,7 +46,7 @@ from .autotune import Infeasible, autotune
 from .cascade import attitude_side, cascade_frequencies, design_of, loop_templates
 from .compare import check_loop, compare, design_metrics, limits_on, verdict
 from .eso_select import select_omega_o
-from .inner import inner_loop_model
+from .inner import check_tau_spread, inner_loop_model
 from .qft import SPECS, spec_path
 from .spec import LOOPS, OBJECTIVES, PLANT_MODELS, SPEC_DIR, check_range, load_spec
 
@@ -145,10 +145,8 @@ def _with_airframe(args, spec):
     """The position plant of ``--airframe`` and the channels of ``--inner-loop`` in the spec (position loop)."""
     frame = getattr(args, "airframe", None)
     which = getattr(args, "inner_loop", None)
-    latency = getattr(args, "latency", 0.0)
-    if getattr(args, "tau_spread", 0.0) and which != "px4":
-        raise ConfigError("", "--tau-spread", "needs --inner-loop px4: it spreads the rotors' time constant of "
-                          "PX4's channels")
+    latency, tau_spread = getattr(args, "latency", 0.0), getattr(args, "tau_spread", 0.0)
+    check_tau_spread(which, tau_spread)
     if latency and which in (None, "own"):
         raise ConfigError("", "--latency", "needs --inner-loop px4 or a model: the latency joins its channels' delays")
     if frame is None and which is None:
@@ -161,7 +159,7 @@ def _with_airframe(args, spec):
     qft = spec.position.qft
     cascade = spec.cascade
     if which is not None and which != "own":
-        model = inner_loop_model(which, frame, tau_spread=getattr(args, "tau_spread", 0.0))
+        model = inner_loop_model(which, frame, tau_spread=tau_spread)
         plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
                                                 for ch in model.channels))
         # The inner loop is in the templates: they check the separation the cascade ratio stood for.

@@ -35,7 +35,8 @@ from companion.control.schema import ConfigError, build, field
 
 from .spec import InnerChannel
 
-__all__ = ["InnerLoopModel", "px4_channels", "inner_loop_model", "load_inner_model", "channel_response"]
+__all__ = ["InnerLoopModel", "px4_channels", "inner_loop_model", "check_tau_spread", "load_inner_model",
+           "channel_response"]
 
 INNER_LOOPS = ("own", "px4")
 
@@ -124,12 +125,17 @@ def _gains_over_mass(airframe: Airframe, g: float, mass_range: float):
     return (min(tilt), max(tilt)), (min(thrust), max(thrust))
 
 
-def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
-                     params: Px4InnerParams | None = None, tau_spread: float = 0.0) -> InnerLoopModel:
-    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE`` (``tau_spread``: px4's only)."""
+def check_tau_spread(which: str | None, tau_spread: float) -> None:
+    """``--tau-spread`` spreads the rotors of PX4's channels: with any other inner loop, one line."""
     if tau_spread and which != "px4":
         raise ConfigError("", "--tau-spread", "needs --inner-loop px4: it spreads the rotors' time constant of "
                           "PX4's channels")
+
+
+def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
+                     params: Px4InnerParams | None = None, tau_spread: float = 0.0) -> InnerLoopModel:
+    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE`` (``tau_spread``: px4's only)."""
+    check_tau_spread(which, tau_spread)
     if which == "own":
         return InnerLoopModel("own")
     if which == "px4":
