@@ -301,3 +301,26 @@ def test_binding_step_time(benchmark, solver, du_max):
     for _ in range(20):
         period()
     assert benchmark(period)
+
+
+def test_one_move_under_input_limits_is_the_general_qp_path():
+    """Nu 1 without a rate limit (the x500's design): the law takes the clipped move directly, with the general
+    path's sums in its order.  Where no limit binds each input is the general QP path's (forced here) to the bit;
+    where one binds the general path's solve lands within rounding of the bound (1e-14 here), and the clipped move
+    is the bound itself; over 3000 periods of feedback the flights agree to 1e-9 (2e-11 measured)."""
+    one = design_gpc(T, 100, 1, 1e-4, 0.0)
+    bounds = lambda k: (-0.4 - 0.1 * math.sin(0.004 * k), 0.5 + 0.1 * math.cos(0.003 * k))
+    out = []
+    for fast in (True, False):
+        law = ConstrainedGPCLaw(design_constrained_gpc(one))
+        assert law._box1
+        law._box1 = fast
+        ctrl = ADRCGPCController(ESO, law)
+        out.append(fly(ctrl, 3000, b=1.3, dist=lambda k: 0.2 if k > 1500 else 0.0, u_max=0.45, bounds=bounds))
+    for a, b in zip(out[0], out[1]):
+        assert np.allclose(a, b, rtol=0, atol=1e-9)
+    lo, hi = np.array([bounds(k) for k in range(3000)]).T
+    us = np.array(out[0][1])
+    at_bound = (us == lo) | (us == hi)
+    assert at_bound.mean() > 0.05                                       # the limits did bind, exactly
+    assert np.array_equal(out[0][2][:3], out[1][2][:3])                 # before any limit binds: to the bit

@@ -350,6 +350,10 @@ class ConstrainedGPCLaw:
             self._hi[Nu + 1:2 * Nu] = self._du
         self.bound = False
         self.failures = 0
+        # One move and input limits only: the QP is one variable in a box, its minimizer the clipped move; the
+        # same sums in the same order as the general path (matvec's sequential sums), as floats.
+        self._box1 = Nu == 1 and self._du is None and solver == "active-set"
+        self._k1 = (float(qp.K_r[0]), qp.K_y[0].tolist(), qp.K_u[0].tolist())
 
     def reset(self, y0: float = 0.0, u0: float = 0.0) -> None:
         self._yv[:] = y0
@@ -363,6 +367,8 @@ class ConstrainedGPCLaw:
         qp, yv, uv = self.qp, self._yv, self._uv
         yv[1:] = yv[:-1]
         yv[0] = measurement
+        if self._box1:
+            return self._step_box1(reference, lo, hi)
         if type(reference) is Preview:       # the moves' previewed terms (ConstrainedGPCDesign.preview_gains)
             x = np.asarray(reference.term, float) - _mv(qp.K_y, yv) - _mv(qp.K_u, uv)
         else:
@@ -379,6 +385,33 @@ class ConstrainedGPCLaw:
                     u0 = float(xs[0])
             u0 = min(max(u0, first_lo), first_hi)   # exact limits (OSQP meets them to its tolerance)
         self.bound = u0 != free
+        uv[1:] = uv[:-1]
+        uv[0] = u0
+        return u0
+
+    def _step_box1(self, reference, lo, hi) -> float:
+        """:meth:`step` for one move under input limits only (Nu 1, no rate limit): the move clipped to them."""
+        kr, ky, ku = self._k1
+        yv, uv = self._yv, self._uv
+        x = float(reference.term[0]) if type(reference) is Preview else kr * reference
+        if ky:
+            acc = ky[0] * float(yv[0])
+            for k, y in zip(ky[1:], yv[1:].tolist()):
+                acc += k * y
+            x -= acc
+        if ku:
+            acc = ku[0] * float(uv[0])
+            for k, u in zip(ku[1:], uv[1:].tolist()):
+                acc += k * u
+            x -= acc
+        u0 = x
+        if lo is not None or hi is not None:
+            a = -_INF if lo is None else float(lo)
+            b = _INF if hi is None else float(hi)
+            if a > b:
+                raise ValueError(f"input bounds are inverted: lo {a!r} > hi {b!r}")
+            u0 = min(max(x, a), b)
+        self.bound = u0 != x
         uv[1:] = uv[:-1]
         uv[0] = u0
         return u0
