@@ -12,5 +12,8 @@ TRUTH_COLUMNS = ("time_usec", "x", "y", "z", "phi", "theta", "psi", "drag_x", "d
 # The columns files of earlier versions end with (each a prefix of TRUTH_COLUMNS): the pose, then the drag.
 TRUTH_VERSIONS = (TRUTH_COLUMNS[:TRUTH_COLUMNS.index("drag_x")], TRUTH_COLUMNS[:TRUTH_COLUMNS.index("dist_phi")],
                   TRUTH_COLUMNS)
-# Eq. (50)'s disturbance and the attitude ESOs' estimate of it (launch's attitude-disturbance.png).
+# The groups launch's report reads: the pose its IAE needs, the drag (disturbance.png), eq. (50)'s disturbance
+# and the attitude ESOs' estimate of it (attitude-disturbance.png).
+POSE_COLUMNS = ("x", "y", "z", "psi")
+DRAG_COLUMNS = TRUTH_COLUMNS[TRUTH_COLUMNS.index("drag_x"):TRUTH_COLUMNS.index("dist_phi")]
 ATTITUDE_DISTURBANCE_COLUMNS = TRUTH_COLUMNS[TRUTH_COLUMNS.index("dist_phi"):]

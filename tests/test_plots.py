@@ -226,10 +226,22 @@ def test_unlimited_mission_and_short_record():
 
 def test_plots_writes_the_pngs(tmp_path):
     import io
-    names = plots(_record(300), tmp_path, _plan(_mission(limits=False)), io.StringIO())
+    rows = _record(300)
+    names = plots(rows, tmp_path, _plan(_mission(limits=False)), io.StringIO())
     assert names == ["position.png", "commands.png", "track.png"]
     for n in names:
         assert (tmp_path / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # With truth.csv's drag and eq. (50) columns (as summarize read them, per time stamp): their two figures too.
+    stamps = [int(r[ROW_NAMES.index("time_usec")]) for r in rows]
+    drag = {t: (0.1 * np.sin(1e-6 * t), 0.2, 0.0) for t in stamps}
+    attitude = {t: (1.0, -1.0, 0.5, 0.9, -1.1, 0.4) for t in stamps}
+    from sim_bridge.config import load_vehicle_config
+    plan = _plan(_mission(limits=False))
+    plan.vehicle = load_vehicle_config("x500")                 # disturbance.png's force: the airframe's mass
+    (tmp_path / "truth").mkdir()
+    names = plots(rows, tmp_path / "truth", plan, io.StringIO(), (drag, attitude))
+    assert names[3:] == ["disturbance.png", "attitude-disturbance.png"]
+    assert (tmp_path / "truth" / "disturbance.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_runs_bridges_short_gaps():

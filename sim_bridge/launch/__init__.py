@@ -109,13 +109,13 @@ def launch(plan: RunPlan, run_dir: pathlib.Path, err=sys.stderr) -> dict:
     atomic_write_text(run_dir / files.mission, plan.mission_file.read_text())
     status = LiveStatus(err)
     out = fly(plan, run_dir, files, status)
-    summary, rows = summarize(plan, run_dir, files, out, t_launch, time.time())
+    summary, rows, truth = summarize(plan, run_dir, files, out, t_launch, time.time())
     summary.update(ground_station(plan, out.kept))
     if out.kept is not None:
         summary["outcome"] += (f"; then the vehicle was kept running {out.kept['seconds']:.1f} s in "
                                f"{out.kept['mode']}, until {out.kept['ended_by']}")
     if plan.plots and rows:
-        summary["plots"] = plots(rows, run_dir, plan, err)
+        summary["plots"] = plots(rows, run_dir, plan, err, truth)
     write_json(run_dir / files.summary, summary)
     return summary
 

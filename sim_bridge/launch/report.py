@@ -24,10 +24,9 @@ from sim_bridge.launch.processes import (
     EXIT_COMPANION_DIED,
     EXIT_TIMEOUT,
     EXIT_VEHICLE_DIED,
-    RunFiles,
 )
 from sim_bridge.paper import PAPER_IAE
-from sim_bridge.truth import ATTITUDE_DISTURBANCE_COLUMNS, TRUTH_VERSIONS
+from sim_bridge.truth import ATTITUDE_DISTURBANCE_COLUMNS, DRAG_COLUMNS, POSE_COLUMNS, TRUTH_VERSIONS
 
 __all__ = [
     "LAUNCH_EXIT_CODES",
@@ -52,7 +51,7 @@ def _read_json(path: pathlib.Path):
         return None
 
 
-def read_truth_csv(path, columns=("x", "y", "z", "psi")) -> dict:
+def read_truth_csv(path, columns=POSE_COLUMNS) -> dict:
     """time_usec -> the true ``columns`` (default the pose x, y, z, psi) from the vehicle's ``--truth-csv``; {}
     when absent or unreadable."""
     return read_truth_groups(path, columns)[0]
@@ -108,8 +107,10 @@ def _paper_iae(plan):
     return PAPER_IAE.get(exp.paper_table, {}).get(LABELS[plan.controller])
 
 
-def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: float) -> tuple[dict, list]:
-    """The summary of a finished run (and the flight record's rows, for the figures)."""
+def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float,
+              t_end: float) -> tuple[dict, list, tuple]:
+    """The summary of a finished run, and for the figures the flight record's rows and truth.csv's drag and
+    eq. (50) columns (time_usec -> values; truth.csv read once)."""
     comp = _read_json(run_dir / files.companion_result) or out.result_line
     code, outcome, crc = out.code, out.text, out.companion_exit
     if code is None:
@@ -125,7 +126,9 @@ def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: f
     T = plan.control.T
     metrics = flight_metrics(rows, T) if comp is None else {k: comp[k] for k in ("iae", "peak_error", "duration",
                                                                                   "samples") if k in comp}
-    truth = truth_metrics(rows, read_truth_csv(run_dir / files.truth), T)
+    pose, drag, attitude = read_truth_groups(run_dir / files.truth, POSE_COLUMNS, DRAG_COLUMNS,
+                                             ATTITUDE_DISTURBANCE_COLUMNS)
+    truth = truth_metrics(rows, pose, T)
     epoch = (comp or {}).get("epoch", {})
     start_t, end_t = epoch.get("mission_start"), epoch.get("mission_end")
     summary = {
@@ -158,7 +161,7 @@ def summarize(plan, run_dir: pathlib.Path, files, out, t_launch: float, t_end: f
         "files": {k: v for k, v in files.as_dict().items() if (run_dir / v).exists() or k == "summary"},
         "run_dir": str(run_dir),
     }
-    return summary, rows
+    return summary, rows, (drag, attitude)
 
 
 # --------------------------------------------------------------------------- figures
@@ -597,15 +600,14 @@ def attitude_disturbance_figure(series, plan):
     return fig
 
 
-def plots(rows, run_dir: pathlib.Path, plan, err) -> list[str]:
+def plots(rows, run_dir: pathlib.Path, plan, err, truth: tuple = ({}, {})) -> list[str]:
     """position.png, commands.png and track.png of a flight record, disturbance.png where the air put a force on
-    the vehicle (truth.csv) and attitude-disturbance.png where eq. (50) acted on it and the vehicle observes it
-    (truth.csv); [] (and a note) without matplotlib."""
+    the vehicle and attitude-disturbance.png where eq. (50) acted on it and the vehicle observes it (``truth``:
+    truth.csv's drag and eq. (50) columns, as :func:`summarize` read them); [] (and a note) without matplotlib."""
     from companion.plots import PlotsUnavailable, save_figure
+    drag, torque = truth
     try:
         figs = build_figures(rows, plan)
-        drag, torque = read_truth_groups(run_dir / RunFiles().truth, ("drag_x", "drag_y", "drag_z"),
-                                         ATTITUDE_DISTURBANCE_COLUMNS)
         if any(any(v) for v in drag.values()):
             series = disturbance_series(rows, drag, vehicle_mass(plan.vehicle))
             if series is not None:
