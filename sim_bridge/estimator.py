@@ -84,26 +84,24 @@ class EstimatorModel:
         if p.position_drift:
             g = p.position_drift * math.sqrt(1.0 - self._a * self._a)
             self._bias = [self._a * b + g * zi for b, zi in zip(self._bias, z[6:9])]
-        if self._err is not None:
-            return self._colored(pose, velocity, rates, z)
+        e = self._errors(z)        # position, attitude, velocity (None: no velocity error) errors of this sample
         if self._held is None or self._k % self._every == 0:
-            self._held = tuple(pose[i] + p.position_noise * z[i] + self._bias[i] for i in range(3))
+            self._held = tuple(pose[i] + e[0][i] + self._bias[i] for i in range(3))
         self._k += 1
-        att = tuple(pose[3 + i] + p.attitude_noise * z[3 + i] for i in range(3))
-        vel = tuple(v + p.velocity_noise * zi for v, zi in zip(velocity, self._rng.standard_normal(3).tolist())) \
-            if p.velocity_noise else tuple(velocity)
+        att = tuple(pose[3 + i] + e[1][i] for i in range(3))
+        vel = tuple(velocity) if e[2] is None else tuple(v + ev for v, ev in zip(velocity, e[2]))
         return (*self._held, *att), vel, tuple(rates)
 
-    def _colored(self, pose, velocity, rates, z):
-        """:meth:`step` with ``noise_time`` > 0: each error moves one period of its Gauss-Markov process
-        (e <- c e + sigma sqrt(1 - c^2) w, c = exp(-T / noise_time)); the position is read at ``position_rate``."""
+    def _errors(self, z):
+        """This sample's (position, attitude, velocity) errors from its draws ``z``: white, sigma times a draw;
+        colored (``noise_time`` > 0), each one period further along its Gauss-Markov process (e <- c e + sigma
+        sqrt(1 - c^2) w, c = exp(-T / noise_time)).  The velocity's draws come after ``z``, and only with an error."""
+        p = self.params
+        if self._err is None:
+            vel = [p.velocity_noise * w for w in self._rng.standard_normal(3).tolist()] if p.velocity_noise else None
+            return [p.position_noise * w for w in z[0:3]], [p.attitude_noise * w for w in z[3:6]], vel
         c = self._c
         g = math.sqrt(1.0 - c * c)
         w = z[0:6] + self._rng.standard_normal(3).tolist()
         self._err = e = [c * ei + g * s * wi for ei, s, wi in zip(self._err, self._sigma, w)]
-        if self._held is None or self._k % self._every == 0:
-            self._held = tuple(pose[i] + e[i] + self._bias[i] for i in range(3))
-        self._k += 1
-        att = tuple(pose[3 + i] + e[3 + i] for i in range(3))
-        vel = tuple(velocity[i] + e[6 + i] for i in range(3))
-        return (*self._held, *att), vel, tuple(rates)
+        return e[0:3], e[3:6], e[6:9]
