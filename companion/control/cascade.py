@@ -68,12 +68,11 @@ def make_channel(kind: str, loop: PositionLoopParams | AttitudeLoopParams, pid: 
 
 
 def _apply(rows, gains) -> np.ndarray:
-    """``rows`` (3, L) times a gain vector (L,) -> (3,), or times gain rows (Nu, L) -> (3, Nu); fixed order."""
+    """``rows`` (3, L) times a gain vector (L,) -> (3,), or times gain rows (Nu, L) -> (3, Nu): one fixed-order
+    product per row of gains (portable.matvec, the sums portable.matmul forms, in Nu operations instead of L)."""
     if gains.ndim == 1:
         return portable.matvec(rows, gains)
-    if gains.shape[0] == 1:                  # one move (Nu 1): the same sums as the closed-form law's
-        return portable.matvec(rows, gains[0])[:, None]
-    return portable.matmul(rows, gains.T)
+    return np.column_stack([portable.matvec(rows, g) for g in gains])
 
 
 def feedforward_rates(reference, ahead, T: float):
