@@ -57,7 +57,7 @@ class VehicleProfile:
     inner_loop_rate: float = field(1000.0, gt=0, le=8000, doc="Hz at which PX4's inner loops run (inner_loop: px4)")
     position_preview: bool = field(False, doc="the built-in position loop's GPC previews a velocity or trajectory "
                                    "set-point's shaped reference over its horizon (followed without the GPC's "
-                                   "ramp lag); off where the preview's acceleration rings the loop (realistic)")
+                                   "ramp lag; a velocity set-point's jerk-limited ramp, MPC_JERK_MAX)")
 
 
 @dataclass(frozen=True)

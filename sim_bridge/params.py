@@ -84,6 +84,9 @@ def _specs() -> tuple[ParamSpec, ...]:
                   "(normalized; the rest is left to the attitude loop's torques)"),
         ParamSpec("MPC_TILTMAX_AIR", R, 11.5, 1.0, 85.0, "tilt limit of the built-in position loop, deg"),
         ParamSpec("MPC_ACC_HOR", R, 1.0, 0.1, 15.0, "acceleration of the built-in position loop's reference, m/s^2"),
+        # PX4's jerk limit of its trajectory generator (default 8); the realistic airframe's position loop is lightly
+        # damped, and a velocity set-point's acceleration step rings it (README, "Tracking a known reference").
+        ParamSpec("MPC_JERK_MAX", R, 1.0, 0.5, 500.0, "jerk of a velocity set-point's reference, m/s^3"),
         ParamSpec("MPC_LAND_SPEED", R, 0.7, 0.1, 5.0, "descent speed in land mode, m/s"),
         ParamSpec("MPC_TKO_SPEED", R, 1.5, 0.1, 5.0, "climb speed in takeoff mode, m/s"),
         ParamSpec("MPC_XY_CRUISE", R, 2.0, 0.1, 20.0, "horizontal speed in return and mission modes, m/s"),

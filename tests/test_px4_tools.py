@@ -272,12 +272,13 @@ def _velocity_ramp(tools, speed_tol: float = 0.01):
     return lags, seen
 
 
-def test_a_velocity_ramp_is_followed_at_its_speed_with_a_steady_lag(tools):
-    """On the realistic profile: once it has accelerated the vehicle moves at the commanded speed a steady
-    distance behind the reference it reports, the realistic design's ADRC-GPC lag (0.24 m measured, README; its
-    GPC does not preview).  Its velocity ripples (about +-0.15 m/s), so the lag's spread bounds the vehicle's."""
+def test_the_realistic_vehicle_follows_a_velocity_ramp_within_5_cm_with_its_previewing_loop(tools):
+    """On the realistic profile the built-in GPC previews the velocity set-point's jerk-limited ramp
+    (MPC_JERK_MAX 1 m/s^3): every lag of the 2 s measured within 5 cm (0.24 m without the preview, README).  Its
+    velocity ripples (about +-0.06 m/s), which the lag's spread bounds."""
     lags, seen = _velocity_ramp(tools)
-    assert max(lags) <= 0.35 and max(lags) - min(lags) <= 0.12, seen
+    print(f"realistic velocity ramp: lag median {statistics.median(lags):.4f} m, max {max(lags):.4f} m")
+    assert max(lags) <= 0.05 and max(lags) - min(lags) <= 0.05, seen
 
 
 def _moving_position(tools):
@@ -328,17 +329,16 @@ def _moving_position(tools):
     return errors, behind, seen, to_reference
 
 
-def test_a_moving_position_with_its_velocity_is_followed_at_its_speed_a_steady_lag_behind(tools):
-    """On the realistic profile the vehicle moves at the path's speed a steady distance behind the path's point:
-    0.22-0.29 m measured on a quiet host, the velocity set-point's lag (the test above), since the lag is its
-    position law's (the realistic design's ADRC-GPC, which does not preview a ramp: README) and not the
-    reference's."""
-    errors, behind, seen, _ = _moving_position(tools)
-    # Steady: the median error is the lag; a loaded host delays some set-points (each holds until the next, 0.5
-    # m/s x its age), which spreads the rest (0.19-0.32 m seen under a full test run; once 0.78 m after a set-point
-    # held about a second beside four busy processes on two cores), so nine in ten within 0.45 m.
-    p90 = sorted(errors)[int(0.9 * len(errors))]
-    assert min(behind) > 0.1 and 0.1 <= statistics.median(errors) <= 0.3 and p90 <= 0.45, seen
+def test_the_realistic_vehicle_follows_a_moving_position_with_its_previewing_loop(tools):
+    """On the realistic profile the previewing loop keeps the vehicle near the reference it flies, whose velocity
+    reaches the path's at MPC_ACC_HOR (0.22-0.29 m behind the path's point without the preview, README).  The
+    path's point is judged loosely, as on the x500 (below): a loaded host delays MAVSDK's set-points, each held
+    until the next, and the reference with them."""
+    errors, _, seen, to_reference = _moving_position(tools)
+    print(f"realistic moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
+          f"to its reference median {statistics.median(to_reference):.4f} m")
+    assert len(to_reference) >= 10 and statistics.median(to_reference) <= 0.1, to_reference
+    assert statistics.median(errors) <= 0.15, seen
 
 
 def test_qgc_style_sequence(tools):

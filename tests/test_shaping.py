@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion.control.schema import ConfigError
-from companion.control.shaping import ReferenceShaper
+from companion.control.shaping import ReferenceShaper, VelocityRamp
 from companion.mission import build_mission
 
 
@@ -51,6 +51,52 @@ def test_a_target_moving_at_its_given_velocity_is_matched_without_chatter():
         rows.append((target - r, s.v[0], s.a[0]))
     lag, v, a = np.array(rows[-1000:]).T
     assert np.abs(lag).max() < 1e-9 and np.abs(v - vt).max() < 1e-9 and np.abs(a).max() < 1e-6
+
+
+@pytest.mark.parametrize("v0, target, a_max, j_max", [((0.0, 0.0, 0.0), (0.5, -2.0, 0.001), 1.0, 1.0),
+                                                     ((0.3, -1.0, 0.0), (-2.0, 1.0, 0.0), 3.0, 8.0)])
+def test_a_velocity_ramp_keeps_its_acceleration_and_jerk_and_arrives_without_overshoot(v0, target, a_max, j_max):
+    T = 0.005
+    r = VelocityRamp(T)
+    r.reset(v0)
+    v = np.array([v0] + [r.step(target, a_max, j_max) for _ in range(int(10 / T))])
+    a = np.diff(v, axis=0) / T
+    jerk = np.diff(np.vstack([np.zeros(3), a]), axis=0) / T
+    assert np.all(np.abs(a) <= a_max * (1 + 1e-9))
+    # Within j_max but for the period it arrives, which steps the last of its acceleration to zero (<= 1.2 j_max).
+    assert np.all(np.abs(jerk) <= 1.2 * j_max)
+    assert np.mean(np.abs(jerk) <= j_max * (1 + 1e-9)) > 0.99
+    assert tuple(v[-1]) == target and r.a == [0.0, 0.0, 0.0]                # exactly there, at rest
+    for i in range(3):                                                     # never past it
+        lo, hi = sorted((v0[i], target[i]))
+        assert lo - 1e-12 <= v[:, i].min() and v[:, i].max() <= hi + 1e-12
+    # A long change reaches a_max and takes about |dv| / a_max + a_max / j_max.
+    dv = abs(target[1] - v0[1])
+    arrive = np.argmax(v[:, 1] == target[1]) * T
+    assert arrive == pytest.approx(dv / a_max + a_max / j_max, abs=0.05)
+
+
+def test_a_velocity_ramps_future_is_what_it_then_flies_and_follows_a_new_target():
+    """The run ahead is the recursion itself (bit-equal), sliced while it flies; a new target, new limits or a
+    state it did not plan (a reset) run it again from where the ramp is."""
+    T = 0.005
+    r = VelocityRamp(T)
+    ahead = r.future((0.5, 0.0, -0.2), 600, 1.0, 1.0)
+    flown = []
+    for k in range(600):
+        if k % 97 == 0:                       # sliced mid-flight: the rest of the same run
+            assert np.array_equal(r.future((0.5, 0.0, -0.2), 600 - k, 1.0, 1.0), ahead[:, k:])
+        flown.append(r.step((0.5, 0.0, -0.2), 1.0, 1.0))
+    assert np.array_equal(np.array(flown).T, ahead)
+    assert np.array_equal(r.future((0.5, 0.0, -0.2), 3, 1.0, 1.0), np.array([[0.5] * 3, [0.0] * 3, [-0.2] * 3]))
+    for change in (lambda: None, lambda: r.reset((0.1, 0.0, 0.0))):
+        change()
+        ahead = r.future((-0.5, 0.2, 0.0), 400, 2.0, 4.0)
+        fresh = VelocityRamp(T)
+        fresh.v, fresh.a = list(r.v), list(r.a)
+        assert np.array_equal(np.array([fresh.step((-0.5, 0.2, 0.0), 2.0, 4.0) for _ in range(400)]).T, ahead)
+    with pytest.raises(ValueError, match="j_max"):
+        r.step((0.0, 0.0, 0.0), 1.0, float("nan"))
 
 
 def test_limits_take_speed_and_accel_together():

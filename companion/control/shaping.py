@@ -14,6 +14,12 @@ realistic airframe has about 0.3 rad/s^2 of yaw authority, and a 1 rad yaw step
 fed straight to a loop with a 15 rad/s crossover overshoots by 0.7 rad in
 saturation and rings for 15 s.
 
+:class:`VelocityRamp` shapes a velocity set-point's reference: its velocity reaches the set-point's with
+the acceleration at most ``a_max`` and its rate (the jerk) at most ``j_max`` per axis (PX4's ``MPC_ACC_HOR``
+and ``MPC_JERK_MAX``, the constraints of its jerk-limited trajectory generator), so the position loop is
+never asked for an acceleration step; :meth:`VelocityRamp.future` gives its velocity over a horizon while the
+set-point holds (a previewing law's window), the same recursion run ahead once per set-point.
+
 :class:`TiltFilter` shapes the attitude loop's reference in frequency instead:
 a critically damped second-order low-pass (two first-order sections, pole
 exp(-w_f T)) on the roll and pitch set-points the position loop sends.  The
@@ -26,7 +32,9 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["ReferenceShaper", "TiltFilter", "tilt_filter_response"]
+import numpy as np
+
+__all__ = ["ReferenceShaper", "TiltFilter", "VelocityRamp", "tilt_filter_response"]
 
 
 class ReferenceShaper:
@@ -79,6 +87,112 @@ class ReferenceShaper:
         return tuple(self.r)
 
 
+def _ramp_step(v: float, a: float, target: float, a_max: float, j_max: float, T: float) -> tuple[float, float]:
+    """One period of one axis of :class:`VelocityRamp`: (velocity, acceleration) one period on."""
+    e = target - v
+    if e == 0.0 and abs(a) <= j_max * T:
+        return target, 0.0
+    # The acceleration from which lowering it by j_max T a period brings it to zero as the velocity arrives:
+    # a^2 / (2 j_max) + a T / 2 = |e|.
+    a_stop = j_max * (math.sqrt(0.25 * T * T + 2.0 * abs(e) / j_max) - 0.5 * T)
+    a_want = math.copysign(min(a_max, a_stop), e)
+    a += max(-j_max * T, min(j_max * T, a_want - a))
+    v_next = v + a * T
+    if (target - v_next) * e <= 0.0:          # arrives (or would pass) this period: on the target, at rest
+        return target, 0.0
+    return v_next, a
+
+
+class VelocityRamp:
+    """A velocity reference of ``axes`` components reaching a target velocity within |acceleration| <= a_max
+    and |jerk| <= j_max per axis (pure; ``T`` the control period).
+
+    Per axis the acceleration turns towards sign(e) min(a_max, sqrt(2 j_max |e|)) for the velocity still to
+    gain e, at most j_max T a period, so it reaches zero as the velocity arrives; the period it would arrive
+    or pass, the velocity is the target's and the acceleration zero."""
+
+    __slots__ = ("T", "axes", "v", "a", "_plan", "_plan_at")
+
+    def __init__(self, T: float, axes: int = 3):
+        if not (T > 0 and math.isfinite(T)):
+            raise ValueError(f"T must be > 0 and finite, got {T!r}")
+        self.T = float(T)
+        self.axes = int(axes)
+        self.reset()
+
+    def reset(self, velocity=None) -> None:
+        """At ``velocity`` (default at rest), not accelerating."""
+        self.v = [0.0] * self.axes if velocity is None else [float(u) for u in velocity]
+        self.a = [0.0] * self.axes
+        self._plan = None            # (key, velocities (axes, M)): the ramp run ahead from one state
+        self._plan_at = 0            # periods flown since that state
+
+    @staticmethod
+    def _check(a_max: float, j_max: float) -> None:
+        for name, val in (("a_max", a_max), ("j_max", j_max)):
+            if not (val > 0 and math.isfinite(val)):
+                raise ValueError(f"{name} must be > 0 and finite, got {val!r}")
+
+    def step(self, target, a_max: float, j_max: float) -> tuple[float, ...]:
+        """The velocity one period on, towards ``target``."""
+        self._check(a_max, j_max)
+        T = self.T
+        for i in range(self.axes):
+            self.v[i], self.a[i] = _ramp_step(self.v[i], self.a[i], float(target[i]), a_max, j_max, T)
+        self._plan_at += 1
+        return tuple(self.v)
+
+    def future(self, target, n: int, a_max: float, j_max: float) -> np.ndarray:
+        """(axes, n): the velocity at the next n periods while ``target`` holds.  The ramp is run ahead once,
+        from the state it is in, to its arrival; while it flies that run (the same target and limits, the state
+        the run gives for this period) a call is a slice of it, O(n)."""
+        self._check(a_max, j_max)
+        target = tuple(float(t) for t in target)
+        key = (target, float(a_max), float(j_max))
+        k = self._plan_at
+        if self._plan is None or self._plan[0] != key or self._expected(k) != (tuple(self.v), tuple(self.a)):
+            self._plan = (key, (tuple(self.v), tuple(self.a)), *self._run_ahead(target, a_max, j_max))
+            k = self._plan_at = 0
+        velocities = self._plan[2]
+        out = np.empty((self.axes, n))
+        m = max(0, min(n, velocities.shape[1] - k))
+        out[:, :m] = velocities[:, k:k + m]
+        out[:, m:] = np.array(target)[:, None]
+        return out
+
+    def _expected(self, k: int):
+        """The (velocity, acceleration) the plan gives k periods after its start (past its end: arrived)."""
+        key, start, velocities, accelerations = self._plan
+        if k == 0:
+            return start
+        if k > velocities.shape[1]:
+            return key[0], (0.0,) * self.axes
+        return tuple(velocities[:, k - 1].tolist()), tuple(accelerations[:, k - 1].tolist())
+
+    def _run_ahead(self, target, a_max: float, j_max: float) -> tuple[np.ndarray, np.ndarray]:
+        T = self.T
+        # Arrival within (2 a_max / j_max + |dv| / a_max) / T periods; a margin for the last approach.
+        dv = max(abs(t - v) for t, v in zip(target, self.v))
+        a0 = max(abs(a) for a in self.a)
+        limit = int(math.ceil((2.0 * (a_max + a0) / j_max + dv / a_max) / T)) + 16
+        rows = []
+        for i in range(self.axes):
+            v, a, t = self.v[i], self.a[i], target[i]
+            seq = []
+            while (v != t or a != 0.0) and len(seq) < limit:
+                v, a = _ramp_step(v, a, t, a_max, j_max, T)
+                seq.append((v, a))
+            rows.append(seq)
+        m = max(len(r) for r in rows)
+        velocities = np.empty((self.axes, m))
+        accelerations = np.zeros((self.axes, m))
+        for i, seq in enumerate(rows):
+            velocities[i, len(seq):] = target[i]
+            if seq:
+                velocities[i, :len(seq)], accelerations[i, :len(seq)] = zip(*seq)
+        return velocities, accelerations
+
+
 class TiltFilter:
     """Second-order critically damped low-pass on (phi_d, theta_d), cutoff ``cutoff`` rad/s, period ``T``."""
 
@@ -105,7 +219,6 @@ class TiltFilter:
 
 def tilt_filter_response(cutoff: float, w, T: float):
     """|F(e^{jwT})| of :class:`TiltFilter` (1 when ``cutoff`` is 0: no filter), for an array of w."""
-    import numpy as np
     w = np.asarray(w, float)
     if cutoff <= 0:
         return np.ones_like(w)

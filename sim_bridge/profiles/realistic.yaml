@@ -6,6 +6,7 @@ profile:
   tilt_max: 0.6             # rad, roll/pitch set-point limit
   ground: true              # ground plane at z = 0, landed state, auto-disarm
   freeze_disarmed: false
+  position_preview: true    # velocity / trajectory set-points previewed by the built-in GPC (0.24 m behind without)
 conditions:
   initial_position: [0.0, 0.0, 0.0]   # on the ground at the local origin
   initial_attitude: [0.0, 0.0, 0.0]

@@ -22,5 +22,6 @@ params:
   MPC_THR_MAX: 1.0
   MPC_TILTMAX_AIR: 35.0
   MPC_ACC_HOR: 3.0
+  MPC_JERK_MAX: 8.0         # PX4's default
   MPC_YAWRAUTO_MAX: 45.0
   MPC_YAWRAUTO_ACC: 20.0

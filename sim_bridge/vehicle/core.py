@@ -42,7 +42,7 @@ from companion.airframe import load_airframe
 from companion.control.cascade import AttitudeController, PositionController, ThrustLimits
 from companion.control.px4 import InnerLoops
 from companion.control.params import ControllerParams
-from companion.control.shaping import ReferenceShaper
+from companion.control.shaping import ReferenceShaper, VelocityRamp
 from mavlink_defs import dialect, frames
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET, AutoSubMode, MainMode
 from sim_bridge.conditions import check_control_period
@@ -141,7 +141,7 @@ class Vehicle:
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
         self._shape_v0 = (0.0, 0.0, 0.0)             # the velocity the shaped reference starts with
-        self._off_vel = (0.0, 0.0, 0.0)              # a velocity set-point's reference velocity, ramped
+        self._off_vel = VelocityRamp(self.T)         # a velocity set-point's reference velocity, ramped
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.position_reference_velocity = (0.0, 0.0, 0.0)   # that reference's velocity (paper frame, m/s)
         self.setpoints = 0
@@ -531,7 +531,7 @@ class Vehicle:
                 self._off_ref = (m[3], m[4], m[5])
             elif kind in ("position", "velocity", "acceleration"):
                 self._off_ref = navigator.Reference(OFFBOARD, m[0], m[1], m[2], m[5])
-                self._off_vel = (0.0, 0.0, 0.0)
+                self._off_vel.reset()
                 self._restart_position_loop()
         if kind is None:
             return (0.0, 0.0, m[5], 0.0)
@@ -562,14 +562,15 @@ class Vehicle:
             # tilt and thrust than the vehicle has.
             ref, _ = navigator.move_toward(ref, *tgt.pos, None, params["MPC_XY_CRUISE"], params, self.T)
         else:
-            # The reference moves at the set-point's velocity reached at MPC_ACC_HOR (from rest when the velocity
-            # control began), so the shaper follows it without a lag to make up.
-            dv = params["MPC_ACC_HOR"] * self.T
-            self._off_vel = tuple(c + max(-dv, min(dv, t - c)) for c, t in zip(self._off_vel, tgt.vel))
-            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), self._off_vel, m[:3], self.T)
+            # The reference moves at the set-point's velocity reached within MPC_ACC_HOR and MPC_JERK_MAX (from
+            # rest when the velocity control began), so the shaper follows it without a lag to make up.
+            vel = self._off_vel.step(tgt.vel, params["MPC_ACC_HOR"], params["MPC_JERK_MAX"])
+            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), vel, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
+            self._off_ref = ref
+            return self._track(ref, vel, goal=tgt.vel, ramp=self._off_vel)
         self._off_ref = ref
-        return self._track(ref, tgt.vel if kind == "position" else self._off_vel, goal=tgt.vel)
+        return self._track(ref, tgt.vel, goal=tgt.vel)
 
     def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
@@ -590,31 +591,36 @@ class Vehicle:
         self.position_reference_velocity = tuple(self._shape_xyz.v)
         return x, y, z, psi
 
-    def _track(self, ref, velocity=None, goal=None):
+    def _track(self, ref, velocity=None, goal=None, ramp=None):
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
         forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
         trajectory set-point), which the shaper matches; ``goal``: the set-point's velocity, with which the GPC
         previews the shaped reference over its horizon (:meth:`_window`; AUTO modes and position set-points: r(k)
-        held)."""
+        held); ``ramp``: a velocity set-point's ramp, whose run ahead is the window's velocity."""
         m = self.meas
         x, y, z, psi = self._shaped(ref, velocity)
         sh = self._shape_xyz
         pos = self._position_loop()
         ahead = None
         if goal is not None and pos.preview_gains is not None and self.prof.position_preview:
-            ahead = self._window(sh, goal, pos.horizon)
+            ahead = self._window(sh, goal, pos.horizon, ramp)
         U1, phi_d, theta_d = pos.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead=ahead,
                                       rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
-    def _window(self, sh, goal, N: int):
-        """The shaped reference at the next N periods, shape (3, N), as it will be while the set-point holds: its
-        velocity reaching ``goal`` at MPC_ACC_HOR (a velocity set-point's ramp, which the shaper follows exactly;
-        a trajectory set-point's path once the shaper has caught up).  Elementwise and a cumulative sum: O(N)."""
+    def _window(self, sh, goal, N: int, ramp=None):
+        """The shaped reference at the next N periods, shape (3, N), as it will be while the set-point holds: a
+        velocity set-point's ``ramp`` run ahead (which the shaper follows exactly), or a trajectory set-point's
+        path once the shaper has caught up, its velocity reaching ``goal`` at MPC_ACC_HOR.  O(N): a slice of the
+        ramp's run (made once per set-point) or elementwise, and a cumulative sum."""
         T = self.T
-        dv = self.params.values["MPC_ACC_HOR"] * (np.arange(1, N + 1, dtype=float) * T)[None, :]   # reachable by k+j
-        v0 = np.array(sh.v, float)[:, None]
-        v = v0 + np.minimum(np.maximum(np.array(goal, float)[:, None] - v0, -dv), dv)
+        p = self.params.values
+        if ramp is not None:
+            v = ramp.future(goal, N, p["MPC_ACC_HOR"], p["MPC_JERK_MAX"])
+        else:
+            dv = p["MPC_ACC_HOR"] * (np.arange(1, N + 1, dtype=float) * T)[None, :]   # reachable by k+j
+            v0 = np.array(sh.v, float)[:, None]
+            v = v0 + np.minimum(np.maximum(np.array(goal, float)[:, None] - v0, -dv), dv)
         return np.array(sh.r, float)[:, None] + np.cumsum(v * T, axis=1)
 
     @functools.cached_property
