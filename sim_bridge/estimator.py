@@ -17,9 +17,22 @@ vehicle's state (pure but for its own seeded noise):
 * ``position_drift`` with ``drift_time``: a position bias that wanders as a first-order Gauss-Markov process
   (std ``position_drift``, correlation time ``drift_time``), the slow error of a GNSS-aided estimate.
 
-Off by default (every value 0): the paper's profiles, and the figures measured on the others, see the state
-as it is (plus the paper's measurement noise, :class:`sim_bridge.dynamics.NoiseParams`).  The vehicle's own
-loops fly on the undelayed measurement, as PX4's controllers read the estimator's output predictor.
+Off by default (every value 0): the paper's profile sees the state as it is (plus the paper's measurement
+noise, :class:`sim_bridge.dynamics.NoiseParams`), and so do the paper's experiments flown on another profile
+(they define their own measurement: :func:`sim_bridge.launch.plan.plan_from_args`).  The realistic and x500
+profiles publish EKF2's output as it reaches a controller (their ``conditions.estimator``):
+
+* colored by ``noise_time`` 0.25 s, EKF2_TAU_VEL = EKF2_TAU_POS, the output predictor's complementary filters;
+* sized by the IMU's noise integrated over that time constant at EKF2's defaults and update period
+  (EKF2_ACC_NOISE 0.35 m/s^2, EKF2_GYR_NOISE 0.015 rad/s, EKF2_PREDICT_US 10 ms): velocity 0.35 sqrt(0.01 *
+  0.25 / 2) = 0.012 m/s, position 0.012 * 0.25 / sqrt(2) = 0.002 m, attitude 0.015 sqrt(0.01 * 0.25 / 2) = 0.5 mrad;
+* not late: the output predictor brings the estimate to the present (EKF2_*_DELAY is compensated), and what
+  a link to a companion adds is the link's (a mission's ``latency``, or ``adrc-sitl netem``);
+* without the slow error of GNSS aiding (``position_drift``): the vehicle follows its estimate, and a mission
+  is judged on it.
+
+The vehicle's own loops fly on the undelayed measurement, as PX4's controllers read the estimator's output
+predictor.
 """
 from __future__ import annotations
 

@@ -9,6 +9,7 @@ import math
 import socket
 import threading
 import time
+from dataclasses import replace
 
 import pytest
 from hypothesis import given, settings
@@ -25,6 +26,7 @@ from mavlink_defs.frames import euler_to_quaternion, paper_euler_to_ned_quaterni
 from mavlink_defs.gate import InboundGate
 from sim_bridge import telemetry
 from sim_bridge.config import load_vehicle_config
+from sim_bridge.estimator import EstimatorParams
 from sim_bridge.vehicle import Vehicle
 
 MOD = dialect.load()
@@ -76,8 +78,9 @@ def test_frame_round_trip_setpoint(paper_vehicle, phi, theta, psi, u1_frac):
        att=st.tuples(angles, angles, st.floats(-3.0, 3.0, allow_nan=False)),
        vel=st.tuples(*[st.floats(-5, 5, allow_nan=False)] * 3))
 def test_odometry_decodes_to_the_paper_state(pos, att, vel):
-    """The vehicle's ODOMETRY (NED pose, FRD twist) decodes to its paper-frame state."""
-    v = Vehicle(load_vehicle_config("realistic"))
+    """The vehicle's ODOMETRY (NED pose, FRD twist) decodes to its paper-frame state (its estimator model off)."""
+    cfg = load_vehicle_config("realistic")
+    v = Vehicle(replace(cfg, conditions=replace(cfg.conditions, estimator=EstimatorParams())))
     v.dyn.s = [*pos, *att, *vel, 0.0, 0.0, 0.0]
     v.begin_period()
     vehicle_enc = MOD.MAVLink(None, v.sysid, v.compid)

@@ -79,7 +79,8 @@ def test_the_vehicle_publishes_its_estimate_and_flies_on_its_measurement(tmp_pat
     from sim_bridge.inprocess import fly_mission
     from sim_bridge.robustness import mission_plan
     m = yaml.safe_load(open(ROOT / "companion/missions/x500-step.yaml"))
-    m["conditions"] = {"estimator": {"latency": 0.03}}
+    m["conditions"] = {"estimator": {"latency": 0.03, "noise_time": 0.0, "position_noise": 0.0, "velocity_noise": 0.0,
+                                     "attitude_noise": 0.0}}                  # late only: the profile's errors off
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(m))
     plan = mission_plan(str(tmp_path / "m.yaml"), None, None)
     rec = []

@@ -18,6 +18,7 @@ from companion.control.schema import ConfigError
 from companion.flightplan import load_flight_plan
 from companion.offboard.record import ROW_NAMES
 from sim_bridge.config import load_vehicle_config
+from sim_bridge.estimator import EstimatorParams
 from sim_bridge.inprocess import fly_mission
 from x500_sweep import sweep
 
@@ -66,6 +67,8 @@ def _identify(cfg, mission="x500-identify"):
     from companion.identify import identify_rows
     from companion.mission import Excite
     fp = load_flight_plan(mission)
+    # On the state as it is, as x500-identify flies (its conditions): the profile's EKF2-like estimate off.
+    cfg = dataclasses.replace(cfg, conditions=dataclasses.replace(cfg.conditions, estimator=EstimatorParams()))
     f = fly_mission(fp, cfg, max_time=120)
     assert f.event == "landed" and not f.control.failure(), f.control.failure()
     rows = np.asarray(f.control.rows, float)

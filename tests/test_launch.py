@@ -195,7 +195,8 @@ def test_setpoint_lockstep_equals_in_process_and_run_folder(launch):
 
 def test_the_papers_laws_limit_cycle_on_the_realistic_square(launch, tmp_path):
     """The paper's laws (attitude lambda 1e-4) limit-cycle against the realistic airframe's limits and the run
-    says so (exit 1, the criterion named), though it lands and disarms.  (The airframe's own design flies the
+    says so (exit 1, the criterion named), though it lands and disarms.  On the profile's EKF2-like estimate the
+    cycle may already miss the take-off's reach (seen in one of two runs): the run names the first criterion missed.  (The airframe's own design flies the
     square to every criterion: tests/test_missiontest.py, which flies each shipped mission once.)"""
     paper = tmp_path / "paper.yaml"
     paper.write_text(yaml.safe_dump(to_mapping(replace(ControllerParams(), attitude=replace(
@@ -204,7 +205,7 @@ def test_the_papers_laws_limit_cycle_on_the_realistic_square(launch, tmp_path):
     assert r.wait() == 1, r.stderr()
     s = r.summary()
     assert not s["completed"] and s["exit_code"] == 1 and s["controller"] == "adrc-gpc"
-    assert s["outcome"].startswith("mission failed: segment 2/4 waypoints: settle_error")
+    assert re.match(r"mission failed: segment (1/4 takeoff: reach|2/4 waypoints: settle_error) ", s["outcome"])
     failed = {name for seg in s["segments"] for name, c in seg["criteria"].items() if not c["passed"]}
     assert {"settle_error", "tilt_pp"} <= failed and "clearance" not in failed
     assert "landed at" in r.stderr() and s["companion"]["saturated_steps"] > 0

@@ -9,17 +9,9 @@ profile: x500
 controller: adrc-gpc
 conditions:
   wind: {speed: 5.0, direction: 270.0, turbulence: moderate, seed: 1}
-  # What the companion reads is an estimator's output as PX4's EKF2 gives it (sim_bridge/estimator.py): its
-  # output predictor propagates the IMU from the fusion horizon and pulls the result toward the fused state
-  # through complementary filters of EKF2_TAU_VEL = EKF2_TAU_POS = 0.25 s, so the error reaching a controller is
-  # colored by 0.25 s (noise_time).  Its size is the IMU's integrated over that time constant at EKF2's noise
-  # defaults and update period (EKF2_ACC_NOISE 0.35 m/s^2, EKF2_GYR_NOISE 0.015 rad/s, EKF2_PREDICT_US 10 ms):
-  # velocity 0.35 sqrt(0.01 * 0.25 / 2) = 0.012 m/s, position 0.012 * 0.25 / sqrt(2) = 0.002 m, attitude
-  # 0.015 sqrt(0.01 * 0.25 / 2) = 0.5 mrad.  The delay compensation (EKF2_*_DELAY) leaves the link to the
-  # companion: 20 ms.  The slow error of GNSS aiding (position_drift) is left out: the vehicle follows its
-  # estimate, and the mission is judged on it.
-  estimator: {latency: 0.02, noise_time: 0.25, position_noise: 0.002, velocity_noise: 0.012, attitude_noise: 0.0005,
-              seed: 1}
+  # What the companion reads is the profile's EKF2-like estimate (sim_bridge/estimator.py), 20 ms late: the link
+  # to the companion (EKF2 compensates its own fusion delays, EKF2_*_DELAY).
+  estimator: {latency: 0.02}
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
   - {type: hold, duration: 30.0,

@@ -6,6 +6,11 @@ name: x500-identify
 description: "x500 with PX4's inner loops: take off, excite roll, pitch and thrust in hover, land"
 profile: x500
 controller: adrc-gpc
+conditions:
+  # Identified on the state as it is, not on the profile's EKF2-like estimate: at this excitation the estimate's
+  # errors (colored by 0.25 s, so inside the identified band) take the fits' worst gain error from 0.2-0.4 dB to
+  # 1.1-4.2 dB and read the thrust channel's rotor lag as a delay (README, "Identifying the inner loop").
+  estimator: {noise_time: 0.0, position_noise: 0.0, velocity_noise: 0.0, attitude_noise: 0.0}
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
   - {type: excite, duration: 43.0, settle: 3.0, axes: [roll, pitch, thrust], amplitude: 0.05, thrust_amplitude: 0.5,

@@ -43,6 +43,7 @@ from companion.mission import Pose, Timeline, build_mission, mission_experiment,
 from companion.runfolder import atomic_write_text
 from mavlink_defs.connection import INSTANCES, EndpointError, parse_url
 from sim_bridge.conditions import check_control_period
+from sim_bridge.estimator import EstimatorParams
 from sim_bridge.config import VehicleConfig, check_profile, load_profile_data, merge, vehicle_config_from_mapping
 
 __all__ = ["RunPlan", "plan_from_args", "PLAN_FILE", "GCS_NONE", "AFTER_TAKEOVER", "after_takeover_policy",
@@ -51,6 +52,7 @@ __all__ = ["RunPlan", "plan_from_args", "PLAN_FILE", "GCS_NONE", "AFTER_TAKEOVER
 PLAN_FILE = "plan.yaml"
 GCS_NONE = "none"                 # --gcs-url none: no ground-station link traffic
 AFTER_TAKEOVER = ("wait", "stop")
+EXACT_STATE = to_mapping(EstimatorParams())   # the estimator model off: the state as it is
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,10 @@ def plan_from_args(args, interactive: bool = False) -> RunPlan:
     mission = build_mission(load_mapping(mission_file), where, default_name=mission_file.stem)
     experiment = mission_experiment(mission, where)
     conditions = dict(experiment.conditions) if experiment is not None else {}
+    if experiment is not None:
+        # A paper experiment defines its measurement (its noise, Table 3's or none): the state as it is, on any
+        # profile, unless the mission gives an estimate.
+        conditions["estimator"] = EXACT_STATE
     if any(getattr(seg, "relative", False) for seg in mission.segments):
         # Flown from where the segment starts (after a take-off): the vehicle keeps its profile's initial state
         # and flies in the experiment's noise, perturbation and disturbance.

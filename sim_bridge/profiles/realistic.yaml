@@ -11,6 +11,9 @@ conditions:
   initial_position: [0.0, 0.0, 0.0]   # on the ground at the local origin
   initial_attitude: [0.0, 0.0, 0.0]
   noise: {position_power: 0.0, attitude_power: 0.0}
+  # What ODOMETRY and the GCS streams carry: EKF2's output as it reaches a controller, its errors colored by
+  # EKF2_TAU_POS / _VEL and sized from EKF2's IMU noise defaults (sim_bridge/estimator.py gives the derivation).
+  estimator: {noise_time: 0.25, position_noise: 0.002, velocity_noise: 0.012, attitude_noise: 0.0005, seed: 1}
   disturbance: {kind: none}
 params:
   MPC_THR_HOVER: 0.5        # hover thrust: U1_max = g / 0.5 = 2 g, consistent with voltage_limits
