@@ -9,7 +9,7 @@ controller: adrc-gpc
 conditions:
   # Identified on the state as it is, not on the profile's EKF2-like estimate: at this excitation the estimate's
   # errors (colored by 0.25 s, so inside the identified band) take the fits' worst gain error from 0.2-0.4 dB to
-  # 1.1-4.2 dB and read the thrust channel's rotor lag as a delay (README, "Identifying the inner loop").
+  # 1.1-4.2 dB and read the thrust channel's rotor lag as a delay (README, "What the vehicle publishes").
   estimator: {noise_time: 0.0, position_noise: 0.0, velocity_noise: 0.0, attitude_noise: 0.0}
 segments:
   - {type: takeoff, altitude: 2.0, speed: 1.0, settle: 2.0}
