@@ -107,9 +107,11 @@ class VelocityRamp:
     """A velocity reference of ``axes`` components reaching a target velocity within |acceleration| <= a_max
     and |jerk| <= j_max per axis (pure; ``T`` the control period).
 
-    Per axis the acceleration turns towards sign(e) min(a_max, sqrt(2 j_max |e|)) for the velocity still to
-    gain e, at most j_max T a period, so it reaches zero as the velocity arrives; the period it would arrive
-    or pass, the velocity is the target's and the acceleration zero."""
+    Per axis the acceleration turns, at most j_max T a period, towards sign(e) min(a_max, a_stop) for the
+    velocity still to gain e, with a_stop^2 / (2 j_max) + a_stop T / 2 = |e| (what lowering it by j_max T a
+    period adds before it reaches zero), so it reaches zero as the velocity arrives.  The period it would
+    arrive or pass, the velocity is the target's and the acceleration zero: that period's jerk is the last of
+    the acceleration stepped away (within 1.2 j_max, tests/test_shaping.py)."""
 
     __slots__ = ("T", "axes", "v", "a", "_plan", "_plan_at")
 

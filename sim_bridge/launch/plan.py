@@ -43,8 +43,8 @@ from companion.mission import Pose, Timeline, build_mission, mission_experiment,
 from companion.runfolder import atomic_write_text
 from mavlink_defs.connection import INSTANCES, EndpointError, parse_url
 from sim_bridge.conditions import check_control_period
-from sim_bridge.estimator import EstimatorParams
 from sim_bridge.config import VehicleConfig, check_profile, load_profile_data, merge, vehicle_config_from_mapping
+from sim_bridge.estimator import EstimatorParams
 
 __all__ = ["RunPlan", "plan_from_args", "PLAN_FILE", "GCS_NONE", "AFTER_TAKEOVER", "after_takeover_policy",
            "gcs_url_from_arg"]
