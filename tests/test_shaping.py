@@ -99,6 +99,34 @@ def test_a_velocity_ramps_future_is_what_it_then_flies_and_follows_a_new_target(
         r.step((0.0, 0.0, 0.0), 1.0, float("nan"))
 
 
+def test_a_velocity_ramp_chasing_a_moving_or_huge_target_keeps_its_limits_and_a_bounded_run_ahead():
+    """A target that moves every period (a noisy one, one moved closer than the ramp can brake for) is passed
+    and met back within 2 j_max and a_max; a huge one is run ahead only as far as the window reaches."""
+    T, a_max, j_max = 0.005, 3.0, 8.0
+    rng = np.random.default_rng(3)
+    r = VelocityRamp(T, axes=1)
+    targets = [5.0] * 100 + [None] + list(0.5 + 0.01 * rng.standard_normal(600)) + [2.0] * 400
+    v, a_seen = [0.0], []
+    for t in targets:
+        t = v[-1] + 0.01 if t is None else t                 # moved just ahead of a ramp accelerating at a_max
+        r.future((t,), 100, a_max, j_max)
+        v.append(r.step((t,), a_max, j_max)[0])
+        a_seen.append(r.a[0])
+    acc = np.diff(v) / T
+    assert np.all(np.abs(acc) <= a_max * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(acc)) / T <= 2.0 * j_max * (1 + 1e-9))
+    assert v[-1] == 2.0 and a_seen[-1] == 0.0                  # and it arrives, at rest
+    huge = VelocityRamp(T)
+    w = huge.future((1e30, -1e30, 0.0), 400, 1.0, 1.0)
+    assert w.shape == (3, 400) and huge._plan["v"].shape[1] <= 800
+    for _ in range(1000):
+        huge.step((1e30, -1e30, 0.0), 1.0, 1.0)
+        w = huge.future((1e30, -1e30, 0.0), 400, 1.0, 1.0)
+    assert huge._plan["v"].shape[1] <= 800
+    flown = np.array([huge.step((1e30, -1e30, 0.0), 1.0, 1.0) for _ in range(5)]).T
+    assert np.array_equal(flown, w[:, :5]) and flown[0, -1] > 4.0 and flown[1, -1] < -4.0   # 5 s in, at a_max
+
+
 def test_limits_take_speed_and_accel_together():
     seg = [{"type": "hold", "duration": 1.0}]
     m = build_mission({"limits": {"speed": 1.0, "accel": 2.0}, "segments": seg})

@@ -90,17 +90,18 @@ class ReferenceShaper:
 def _ramp_step(v: float, a: float, target: float, a_max: float, j_max: float, T: float) -> tuple[float, float]:
     """One period of one axis of :class:`VelocityRamp`: (velocity, acceleration) one period on."""
     e = target - v
-    if e == 0.0 and abs(a) <= j_max * T:
+    da = j_max * T
+    if e == 0.0 and abs(a) <= da:
         return target, 0.0
     # The acceleration from which lowering it by j_max T a period brings it to zero as the velocity arrives:
     # a^2 / (2 j_max) + a T / 2 = |e|.
     a_stop = j_max * (math.sqrt(0.25 * T * T + 2.0 * abs(e) / j_max) - 0.5 * T)
     a_want = math.copysign(min(a_max, a_stop), e)
-    a += max(-j_max * T, min(j_max * T, a_want - a))
+    a = max(-a_max, min(a_max, a + max(-da, min(da, a_want - a))))
     v_next = v + a * T
-    if (target - v_next) * e <= 0.0:          # arrives (or would pass) this period: on the target, at rest
-        return target, 0.0
-    return v_next, a
+    if (target - v_next) * e <= 0.0 and abs(a) <= 2.0 * da:
+        return target, 0.0          # arrives (or would pass) this period with little acceleration left: at rest
+    return v_next, a                # (a target moved closer than the ramp can brake for is passed, and met back)
 
 
 class VelocityRamp:
@@ -110,8 +111,10 @@ class VelocityRamp:
     Per axis the acceleration turns, at most j_max T a period, towards sign(e) min(a_max, a_stop) for the
     velocity still to gain e, with a_stop^2 / (2 j_max) + a_stop T / 2 = |e| (what lowering it by j_max T a
     period adds before it reaches zero), so it reaches zero as the velocity arrives.  The period it would
-    arrive or pass, the velocity is the target's and the acceleration zero: that period's jerk is the last of
-    the acceleration stepped away (within 1.2 j_max, tests/test_shaping.py)."""
+    arrive or pass with at most 2 j_max T of acceleration left, the velocity is the target's and the
+    acceleration zero: that period's jerk is the last of it stepped away (within 2 j_max; 1.2 j_max for a
+    target that holds, tests/test_shaping.py).  A target moved closer than the ramp can brake for is passed
+    and met back, as PX4's velocity smoothing does."""
 
     __slots__ = ("T", "axes", "v", "a", "_plan", "_plan_at")
 
@@ -124,9 +127,11 @@ class VelocityRamp:
 
     def reset(self, velocity=None) -> None:
         """At ``velocity`` (default at rest), not accelerating."""
+        if velocity is not None and len(velocity) != self.axes:
+            raise ValueError(f"velocity has {len(velocity)} components, the ramp {self.axes}")
         self.v = [0.0] * self.axes if velocity is None else [float(u) for u in velocity]
         self.a = [0.0] * self.axes
-        self._plan = None            # (key, velocities (axes, M)): the ramp run ahead from one state
+        self._plan = None            # the ramp run ahead from one state (see future)
         self._plan_at = 0            # periods flown since that state
 
     @staticmethod
@@ -145,54 +150,65 @@ class VelocityRamp:
         return tuple(self.v)
 
     def future(self, target, n: int, a_max: float, j_max: float) -> np.ndarray:
-        """(axes, n): the velocity at the next n periods while ``target`` holds.  The ramp is run ahead once,
-        from the state it is in, to its arrival; while it flies that run (the same target and limits, the state
-        the run gives for this period) a call is a slice of it, O(n)."""
+        """(axes, n): the velocity at the next n periods while ``target`` holds.  The ramp is run ahead from the
+        state it is in, as far as the window reaches (then further as it flies: n periods at a time, so a period
+        costs O(axes) on average and a new target O(n axes)); while it flies that run (the same target and
+        limits, the state the run gives for this period) a call is a slice of it."""
         self._check(a_max, j_max)
         target = tuple(float(t) for t in target)
         key = (target, float(a_max), float(j_max))
         k = self._plan_at
-        if self._plan is None or self._plan[0] != key or self._expected(k) != (tuple(self.v), tuple(self.a)):
-            self._plan = (key, (tuple(self.v), tuple(self.a)), *self._run_ahead(target, a_max, j_max))
+        plan = self._plan
+        if plan is None or plan["key"] != key or self._expected(k) != (tuple(self.v), tuple(self.a)):
+            plan = self._plan = {"key": key, "start": (tuple(self.v), tuple(self.a)),
+                                 "v": np.empty((self.axes, 0)), "a": np.empty((self.axes, 0)),
+                                 "end": (list(self.v), list(self.a))}
             k = self._plan_at = 0
-        velocities = self._plan[2]
+        missing = k + n - plan["v"].shape[1]
+        if missing > 0 and not self._arrived(plan):
+            if k > 0:                # the periods flown are dropped: the plan starts from now
+                plan["start"] = self._expected(k)
+                plan["v"], plan["a"] = plan["v"][:, k:], plan["a"][:, k:]
+                k = self._plan_at = 0
+            self._extend(plan, max(missing, n), a_max, j_max)
+        velocities = plan["v"]
         out = np.empty((self.axes, n))
         m = max(0, min(n, velocities.shape[1] - k))
         out[:, :m] = velocities[:, k:k + m]
         out[:, m:] = np.array(target)[:, None]
         return out
 
-    def _expected(self, k: int):
-        """The (velocity, acceleration) the plan gives k periods after its start (past its end: arrived)."""
-        key, start, velocities, accelerations = self._plan
-        if k == 0:
-            return start
-        if k > velocities.shape[1]:
-            return key[0], (0.0,) * self.axes
-        return tuple(velocities[:, k - 1].tolist()), tuple(accelerations[:, k - 1].tolist())
+    def _arrived(self, plan) -> bool:
+        v, a = plan["end"]
+        return all(vi == t and ai == 0.0 for vi, ai, t in zip(v, a, plan["key"][0]))
 
-    def _run_ahead(self, target, a_max: float, j_max: float) -> tuple[np.ndarray, np.ndarray]:
-        T = self.T
-        # Arrival within (2 a_max / j_max + |dv| / a_max) / T periods; a margin for the last approach.
-        dv = max(abs(t - v) for t, v in zip(target, self.v))
-        a0 = max(abs(a) for a in self.a)
-        limit = int(math.ceil((2.0 * (a_max + a0) / j_max + dv / a_max) / T)) + 16
-        rows = []
+    def _expected(self, k: int):
+        """The (velocity, acceleration) the plan gives k periods after its start (past its end: arrived, or
+        None where it was not run that far)."""
+        plan = self._plan
+        if k == 0:
+            return plan["start"]
+        if k > plan["v"].shape[1]:
+            return (plan["key"][0], (0.0,) * self.axes) if self._arrived(plan) else None
+        return tuple(plan["v"][:, k - 1].tolist()), tuple(plan["a"][:, k - 1].tolist())
+
+    def _extend(self, plan, steps: int, a_max: float, j_max: float) -> None:
+        """Run the plan ``steps`` periods further from its end."""
+        T, target = self.T, plan["key"][0]
+        v_end, a_end = plan["end"]
+        V = np.empty((self.axes, steps))
+        A = np.zeros((self.axes, steps))
         for i in range(self.axes):
-            v, a, t = self.v[i], self.a[i], target[i]
-            seq = []
-            while (v != t or a != 0.0) and len(seq) < limit:
+            v, a, t = v_end[i], a_end[i], target[i]
+            for j in range(steps):
+                if v == t and a == 0.0:
+                    V[i, j:] = t
+                    break
                 v, a = _ramp_step(v, a, t, a_max, j_max, T)
-                seq.append((v, a))
-            rows.append(seq)
-        m = max(len(r) for r in rows)
-        velocities = np.empty((self.axes, m))
-        accelerations = np.zeros((self.axes, m))
-        for i, seq in enumerate(rows):
-            velocities[i, len(seq):] = target[i]
-            if seq:
-                velocities[i, :len(seq)], accelerations[i, :len(seq)] = zip(*seq)
-        return velocities, accelerations
+                V[i, j], A[i, j] = v, a
+            v_end[i], a_end[i] = v, a
+        plan["v"] = np.concatenate([plan["v"], V], axis=1)
+        plan["a"] = np.concatenate([plan["a"], A], axis=1)
 
 
 class TiltFilter:

@@ -174,8 +174,8 @@ def plan_from_args(args, interactive: bool = False) -> RunPlan:
     conditions = dict(experiment.conditions) if experiment is not None else {}
     if experiment is not None:
         # A paper experiment defines its measurement (its noise, Table 3's or none): the state as it is, on any
-        # profile, unless the mission gives an estimate.
-        conditions["estimator"] = EXACT_STATE
+        # profile, unless the experiment or the mission gives an estimate (over the state as it is).
+        conditions["estimator"] = merge(EXACT_STATE, conditions.get("estimator", {}))
     if any(getattr(seg, "relative", False) for seg in mission.segments):
         # Flown from where the segment starts (after a take-off): the vehicle keeps its profile's initial state
         # and flies in the experiment's noise, perturbation and disturbance.
