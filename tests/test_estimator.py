@@ -117,20 +117,14 @@ def test_the_wind_the_estimator_and_the_measurement_noise_draw_from_streams_of_t
     assert again._z == w._z                                    # seeded
 
 
+_EKF2_LIKE = {"latency": 0.0, "noise_time": 0.25, "position_noise": 0.002, "velocity_noise": 0.012,
+              "attitude_noise": 0.0005}
+_AS_IT_IS = dict.fromkeys(_EKF2_LIKE, 0.0)
+
+
 @pytest.mark.parametrize("mission, expected", [
-    ("step", {"latency": 0.0, "noise_time": 0.25, "position_noise": 0.002, "velocity_noise": 0.012,
-              "attitude_noise": 0.0005}),
-    ("x500-step", {"latency": 0.0, "noise_time": 0.25, "position_noise": 0.002, "velocity_noise": 0.012,
-                   "attitude_noise": 0.0005}),
-    ("wind-hold", {"latency": 0.02, "noise_time": 0.25, "position_noise": 0.002, "velocity_noise": 0.012,
-                   "attitude_noise": 0.0005}),
-    ("realistic-setpoint", {"latency": 0.0, "noise_time": 0.0, "position_noise": 0.0, "velocity_noise": 0.0,
-                            "attitude_noise": 0.0}),
-    ("x500-identify", {"latency": 0.0, "noise_time": 0.0, "position_noise": 0.0, "velocity_noise": 0.0,
-                       "attitude_noise": 0.0}),
-    ("setpoint", {"latency": 0.0, "noise_time": 0.0, "position_noise": 0.0, "velocity_noise": 0.0,
-                  "attitude_noise": 0.0}),
-])
+    ("step", _EKF2_LIKE), ("x500-step", _EKF2_LIKE), ("wind-hold", {**_EKF2_LIKE, "latency": 0.02}),
+    ("realistic-setpoint", _AS_IT_IS), ("x500-identify", _AS_IT_IS), ("setpoint", _AS_IT_IS)])
 def test_the_realistic_and_x500_profiles_publish_an_ekf2_like_estimate_and_an_experiment_the_state(mission, expected):
     """The estimate a mission's vehicle publishes as launch resolves it: the realistic and x500 profiles' EKF2-like
     one (wind-hold 20 ms late over it), the state as it is for a paper experiment on any profile and for the
