@@ -13,8 +13,9 @@ from pymavlink.dialects.v20 import common as C
 
 from mavlink_defs import dialect
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET as THRUST_BODY
-from sim_bridge.vehicle.offboard import (LEASH, RATES_ONLY, PositionTarget, check_attitude_target,
-                                         check_position_target, position_target, velocity_reference)
+from sim_bridge.vehicle.offboard import (LEASH, RATES_ONLY, TRAJECTORY_AGE_MAX, PositionTarget, check_attitude_target,
+                                         check_position_target, position_target, trajectory_point,
+                                         velocity_reference)
 
 mod = dialect.load()
 NAN, INF = float("nan"), float("inf")
@@ -174,6 +175,16 @@ def test_non_finite_ignored_fields_are_fine():
 
 
 # -------------------------------------------------------------------------------- velocity reference
+def test_a_trajectory_set_points_point_moves_on_by_its_velocity_and_a_stale_one_holds():
+    pos, vel = (1.0, -2.0, -3.0), (0.5, -1.0, 0.25)
+    assert trajectory_point(pos, vel, 0.0) == pos
+    assert trajectory_point(pos, vel, 0.1) == pytest.approx((1.05, -2.1, -2.975))
+    held = trajectory_point(pos, vel, TRAJECTORY_AGE_MAX)
+    assert trajectory_point(pos, vel, 5.0) == held == pytest.approx(
+        tuple(p + v * TRAJECTORY_AGE_MAX for p, v in zip(pos, vel)))
+    assert trajectory_point(pos, vel, -0.01) == pos          # a stamp ahead of the clock: where it was sent
+
+
 def test_velocity_reference_moves_at_the_velocity():
     ref = velocity_reference((0.0, 0.0, 1.0), (1.0, -2.0, 0.5), (0.0, 0.0, 1.0), 0.01)
     assert ref == pytest.approx((0.01, -0.02, 1.005))

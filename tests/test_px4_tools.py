@@ -331,9 +331,9 @@ def _moving_position(tools):
 
 def test_the_realistic_vehicle_follows_a_moving_position_with_its_previewing_loop(tools):
     """On the realistic profile the previewing loop keeps the vehicle near the reference it flies, whose velocity
-    reaches the path's at MPC_ACC_HOR (0.22-0.29 m behind the path's point without the preview, README).  The
-    path's point is judged loosely, as on the x500 (below): a loaded host delays MAVSDK's set-points, each held
-    until the next, and the reference with them."""
+    reaches the path's at MPC_ACC_HOR (0.011-0.037 m from the path's point measured; 0.22-0.29 m behind it without
+    the preview, README).  The path's point is judged loosely, as on the x500 (below): a loaded host delays
+    MAVSDK's set-points, and the reference with them."""
     errors, _, seen, to_reference = _moving_position(tools)
     print(f"realistic moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
           f"to its reference median {statistics.median(to_reference):.4f} m")
@@ -402,9 +402,10 @@ def test_the_x500_follows_a_velocity_ramp_within_5_cm_with_its_previewing_loop(x
 
 def test_the_x500_follows_a_moving_position_within_5_cm_with_its_previewing_loop(x500_tools):
     """On the x500 the previewing loop keeps the vehicle on the reference it flies: the median distance to it, in
-    the same period, within 5 cm (0.02-0.03 m to the path's point on a quiet host).  The path's point is judged
-    loosely: a loaded host delays MAVSDK's set-points (each holds until the next), and the reference with them
-    (a median 0.09 m from the path seen in a full suite run)."""
+    the same period, within 5 cm (0.007-0.015 m from the path's point measured).  The path's point is judged
+    loosely: a loaded host delays MAVSDK's set-points (each moves on by its velocity for at most 0.2 s, then
+    holds until the next), and the reference with them (a median 0.09 m from the path seen in a full suite run,
+    before they moved on)."""
     errors, _, seen, to_reference = _moving_position(x500_tools)
     print(f"x500 moving position: error median {statistics.median(errors):.4f} m, max {max(errors):.4f} m; "
           f"to its reference median {statistics.median(to_reference):.4f} m")

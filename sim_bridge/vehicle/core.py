@@ -137,6 +137,7 @@ class Vehicle:
         self.sp_time_us = None  # sim time of the last offboard signal
         self.sp_rates = None    # FRD body rates of a body-rate set-point (None: attitude or position)
         self.sp_target: offboard.PositionTarget | None = None   # a SET_POSITION_TARGET_LOCAL_NED's target
+        self.sp_target_us = 0   # sim time that target arrived
         self._sp_kind = None    # what the onboard loops flew last period in offboard ("attitude", "rates", ...)
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
@@ -247,6 +248,7 @@ class Vehicle:
     def on_position_target(self, msg) -> None:
         """An accepted SET_POSITION_TARGET_LOCAL_NED (checked by :func:`.offboard.check_position_target`)."""
         self.sp_target = offboard.position_target(msg, -self.meas[5])
+        self.sp_target_us = self.t_us
         self.sp_rates = None
         self._signal(msg.time_boot_ms)
 
@@ -555,8 +557,10 @@ class Vehicle:
             U1, phi_d, theta_d = self._position_loop().accelerate(*tgt.acc, m[5])
             return phi_d, theta_d, self._shaped(self._off_ref)[3], U1
         if kind == "position" and tgt.vel is not None:
-            # A trajectory set-point: the position moves at the given velocity, fed forward (PX4 adds it).
-            ref = replace(ref, x=tgt.pos[0], y=tgt.pos[1], z=tgt.pos[2])
+            # A trajectory set-point: the position moves at the given velocity, fed forward (PX4 adds it), and
+            # moves on by it between set-points.
+            x, y, z = offboard.trajectory_point(tgt.pos, tgt.vel, (self.t_us - self.sp_target_us) * 1e-6)
+            ref = replace(ref, x=x, y=y, z=z)
         elif kind == "position":
             # Approached as the auto modes fly (a bounded velocity): a raw step would ask the loop for more
             # tilt and thrust than the vehicle has.

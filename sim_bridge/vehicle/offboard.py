@@ -9,9 +9,10 @@ Follows PX4 ``src/modules/mavlink/mavlink_receiver.cpp`` (``handle_message_set_a
   (FRD, rad/s) and the thrust are flown (the attitude reference integrates the rates, the
   vehicle's attitude loop tracks it).
 * SET_POSITION_TARGET_LOCAL_NED, in MAV_FRAME_LOCAL_NED (velocity and acceleration also in
-  MAV_FRAME_BODY_NED, rotated by the yaw): position (velocity given too is ignored: the paper's
-  position loop tracks positions and takes no feed-forward); velocity (the position reference
-  moves at that velocity, held within :data:`LEASH` of the vehicle so that it cannot run away);
+  MAV_FRAME_BODY_NED, rotated by the yaw): position; position with velocity, a trajectory set-point
+  (the velocity fed forward as PX4's position controller takes it, and the point advanced by it
+  between set-points: :func:`trajectory_point`); velocity (the position reference moves at that
+  velocity, held within :data:`LEASH` of the vehicle so that it cannot run away);
   acceleration alone (eq. (4)-(6) directly, no position feedback).  Yaw (rad, NED) or yaw rate
   (rad/s) as given, else the heading is kept.  Each of the position, velocity and acceleration
   triples is given whole or ignored whole; force (bit 9) is not supported.
@@ -34,6 +35,7 @@ __all__ = ["PositionTarget", "check_attitude_target", "check_position_target", "
            "velocity_reference", "LEASH", "RATES_ONLY"]
 
 LEASH = 1.0          # m: how far a velocity set-point's moving reference may lead the vehicle
+TRAJECTORY_AGE_MAX = 0.2   # s: how long a trajectory set-point's point moves on by its velocity after it arrived
 
 _ATT_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 _RATE_IGNORE = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -140,6 +142,16 @@ def position_target(msg, yaw_ned: float) -> PositionTarget:
     psi = -float(msg.yaw) if not mask & _YAW else None
     dpsi = -float(msg.yaw_rate) if psi is None and not mask & _YAW_RATE else None
     return PositionTarget(pos, vel, acc, psi, dpsi)
+
+
+def trajectory_point(pos, vel, age: float) -> tuple[float, float, float]:
+    """Where a trajectory set-point (a position with its velocity) is ``age`` seconds after it arrived: the
+    point it describes moves at its velocity, so between two set-points of a stream (MAVSDK's
+    ``set_position_velocity_ned`` sent at each state, whose gaps a loaded host stretches) the reference moves on
+    with it instead of holding the last one and jumping at the next.  For at most :data:`TRAJECTORY_AGE_MAX`
+    (a stream of 5 Hz or more): a set-point older than that holds there, as PX4 holds the last set-point."""
+    t = min(max(float(age), 0.0), TRAJECTORY_AGE_MAX)
+    return (pos[0] + vel[0] * t, pos[1] + vel[1] * t, pos[2] + vel[2] * t)
 
 
 def velocity_reference(ref: tuple[float, float, float], vel, meas, T: float) -> tuple[float, float, float]:
