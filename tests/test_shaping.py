@@ -118,11 +118,11 @@ def test_a_velocity_ramp_chasing_a_moving_or_huge_target_keeps_its_limits_and_a_
     assert v[-1] == 2.0 and a_seen[-1] == 0.0                  # and it arrives, at rest
     huge = VelocityRamp(T)
     w = huge.future((1e30, -1e30, 0.0), 400, 1.0, 1.0)
-    assert w.shape == (3, 400) and huge._plan["v"].shape[1] <= 800
+    assert w.shape == (3, 400) and huge._run.shape[1] <= 800
     for _ in range(1000):
         huge.step((1e30, -1e30, 0.0), 1.0, 1.0)
         w = huge.future((1e30, -1e30, 0.0), 400, 1.0, 1.0)
-    assert huge._plan["v"].shape[1] <= 800
+    assert huge._run.shape[1] <= 800
     flown = np.array([huge.step((1e30, -1e30, 0.0), 1.0, 1.0) for _ in range(5)]).T
     assert np.array_equal(flown, w[:, :5]) and flown[0, -1] > 4.0 and flown[1, -1] < -4.0   # 5 s in, at a_max
 

@@ -116,7 +116,7 @@ class VelocityRamp:
     target that holds, tests/test_shaping.py).  A target moved closer than the ramp can brake for is passed
     and met back, as PX4's velocity smoothing does."""
 
-    __slots__ = ("T", "axes", "v", "a", "_plan", "_plan_at")
+    __slots__ = ("T", "axes", "v", "a", "_key", "_run", "_at", "_end")
 
     def __init__(self, T: float, axes: int = 3):
         if not (T > 0 and math.isfinite(T)):
@@ -131,8 +131,12 @@ class VelocityRamp:
             raise ValueError(f"velocity has {len(velocity)} components, the ramp {self.axes}")
         self.v = [0.0] * self.axes if velocity is None else [float(u) for u in velocity]
         self.a = [0.0] * self.axes
-        self._plan = None            # the ramp run ahead from one state (see future)
-        self._plan_at = 0            # periods flown since that state
+        # The run ahead (see future): its (target, a_max, j_max), None once a step or a reset leaves it; its
+        # velocities; the periods flown along it; the state at its end.
+        self._key = None
+        self._run = None
+        self._at = 0
+        self._end = None
 
     @staticmethod
     def _check(a_max: float, j_max: float) -> None:
@@ -144,60 +148,47 @@ class VelocityRamp:
         """The velocity one period on, towards ``target``."""
         self._check(a_max, j_max)
         T = self.T
+        target = tuple(float(t) for t in target)
         for i in range(self.axes):
-            self.v[i], self.a[i] = _ramp_step(self.v[i], self.a[i], float(target[i]), a_max, j_max, T)
-        self._plan_at += 1
+            self.v[i], self.a[i] = _ramp_step(self.v[i], self.a[i], target[i], a_max, j_max, T)
+        if self._key == (target, float(a_max), float(j_max)):
+            self._at += 1            # one period along the run ahead: it is the same recursion
+        else:
+            self._key = None
         return tuple(self.v)
 
     def future(self, target, n: int, a_max: float, j_max: float) -> np.ndarray:
         """(axes, n): the velocity at the next n periods while ``target`` holds.  The ramp is run ahead from the
         state it is in, as far as the window reaches (then further as it flies: n periods at a time, so a period
-        costs O(axes) on average and a new target O(n axes)); while it flies that run (the same target and
-        limits, the state the run gives for this period) a call is a slice of it."""
+        costs O(axes) on average and a new target O(n axes)); while every step since took the same target and
+        limits, it flies that run, and a call is a slice of it."""
         self._check(a_max, j_max)
         target = tuple(float(t) for t in target)
         key = (target, float(a_max), float(j_max))
-        k = self._plan_at
-        plan = self._plan
-        if plan is None or plan["key"] != key or self._expected(k) != (tuple(self.v), tuple(self.a)):
-            plan = self._plan = {"key": key, "start": (tuple(self.v), tuple(self.a)),
-                                 "v": np.empty((self.axes, 0)), "a": np.empty((self.axes, 0)),
-                                 "end": (list(self.v), list(self.a))}
-            k = self._plan_at = 0
-        missing = k + n - plan["v"].shape[1]
-        if missing > 0 and not self._arrived(plan):
-            if k > 0:                # the periods flown are dropped: the plan starts from now
-                plan["start"] = self._expected(k)
-                plan["v"], plan["a"] = plan["v"][:, k:], plan["a"][:, k:]
-                k = self._plan_at = 0
-            self._extend(plan, max(missing, n), a_max, j_max)
-        velocities = plan["v"]
+        if self._key != key:
+            self._key, self._run, self._at = key, np.empty((self.axes, 0)), 0
+            self._end = (list(self.v), list(self.a))
+        k = self._at
+        if k + n > self._run.shape[1] and not self._arrived():
+            self._run = self._run[:, k:]                 # the periods flown are dropped: the run starts from now
+            self._at = k = 0
+            self._extend(n, a_max, j_max)            # what is left is under n: n more reach the window
+        run = self._run
         out = np.empty((self.axes, n))
-        m = max(0, min(n, velocities.shape[1] - k))
-        out[:, :m] = velocities[:, k:k + m]
+        m = max(0, min(n, run.shape[1] - k))
+        out[:, :m] = run[:, k:k + m]
         out[:, m:] = np.array(target)[:, None]
         return out
 
-    def _arrived(self, plan) -> bool:
-        v, a = plan["end"]
-        return all(vi == t and ai == 0.0 for vi, ai, t in zip(v, a, plan["key"][0]))
+    def _arrived(self) -> bool:
+        v, a = self._end
+        return all(vi == t and ai == 0.0 for vi, ai, t in zip(v, a, self._key[0]))
 
-    def _expected(self, k: int):
-        """The (velocity, acceleration) the plan gives k periods after its start (past its end: arrived, or
-        None where it was not run that far)."""
-        plan = self._plan
-        if k == 0:
-            return plan["start"]
-        if k > plan["v"].shape[1]:
-            return (plan["key"][0], (0.0,) * self.axes) if self._arrived(plan) else None
-        return tuple(plan["v"][:, k - 1].tolist()), tuple(plan["a"][:, k - 1].tolist())
-
-    def _extend(self, plan, steps: int, a_max: float, j_max: float) -> None:
-        """Run the plan ``steps`` periods further from its end."""
-        T, target = self.T, plan["key"][0]
-        v_end, a_end = plan["end"]
+    def _extend(self, steps: int, a_max: float, j_max: float) -> None:
+        """Run the ramp ``steps`` periods further from the run's end."""
+        T, target = self.T, self._key[0]
+        v_end, a_end = self._end
         V = np.empty((self.axes, steps))
-        A = np.zeros((self.axes, steps))
         for i in range(self.axes):
             v, a, t = v_end[i], a_end[i], target[i]
             for j in range(steps):
@@ -205,10 +196,9 @@ class VelocityRamp:
                     V[i, j:] = t
                     break
                 v, a = _ramp_step(v, a, t, a_max, j_max, T)
-                V[i, j], A[i, j] = v, a
+                V[i, j] = v
             v_end[i], a_end[i] = v, a
-        plan["v"] = np.concatenate([plan["v"], V], axis=1)
-        plan["a"] = np.concatenate([plan["a"], A], axis=1)
+        self._run = np.concatenate([self._run, V], axis=1)
 
 
 class TiltFilter:
