@@ -148,16 +148,19 @@ def test_gpc_change_redesigns_the_law_at_once():
 @pytest.mark.parametrize("profile, jerk", [("realistic", 1.0), ("x500", 8.0)])
 def test_a_velocity_set_points_ramp_takes_mpc_jerk_max_as_set(profile, jerk):
     """MPC_JERK_MAX: the realistic profile's 1 m/s^3, PX4's default 8 on the x500, set within PX4's range; the
-    vehicle's ramp reads it each period (Vehicle._offboard_reference), so its acceleration then rises at the
-    value set."""
+    vehicle's velocity set-point reference reads it each period, so its acceleration rises at the value set."""
+    from sim_bridge.vehicle.offboard import PositionTarget
     v = Vehicle(load_vehicle_config(profile), ControllerParams())
     assert v.params.values["MPC_JERK_MAX"] == jerk
     assert v.set_param("MPC_JERK_MAX", 0.1) is not None            # below PX4's range (0.5..500): refused
     assert v.set_param("MPC_JERK_MAX", 2.0) is None
-    ramp, T = v._off_vel, v.T
-    a = [ramp.step((0.5, 0.0, 0.0), v.params.values["MPC_ACC_HOR"], v.params.values["MPC_JERK_MAX"])[0]
-         for _ in range(3)]
-    assert a == pytest.approx([2.0 * T * T * k for k in (1, 3, 6)])   # the acceleration rising at 2 m/s^3
+    v.sp_target = PositionTarget(None, (0.5, 0.0, 0.0), None, None, None)
+    got = []
+    for _ in range(3):
+        v._offboard_reference()
+        got.append(v._velocity_ramp.v[0])
+    T = v.T
+    assert got == pytest.approx([2.0 * T * T * k for k in (1, 3, 6)])   # the acceleration rising at 2 m/s^3
 
 
 def test_param_store_checks():

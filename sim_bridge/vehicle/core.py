@@ -142,7 +142,7 @@ class Vehicle:
         self._off_ref = None    # the offboard reference (rates: angles; position, velocity: a navigator.Reference)
         self._shape_xyz = self._shape_psi = None   # the built-in position loop's reference shaping (made together)
         self._shape_v0 = (0.0, 0.0, 0.0)             # the velocity the shaped reference starts with
-        self._off_vel = VelocityRamp(self.T)         # a velocity set-point's reference velocity, ramped
+        self._velocity_ramp = VelocityRamp(self.T)   # a velocity set-point's reference velocity, ramped
         self.position_reference = None   # (x, y, z, psi) the built-in position loop tracked last period, or None
         self.position_reference_velocity = (0.0, 0.0, 0.0)   # that reference's velocity (paper frame, m/s)
         self.setpoints = 0
@@ -533,7 +533,7 @@ class Vehicle:
                 self._off_ref = (m[3], m[4], m[5])
             elif kind in ("position", "velocity", "acceleration"):
                 self._off_ref = navigator.Reference(OFFBOARD, m[0], m[1], m[2], m[5])
-                self._off_vel.reset()
+                self._velocity_ramp.reset()
                 self._restart_position_loop()
         if kind is None:
             return (0.0, 0.0, m[5], 0.0)
@@ -556,6 +556,7 @@ class Vehicle:
             self._off_ref = replace(ref, x=m[0], y=m[1], z=m[2])
             U1, phi_d, theta_d = self._position_loop().accelerate(*tgt.acc, m[5])
             return phi_d, theta_d, self._shaped(self._off_ref)[3], U1
+        velocity, ramp = tgt.vel, None
         if kind == "position" and tgt.vel is not None:
             # A trajectory set-point: the position moves at the given velocity, fed forward (PX4 adds it), and
             # moves on by it between set-points.
@@ -568,13 +569,12 @@ class Vehicle:
         else:
             # The reference moves at the set-point's velocity reached within MPC_ACC_HOR and MPC_JERK_MAX (from
             # rest when the velocity control began), so the shaper follows it without a lag to make up.
-            vel = self._off_vel.step(tgt.vel, params["MPC_ACC_HOR"], params["MPC_JERK_MAX"])
-            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), vel, m[:3], self.T)
+            ramp = self._velocity_ramp
+            velocity = ramp.step(tgt.vel, params["MPC_ACC_HOR"], params["MPC_JERK_MAX"])
+            x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), velocity, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
-            self._off_ref = ref
-            return self._track(ref, vel, goal=tgt.vel, ramp=self._off_vel)
         self._off_ref = ref
-        return self._track(ref, tgt.vel, goal=tgt.vel)
+        return self._track(ref, velocity, goal=tgt.vel, ramp=ramp)
 
     def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate

@@ -32,7 +32,7 @@ from companion.control.portable import add_up
 from mavlink_defs.px4 import ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET
 
 __all__ = ["PositionTarget", "check_attitude_target", "check_position_target", "position_target",
-           "velocity_reference", "LEASH", "RATES_ONLY"]
+           "trajectory_point", "velocity_reference", "LEASH", "RATES_ONLY", "TRAJECTORY_AGE_MAX"]
 
 LEASH = 1.0          # m: how far a velocity set-point's moving reference may lead the vehicle
 TRAJECTORY_AGE_MAX = 0.2   # s: how long a trajectory set-point's point moves on by its velocity after it arrived
