@@ -202,7 +202,7 @@ def test_an_inner_loop_needs_an_airframe_and_a_known_name(capsys):
     assert "--airframe" in capsys.readouterr().err
     assert main(["tune", "auto", "--loop", "position", "--airframe", "x500", "--inner-loop", "ardupilot",
                  "--out", "/tmp/never.yaml"]) == 2
-    assert "allowed own, px4" in capsys.readouterr().err
+    assert "allowed own, attitude, px4" in capsys.readouterr().err
 
 
 def test_montecarlo_draws_x500s_with_their_rotors_time_constants(capsys):

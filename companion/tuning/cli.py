@@ -111,9 +111,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _inner_loop_arguments(q) -> None:
     q.add_argument("--airframe", metavar="NAME|FILE", help="the airframe (companion/frames): its mass (+-20 %%) "
                    "and drag set the position plant")
-    q.add_argument("--inner-loop", metavar="own|px4|MODEL.yaml", default=None,
+    q.add_argument("--inner-loop", metavar="own|attitude|px4|MODEL.yaml", default=None,
                    help="what the position loop's commands go through: own (an ideal inner loop, the paper's), "
-                        "px4 (PX4's attitude and rate loops on --airframe, linearized at hover), or a model file")
+                        "attitude (the attitude loop of --params on the spec's attitude plant, its sampled closed "
+                        "loop), px4 (PX4's attitude and rate loops on --airframe, linearized at hover), or a "
+                        "model file")
     q.add_argument("--latency", metavar="S", type=_latency, default=0.0,
                    help="the age of the state the companion reads (an estimator's link, s): each channel of "
                         "--inner-loop then spans delays up to S more than its own, so the templates hold any "
@@ -159,12 +161,17 @@ def _with_airframe(args, spec):
     qft = spec.position.qft
     cascade = spec.cascade
     if which is not None and which != "own":
-        model = inner_loop_model(which, frame, tau_spread=tau_spread)
+        attitude = None
+        if which == "attitude":      # the attitude loop the position loop is designed beside (--params)
+            own = _params(getattr(args, "params", None))
+            attitude = (own.attitude, spec.attitude.plant, own.T)
+        model = inner_loop_model(which, frame, tau_spread=tau_spread, attitude=attitude)
         plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
                                                 for ch in model.channels))
-        # The inner loop is in the templates: they check the separation the cascade ratio stood for.
+        # The inner loop is in the templates: they check the separation the cascade ratio stood for.  The
+        # noise reaching the attitude command is the companion's own attitude loop's only with ``attitude``.
         qft = replace(qft, model="sampled")
-        cascade = replace(cascade, ratio=0.0, noise_command=0.0)
+        cascade = replace(cascade, ratio=0.0, noise_command=cascade.noise_command if which == "attitude" else 0.0)
     return replace(spec, position=replace(spec.position, plant=plant, qft=qft), cascade=cascade)
 
 

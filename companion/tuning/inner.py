@@ -7,6 +7,7 @@ own dynamics, and the vertical one a thrust set-point that the rotors follow wit
 :func:`companion.tuning.models.inner_zoh_plant`):
 
 * ``own``: the ideal inner loop (no channels), the paper's;
+* ``attitude``: the companion's own attitude loop, the one ``--params`` gives (:func:`attitude_channels`);
 * ``px4``: PX4's loops on the airframe, linearized at hover (:func:`px4_channels`);
 * ``MODEL.yaml``: channels from a file of the same shape (``channels: [{name, num, den, delay, b}, ...]``).
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from companion.airframe import Airframe, load_airframe
 from companion.config import load_mapping
+from companion.control.gpc import design_gpc
 from companion.control.px4 import Allocator, Px4InnerParams
 from companion.control.schema import ConfigError, build, field
 
@@ -38,7 +40,7 @@ from .spec import InnerChannel
 __all__ = ["InnerLoopModel", "px4_channels", "inner_loop_model", "check_tau_spread", "load_inner_model",
            "channel_response"]
 
-INNER_LOOPS = ("own", "px4")
+INNER_LOOPS = ("own", "attitude", "px4")
 
 
 @dataclass(frozen=True)
@@ -111,6 +113,41 @@ def px4_channels(airframe: Airframe, params: Px4InnerParams = Px4InnerParams(), 
     return tuple(out)
 
 
+def attitude_channels(attitude, plant, T: float, band: tuple[float, float] = (0.1, 30.0),
+                      lines: int = 36) -> tuple[InnerChannel, ...]:
+    """Roll and pitch as the companion's own attitude loop ``attitude`` (an AttitudeLoopParams, ADRC-GPC) flies
+    them on the nominal plant of ``plant`` (an AttitudePlantSet; a = k_f / J at Table 1's values, the set's b
+    at its middle): the exact sampled closed loop, reference -> attitude (:func:`companion.tuning.models.
+    closed_loop`: the ZOH plant, the discrete ESO, eq. (12), the GPC law), at ``lines`` log-spaced
+    frequencies over ``band`` rad/s, fitted as ``identify`` fits a flight (second order and a delay,
+    :func:`companion.identify.fit_channel`; the fit's error widens the gain and delay ranges,
+    :func:`companion.identify.channels_of`).  The thrust channel is ideal: the companion's thrust command
+    is the thrust (eq. (2)).  So a position design can be checked against the loop it really commands, not
+    the ideal one the paper assumes; the cascade ratio stood for that separation."""
+    from companion.identify import channels_of, fit_channel
+    from .models import closed_loop
+
+    if attitude.controller != "adrc-gpc":
+        raise ConfigError("", "--inner-loop", f"attitude needs an adrc-gpc attitude loop in --params, got "
+                          f"{attitude.controller}")
+    g = attitude.gpc
+    design = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
+    b = 0.5 * (plant.b[0] + plant.b[1])
+    A, B = closed_loop(design, [attitude.eso.omega_o], [plant.nominal_a], b, attitude.eso.b0,
+                       attitude.eso.discretization, g.feedback)
+    A, B = A[0], B[0]
+    w = np.logspace(math.log10(band[0]), math.log10(band[1]), lines)
+    n = A.shape[0]
+    H = np.array([np.linalg.solve(z * np.eye(n) - A, B)[0] for z in np.exp(1j * w * T)])
+    params, model = fit_channel(w, H, 2)
+    err = model / H
+    fit = {"w": w, "params": params, "order": 2, "gain_err_db": 20 * np.log10(np.abs(err)),
+           "phase_err_deg": np.degrees(np.angle(err))}
+    roll_pitch = [build(InnerChannel, dict(ch, name=axis)) for axis in ("roll", "pitch")
+                  for ch in channels_of({axis: fit})]
+    return tuple(roll_pitch) + (InnerChannel(name="thrust"),)
+
+
 def _gains_over_mass(airframe: Airframe, g: float, mass_range: float):
     """(tilt b range, thrust b range) over a true mass within +-mass_range of the airframe's, flown with its
     nominal hover command as MPC_THR_HOVER: the companion scales thrust by the nominal hover, so a lighter
@@ -133,11 +170,17 @@ def check_tau_spread(which: str | None, tau_spread: float) -> None:
 
 
 def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: float = 9.8,
-                     params: Px4InnerParams | None = None, tau_spread: float = 0.0) -> InnerLoopModel:
-    """``--inner-loop own|px4|MODEL.yaml`` for ``--airframe NAME|FILE`` (``tau_spread``: px4's only)."""
+                     params: Px4InnerParams | None = None, tau_spread: float = 0.0,
+                     attitude=None) -> InnerLoopModel:
+    """``--inner-loop own|attitude|px4|MODEL.yaml`` for ``--airframe NAME|FILE`` (``tau_spread``: px4's only;
+    ``attitude``: (AttitudeLoopParams, AttitudePlantSet, T), the companion's attitude loop, attitude's)."""
     check_tau_spread(which, tau_spread)
     if which == "own":
         return InnerLoopModel("own")
+    if which == "attitude":
+        if attitude is None:
+            raise ConfigError("", "--inner-loop", "attitude needs the attitude loop (--params) and its plant")
+        return InnerLoopModel("attitude", attitude_channels(*attitude))
     if which == "px4":
         if airframe is None:
             raise ConfigError("", "--inner-loop", "px4 needs --airframe (the airframe PX4's loops fly)")
@@ -145,7 +188,7 @@ def inner_loop_model(which: str, airframe: str | None, rate: float = 1000.0, g: 
                                                   tau_spread=tau_spread))
     if pathlib.Path(which).suffix in (".yaml", ".yml") or pathlib.Path(which).exists():
         return load_inner_model(which)
-    raise ConfigError("", "--inner-loop", f"{which!r}: allowed own, px4 or a model .yaml file")
+    raise ConfigError("", "--inner-loop", f"{which!r}: allowed own, attitude, px4 or a model .yaml file")
 
 
 def channel_response(ch: InnerChannel, w) -> np.ndarray:
