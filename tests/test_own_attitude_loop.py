@@ -78,9 +78,14 @@ def test_the_realistic_position_design_misses_robust_stability_against_its_own_a
     assert "noise_command" in att["limits"] and "cascade" not in att["limits"]
 
 
-def test_the_attitude_inner_loop_needs_an_adrc_gpc_attitude_law(tmp_path, capsys):
-    bad = tmp_path / "pid.yaml"
-    bad.write_text("attitude: {controller: pid}\n")
-    assert main(["tune", "qft", "--loop", "position", "--params", str(bad), "--inner-loop", "attitude"]) == 2
-    err = capsys.readouterr().err
-    assert "--inner-loop" in err and "adrc-gpc" in err and err.count("\n") == 1
+def test_the_attitude_inner_loop_needs_an_adrc_gpc_attitude_law_in_params(tmp_path, capsys):
+    """A PID attitude loop has no sampled model here; a position-only file (what tune auto --loop position
+    writes) has no attitude loop, and would otherwise mean the paper's: one line each, exit 2."""
+    pid = tmp_path / "pid.yaml"
+    pid.write_text("attitude: {controller: pid}\n")
+    position_only = tmp_path / "position.yaml"
+    position_only.write_text("position: {eso: {omega_o: 2.0}}\n")
+    for bad, words in ((pid, ("--inner-loop", "adrc-gpc")), (position_only, ("attitude", "position.yaml"))):
+        assert main(["tune", "qft", "--loop", "position", "--params", str(bad), "--inner-loop", "attitude"]) == 2
+        err = capsys.readouterr().err
+        assert all(w in err for w in words) and err.count("\n") == 1, err

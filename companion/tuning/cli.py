@@ -39,7 +39,7 @@ from companion.airframe import load_airframe
 from companion.control.gpc import design_gpc
 from companion.control.params import ControllerParams, GPCParams
 from companion.control.portable import add_up
-from companion.config import load_file, load_overrides, shipped_file
+from companion.config import load_file, load_mapping, load_overrides, shipped_file
 from companion.control.schema import ConfigError, build, to_mapping
 
 from .autotune import Infeasible, autotune
@@ -163,7 +163,12 @@ def _with_airframe(args, spec):
     if which is not None and which != "own":
         attitude = None
         if which == "attitude":      # the attitude loop the position loop is designed beside (--params)
-            own = _params(getattr(args, "params", None))
+            path = getattr(args, "params", None)
+            if path and "attitude" not in load_mapping(path):
+                # A position-only file (what tune auto --loop position writes) would silently mean the paper's.
+                raise ConfigError(str(path), "attitude", "--inner-loop attitude needs the attitude loop in --params; "
+                                  "this file has none (give the whole design, e.g. companion/airframes/realistic.yaml)")
+            own = _params(path)
             attitude = (own.attitude, spec.attitude.plant, own.T)
         model = inner_loop_model(which, frame, tau_spread=tau_spread, attitude=attitude)
         plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
