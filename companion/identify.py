@@ -31,7 +31,8 @@ import yaml
 
 from companion.control.schema import ConfigError
 
-__all__ = ["add_arguments", "run", "identify_rows", "fit_channel", "read_run_dir", "read_tlog"]
+__all__ = ["add_arguments", "run", "identify_rows", "fit_channel", "fit_response", "channels_of", "read_run_dir",
+           "read_tlog"]
 
 _COLS = ("t", "phi", "theta", "psi", "vz", "phi_d", "theta_d", "psi_d", "U1")
 
@@ -109,13 +110,17 @@ def identify_rows(cols: dict, t0: float, period: float, lines: dict) -> dict:
         y = cols[y_name][sel]
         U = _dft(_detrend(u, tt), tt, w)
         Y = _dft(_detrend(y, tt), tt, w)
-        H = Y / U
-        order = 1 if axis == "thrust" else 2
-        params, Hm = fit_channel(w, H, order)
-        err = Hm / H
-        out[axis] = {"w": w, "H": H, "params": params, "order": order, "model": Hm,
-                     "gain_err_db": 20 * np.log10(np.abs(err)), "phase_err_deg": np.degrees(np.angle(err))}
+        out[axis] = fit_response(w, Y / U, 1 if axis == "thrust" else 2)
     return out
+
+
+def fit_response(w, H, order: int) -> dict:
+    """The fit of :func:`fit_channel` to a response H at w with its error per line, as :func:`channels_of` takes
+    it: {w, H, params, order, model, gain_err_db, phase_err_deg}."""
+    params, Hm = fit_channel(w, H, order)
+    err = Hm / H
+    return {"w": w, "H": H, "params": params, "order": order, "model": Hm,
+            "gain_err_db": 20 * np.log10(np.abs(err)), "phase_err_deg": np.degrees(np.angle(err))}
 
 
 def channels_of(result: dict) -> list[dict]:

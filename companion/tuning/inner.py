@@ -37,8 +37,8 @@ from companion.control.schema import ConfigError, build, field
 
 from .spec import InnerChannel
 
-__all__ = ["InnerLoopModel", "px4_channels", "inner_loop_model", "check_tau_spread", "load_inner_model",
-           "channel_response"]
+__all__ = ["InnerLoopModel", "px4_channels", "attitude_channels", "inner_loop_model", "check_tau_spread",
+           "load_inner_model", "channel_response"]
 
 INNER_LOOPS = ("own", "attitude", "px4")
 
@@ -120,11 +120,11 @@ def attitude_channels(attitude, plant, T: float, band: tuple[float, float] = (0.
     at its middle): the exact sampled closed loop, reference -> attitude (:func:`companion.tuning.models.
     closed_loop`: the ZOH plant, the discrete ESO, eq. (12), the GPC law), at ``lines`` log-spaced
     frequencies over ``band`` rad/s, fitted as ``identify`` fits a flight (second order and a delay,
-    :func:`companion.identify.fit_channel`; the fit's error widens the gain and delay ranges,
+    :func:`companion.identify.fit_response`; the fit's error widens the gain and delay ranges,
     :func:`companion.identify.channels_of`).  The thrust channel is ideal: the companion's thrust command
     is the thrust (eq. (2)).  So a position design can be checked against the loop it really commands, not
     the ideal one the paper assumes; the cascade ratio stood for that separation."""
-    from companion.identify import channels_of, fit_channel
+    from companion.identify import channels_of, fit_response
     from .models import closed_loop
 
     if attitude.controller != "adrc-gpc":
@@ -139,10 +139,7 @@ def attitude_channels(attitude, plant, T: float, band: tuple[float, float] = (0.
     w = np.logspace(math.log10(band[0]), math.log10(band[1]), lines)
     n = A.shape[0]
     H = np.array([np.linalg.solve(z * np.eye(n) - A, B)[0] for z in np.exp(1j * w * T)])
-    params, model = fit_channel(w, H, 2)
-    err = model / H
-    fit = {"w": w, "params": params, "order": 2, "gain_err_db": 20 * np.log10(np.abs(err)),
-           "phase_err_deg": np.degrees(np.angle(err))}
+    fit = fit_response(w, H, 2)
     roll_pitch = [build(InnerChannel, dict(ch, name=axis)) for axis in ("roll", "pitch")
                   for ch in channels_of({axis: fit})]
     return tuple(roll_pitch) + (InnerChannel(name="thrust"),)
