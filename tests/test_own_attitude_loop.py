@@ -89,3 +89,9 @@ def test_the_attitude_inner_loop_needs_an_adrc_gpc_attitude_law_in_params(tmp_pa
         assert main(["tune", "qft", "--loop", "position", "--params", str(bad), "--inner-loop", "attitude"]) == 2
         err = capsys.readouterr().err
         assert all(w in err for w in words) and err.count("\n") == 1, err
+    # The same for the cascade specifications, which check the position loop against the attitude loop too.
+    for cmd in (["qft"], ["auto", "--out", str(tmp_path / "never.yaml")]):
+        assert main(["tune", *cmd, "--loop", "position", "--spec", "realistic", "--params", str(position_only)]) == 2
+        err = capsys.readouterr().err
+        assert "cascade" in err and "position.yaml" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "never.yaml").exists()

@@ -125,6 +125,19 @@ def _inner_loop_arguments(q) -> None:
                         "times the airframe's, as montecarlo --tau-spread draws it (default 0)")
 
 
+def _require_attitude(args, why: str) -> None:
+    """One line, exit 2, where ``why`` needs the attitude loop and --params is a file without one: a position-only
+    file (what tune auto --loop position writes) would silently mean the paper's attitude loop there."""
+    path = getattr(args, "params", None)
+    if path and "attitude" not in load_mapping(path):
+        raise ConfigError(str(path), "attitude", f"this file has no attitude loop, needed for {why} (give the "
+                          "whole design, e.g. companion/airframes/realistic.yaml)")
+
+
+def _cascade_on(spec) -> bool:
+    return spec.cascade.ratio > 0 or spec.cascade.noise_command > 0
+
+
 def _bounded(text: str, hi: float, what: str) -> float:
     try:
         v = float(text)
@@ -163,12 +176,8 @@ def _with_airframe(args, spec):
     if which is not None and which != "own":
         attitude = None
         if which == "attitude":      # the attitude loop the position loop is designed beside (--params)
-            path = getattr(args, "params", None)
-            if path and "attitude" not in load_mapping(path):
-                # A position-only file (what tune auto --loop position writes) would silently mean the paper's.
-                raise ConfigError(str(path), "attitude", "--inner-loop attitude needs the attitude loop in --params; "
-                                  "this file has none (give the whole design, e.g. companion/airframes/realistic.yaml)")
-            own = _params(path)
+            _require_attitude(args, "--inner-loop attitude")
+            own = _params(getattr(args, "params", None))
             attitude = (own.attitude, spec.attitude.plant, own.T)
         model = inner_loop_model(which, frame, tau_spread=tau_spread, attitude=attitude)
         plant = replace(plant, inner_loop=tuple(replace(ch, delay=(ch.delay[0], ch.delay[1] + latency))
@@ -397,6 +406,8 @@ def _intervals(args, spec, params: ControllerParams) -> dict:
 
 
 def _check(args, spec, tuning, params: ControllerParams, loop: str):
+    if loop == "position" and _cascade_on(spec):
+        _require_attitude(args, "the cascade specifications (cascade.ratio, cascade.noise_command)")
     lp = getattr(params, loop)
     _check_nyquist(args, tuning, loop, params.T)
     iv = _interval(args, tuning, loop, lp.eso.b0)
@@ -594,7 +605,8 @@ def _run_auto(args) -> int:
     progress = (lambda msg: print(msg, file=sys.stderr)) if args.verbose else None
     cas = spec.cascade
     att = None
-    if args.loop == "position" and (cas.ratio > 0 or cas.noise_command > 0):
+    if args.loop == "position" and _cascade_on(spec):
+        _require_attitude(args, "the cascade specifications (cascade.ratio, cascade.noise_command)")
         # The inner loop is designed first: the position loop is searched against the given attitude loop.
         w = cascade_frequencies(base.T, cas.points)
         iv_att = _interval(args, spec.attitude, "attitude", base.attitude.eso.b0)
