@@ -66,7 +66,10 @@ def names_mask(reason: str, mask: int) -> bool:
     (POS | ACC | YAW | YAW_RATE, ["vel"]),            # velocity
     (POS | VEL | YAW | YAW_RATE, ["acc"]),            # acceleration
     (ACC | YAW | YAW_RATE, ["pos", "vel"]),           # position + velocity: the position flown, its velocity fed forward
-    (0, ["pos", "vel"]),                              # everything given: the acceleration ignored
+    (YAW_RATE, ["pos", "vel", "acc"]),                # a trajectory with its acceleration, both fed forward
+    (0, ["pos", "vel", "acc"]),                       # everything given: the yaw, not its rate
+    (POS | YAW_RATE, ["vel"]),                        # velocity and an acceleration: the acceleration not kept
+    (VEL | YAW_RATE, ["pos"]),                        # position and an acceleration: the acceleration not kept
     (POS | ACC | YAW, ["vel"]),                       # velocity and yaw rate
 ])
 def test_supported_type_masks_are_accepted(mask, kinds):
@@ -157,6 +160,7 @@ def test_other_frames_are_refused(frame):
     (VEL | ACC | YAW | YAW_RATE, "z", dict(pos=(0.0, 0.0, -INF))),
     (POS | ACC | YAW | YAW_RATE, "vy", dict(vel=(0.0, INF, 0.0))),
     (POS | VEL | YAW | YAW_RATE, "afz", dict(acc=(0.0, 0.0, NAN))),
+    (YAW_RATE, "afx", dict(acc=(INF, 0.0, 0.0))),
     (VEL | ACC | YAW_RATE, "yaw", dict(yaw=NAN)),
     (POS | ACC | YAW, "yaw_rate", dict(yaw_rate=INF)),
 ])
@@ -177,12 +181,21 @@ def test_non_finite_ignored_fields_are_fine():
 # -------------------------------------------------------------------------------- velocity reference
 def test_a_trajectory_set_points_point_moves_on_by_its_velocity_and_a_stale_one_holds():
     pos, vel = (1.0, -2.0, -3.0), (0.5, -1.0, 0.25)
-    assert trajectory_point(pos, vel, 0.0) == pos
-    assert trajectory_point(pos, vel, 0.1) == pytest.approx((1.05, -2.1, -2.975))
+    assert trajectory_point(pos, vel, 0.0) == (pos, vel)
+    point, v = trajectory_point(pos, vel, 0.1)
+    assert point == pytest.approx((1.05, -2.1, -2.975)) and v == vel
     held = trajectory_point(pos, vel, TRAJECTORY_AGE_MAX)
-    assert trajectory_point(pos, vel, 5.0) == held == pytest.approx(
-        tuple(p + v * TRAJECTORY_AGE_MAX for p, v in zip(pos, vel)))
-    assert trajectory_point(pos, vel, -0.01) == pos          # a stamp ahead of the clock: where it was sent
+    assert trajectory_point(pos, vel, 5.0) == held
+    assert held[0] == pytest.approx(tuple(p + u * TRAJECTORY_AGE_MAX for p, u in zip(pos, vel)))
+    assert trajectory_point(pos, vel, -0.01) == (pos, vel)   # a stamp ahead of the clock: where it was sent
+
+
+def test_a_trajectory_set_points_acceleration_moves_its_point_and_its_velocity():
+    pos, vel, acc = (1.0, -2.0, -3.0), (0.5, -1.0, 0.25), (2.0, 0.0, -1.0)
+    point, v = trajectory_point(pos, vel, 0.1, acc)
+    assert point == pytest.approx((1.06, -2.1, -2.98)) and v == pytest.approx((0.7, -1.0, 0.15))
+    assert trajectory_point(pos, vel, 5.0, acc) == trajectory_point(pos, vel, TRAJECTORY_AGE_MAX, acc)
+    assert trajectory_point(pos, vel, 0.0, acc) == (pos, vel)
 
 
 def test_velocity_reference_moves_at_the_velocity():

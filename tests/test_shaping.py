@@ -53,6 +53,29 @@ def test_a_target_moving_at_its_given_velocity_is_matched_without_chatter():
     assert np.abs(lag).max() < 1e-9 and np.abs(v - vt).max() < 1e-9 and np.abs(a).max() < 1e-6
 
 
+def test_a_target_given_with_its_acceleration_is_followed_past_a_max():
+    """A circle of 1 m at 1.2 rad/s (1.44 m/s^2 per axis at its peak) against a_max 1: given with its acceleration,
+    the reference stays on it (a_max bounds only the correction about the target's own acceleration); given with
+    its velocity alone, the shaper cannot keep up with it and falls behind."""
+    T, R, W = 0.005, 1.0, 1.2
+
+    def fly(with_accel: bool) -> float:
+        s = ReferenceShaper(100.0, 1.0, T, axes=2)
+        s.reset((0.0, 0.0), (R * W, 0.0))
+        worst = 0.0
+        for k in range(1, 3000):
+            th = W * k * T
+            target = (R * np.sin(th), R * (1.0 - np.cos(th)))
+            vel = (R * W * np.cos(th), R * W * np.sin(th))
+            acc = (-R * W * W * np.sin(th), R * W * W * np.cos(th))
+            r = s.step(target, vel, acc if with_accel else None)
+            if k > 1000:
+                worst = max(worst, float(np.hypot(r[0] - target[0], r[1] - target[1])))
+        return worst
+    assert fly(True) < 1e-3
+    assert fly(False) > 0.05
+
+
 @pytest.mark.parametrize("v0, target, a_max, j_max", [((0.0, 0.0, 0.0), (0.5, -2.0, 0.001), 1.0, 1.0),
                                                      ((0.3, -1.0, 0.0), (-2.0, 1.0, 0.0), 3.0, 8.0)])
 def test_a_velocity_ramp_keeps_its_acceleration_and_jerk_and_arrives_without_overshoot(v0, target, a_max, j_max):

@@ -9,6 +9,7 @@ it finished; position and velocity set-points arrive where they say.
 from __future__ import annotations
 
 import math
+import statistics
 
 import pytest
 from pymavlink.dialects.v20 import common as C
@@ -150,3 +151,49 @@ def test_offboard_position_and_velocity_set_points():
     assert (vn, ve) == (pytest.approx(1.0, abs=0.15), pytest.approx(0.5, abs=0.15))
     hold(VELOCITY, 6.0, vel=(0.0, 0.0, 0.0), yaw=0.5)
     assert math.hypot(v.dyn.s[6], v.dyn.s[7]) < 0.1          # stopped (the loop rings down slowly: 6 cm/s at 6 s)
+
+
+def _trajectory_circle(profile: str, omega: float, with_accel: bool, radius: float = 1.0) -> float:
+    """The median distance to a circle flown with a trajectory set-point every period (position and velocity, and
+    its acceleration or not, as MAVSDK's set_position_velocity[_acceleration]_ned sends them), over the second lap."""
+    v = vehicle(profile)
+    arm(v)
+    v.command(C.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, math.nan))
+    fly(v, 6.0)
+    n0, e0, d0 = v.dyn.s[0], -v.dyn.s[1], -2.5
+    mask = 0b100000000000 if with_accel else 0b100111000000            # yaw given, its rate ignored
+
+    def send(t):
+        th = omega * t
+        pos = (n0 + radius * math.sin(th), e0 + radius * (1 - math.cos(th)), d0)
+        vel = (radius * omega * math.cos(th), radius * omega * math.sin(th), 0.0)
+        acc = (-radius * omega ** 2 * math.sin(th), radius * omega ** 2 * math.cos(th), 0.0)
+        v.on_position_target(wire(mod.MAVLink_set_position_target_local_ned_message(
+            v.t_us // 1000, 1, 1, C.MAV_FRAME_LOCAL_NED, mask, *pos, *vel, *acc, 0.0, 0)))
+        return pos
+    for _ in range(20):
+        send(0.0)
+        v.begin_period()
+        v.step()
+    assert v.request_mode(int(MainMode.OFFBOARD), 0) == C.MAV_RESULT_ACCEPTED
+    lap = 2 * math.pi / omega
+    errors = []
+    for k in range(int(round(2 * lap / v.T))):
+        t = k * v.T
+        n, e, _ = send(t)
+        v.begin_period()
+        v.step()
+        if t > lap:
+            errors.append(math.hypot(v.dyn.s[0] - n, -v.dyn.s[1] - e))
+    return statistics.median(errors)
+
+
+def test_a_trajectory_set_points_acceleration_is_followed_and_fed_forward():
+    """SET_POSITION_TARGET_LOCAL_NED with position, velocity and acceleration (MAVSDK's
+    set_position_velocity_acceleration_ned), a 1 m circle, realistic profile: at 0.5 rad/s the acceleration fed
+    forward takes the error from about 16 mm to about 4 mm; at 1 rad/s (1 m/s^2 per axis at its peak, the
+    profile's MPC_ACC_HOR) the shaper follows the given acceleration and the vehicle stays within about 35 mm,
+    where without it the shaper falls behind (1.1 m, README)."""
+    slow_without, slow_with = _trajectory_circle("realistic", 0.5, False), _trajectory_circle("realistic", 0.5, True)
+    assert slow_with < 0.008 and slow_without > 2 * slow_with, (slow_without, slow_with)
+    assert _trajectory_circle("realistic", 1.0, True) < 0.06

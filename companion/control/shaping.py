@@ -59,14 +59,18 @@ class ReferenceShaper:
         self.v = [max(-self.v_max, min(self.v_max, float(u))) for u in vel]
         self.a = [0.0] * self.axes
 
-    def step(self, target, target_velocity=None) -> tuple[float, ...]:
+    def step(self, target, target_velocity=None, target_accel=None) -> tuple[float, ...]:
         """The shaped reference one period on, towards ``target``; ``target_velocity``: the target's own velocity
         when it moves (a trajectory, a velocity set-point), which the shaper then matches rather than lagging
-        it by v^2 / (2 a_max)."""
+        it by v^2 / (2 a_max); ``target_accel``: the target's own acceleration when it is known (a trajectory
+        set-point that gives it), which the shaper follows: a_max then bounds the reference's acceleration
+        about the target's, the correction, not the target's own (a path of the user's, flown as PX4 flies
+        an offboard trajectory, unsmoothed)."""
         T, a_max, v_max = self.T, self.a_max, self.v_max
         dv_max = a_max * T
         for i in range(self.axes):
             vt = 0.0 if target_velocity is None else target_velocity[i]
+            dvt = 0.0 if target_accel is None else target_accel[i] * T      # the target's own velocity change
             # The gap left were the reference to move at the target's velocity this period (the target is where
             # the reference is to be at its end).
             e = target[i] - self.r[i] - vt * T
@@ -74,11 +78,11 @@ class ReferenceShaper:
             # margin), on top of the target's own.
             dv = math.sqrt(2.0 * a_max * max(abs(e) - abs(self.v[i] - vt) * T, 0.0))
             v_des = max(-v_max, min(v_max, vt + math.copysign(dv, e)))
-            v = self.v[i] + max(-dv_max, min(dv_max, v_des - self.v[i]))
+            v = self.v[i] + dvt + max(-dv_max, min(dv_max, v_des - self.v[i] - dvt))
             v_on = vt + e / T                  # the velocity that ends this period on the target
             if vt == 0.0 and abs(e) <= abs(v) * T and abs(v) <= dv_max:
                 self.r[i], v = float(target[i]), 0.0          # arrived: land exactly on the target
-            elif vt != 0.0 and abs(v_on - self.v[i]) <= dv_max and abs(v_on) <= v_max:
+            elif vt != 0.0 and abs(v_on - self.v[i] - dvt) <= dv_max and abs(v_on) <= v_max:
                 self.r[i], v = float(target[i]), v_on         # caught up with a moving target: move with it
             else:
                 self.r[i] += v * T

@@ -556,11 +556,13 @@ class Vehicle:
             self._off_ref = replace(ref, x=m[0], y=m[1], z=m[2])
             U1, phi_d, theta_d = self._position_loop().accelerate(*tgt.acc, m[5])
             return phi_d, theta_d, self._shaped(self._off_ref)[3], U1
-        velocity, ramp = tgt.vel, None
+        velocity, accel, ramp = tgt.vel, None, None
         if kind == "position" and tgt.vel is not None:
-            # A trajectory set-point: the position moves at the given velocity, fed forward (PX4 adds it), and
-            # moves on by it between set-points.
-            x, y, z = offboard.trajectory_point(tgt.pos, tgt.vel, (self.t_us - self.sp_target_us) * 1e-6)
+            # A trajectory set-point: the position moves at the given velocity, changing at the given acceleration,
+            # both fed forward (PX4 adds them), and moves on by them between set-points.
+            (x, y, z), velocity = offboard.trajectory_point(tgt.pos, tgt.vel, (self.t_us - self.sp_target_us) * 1e-6,
+                                                            tgt.acc)
+            accel = tgt.acc
             ref = replace(ref, x=x, y=y, z=z)
         elif kind == "position":
             # Approached as the auto modes fly (a bounded velocity): a raw step would ask the loop for more
@@ -574,13 +576,14 @@ class Vehicle:
             x, y, z = offboard.velocity_reference((ref.x, ref.y, ref.z), velocity, m[:3], self.T)
             ref = replace(ref, x=x, y=y, z=z)
         self._off_ref = ref
-        return self._track(ref, velocity, goal=tgt.vel, ramp=ramp)
+        return self._track(ref, velocity, goal=tgt.vel if ramp is not None else velocity, ramp=ramp, accel=accel)
 
-    def _shaped(self, ref, velocity=None) -> tuple[float, float, float, float]:
+    def _shaped(self, ref, velocity=None, accel=None) -> tuple[float, float, float, float]:
         """(x, y, z, psi) of ``ref`` through the reference shaping: acceleration at most MPC_ACC_HOR, yaw rate
         and acceleration at most MPC_YAWRAUTO_MAX / _ACC (the shapers of companion.control.shaping, as PX4
         smooths its set-points before the position controller); ``velocity``: the reference's own, when it
-        moves at a known velocity (matched, not lagged)."""
+        moves at a known velocity (matched, not lagged); ``accel``: its acceleration, when known (followed,
+        MPC_ACC_HOR bounding only the correction about it)."""
         p = self.params.values
         if self._shape_xyz is None:
             self._shape_xyz = ReferenceShaper(100.0, p["MPC_ACC_HOR"], self.T, axes=3)
@@ -588,43 +591,49 @@ class Vehicle:
             self._shape_psi = ReferenceShaper(math.radians(p["MPC_YAWRAUTO_MAX"]),
                                               math.radians(p["MPC_YAWRAUTO_ACC"]), self.T, axes=1)
             self._shape_psi.reset((self.meas[5],))
-        x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z), velocity)
+        x, y, z = self._shape_xyz.step((ref.x, ref.y, ref.z), velocity, accel)
         psi_now = self._shape_psi.r[0]
         (psi,) = self._shape_psi.step((frames.wrap_near(ref.psi, psi_now),))
         self.position_reference = (x, y, z, psi)
         self.position_reference_velocity = tuple(self._shape_xyz.v)
         return x, y, z, psi
 
-    def _track(self, ref, velocity=None, goal=None, ramp=None):
+    def _track(self, ref, velocity=None, goal=None, ramp=None, accel=None):
         """The attitude loop's reference from the built-in position loop tracking the shaped ``ref``, its rates fed
         forward (ADRC, PID); ``velocity``: the reference's own when it moves at a known velocity (a velocity or
         trajectory set-point), which the shaper matches; ``goal``: the set-point's velocity, with which the GPC
         previews the shaped reference over its horizon (:meth:`_window`; AUTO modes and position set-points: r(k)
-        held); ``ramp``: a velocity set-point's ramp, whose run ahead is the window's velocity."""
+        held); ``ramp``: a velocity set-point's ramp, whose run ahead is the window's velocity; ``accel``: a
+        trajectory set-point's acceleration, when it gives one (followed by the shaper, and the window's velocity
+        changes at it)."""
         m = self.meas
-        x, y, z, psi = self._shaped(ref, velocity)
+        x, y, z, psi = self._shaped(ref, velocity, accel)
         sh = self._shape_xyz
         pos = self._position_loop()
         ahead = None
         if goal is not None and pos.preview_gains is not None and self.prof.position_preview:
-            ahead = self._window(sh, goal, pos.horizon, ramp)
+            ahead = self._window(sh, goal, pos.horizon, ramp, accel)
         U1, phi_d, theta_d = pos.step((x, y, z), (m[0], m[1], m[2], m[5]), (m[3], m[4]), ahead=ahead,
                                       rates=(sh.v, sh.a))
         return phi_d, theta_d, psi, U1
 
-    def _window(self, sh, goal, N: int, ramp=None):
+    def _window(self, sh, goal, N: int, ramp=None, accel=None):
         """The shaped reference at the next N periods, shape (3, N), as it will be while the set-point holds: a
         velocity set-point's ``ramp`` run ahead (which the shaper follows exactly), or a trajectory set-point's
-        path once the shaper has caught up, its velocity reaching ``goal`` at MPC_ACC_HOR.  O(N): a slice of the
-        ramp's run (made once per set-point) or elementwise, and a cumulative sum."""
+        path once the shaper has caught up, its velocity reaching ``goal`` at MPC_ACC_HOR (and, with ``accel``,
+        changing at it: the set-point's path, p + v t + a t^2 / 2).  O(N): a slice of the ramp's run (made once
+        per set-point) or elementwise, and a cumulative sum."""
         T = self.T
         p = self.params.values
         if ramp is not None:
             v = ramp.future(goal, N, p["MPC_ACC_HOR"], p["MPC_JERK_MAX"])
         else:
-            dv = p["MPC_ACC_HOR"] * (np.arange(1, N + 1, dtype=float) * T)[None, :]   # reachable by k+j
+            t = np.arange(1, N + 1, dtype=float) * T
+            dv = p["MPC_ACC_HOR"] * t[None, :]                                         # reachable by k+j
             v0 = np.array(sh.v, float)[:, None]
             v = v0 + np.minimum(np.maximum(np.array(goal, float)[:, None] - v0, -dv), dv)
+            if accel is not None:
+                v = v + np.array(accel, float)[:, None] * t[None, :]
         return np.array(sh.r, float)[:, None] + np.cumsum(v * T, axis=1)
 
     @functools.cached_property

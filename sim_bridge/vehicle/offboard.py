@@ -9,9 +9,10 @@ Follows PX4 ``src/modules/mavlink/mavlink_receiver.cpp`` (``handle_message_set_a
   (FRD, rad/s) and the thrust are flown (the attitude reference integrates the rates, the
   vehicle's attitude loop tracks it).
 * SET_POSITION_TARGET_LOCAL_NED, in MAV_FRAME_LOCAL_NED (velocity and acceleration also in
-  MAV_FRAME_BODY_NED, rotated by the yaw): position; position with velocity, a trajectory set-point
-  (the velocity fed forward as PX4's position controller takes it, and the point advanced by it
-  between set-points: :func:`trajectory_point`); velocity (the position reference moves at that
+  MAV_FRAME_BODY_NED, rotated by the yaw): position; position with velocity, and optionally with
+  acceleration, a trajectory set-point (the velocity and the acceleration fed forward as PX4's
+  position controller takes them, and the point advanced by them between set-points:
+  :func:`trajectory_point`); velocity (the position reference moves at that
   velocity, held within :data:`LEASH` of the vehicle so that it cannot run away);
   acceleration alone (eq. (4)-(6) directly, no position feedback).  Yaw (rad, NED) or yaw rate
   (rad/s) as given, else the heading is kept.  Each of the position, velocity and acceleration
@@ -89,8 +90,8 @@ def check_position_target(msg) -> str | None:
         used += ["x", "y", "z"]
     if not groups[1]:
         used += ["vx", "vy", "vz"]          # alone, or beside a position: its feed-forward
-    elif groups[0] and not groups[2]:
-        used += ["afx", "afy", "afz"]
+    if not groups[2] and bool(groups[0]) == bool(groups[1]):
+        used += ["afx", "afy", "afz"]       # alone, or beside a position and its velocity: its feed-forward
     if not mask & _YAW:
         used.append("yaw")
     elif not mask & _YAW_RATE:
@@ -105,8 +106,10 @@ def check_position_target(msg) -> str | None:
 class PositionTarget:
     """A checked SET_POSITION_TARGET_LOCAL_NED in the paper frame (x North, y West, z Up; psi about z up).
 
-    One of pos, vel, acc is set (what the loop flies), or pos and vel together: a trajectory set-point, the
-    velocity the position's feed-forward (PX4's position controller adds it); psi or dpsi when given.
+    One of pos, vel, acc is set (what the loop flies), or pos and vel together, with or without acc: a
+    trajectory set-point, the velocity and the acceleration the position's feed-forward (PX4's position
+    controller adds them); psi or dpsi when given.  An acceleration beside a velocity alone, or beside a
+    position alone, is not kept (the loop flies the velocity, or the position).
     """
 
     pos: tuple[float, float, float] | None = None
@@ -137,21 +140,27 @@ def position_target(msg, yaw_ned: float) -> PositionTarget:
         pos = paper(msg.x, msg.y, msg.z)
     if not mask & _VEL:
         vel = paper(msg.vx, msg.vy, msg.vz)
-    if pos is None and vel is None:
+    if not mask & _ACC and (pos is None) == (vel is None):
         acc = paper(msg.afx, msg.afy, msg.afz)
     psi = -float(msg.yaw) if not mask & _YAW else None
     dpsi = -float(msg.yaw_rate) if psi is None and not mask & _YAW_RATE else None
     return PositionTarget(pos, vel, acc, psi, dpsi)
 
 
-def trajectory_point(pos, vel, age: float) -> tuple[float, float, float]:
-    """Where a trajectory set-point (a position with its velocity) is ``age`` seconds after it arrived: the
-    point it describes moves at its velocity, so between two set-points of a stream (MAVSDK's
-    ``set_position_velocity_ned`` sent at each state, whose gaps a loaded host stretches) the reference moves on
-    with it instead of holding the last one and jumping at the next.  For at most :data:`TRAJECTORY_AGE_MAX`
-    (a stream of 5 Hz or more): a set-point older than that holds there, as PX4 holds the last set-point."""
+def trajectory_point(pos, vel, age: float, acc=None) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(point, velocity) of a trajectory set-point (a position with its velocity, and its acceleration when
+    given) ``age`` seconds after it arrived: the point it describes moves at its velocity, which changes at its
+    acceleration, so between two set-points of a stream (MAVSDK's ``set_position_velocity_ned`` or
+    ``set_position_velocity_acceleration_ned`` sent at each state, whose gaps a loaded host stretches) the
+    reference moves on with it instead of holding the last one and jumping at the next.  For at most
+    :data:`TRAJECTORY_AGE_MAX` (a stream of 5 Hz or more): a set-point older than that holds there, with the
+    velocity it had then, as PX4 holds the last set-point."""
     t = min(max(float(age), 0.0), TRAJECTORY_AGE_MAX)
-    return (pos[0] + vel[0] * t, pos[1] + vel[1] * t, pos[2] + vel[2] * t)
+    if acc is None:
+        return (pos[0] + vel[0] * t, pos[1] + vel[1] * t, pos[2] + vel[2] * t), tuple(vel)
+    h = 0.5 * t * t
+    return ((pos[0] + vel[0] * t + acc[0] * h, pos[1] + vel[1] * t + acc[1] * h, pos[2] + vel[2] * t + acc[2] * h),
+            (vel[0] + acc[0] * t, vel[1] + acc[1] * t, vel[2] + acc[2] * t))
 
 
 def velocity_reference(ref: tuple[float, float, float], vel, meas, T: float) -> tuple[float, float, float]:
