@@ -203,8 +203,9 @@ def test_a_rogue_client_cannot_fly_a_signed_vehicle(signed_vehicle):
         s.sendto(loiter, vehicle_addr)
     finally:
         s.close()
-    # The refusals are reported at most once a (wall) second: wait for the replay's.
-    assert p.fly(_hover, until=lambda m: m.get_type() == "STATUSTEXT" and "(replay)" in m.text, wall_timeout=5)
+    # The refusals are reported at most once a (wall) second: wait for the replay's (10 s: in one full run of the
+    # suite on a busy host it had not come within 5).
+    assert p.fly(_hover, until=lambda m: m.get_type() == "STATUSTEXT" and "(replay)" in m.text, wall_timeout=10)
     hb = p.fly(_hover, periods=600, until=lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & ARMED)
     assert hb is None, "a rogue disarmed the vehicle"
     assert abs(odom_paper(p.odom)[2] - 1.0) < 0.1                      # still holding 1 m
