@@ -149,7 +149,10 @@ def signed_vehicle(tmp_path):
     key_path = tmp_path / "key"
     key = write_key(key_path)
     cfg = tmp_path / "vehicle.yaml"
-    cfg.write_text("lockstep_timeout: 0.3\nfreewheel_speed: 5.0\n")
+    # A host that stalls the pilot for more than the lockstep timeout sets the vehicle free-running into its
+    # offboard failsafe, and the refusals it then reports crowd out the rogue's: 2 s, not 0.3 (two full runs of
+    # the suite on a busy host stalled it past 0.3 s).
+    cfg.write_text("lockstep_timeout: 2.0\nfreewheel_speed: 5.0\n")
     po, pg = free_udp_port(), free_udp_port()
     off, gcs = Client(po), Client(pg)
     enable_signing(off.mav, key, 1)
@@ -203,8 +206,7 @@ def test_a_rogue_client_cannot_fly_a_signed_vehicle(signed_vehicle):
         s.sendto(loiter, vehicle_addr)
     finally:
         s.close()
-    # The refusals are reported at most once a (wall) second: wait for the replay's (10 s: in one full run of the
-    # suite on a busy host it had not come within 5).
+    # The refusals are reported at most once a (wall) second: wait for the replay's.
     assert p.fly(_hover, until=lambda m: m.get_type() == "STATUSTEXT" and "(replay)" in m.text, wall_timeout=10)
     hb = p.fly(_hover, periods=600, until=lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & ARMED)
     assert hb is None, "a rogue disarmed the vehicle"
