@@ -20,17 +20,6 @@ def pytest_xdist_auto_num_workers(config):
     return max(1, min(WORKERS, cpus))
 
 
-# With --dist loadfile a file is one unit of work, handed out in the collected order: the alphabetical order put
-# test_x500.py (about 37 s of tune auto re-runs and in-process flights, no real-time flight) last, where one worker
-# ran it alone while the other had finished.  It is collected first; every other file keeps its place.
-FIRST = ("test_x500.py",)
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))       # stable: within a file, as collected
-
-
 def pytest_configure(config):
     """The launches' design store (companion.design_cache) in a folder of this run, not the user's own cache; the
     workers inherit it from the controller."""
