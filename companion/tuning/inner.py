@@ -31,7 +31,6 @@ import numpy as np
 
 from companion.airframe import Airframe, load_airframe
 from companion.config import load_mapping
-from companion.control.gpc import design_gpc
 from companion.control.px4 import Allocator, Px4InnerParams
 from companion.control.schema import ConfigError, build, field
 
@@ -39,9 +38,6 @@ from .spec import InnerChannel
 
 __all__ = ["InnerLoopModel", "px4_channels", "attitude_channels", "inner_loop_model", "check_tau_spread",
            "load_inner_model", "channel_response"]
-
-INNER_LOOPS = ("own", "attitude", "px4")
-
 
 @dataclass(frozen=True)
 class InnerLoopModel:
@@ -125,21 +121,19 @@ def attitude_channels(attitude, plant, T: float, band: tuple[float, float] = (0.
     is the thrust (eq. (2)).  So a position design can be checked against the loop it really commands, not
     the ideal one the paper assumes; the cascade ratio stood for that separation."""
     from companion.identify import channels_of, fit_response
-    from .models import closed_loop
+    from .cascade import design_of
+    from .models import closed_loop, siso_response
 
     if attitude.controller != "adrc-gpc":
         raise ConfigError("", "--inner-loop", f"attitude needs an adrc-gpc attitude loop in --params, got "
                           f"{attitude.controller}")
-    g = attitude.gpc
-    design = design_gpc(T, g.N, g.Nu, g.lam, g.alpha)
     b = 0.5 * (plant.b[0] + plant.b[1])
-    A, B = closed_loop(design, [attitude.eso.omega_o], [plant.nominal_a], b, attitude.eso.b0,
-                       attitude.eso.discretization, g.feedback)
-    A, B = A[0], B[0]
+    A, B = closed_loop(design_of(attitude, T), [attitude.eso.omega_o], [plant.nominal_a], b, attitude.eso.b0,
+                       attitude.eso.discretization, attitude.gpc.feedback)
+    y = np.zeros((1, A.shape[-1]))
+    y[0, 0] = 1.0                                   # the loop's output, the attitude: its state 0
     w = np.logspace(math.log10(band[0]), math.log10(band[1]), lines)
-    n = A.shape[0]
-    H = np.array([np.linalg.solve(z * np.eye(n) - A, B)[0] for z in np.exp(1j * w * T)])
-    fit = fit_response(w, H, 2)
+    fit = fit_response(w, siso_response(A, B, y, np.zeros(1), w, T)[0], 2)
     roll_pitch = [build(InnerChannel, dict(ch, name=axis)) for axis in ("roll", "pitch")
                   for ch in channels_of({axis: fit})]
     return tuple(roll_pitch) + (InnerChannel(name="thrust"),)

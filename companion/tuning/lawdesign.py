@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.portable import matvec
-from .models import inner_zoh_plant, sampled_open_loop, zoh_plant
+from .models import inner_zoh_plant, sampled_open_loop, siso_response, zoh_plant
 from .spec import plant_samples
 
 __all__ = ["LawDesign", "design_adrc", "design_pid"]
@@ -61,15 +61,6 @@ def _spec_frequencies(qft):
     w_all = np.array(sorted(set(qft.frequencies) | set(qft.stability_frequencies)), float)
     w_d2 = np.array(sorted(qft.frequencies), float)
     return w_all, w_d2
-
-
-def _freq_response(A, B, C, D, w, T):
-    """(K, F) response of the single-input, single-output discrete systems (A (K,N,N), B (K,N), C (K,N), D (K,))."""
-    z = np.exp(1j * np.asarray(w, float) * T)
-    N = A.shape[-1]
-    M = z[None, :, None, None] * np.eye(N) - A[:, None]
-    X = np.linalg.solve(M, np.broadcast_to(B[:, None, :, None], M.shape[:-1] + (1,)).astype(complex))[..., 0]
-    return np.einsum("kn,kfn->kf", C, X) + D[:, None]
 
 
 def _step_iaes(A, Br, C, n: int, T: float, Bd) -> np.ndarray:
@@ -126,7 +117,7 @@ def _check(A, Bn, C, Dn, qft, T, skip_state=None):
     ``skip_state``: a state no output sees and no input moves, left out of the poles (a PID's integrator at
     ki = 0)."""
     w_all, w_d2 = _spec_frequencies(qft)
-    n_to_y = _freq_response(A, Bn, C, Dn, w_all, T)          # measurement disturbance -> output
+    n_to_y = siso_response(A, Bn, C, Dn, w_all, T)          # measurement disturbance -> output
     S = 1.0 + n_to_y                                           # output disturbance -> measured output
     Tc = -n_to_y
     t_ratio = float(np.max(np.abs(Tc)) / qft.W_s)

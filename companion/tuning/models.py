@@ -49,7 +49,7 @@ __all__ = [
     "zoh_plant", "inner_zoh_plant", "eso_matrices", "Geq_sampled", "closed_loop", "closed_loop_poles", "step_phi",
     "step_closed_loop", "geq_zoh", "sampled_geq_tf", "phi_polynomials", "batched_step", "step_iae",
     "step_iae_predictor",
-    "sampled_open_loop", "sampled_response", "Geq_estimate", "FEEDBACKS", "OUTPUTS",
+    "sampled_open_loop", "sampled_response", "siso_response", "Geq_estimate", "FEEDBACKS", "OUTPUTS",
 ]
 
 
@@ -343,6 +343,16 @@ def closed_loop(design: GPCDesign, omega_o, a, b=1.0, b0: float = 1.0, discretiz
     A[:, n6 + 1, :] = u0x
     B[:, n6 + 1] = P
     return A, B
+
+
+def siso_response(A, B, C, D, w, T: float) -> np.ndarray:
+    """(K, F) frequency response at z = exp(j w T) of the single-input, single-output discrete systems
+    x(k+1) = A x(k) + B u(k), y = C x + D u (A (K, N, N), B (K, N), C (K, N), D (K,)), batched."""
+    z = np.exp(1j * np.asarray(w, float) * T)
+    N = A.shape[-1]
+    M = z[None, :, None, None] * np.eye(N) - A[:, None]
+    X = np.linalg.solve(M, np.broadcast_to(B[:, None, :, None], M.shape[:-1] + (1,)).astype(complex))[..., 0]
+    return np.einsum("kn,kfn->kf", C, X) + D[:, None]
 
 
 def closed_loop_poles(design: GPCDesign, omega_o, a, b=1.0, b0: float = 1.0,

@@ -73,6 +73,12 @@ def check_attitude_target(msg, reverse_thrust: bool, thrust_body_z) -> str | Non
     return None
 
 
+def _acceleration_kept(mask: int) -> bool:
+    """Whether a target's acceleration is flown: given, and alone (an acceleration set-point) or beside a position
+    and its velocity (a trajectory's feed-forward); beside a velocity alone or a position alone it is not kept."""
+    return not mask & _ACC and bool(mask & _POS) == bool(mask & _VEL)
+
+
 def check_position_target(msg) -> str | None:
     """Why a SET_POSITION_TARGET_LOCAL_NED cannot be flown (None: it can)."""
     mask = msg.type_mask
@@ -90,8 +96,8 @@ def check_position_target(msg) -> str | None:
         used += ["x", "y", "z"]
     if not groups[1]:
         used += ["vx", "vy", "vz"]          # alone, or beside a position: its feed-forward
-    if not groups[2] and bool(groups[0]) == bool(groups[1]):
-        used += ["afx", "afy", "afz"]       # alone, or beside a position and its velocity: its feed-forward
+    if _acceleration_kept(mask):
+        used += ["afx", "afy", "afz"]
     if not mask & _YAW:
         used.append("yaw")
     elif not mask & _YAW_RATE:
@@ -140,7 +146,7 @@ def position_target(msg, yaw_ned: float) -> PositionTarget:
         pos = paper(msg.x, msg.y, msg.z)
     if not mask & _VEL:
         vel = paper(msg.vx, msg.vy, msg.vz)
-    if not mask & _ACC and (pos is None) == (vel is None):
+    if _acceleration_kept(mask):
         acc = paper(msg.afx, msg.afy, msg.afz)
     psi = -float(msg.yaw) if not mask & _YAW else None
     dpsi = -float(msg.yaw_rate) if psi is None and not mask & _YAW_RATE else None
