@@ -150,8 +150,8 @@ def signed_vehicle(tmp_path):
     key = write_key(key_path)
     cfg = tmp_path / "vehicle.yaml"
     # A host that stalls the pilot for more than the lockstep timeout sets the vehicle free-running into its
-    # offboard failsafe, and the refusals it then reports crowd out the rogue's: 2 s, not 0.3 (two full runs of
-    # the suite on a busy host stalled it past 0.3 s).
+    # offboard failsafe, and the refusals it then reports crowd out the rogue's: 2 s, not 0.3 (a full run of
+    # the suite on a busy host stalled it past 0.3 s; another failed there too, its cause not recorded).
     cfg.write_text("lockstep_timeout: 2.0\nfreewheel_speed: 5.0\n")
     po, pg = free_udp_port(), free_udp_port()
     off, gcs = Client(po), Client(pg)
